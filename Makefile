@@ -1,0 +1,41 @@
+# Every target makes its own virtual environment from pyproject.toml on first use.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+BENCH_STAMP := $(VENV)/.installed-bench
+
+.PHONY: test test-all stress bench lint reproduce clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test,lint]'
+	touch $(STAMP)
+
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,lint,bench]'
+	touch $(BENCH_STAMP)
+
+test: $(STAMP)  ## the whole default suite (long experiments run their fast presets)
+	$(BIN)/python -m pytest
+
+test-all: $(STAMP)  ## also the slow full-size experiment tests
+	$(BIN)/python -m pytest -m 'not stress'
+
+stress: $(STAMP)  ## crash and concurrency stress runs
+	$(BIN)/python -m pytest -m stress
+
+bench: $(BENCH_STAMP)  ## side-by-side benchmarks, written to results/bench.json
+	$(BIN)/python -m bench
+
+lint: $(STAMP)
+	$(BIN)/ruff check irlx tests bench
+
+reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/
+	$(BIN)/irlx experiment run experiments/gridworld.toml --jobs 2
+	$(BIN)/irlx experiment run experiments/minigolf.toml --jobs 2
+	$(BIN)/irlx report all results
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -1,0 +1,194 @@
+"""Demonstrations: trajectories of state indices, each labelled with the strategy it shows.
+
+A :class:`DemoSet` belongs to one model (its fingerprint). ``generate_demos`` makes the
+paper's random experts (weights uniform in [-1, 1]^k, Sec. IV-A); ``read_demo_csv``
+imports a user's file with columns ``strategy,episode,t,state``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from irlx.errors import DemoError, FingerprintError
+from irlx.model import MDP
+from irlx.sampling import empirical_feature_expectations, sample_trajectories
+from irlx.solvers import optimal_policy
+
+CSV_COLUMNS = ("strategy", "episode", "t", "state")
+
+
+@dataclass(frozen=True, eq=False)
+class DemoSet:
+    """Labelled trajectories of one model.
+
+    Attributes:
+        trajectories: ``(m, L)`` state indices, ``-1`` padding after a shorter episode ends.
+        strategy: ``(m,)`` index into ``labels`` of each trajectory's strategy.
+        labels: the strategy names, in order.
+        fingerprint: the model's fingerprint.
+        expert_weights: ``(len(labels), k)`` true reward weights when known (generated sets).
+        params: how the set was made (for ``demo show``).
+    """
+
+    trajectories: np.ndarray
+    strategy: np.ndarray
+    labels: tuple[str, ...]
+    fingerprint: str
+    expert_weights: np.ndarray | None = None
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        traj, strat = self.trajectories, self.strategy
+        if traj.ndim != 2 or traj.shape[0] == 0 or traj.shape[1] == 0:
+            raise DemoError(f"a demo set needs at least one trajectory of one step, got shape {traj.shape}")
+        if strat.shape != (traj.shape[0],):
+            raise DemoError(f"one strategy label per trajectory expected, got {strat.shape} for {traj.shape[0]}")
+        if not self.labels or len(set(self.labels)) != len(self.labels):
+            raise DemoError("strategy labels must be distinct and non-empty")
+        if strat.min() < 0 or strat.max() >= len(self.labels) or np.unique(strat).size != len(self.labels):
+            raise DemoError("every strategy label must have at least one trajectory")
+        if np.any(traj[:, 0] < 0):
+            raise DemoError("every trajectory must have at least one state")
+        if self.expert_weights is not None and self.expert_weights.shape[0] != len(self.labels):
+            raise DemoError("expert weights must have one row per strategy")
+
+    @property
+    def n_trajectories(self) -> int:
+        return int(self.trajectories.shape[0])
+
+    def lengths(self) -> np.ndarray:
+        """Steps of each trajectory (before its ``-1`` padding)."""
+        valid = self.trajectories >= 0
+        return np.where(valid.all(axis=1), valid.shape[1], np.argmin(valid, axis=1))
+
+    def check_model(self, mdp: MDP, where: str = "demo set") -> None:
+        """Refuse a model this set was not recorded on, and states out of its range."""
+        if self.fingerprint and self.fingerprint != mdp.fingerprint:
+            raise FingerprintError(
+                f"{where} was recorded on model {self.fingerprint}, not on this model ({mdp.fingerprint})"
+            )
+        if self.trajectories.max() >= mdp.n_states:
+            raise DemoError(f"{where} has state {self.trajectories.max()} outside the model's {mdp.n_states} states")
+
+    def strategy_trajectories(self, label: str) -> np.ndarray:
+        return self.trajectories[self.strategy == self.labels.index(label)]
+
+    def feature_expectations(self, mdp: MDP) -> dict[str, np.ndarray]:
+        """Empirical ``mu_hat`` of every strategy, by label."""
+        self.check_model(mdp)
+        return {label: empirical_feature_expectations(mdp, self.strategy_trajectories(label)) for label in self.labels}
+
+
+def generate_demos(
+    mdp: MDP,
+    *,
+    experts: int = 10,
+    demos: int = 100,
+    length: int = 125,
+    seed: int = 0,
+) -> DemoSet:
+    """``experts`` random experts, each demonstrating ``demos`` trajectories of ``length`` steps.
+
+    Expert ``j``'s weights are uniform in [-1, 1]^k (the paper's Sec. IV-A); its policy is
+    optimal for the L1-normalised weights. One child generator per expert, so the first
+    experts' data do not depend on how many experts are drawn.
+    """
+    if experts < 1 or demos < 1 or length < 1:
+        raise DemoError(f"need at least one expert, demo and step, got {experts}, {demos}, {length}")
+    rng = np.random.default_rng(seed)
+    weights = rng.uniform(-1.0, 1.0, size=(experts, mdp.n_features))
+    streams = rng.spawn(experts)
+    trajectories = []
+    for w, stream in zip(weights, streams, strict=True):
+        policy = optimal_policy(mdp, w / max(np.abs(w).sum(), 1e-300)).policy
+        trajectories.append(sample_trajectories(mdp, policy, demos, length, stream))
+    labels = tuple(f"expert-{j}" for j in range(experts))
+    return DemoSet(
+        trajectories=np.concatenate(trajectories),
+        strategy=np.repeat(np.arange(experts), demos),
+        labels=labels,
+        fingerprint=mdp.fingerprint,
+        expert_weights=weights,
+        params={"experts": experts, "demos": demos, "length": length, "seed": seed, "source": "generated"},
+    )
+
+
+def read_demo_csv(path: str | Path, mdp: MDP) -> DemoSet:
+    """Import ``strategy,episode,t,state`` rows; every problem is a DemoError naming the file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DemoError(f"{path}: cannot read demo file: {exc}") from exc
+    return parse_demo_csv(text, mdp, source=str(path))
+
+
+def parse_demo_csv(text: str, mdp: MDP, *, source: str = "<csv>") -> DemoSet:
+    """Parse the text of a demo CSV (see :func:`read_demo_csv`)."""
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = next(reader)
+    except StopIteration:
+        raise DemoError(f"{source}: empty demo file (expected a header {','.join(CSV_COLUMNS)})") from None
+    except csv.Error as exc:
+        raise DemoError(f"{source}: not a CSV file: {exc}") from exc
+    header = [h.strip() for h in header]
+    missing = [c for c in CSV_COLUMNS if c not in header]
+    extra = [c for c in header if c not in CSV_COLUMNS]
+    if missing or extra or len(header) != len(CSV_COLUMNS):
+        raise DemoError(
+            f"{source}: columns must be {','.join(CSV_COLUMNS)}"
+            + (f"; missing {','.join(missing)}" if missing else "")
+            + (f"; unexpected {','.join(extra)}" if extra else "")
+        )
+    col = {name: header.index(name) for name in CSV_COLUMNS}
+    records: dict[tuple[str, str], dict[int, int]] = {}
+    order: list[str] = []
+    try:
+        for line_no, row in enumerate(reader, start=2):
+            if not row or all(not cell.strip() for cell in row):
+                continue
+            if len(row) != len(CSV_COLUMNS):
+                raise DemoError(f"{source}: line {line_no} has {len(row)} fields, expected {len(CSV_COLUMNS)}")
+            label = row[col["strategy"]].strip()
+            episode = row[col["episode"]].strip()
+            if not label:
+                raise DemoError(f"{source}: line {line_no} has an empty strategy")
+            t = _integer(row[col["t"]], source, line_no, "t")
+            state = _integer(row[col["state"]], source, line_no, "state")
+            if not 0 <= state < mdp.n_states:
+                raise DemoError(f"{source}: line {line_no}: state {state} outside the model's 0..{mdp.n_states - 1}")
+            if t < 0:
+                raise DemoError(f"{source}: line {line_no}: negative time step {t}")
+            steps = records.setdefault((label, episode), {})
+            if t in steps:
+                raise DemoError(f"{source}: line {line_no}: step {t} of {label}/{episode} given twice")
+            steps[t] = state
+            if label not in order:
+                order.append(label)
+    except csv.Error as exc:
+        raise DemoError(f"{source}: malformed CSV: {exc}") from exc
+    if not records:
+        raise DemoError(f"{source}: the demo file has a header but no rows")
+    length = max(max(steps) + 1 for steps in records.values())
+    trajectories = np.full((len(records), length), -1, dtype=np.int64)
+    strategy = np.empty(len(records), dtype=np.int64)
+    for i, ((label, episode), steps) in enumerate(records.items()):
+        if sorted(steps) != list(range(len(steps))):
+            raise DemoError(f"{source}: episode {label}/{episode} skips time steps (t must run 0, 1, 2, ...)")
+        trajectories[i, : len(steps)] = [steps[t] for t in range(len(steps))]
+        strategy[i] = order.index(label)
+    return DemoSet(trajectories, strategy, tuple(order), mdp.fingerprint, params={"source": source})
+
+
+def _integer(cell: str, source: str, line_no: int, what: str) -> int:
+    try:
+        return int(cell.strip())
+    except ValueError:
+        raise DemoError(f"{source}: line {line_no}: {what} must be an integer, got {cell.strip()!r}") from None

@@ -1,0 +1,1 @@
+"""Built-in environments: the paper's grid world and mini-golf field."""

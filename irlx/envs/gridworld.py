@@ -1,0 +1,64 @@
+"""The grid world of the paper's Sec. IV-A (ALGORITHM.md section 7).
+
+A ``size x size`` grid, state ``s = row * size + col``; 9 actions, the 8 neighbour moves
+and stay (action 8). The intended move happens with probability ``success``, otherwise
+one of the 9 moves uniformly at random, so the intended one gets ``success + (1 -
+success) / 9``; a move off the grid stays in place. Uniform ``alpha``; ``n_features``
+Gaussian RBF features centred at random states with widths uniform in [1, 20].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from irlx.errors import ModelError
+from irlx.model import MDP, stack_transitions
+
+#: (row, col) offsets of the 9 actions; the last one is "stay".
+MOVES = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1), (0, 0)])
+
+
+def gridworld(
+    size: int = 100,
+    *,
+    n_features: int = 5,
+    success: float = 0.7,
+    gamma: float = 0.9,
+    seed: int = 0,
+    width_range: tuple[float, float] = (1.0, 20.0),
+) -> MDP:
+    """Build the grid world, vectorised: one COO assembly of all (state, action, move) triples."""
+    if size < 1:
+        raise ModelError(f"grid size must be at least 1, got {size}")
+    if n_features < 1:
+        raise ModelError(f"the grid world needs at least one feature, got {n_features}")
+    if not 0.0 <= success <= 1.0:
+        raise ModelError(f"success probability must lie in [0, 1], got {success}")
+    rng = np.random.default_rng(seed)
+    n_states, n_moves = size * size, len(MOVES)
+    rows, cols = np.divmod(np.arange(n_states), size)
+
+    # destination of every move from every state, off-grid moves staying put
+    dest_r = rows[None, :] + MOVES[:, 0, None]
+    dest_c = cols[None, :] + MOVES[:, 1, None]
+    off = (dest_r < 0) | (dest_r >= size) | (dest_c < 0) | (dest_c >= size)
+    dest = np.where(off, rows[None, :] * size + cols[None, :], dest_r * size + dest_c)  # (moves, N)
+
+    # P(move m | action a) = success * [a == m] + (1 - success) / 9
+    move_prob = np.full((n_moves, n_moves), (1.0 - success) / n_moves) + success * np.eye(n_moves)
+    coo_rows = np.broadcast_to(np.arange(n_moves)[:, None, None] * n_states + np.arange(n_states), (n_moves,) * 2 + (n_states,))
+    coo_cols = np.broadcast_to(dest[None, :, :], coo_rows.shape)
+    coo_data = np.broadcast_to(move_prob[:, :, None], coo_rows.shape)
+    shape = (n_moves * n_states, n_states)
+    P = sp.csr_matrix((coo_data.ravel(), (coo_rows.ravel(), coo_cols.ravel())), shape=shape)
+
+    centres = rng.choice(n_states, size=n_features, replace=n_features > n_states)
+    widths = rng.uniform(*width_range, size=n_features)
+    d2 = (rows[:, None] - rows[centres][None, :]) ** 2 + (cols[:, None] - cols[centres][None, :]) ** 2
+    phi = np.exp(-d2 / (2.0 * widths**2))
+
+    params = {"size": size, "features": n_features, "success": success, "seed": seed,
+              "centres": centres.tolist(), "widths": widths.tolist()}
+    return MDP(stack_transitions(P, n_states), phi, np.full(n_states, 1.0 / n_states), float(gamma),
+               kind="gridworld", params=params)

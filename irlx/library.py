@@ -1,0 +1,161 @@
+"""The epsilon-better policy library ``Pi_A`` (paper Sec. III-C) and the strategies learned into it.
+
+A library is plain data: ``T`` deterministic policies, each optimal for its stored
+L1-normalised weight ``w_hat_i``, with its exact feature expectation ``mu_i`` and value
+``w_hat_i^T mu_i``, the epsilon it was admitted under and its provenance. It belongs to
+one model fingerprint. The store persists it; the learners return new libraries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from irlx.errors import FingerprintError, ModelError
+from irlx.model import MDP
+
+DEFAULT_LIBRARY = "default"
+
+
+@dataclass(frozen=True, eq=False)
+class LearnedStrategy:
+    """One expert strategy matched from the library: eq. (2)'s mixture and its exact error."""
+
+    name: str
+    expert_mu: np.ndarray
+    policy_ids: np.ndarray
+    mixture: np.ndarray
+    error: float
+    epsilon: float
+    learned_at: float
+
+
+@dataclass(frozen=True, eq=False)
+class Library:
+    """``Pi_A``: arrays indexed by policy id ``0..T-1``.
+
+    Attributes:
+        policies: ``(T, N)`` actions.
+        weights: ``(T, k)`` L1-normalised weights, each policy optimal for its own.
+        mu: ``(T, k)`` exact feature expectations.
+        values: ``(T,)`` ``w_hat_i^T mu_i``.
+        epsilon: ``(T,)`` the epsilon under which each policy was admitted (NaN: no transfer).
+        origin: ``(T,)`` strategy name that added each policy.
+        iteration: ``(T,)`` projection iteration that added it (0: the initial random weight).
+        added_at: ``(T,)`` Unix time it was added.
+        strategies: the strategies learned into the library, by name, last learning wins.
+    """
+
+    name: str
+    fingerprint: str
+    n_states: int
+    n_features: int
+    policies: np.ndarray
+    weights: np.ndarray
+    mu: np.ndarray
+    values: np.ndarray
+    epsilon: np.ndarray
+    origin: tuple[str, ...]
+    iteration: np.ndarray
+    added_at: np.ndarray
+    strategies: tuple[LearnedStrategy, ...] = field(default=())
+
+    @classmethod
+    def empty(cls, name: str, mdp: MDP) -> Library:
+        n, k = mdp.n_states, mdp.n_features
+        return cls(
+            name=name,
+            fingerprint=mdp.fingerprint,
+            n_states=n,
+            n_features=k,
+            policies=np.zeros((0, n), dtype=np.int64),
+            weights=np.zeros((0, k)),
+            mu=np.zeros((0, k)),
+            values=np.zeros(0),
+            epsilon=np.zeros(0),
+            origin=(),
+            iteration=np.zeros(0, dtype=np.int64),
+            added_at=np.zeros(0),
+        )
+
+    def __len__(self) -> int:
+        return int(self.policies.shape[0])
+
+    def check_model(self, mdp: MDP) -> None:
+        """A library belongs to one model fingerprint and refuses any other."""
+        if self.fingerprint != mdp.fingerprint:
+            raise FingerprintError(
+                f"library {self.name!r} belongs to model {self.fingerprint}, not to this model ({mdp.fingerprint})"
+            )
+
+    def check_mu(self, mu: np.ndarray, what: str = "mu") -> np.ndarray:
+        arr = np.asarray(mu, dtype=np.float64)
+        if arr.shape != (self.n_features,) or not np.all(np.isfinite(arr)):
+            raise ModelError(f"{what} must be {self.n_features} finite numbers (one per feature), got {arr.shape}")
+        return arr
+
+    def strategy(self, name: str) -> LearnedStrategy | None:
+        for learned in self.strategies:
+            if learned.name == name:
+                return learned
+        return None
+
+    def with_policies(self, added: Library) -> Library:
+        """This library followed by the policies of ``added`` (same model), ids renumbered after ours."""
+        if added.fingerprint != self.fingerprint:
+            raise FingerprintError("cannot merge libraries of different models")
+        return replace(
+            self,
+            policies=np.concatenate([self.policies, added.policies]),
+            weights=np.concatenate([self.weights, added.weights]),
+            mu=np.concatenate([self.mu, added.mu]),
+            values=np.concatenate([self.values, added.values]),
+            epsilon=np.concatenate([self.epsilon, added.epsilon]),
+            origin=self.origin + added.origin,
+            iteration=np.concatenate([self.iteration, added.iteration]),
+            added_at=np.concatenate([self.added_at, added.added_at]),
+        )
+
+    def with_strategies(self, learned: tuple[LearnedStrategy, ...]) -> Library:
+        """Record learned strategies; a name learned again replaces its earlier entry."""
+        names = {s.name for s in learned}
+        kept = tuple(s for s in self.strategies if s.name not in names)
+        return replace(self, strategies=kept + tuple(learned))
+
+    def tail(self, start: int) -> Library:
+        """The policies with ids ``start..T-1``, as a library of their own (what a run added)."""
+        sl = slice(start, None)
+        return replace(
+            self,
+            policies=self.policies[sl],
+            weights=self.weights[sl],
+            mu=self.mu[sl],
+            values=self.values[sl],
+            epsilon=self.epsilon[sl],
+            origin=self.origin[sl],
+            iteration=self.iteration[sl],
+            added_at=self.added_at[sl],
+            strategies=(),
+        )
+
+    def append(
+        self, policy: np.ndarray, weight: np.ndarray, mu: np.ndarray, *, epsilon: float, origin: str, iteration: int,
+        added_at: float,
+    ) -> Library:
+        """This library with one more policy (returns a new object)."""
+        return replace(
+            self,
+            policies=np.vstack([self.policies, policy[None, :].astype(self.policies.dtype)]),
+            weights=np.vstack([self.weights, weight[None, :]]),
+            mu=np.vstack([self.mu, mu[None, :]]),
+            values=np.append(self.values, float(weight @ mu)),
+            epsilon=np.append(self.epsilon, epsilon),
+            origin=(*self.origin, origin),
+            iteration=np.append(self.iteration, iteration),
+            added_at=np.append(self.added_at, added_at),
+        )
+
+    def value_surface(self, w: np.ndarray) -> np.ndarray:
+        """``max_i w^T mu_i`` for each row of ``w`` (the paper's Fig. 2 value surface)."""
+        return (np.atleast_2d(w) @ self.mu.T).max(axis=1)

@@ -1,0 +1,101 @@
+"""Sampled trajectories and empirical feature expectations (ALGORITHM.md section 1).
+
+Trajectories are ``(m, L)`` arrays of state indices. Sampling draws one uniform number
+per step and inverts the cumulative row of the chosen ``(s, a)`` in the stacked CSR, all
+episodes advancing together; a mixed policy picks its component once per episode, at
+``t = 0`` (the paper's footnote 3). Randomness enters only through the ``rng`` argument.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from irlx.errors import ModelError
+from irlx.model import MDP, check_policy
+
+
+def sample_trajectories(
+    mdp: MDP,
+    policy: np.ndarray,
+    n_episodes: int,
+    length: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """``n_episodes`` trajectories of ``length`` states from ``alpha`` under a deterministic policy."""
+    policy = check_policy(mdp, policy)
+    return _rollout(mdp, policy[None, :], np.zeros(n_episodes, dtype=np.int64), length, rng)
+
+
+def sample_mixture(
+    mdp: MDP,
+    policies: np.ndarray,
+    weights: np.ndarray,
+    n_episodes: int,
+    length: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Trajectories of a mixed policy: component ``i`` drawn with probability ``weights[i]`` per episode.
+
+    Returns ``(trajectories, components)``, the latter the component index of each episode.
+    """
+    policies = np.atleast_2d(np.asarray(policies))
+    for policy in policies:
+        check_policy(mdp, policy)
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.shape != (policies.shape[0],) or np.any(weights < 0) or not np.isclose(weights.sum(), 1.0):
+        raise ModelError("mixture weights must be a distribution with one entry per policy")
+    components = rng.choice(policies.shape[0], size=n_episodes, p=weights / weights.sum())
+    return _rollout(mdp, policies.astype(np.int64), components, length, rng), components
+
+
+def discounts(gamma: float, length: int) -> np.ndarray:
+    """``gamma^t`` for ``t < length``."""
+    return gamma ** np.arange(length, dtype=np.float64)
+
+
+def empirical_feature_expectations(mdp: MDP, trajectories: np.ndarray) -> np.ndarray:
+    """``mu_hat = (1/m) sum_i sum_{t<L} gamma^t phi(s_t^i)`` over ``(m, L)`` trajectories.
+
+    Entries ``-1`` pad episodes shorter than ``L`` and contribute nothing.
+    """
+    trajectories = np.asarray(trajectories)
+    if trajectories.ndim != 2 or trajectories.shape[0] == 0:
+        raise ModelError(f"trajectories must be a non-empty (episodes, length) array, got {trajectories.shape}")
+    weights = discounts(mdp.gamma, trajectories.shape[1])[None, :] * (trajectories >= 0)
+    per_step = mdp.features[np.maximum(trajectories, 0)]
+    return np.einsum("it,itk->k", weights, per_step) / trajectories.shape[0]
+
+
+def _rollout(
+    mdp: MDP, policies: np.ndarray, components: np.ndarray, length: int, rng: np.random.Generator
+) -> np.ndarray:
+    if length < 1 or components.size < 1:
+        raise ModelError(f"need at least one episode of at least one step, got {components.size} x {length}")
+    n = mdp.n_states
+    P = mdp.transitions
+    cum = np.cumsum(mdp.alpha)
+    states = np.minimum(np.searchsorted(cum, rng.random(components.size) * cum[-1], side="right"), n - 1)
+    out = np.empty((components.size, length), dtype=np.int64)
+    out[:, 0] = states
+    row_cum = _row_cumsum(mdp)
+    for t in range(1, length):
+        rows = policies[components, states] * n + states
+        lo, hi = P.indptr[rows], P.indptr[rows + 1]
+        # the successor is the first entry of the row whose cumulative probability exceeds u
+        u = rng.random(components.size)
+        before = row_cum[lo] - P.data[lo]
+        targets = before + u * (row_cum[hi - 1] - before)
+        pos = np.searchsorted(row_cum, targets, side="right")
+        pos = np.clip(pos, lo, hi - 1)
+        states = P.indices[pos]
+        out[:, t] = states
+    return out
+
+
+def _row_cumsum(mdp: MDP) -> np.ndarray:
+    """The global running sum of the CSR data, cached: a row's entries cut it into its CDF."""
+    cached = mdp.__dict__.get("_row_cumsum")
+    if cached is None:
+        cached = np.cumsum(mdp.transitions.data)
+        object.__setattr__(mdp, "_row_cumsum", cached)
+    return cached

@@ -1,0 +1,275 @@
+"""Exact policy evaluation and the inner optimal-policy solver (ALGORITHM.md sections 1 and 3).
+
+Evaluation is exact: one sparse LU of ``I - gamma P_pi`` gives the per-state feature
+expectations ``Psi = (I - gamma P_pi)^{-1} Phi`` (``N x k``), from which
+``mu_pi = alpha^T Psi`` (eq. 6) and the state values ``V_pi = Psi w`` of any reward follow.
+
+``optimal_policy`` is modified policy iteration on the self-loop-eliminated Bellman
+operator: each row ``(s, a)`` is divided by ``1 - gamma P(s|s,a)`` once, which keeps the
+fixed point and the optimal actions and cuts sweeps. A warm start begins from the exact
+value of a given policy (the paper's "value iteration starting from pi_init").
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import linalg as spla
+
+from irlx.errors import SolverError
+from irlx.model import MDP, check_policy, check_weights
+
+#: Evaluation sweeps between two policy improvements (ALGORITHM.md section 8: about 20).
+EVALUATION_SWEEPS = 20
+#: Relative width within which actions count as tied; ties go to the lowest action index.
+TIE_TOL = 1e-12
+#: Column order for SuperLU, the fastest measured on both paper models (see bench/).
+PERMC_SPEC = "COLAMD"
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Exact evaluation of a deterministic policy.
+
+    Attributes:
+        policy: ``(N,)`` action per state.
+        state_mu: ``(N, k)`` per-state feature expectations ``Psi``; ``V_pi = Psi @ w``.
+        mu: ``(k,)`` feature expectation ``mu_pi = alpha^T Psi`` (eq. 6).
+    """
+
+    policy: np.ndarray
+    state_mu: np.ndarray
+    mu: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """The optimal policy for one reward, with its exact feature expectation.
+
+    ``iterations`` counts policy improvements (full Bellman backups over all actions),
+    ``sweeps`` the partial-evaluation sweeps between them.
+    """
+
+    policy: np.ndarray
+    mu: np.ndarray
+    value: float
+    iterations: int
+    sweeps: int
+    seconds: float
+    state_mu: np.ndarray
+
+
+def occupancy(mdp: MDP, policy: np.ndarray) -> np.ndarray:
+    """Discounted state occupancy ``d_pi = (I - gamma P_pi^T)^{-1} alpha`` (length N), one sparse solve."""
+    return _solve(mdp, check_policy(mdp, policy), mdp.alpha, values=False)
+
+
+def evaluate(mdp: MDP, policy: np.ndarray) -> Evaluation:
+    """Exact ``Psi`` and ``mu`` of a deterministic policy by one sparse LU."""
+    policy = check_policy(mdp, policy)
+    state_mu = _solve(mdp, policy, mdp.features, values=True)
+    mu = mdp.alpha @ state_mu
+    return Evaluation(policy=policy, state_mu=state_mu, mu=mu)
+
+
+def feature_expectations(mdp: MDP, policy: np.ndarray) -> np.ndarray:
+    """Exact ``mu_pi = Phi^T d_pi`` (length k)."""
+    return evaluate(mdp, policy).mu
+
+
+def policy_value(mdp: MDP, policy: np.ndarray, w: np.ndarray) -> float:
+    """``V_pi = w^T mu_pi`` for the state reward ``R = Phi w``."""
+    return float(check_weights(mdp, w) @ feature_expectations(mdp, policy))
+
+
+def mixture_feature_expectations(mus: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Exact ``mu`` of a mixed policy (one policy drawn at t = 0): ``sum_i lambda_i mu_i``."""
+    return np.asarray(weights, dtype=np.float64) @ np.asarray(mus, dtype=np.float64)
+
+
+def optimal_policy(
+    mdp: MDP,
+    w: np.ndarray,
+    *,
+    start: np.ndarray | Evaluation | None = None,
+    tol: float = 1e-8,
+    max_iterations: int = 10_000,
+) -> Solution:
+    """The optimal deterministic policy for ``R = Phi w``, verified exactly.
+
+    Modified policy iteration: a full backup, then ``EVALUATION_SWEEPS`` sweeps of the
+    greedy policy's own backup, until a full backup changes no state value by more than
+    ``tol (1 - gamma) / gamma``. The greedy policy is then evaluated exactly (one sparse
+    LU) and accepted only if it is greedy for its own exact value (the policy-iteration
+    optimality test); otherwise policy iteration goes on from there. The returned policy
+    is thus optimal up to the tie width ``TIE_TOL``, and its ``mu`` exact.
+
+    ``start`` is a policy (or its :class:`Evaluation`, which makes the warm start free)
+    whose exact value under ``w`` initialises the search: the paper's "value iteration
+    starting from pi_init". Ties break towards the lowest action index.
+    """
+    began = time.perf_counter()
+    w = check_weights(mdp, w)
+    if not tol > 0:
+        raise ValueError(f"tol must be positive, got {tol}")
+    op = bellman_operator(mdp)
+    reward = mdp.features @ w
+    base = op.reward_base(reward)
+    exact: Evaluation | None = None
+    if start is None:
+        # min R / (1 - gamma) lies below every value, so the iterates rise monotonically
+        values = np.full(mdp.n_states, reward.min() / (1.0 - mdp.gamma))
+    else:
+        exact = start if isinstance(start, Evaluation) else evaluate(mdp, start)
+        values = exact.state_mu @ w
+    threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
+    n, m = mdp.n_states, mdp.n_actions
+    states = np.arange(n)
+    iterations = sweeps = 0
+    while iterations < max_iterations:
+        q = op.backup(base, values).reshape(m, n)
+        best = q.max(axis=0)
+        iterations += 1
+        policy = _greedy(q, best)
+        if exact is not None and np.array_equal(policy, exact.policy):
+            break
+        if np.max(np.abs(best - values)) <= threshold:
+            exact = evaluate(mdp, policy)
+            values = exact.state_mu @ w
+            continue
+        exact = None
+        rows = policy * n + states
+        sub = op.rows(rows)
+        sub_base = base[rows]
+        values = best
+        for _ in range(EVALUATION_SWEEPS):
+            values = sub_base + sub @ values
+        sweeps += EVALUATION_SWEEPS
+    else:
+        raise SolverError(f"optimal_policy did not converge in {max_iterations} improvements")
+    return Solution(
+        policy=exact.policy,
+        mu=exact.mu,
+        value=float(exact.mu @ w),
+        iterations=iterations,
+        sweeps=sweeps,
+        seconds=time.perf_counter() - began,
+        state_mu=exact.state_mu,
+    )
+
+
+def _greedy(q: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """Lowest action index whose value is within ``TIE_TOL`` (relative) of the best."""
+    slack = TIE_TOL * np.maximum(1.0, np.abs(best))
+    return np.argmax(q >= best - slack, axis=0).astype(np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class BellmanOperator:
+    """The self-loop-eliminated backup ``Q = scale * R + G V`` over the stacked rows.
+
+    ``G`` is ``gamma P`` with the diagonal ``P(s|s,a)`` removed and row ``(s, a)`` divided
+    by ``1 - gamma P(s|s,a)``; ``scale`` is that divisor's inverse.
+    """
+
+    matrix: sp.csr_matrix
+    scale: np.ndarray
+
+    def reward_base(self, reward: np.ndarray) -> np.ndarray:
+        n = reward.shape[0]
+        return self.scale * np.tile(reward, self.scale.shape[0] // n)
+
+    def backup(self, base: np.ndarray, values: np.ndarray) -> np.ndarray:
+        out = base.copy()
+        _csr_matvec_add(self.matrix, values, out)
+        return out
+
+    def rows(self, rows: np.ndarray) -> sp.csr_matrix:
+        return self.matrix[rows]
+
+
+@cache
+def _matvec_kernel():  # pragma: no cover - depends on the scipy build
+    try:
+        from scipy.sparse._sparsetools import csr_matvec
+    except ImportError:
+        return None
+    return csr_matvec
+
+
+def _csr_matvec_add(A: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
+    """``out += A @ x`` without a temporary, through scipy's own kernel when it is there."""
+    kernel = _matvec_kernel()
+    if kernel is None:
+        out += A @ x
+    else:
+        kernel(A.shape[0], A.shape[1], A.indptr, A.indices, A.data, x, out)
+
+
+def bellman_operator(mdp: MDP) -> BellmanOperator:
+    """The model's backup operator, built once per model and cached on it."""
+    cached = mdp.__dict__.get("_bellman_operator")
+    if cached is None:
+        cached = _build_operator(mdp)
+        object.__setattr__(mdp, "_bellman_operator", cached)
+    return cached
+
+
+def _build_operator(mdp: MDP) -> BellmanOperator:
+    P = mdp.transitions
+    n = mdp.n_states
+    row_of = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
+    on_diag = P.indices == (row_of % n)
+    self_loop = np.zeros(P.shape[0])
+    self_loop[row_of[on_diag]] = P.data[on_diag]
+    scale = 1.0 / (1.0 - mdp.gamma * self_loop)
+    keep = ~on_diag
+    data = (mdp.gamma * P.data * scale[row_of])[keep]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(row_of[keep], minlength=P.shape[0]))])
+    matrix = sp.csr_matrix((data, P.indices[keep], indptr), shape=P.shape)
+    return BellmanOperator(matrix=matrix, scale=scale)
+
+
+def _solve(mdp: MDP, policy: np.ndarray, rhs: np.ndarray, *, values: bool) -> np.ndarray:
+    """Solve ``(I - gamma P_pi) X = rhs`` (``values``) or ``(I - gamma P_pi)^T X = rhs`` by one LU.
+
+    The matrix is permuted symmetrically by the model's fill order. The CSR arrays of
+    ``I - gamma P_pi`` read as CSC are its transpose, so no format conversion: SuperLU
+    factors the transpose, and ``trans="T"`` gives the value system. The matrix is
+    strictly diagonally dominant, so no pivoting is needed and one order serves every policy.
+    """
+    order = _fill_order(mdp)
+    A = sp.identity(mdp.n_states, format="csr") - mdp.gamma * mdp.policy_matrix(policy)
+    A = A[order][:, order]
+    transposed = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape[::-1])
+    lu = spla.splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True, "Equil": False})
+    permuted = lu.solve(np.asfortranarray(rhs[order], dtype=np.float64), trans="T" if values else "N")
+    out = np.empty_like(permuted)
+    out[order] = permuted
+    return out
+
+
+def _fill_order(mdp: MDP) -> np.ndarray:
+    """A fill-reducing symmetric order of the union pattern of all actions, cached on the model.
+
+    Every policy's ``I - gamma P_pi`` has a sub-pattern of the union, so one minimum-degree
+    order (SuperLU's ``MMD_AT_PLUS_A``) computed here bounds the fill of them all.
+    """
+    cached = mdp.__dict__.get("_fill_order")
+    if cached is None:
+        n = mdp.n_states
+        P = mdp.transitions
+        union = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
+        union = sp.csr_matrix(sp.identity(n) * (mdp.n_actions + 1.0)) + sum(
+            union[a * n : (a + 1) * n] for a in range(mdp.n_actions)
+        )
+        lu = spla.splu(sp.csc_matrix(union), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        cached = np.argsort(lu.perm_c)
+        object.__setattr__(mdp, "_fill_order", cached)
+    return cached
