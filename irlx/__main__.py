@@ -1,0 +1,5 @@
+"""``python -m irlx``: the command line."""
+
+from irlx.cli import main
+
+main()

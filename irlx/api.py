@@ -1,0 +1,220 @@
+"""The Python API over the store: learn strategies into a library, match strategies from it.
+
+These are what the CLI calls, one function per command, for notebook users as well::
+
+    from irlx.api import learn, match
+    from irlx.store import Store
+    store = Store.open("store")
+    outcome = learn(store, "grid", demos="experts", epsilon=0.1)
+
+``learn`` reads the library once, learns without holding any lock (the long part), then
+merges what it added into the library as it is *now*, under the library's lock, so two
+processes learning into one library at once both keep every policy they add.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from irlx.demos import DemoSet, read_demo_csv
+from irlx.errors import IrlxError
+from irlx.hull import closest_point
+from irlx.library import DEFAULT_LIBRARY, Library
+from irlx.model import MDP
+from irlx.projection import Progress
+from irlx.sampling import empirical_feature_expectations, sample_mixture
+from irlx.store import Store
+from irlx.transfer import (
+    DEFAULT_EPSILON,
+    DEFAULT_MAX_ITER,
+    DEFAULT_TOL,
+    StrategyReport,
+    learn_strategies,
+    record_strategies,
+)
+
+
+@dataclass(frozen=True, eq=False)
+class LearnOutcome:
+    """What ``irlx learn`` reports: the stored library and, per strategy, its match and counters."""
+
+    mdp_name: str
+    library: Library
+    epsilon: float | None
+    added_ids: list[int]
+    strategies: list[StrategyReport]
+    seconds: float
+    cpu_seconds: float
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "mdp": self.mdp_name,
+            "library": self.library.name,
+            "epsilon": self.epsilon,
+            "policies": len(self.library),
+            "added_ids": self.added_ids,
+            "seconds": self.seconds,
+            "cpu_seconds": self.cpu_seconds,
+            "strategies": [s.as_json() for s in self.strategies],
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class MatchResult:
+    """One strategy matched from a library (eq. 2), with the empirical error of executing it."""
+
+    name: str
+    policy_ids: np.ndarray
+    mixture: np.ndarray
+    mu: np.ndarray
+    error: float
+    empirical_error: float | None
+    empirical_mu: np.ndarray | None = None
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "name": self.name,
+            "policy_ids": self.policy_ids.tolist(),
+            "lambda": self.mixture.tolist(),
+            "mu": self.mu.tolist(),
+            "error": self.error,
+            "empirical_error": self.empirical_error,
+        }
+
+
+def load_demos(store: Store, mdp_name: str, mdp: MDP, demos: str) -> DemoSet:
+    """A stored demo set by name, or a demo CSV by path, checked against the model."""
+    path = Path(demos)
+    if demos.lower().endswith(".csv") or (path.is_file() and demos not in store.demo_names()):
+        return read_demo_csv(path, mdp)
+    demo_set, recorded_on = store.load_demos(demos)
+    demo_set.check_model(mdp, where=f"demo set {demos!r} (recorded on model {recorded_on!r})")
+    return demo_set
+
+
+def strategies_from(
+    store: Store, mdp_name: str, mdp: MDP, *, demos: str | None = None, mus: Sequence[Sequence[float]] = ()
+) -> list[tuple[str, np.ndarray]]:
+    """The expert strategies to learn or match: one per demo label (its empirical mu), one per ``--mu``."""
+    strategies: list[tuple[str, np.ndarray]] = []
+    if demos is not None:
+        demo_set = load_demos(store, mdp_name, mdp, demos)
+        strategies += list(demo_set.feature_expectations(mdp).items())
+    for index, mu in enumerate(mus):
+        arr = np.asarray(mu, dtype=np.float64)
+        if arr.shape != (mdp.n_features,) or not np.all(np.isfinite(arr)):
+            raise IrlxError(f"--mu must have {mdp.n_features} finite numbers (one per feature), got {arr.size}")
+        strategies.append((f"mu-{index}", arr))
+    if not strategies:
+        raise IrlxError("give a demo set (name or .csv path) or at least one --mu")
+    return strategies
+
+
+def learn(
+    store: Store,
+    mdp_name: str,
+    *,
+    demos: str | None = None,
+    mus: Sequence[Sequence[float]] = (),
+    library: str = DEFAULT_LIBRARY,
+    epsilon: float = DEFAULT_EPSILON,
+    transfer: bool = True,
+    max_iter: int = DEFAULT_MAX_ITER,
+    tol: float = DEFAULT_TOL,
+    seed: int = 0,
+    relearn: bool = False,
+    progress: Progress | None = None,
+) -> LearnOutcome:
+    """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent)."""
+    mdp = store.load_model(mdp_name)
+    strategies = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
+    store.library_path(mdp_name, library)  # refuse a bad library name before the long work
+    snapshot = store.load_or_empty_library(mdp_name, mdp, library)
+    result = learn_strategies(mdp, strategies, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
+                              tol=tol, seed=seed, relearn=relearn, progress=progress)
+    added = result.library.tail(len(snapshot))
+    final, first, reports = snapshot, len(snapshot), list(result.strategies)
+
+    def rematch(current: Library, merged: Library) -> list[StrategyReport]:
+        """Each strategy's mixture over the library as stored (others may have added policies meanwhile)."""
+        offset = len(current) - len(snapshot)
+        out = []
+        for report in result.strategies:
+            if not transfer and report.counters.status != "reused":
+                # the baseline's mixture stays over the policies it computed itself
+                point = replace(report.match, policy_ids=report.match.policy_ids + offset)
+            else:
+                point = closest_point(merged.mu, report.expert_mu)
+            out.append(replace(report, match=point))
+        return out
+
+    def merge(current: Library) -> Library:
+        nonlocal first, reports
+        merged = current.with_policies(added)
+        first, reports = len(current), rematch(current, merged)
+        return record_strategies(merged, reports, epsilon if transfer else float("nan"))
+
+    if len(added) or any(r.counters.status != "reused" for r in result.strategies):
+        final = store.update_library(mdp_name, mdp, library, merge)
+    return LearnOutcome(
+        mdp_name=mdp_name,
+        library=final,
+        epsilon=epsilon if transfer else None,
+        added_ids=list(range(first, first + len(added))),
+        strategies=reports,
+        seconds=result.seconds,
+        cpu_seconds=result.cpu_seconds,
+    )
+
+
+def match(
+    store: Store,
+    mdp_name: str,
+    *,
+    demos: str | None = None,
+    mus: Sequence[Sequence[float]] = (),
+    library: str = DEFAULT_LIBRARY,
+    rollouts: int = 0,
+    length: int = 50,
+    seed: int = 0,
+) -> tuple[Library, list[MatchResult]]:
+    """Match each strategy from the stored library; with ``rollouts`` also execute the mixture."""
+    mdp = store.load_model(mdp_name)
+    strategies = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
+    lib = store.load_library(mdp_name, library, mdp=mdp)
+    if not len(lib):
+        raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
+    return lib, match_strategies(mdp, lib, strategies, rollouts=rollouts, length=length, seed=seed)
+
+
+def match_strategies(
+    mdp: MDP,
+    library: Library,
+    strategies: Sequence[tuple[str, np.ndarray]],
+    *,
+    rollouts: int = 0,
+    length: int = 50,
+    seed: int = 0,
+) -> list[MatchResult]:
+    """Eq. (2) for each strategy; the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes."""
+    library.check_model(mdp)
+    if rollouts < 0 or length < 1:
+        raise IrlxError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
+    rng = np.random.default_rng(seed)
+    results = []
+    for name, mu_expert in strategies:
+        mu_expert = library.check_mu(mu_expert, f"expert mu of {name!r}")
+        point = closest_point(library.mu, mu_expert)
+        empirical_error = empirical_mu = None
+        if rollouts:
+            trajectories, _ = sample_mixture(mdp, library.policies[point.policy_ids], point.mixture, rollouts,
+                                             length, rng)
+            empirical_mu = empirical_feature_expectations(mdp, trajectories)
+            empirical_error = float(np.linalg.norm(mu_expert - empirical_mu))
+        results.append(MatchResult(name, point.policy_ids, point.mixture, point.mu, point.error, empirical_error,
+                                   empirical_mu))
+    return results

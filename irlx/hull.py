@@ -1,0 +1,104 @@
+"""Geometry over the library's feature expectations: the hull QP (eq. 2) and the LP test (eq. 11).
+
+Both are small problems in ``T`` (library size) and ``k`` (features). The QP is solved in
+its lifted sparse form with qpsolvers and PIQP (ALGORITHM.md section 8): variables
+``(lambda, y)``, ``min ||y||^2`` subject to ``M lambda - y = mu_E``, ``1^T lambda = 1``,
+``lambda >= 0``, where ``M`` is ``k x T``; it stays sparse however large ``T`` grows.
+The LP is a feasibility problem for scipy's HiGHS. Every solve's status is checked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+from irlx.errors import SolverError
+
+#: Mixture weights below this are dropped and the rest renormalised (ALGORITHM.md section 6).
+LAMBDA_FLOOR = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class HullPoint:
+    """The point of ``Co{mu_i}`` closest to a target (eq. 2).
+
+    Attributes:
+        policy_ids: indices (into the rows given) of the policies with non-zero weight.
+        mixture: their weights ``lambda`` (positive, summing to 1).
+        mu: ``sum_i lambda_i mu_i``, the mixed policy's exact feature expectation.
+        error: ``||mu - target||_2``.
+    """
+
+    policy_ids: np.ndarray
+    mixture: np.ndarray
+    mu: np.ndarray
+    error: float
+
+
+def closest_point(mus: np.ndarray, target: np.ndarray) -> HullPoint:
+    """Solve eq. (2): the convex combination of the rows of ``mus`` closest to ``target``."""
+    mus = np.asarray(mus, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    if mus.ndim != 2 or mus.shape[0] == 0 or mus.shape[1] != target.shape[0]:
+        raise SolverError(f"hull QP needs a non-empty (T, {target.shape[0]}) array of feature expectations")
+    n_points, k = mus.shape
+    if n_points == 1:
+        weights = np.ones(1)
+    else:
+        weights = _solve_lifted_qp(mus, target)
+    weights = np.where(weights < LAMBDA_FLOOR, 0.0, weights)
+    if weights.sum() <= 0:
+        raise SolverError("hull QP returned no positive weight")
+    weights /= weights.sum()
+    ids = np.flatnonzero(weights)
+    mixture = weights[ids]
+    mu = mixture @ mus[ids]
+    return HullPoint(policy_ids=ids, mixture=mixture, mu=mu, error=float(np.linalg.norm(mu - target)))
+
+
+def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
+    n_points, k = mus.shape
+    n_vars = n_points + k
+    P = sp.block_diag([sp.csc_matrix((n_points, n_points)), 2.0 * sp.identity(k)], format="csc")
+    q = np.zeros(n_vars)
+    A = sp.bmat(
+        [[sp.csc_matrix(mus.T), -sp.identity(k)], [sp.csc_matrix(np.ones((1, n_points))), None]], format="csc"
+    )
+    b = np.concatenate([target, [1.0]])
+    lb = np.concatenate([np.zeros(n_points), np.full(k, -np.inf)])
+    problem = qpsolvers.Problem(P, q, A=A, b=b, lb=lb)
+    solution = qpsolvers.solve_problem(problem, solver="piqp", eps_abs=1e-10, eps_rel=1e-10)
+    if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
+        raise SolverError(f"hull QP (eq. 2) failed in PIQP: {solution.extras.get('info', 'no solution found')}")
+    return np.clip(solution.x[:n_points], 0.0, None)
+
+
+def epsilon_better_possible(
+    w_hat: np.ndarray,
+    mu_init: np.ndarray,
+    weights: np.ndarray,
+    mus: np.ndarray,
+    epsilon: float,
+    upper: float,
+) -> bool:
+    """The LP test (eq. 11): is there a ``mu`` in ``[0, upper]^k`` that could be epsilon-better?
+
+    Feasibility of ``w_hat^T (mu - mu_init) >= epsilon`` and ``w_i^T (mu - mu_i) <= 0`` for
+    every stored ``(w_i, mu_i)``: a new policy's ``mu`` must beat ``pi_init`` by epsilon at
+    ``w_hat`` without beating any stored policy at its own weight (Definition 1).
+    """
+    weights = np.atleast_2d(np.asarray(weights, dtype=np.float64))
+    mus = np.atleast_2d(np.asarray(mus, dtype=np.float64))
+    k = w_hat.shape[0]
+    A_ub = np.vstack([-w_hat[None, :], weights])
+    b_ub = np.concatenate([[-(epsilon + w_hat @ mu_init)], np.einsum("ij,ij->i", weights, mus)])
+    result = linprog(np.zeros(k), A_ub=A_ub, b_ub=b_ub, bounds=[(0.0, upper)] * k, method="highs")
+    if result.status == 0:
+        return True
+    if result.status == 2:
+        return False
+    raise SolverError(f"LP test (eq. 11) failed in HiGHS: status {result.status}, {result.message}")

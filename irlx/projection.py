@@ -1,0 +1,122 @@
+"""Abbeel & Ng's projection algorithm for one strategy, and the paper's no-transfer baseline.
+
+ALGORITHM.md section 4. For expert feature expectation ``mu_E`` the learner keeps a point
+``mu_bar`` of the hull of the policies it has seen, solves for the optimal policy of the
+reward ``w = mu_E - mu_bar`` (L1-normalised, section 2), and projects ``mu_E`` onto the
+segment from ``mu_bar`` to the new policy's ``mu`` (Algorithm 1, line 18).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from irlx.model import MDP
+from irlx.solvers import evaluate, optimal_policy
+
+#: ``||w_new - w||_2`` at or below which the weight counts as unchanged (stalled).
+STALL_TOL = 1e-12
+#: ``d^T d`` at or below which the projection direction counts as zero.
+DIRECTION_TOL = 1e-24
+
+
+@dataclass
+class StrategyCounters:
+    """What one strategy's learning did: the figures that make transfer visible (section 5)."""
+
+    iterations: int = 0
+    solves: int = 0
+    skipped_distance: int = 0
+    skipped_lp: int = 0
+    discarded: int = 0
+    policies_added: int = 0
+    seconds: float = 0.0
+    cpu_seconds: float = 0.0
+    status: str = "running"
+
+
+@dataclass(frozen=True)
+class NewPolicy:
+    """A policy a learner computed and keeps: optimal for its normalised weight."""
+
+    policy: np.ndarray
+    weight: np.ndarray
+    mu: np.ndarray
+    origin: str
+    iteration: int
+    epsilon: float
+    added_at: float = field(default_factory=time.time)
+
+
+#: Called after every iteration with (strategy name, iteration, current error ||w||_2).
+Progress = Callable[[str, int, float], None]
+
+
+def normalise(w: np.ndarray) -> np.ndarray | None:
+    """``w / ||w||_1`` (section 2), or None for the zero vector (the expert is matched)."""
+    scale = np.abs(w).sum()
+    return None if scale == 0 else w / scale
+
+
+def project(mu_bar: np.ndarray, mu_new: np.ndarray, mu_expert: np.ndarray) -> np.ndarray | None:
+    """Step 4: ``mu_bar`` moved towards ``mu_new`` by the clipped projection of ``mu_E``; None if ``d = 0``."""
+    d = mu_new - mu_bar
+    dd = float(d @ d)
+    if dd <= DIRECTION_TOL:
+        return None
+    step = float(np.clip(d @ (mu_expert - mu_bar) / dd, 0.0, 1.0))
+    return mu_bar + step * d
+
+
+def learn_from_scratch(
+    mdp: MDP,
+    name: str,
+    mu_expert: np.ndarray,
+    *,
+    tol: float,
+    max_iter: int,
+    rng: np.random.Generator,
+    solver_tol: float = 1e-8,
+    progress: Progress | None = None,
+) -> tuple[list[NewPolicy], StrategyCounters]:
+    """The no-transfer baseline: projection from a random ``pi_0``, cold solves, every solved policy kept.
+
+    ``pi_0`` itself is not kept (it is optimal for no weight), so a strategy that never
+    converges adds ``max_iter`` policies, as in the paper's Table I.
+    """
+    counters = StrategyCounters()
+    pi_0 = rng.integers(0, mdp.n_actions, size=mdp.n_states)
+    mu_bar = evaluate(mdp, pi_0).mu
+    w = mu_expert - mu_bar
+    kept: list[NewPolicy] = []
+    counters.status = "max_iter"
+    for iteration in range(1, max_iter + 1):
+        if np.linalg.norm(w) <= tol:
+            counters.status = "matched"
+            break
+        w_hat = normalise(w)
+        assert w_hat is not None  # ||w|| > tol > 0
+        solution = optimal_policy(mdp, w_hat, tol=solver_tol)
+        counters.iterations += 1
+        counters.solves += 1
+        kept.append(NewPolicy(solution.policy, w_hat, solution.mu, name, iteration, float("nan")))
+        counters.policies_added += 1
+        moved = project(mu_bar, solution.mu, mu_expert)
+        if moved is None:
+            counters.status = "stalled"
+            break
+        mu_bar = moved
+        w_new = mu_expert - mu_bar
+        if progress is not None:
+            progress(name, iteration, float(np.linalg.norm(w_new)))
+        if np.linalg.norm(w_new - w) <= STALL_TOL:
+            counters.status = "stalled"
+            break
+        w = w_new
+    else:
+        if np.linalg.norm(w) <= tol:
+            counters.status = "matched"
+    return kept, counters
