@@ -39,10 +39,12 @@ app = typer.Typer(
 mdp_app = typer.Typer(help="Create, import, inspect and remove models.", no_args_is_help=True)
 demo_app = typer.Typer(help="Generate, import and inspect demonstration sets.", no_args_is_help=True)
 library_app = typer.Typer(help="Inspect, export and remove policy libraries.", no_args_is_help=True)
+experiment_app = typer.Typer(help="Run the paper's experiments declared in experiments/*.toml.", no_args_is_help=True)
 create_app = typer.Typer(help="Build a built-in environment into the store.", no_args_is_help=True)
 app.add_typer(mdp_app, name="mdp")
 app.add_typer(demo_app, name="demo")
 app.add_typer(library_app, name="library")
+app.add_typer(experiment_app, name="experiment")
 mdp_app.add_typer(create_app, name="create")
 
 out = Console(soft_wrap=True)
@@ -499,6 +501,48 @@ def library_remove(mdp: Annotated[str, typer.Argument(help="Model name.")],
     """Remove a library."""
     _store(store).remove_library(mdp, name)
     out.print(f"removed library {name} of {mdp}")
+
+
+# ---- experiments and reports ---------------------------------------------------------------
+@experiment_app.command("run")
+@handled
+def experiment_run(
+    file: Annotated[Path, typer.Argument(help="Experiment file, e.g. experiments/minigolf.toml.")],
+    fast: Annotated[bool, typer.Option("--fast", help="Use the file's small [fast] preset.")] = False,
+    jobs: Annotated[int, typer.Option(help="Parallel processes.")] = 1,
+    force: Annotated[bool, typer.Option("--force", help="Rerun runs already logged.")] = False,
+    results: Annotated[Path, typer.Option(help="Results folder; records go to RESULTS/<name>/runs.jsonl.")] = Path(
+        "results"),
+) -> None:
+    """Run every (setting, repetition) of an experiment not yet logged, one JSON record per run."""
+    from irlx.experiments import load_experiment, pending, run_experiment
+
+    config = load_experiment(file, fast=fast)
+    if jobs < 1:
+        raise IrlxError(f"--jobs must be at least 1, got {jobs}")
+    total = pending(config, results, force=force)
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
+                   TimeElapsedColumn(), console=err, disable=not err.is_terminal)
+    with bar:
+        task = bar.add_task(f"{config['name']} ({config['preset']})", total=total)
+        records = run_experiment(config, root=results, jobs=jobs, force=force,
+                                 on_record=lambda record: bar.advance(task))
+    out.print(f"{config['name']}: {total} runs done, {len(records)} records in "
+              f"{results / config['name'] / 'runs.jsonl'}")
+
+
+@app.command()
+@handled
+def report(
+    which: Annotated[str, typer.Argument(help="table1, fig3, fig5, surface or all.")],
+    results: Annotated[Path, typer.Argument(help="Results folder holding <experiment>/runs.jsonl.")],
+    out_dir: Annotated[Path | None, typer.Option("--out", help="Where to write (default: RESULTS).")] = None,
+) -> None:
+    """Render tables and figures from logged records alone, never recomputing."""
+    from irlx.report import render
+
+    for path in render(which, results, out_dir):
+        out.print(f"wrote {path}")
 
 
 def main() -> None:

@@ -102,7 +102,7 @@ def generate_demos(
     if experts < 1 or demos < 1 or length < 1:
         raise DemoError(f"need at least one expert, demo and step, got {experts}, {demos}, {length}")
     rng = np.random.default_rng(seed)
-    weights = rng.uniform(-1.0, 1.0, size=(experts, mdp.n_features))
+    weights = random_expert_weights(mdp, experts, rng)
     streams = rng.spawn(experts)
     trajectories = []
     for w, stream in zip(weights, streams, strict=True):
@@ -117,6 +117,11 @@ def generate_demos(
         expert_weights=weights,
         params={"experts": experts, "demos": demos, "length": length, "seed": seed, "source": "generated"},
     )
+
+
+def random_expert_weights(mdp: MDP, experts: int, rng: np.random.Generator) -> np.ndarray:
+    """``(experts, k)`` reward weights uniform in [-1, 1]^k, the paper's random experts."""
+    return rng.uniform(-1.0, 1.0, size=(experts, mdp.n_features))
 
 
 def read_demo_csv(path: str | Path, mdp: MDP) -> DemoSet:

@@ -1,0 +1,338 @@
+"""The paper's experiments as data (``experiments/*.toml``) and one runner for them all.
+
+An experiment file declares the environment, the settings (the no-transfer baseline and
+each epsilon), the repetitions and seeds, the demonstrations and the evaluation; its
+``[fast]`` table overrides any of these for the test suite. The runner expands it into
+*units* (a repetition, and for the grid world a demonstration count) that share a model,
+experts and demonstrations; each unit runs every setting and logs one JSON record per
+(setting, demonstrations, repetition) to ``results/<experiment>/runs.jsonl``. Reports are
+rendered from those records alone (:mod:`irlx.report`).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import time
+import tomllib
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from irlx.api import match_strategies
+from irlx.demos import random_expert_weights
+from irlx.errors import IrlxError
+from irlx.library import Library
+from irlx.model import MDP
+from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_trajectories
+from irlx.solvers import optimal_policy
+from irlx.transfer import learn_strategies
+
+NO_TRANSFER = "no-transfer"
+RECORD_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Unit:
+    """Runs that share one model, one set of experts and one demo set."""
+
+    repetition: int
+    demos: int
+
+    @property
+    def key(self) -> str:
+        return f"m{self.demos}-r{self.repetition}"
+
+
+def setting_name(setting: str | float) -> str:
+    return NO_TRANSFER if setting == NO_TRANSFER else f"eps-{float(setting):g}"
+
+
+def run_id(setting: str, unit: Unit) -> str:
+    return f"{setting}-{unit.key}"
+
+
+def load_experiment(path: str | Path, *, fast: bool = False) -> dict[str, Any]:
+    """Read an experiment file; ``fast`` applies its ``[fast]`` overrides (nested tables merge)."""
+    path = Path(path)
+    try:
+        config = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise IrlxError(f"{path}: cannot read experiment file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise IrlxError(f"{path}: not valid TOML: {exc}") from None
+    overrides = config.pop("fast", {})
+    if fast:
+        config = _merge(config, overrides)
+    config["preset"] = "fast" if fast else "full"
+    config["source"] = str(path)
+    config["base_dir"] = str(path.parent)
+    for key in ("name", "environment", "settings", "repetitions", "seed", "model", "demos"):
+        if key not in config:
+            raise IrlxError(f"{path}: missing required key {key!r}")
+    if config["environment"] not in ("gridworld", "minigolf"):
+        raise IrlxError(f"{path}: environment must be gridworld or minigolf, got {config['environment']!r}")
+    for setting in config["settings"]:
+        if setting != NO_TRANSFER and not (isinstance(setting, (int, float)) and setting > 0):
+            raise IrlxError(f"{path}: a setting is {NO_TRANSFER!r} or a positive epsilon, got {setting!r}")
+    return config
+
+
+def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    merged = copy.deepcopy(base)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def units(config: dict[str, Any]) -> list[Unit]:
+    counts = config["demos"].get("counts", [config["demos"].get("count", 100)])
+    return [Unit(rep, int(m)) for rep in range(int(config["repetitions"])) for m in counts]
+
+
+def results_dir(config: dict[str, Any], root: str | Path = "results") -> Path:
+    return Path(root) / config["name"]
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    """The records of a ``runs.jsonl``; a torn last line (a killed runner) is ignored."""
+    if not path.exists():
+        return []
+    records = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return records
+
+
+def run_experiment(
+    config: dict[str, Any],
+    *,
+    root: str | Path = "results",
+    jobs: int = 1,
+    force: bool = False,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run every (setting, unit) not yet logged (all, with ``force``); returns all records of the file."""
+    out_dir = results_dir(config, root)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log = out_dir / "runs.jsonl"
+    settings = [setting_name(s) for s in config["settings"]]
+    existing = {r["run_id"]: r for r in read_records(log) if r.get("preset") == config["preset"]}
+    if force:
+        kept = [r for r in read_records(log) if r.get("preset") != config["preset"]]
+        _rewrite(log, kept)
+        existing = {}
+    todo = [(u, [s for s in settings if run_id(s, u) not in existing]) for u in units(config)]
+    todo = [(u, s) for u, s in todo if s]
+    with open(log, "a", encoding="utf-8") as handle:
+        for record in _execute(config, todo, jobs):
+            handle.write(json.dumps(record) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+            if on_record is not None:
+                on_record(record)
+    return [r for r in read_records(log) if r.get("preset") == config["preset"]]
+
+
+def pending(config: dict[str, Any], root: str | Path = "results", *, force: bool = False) -> int:
+    """How many records a run would produce (for a progress bar)."""
+    if force:
+        return len(units(config)) * len(config["settings"])
+    done = {r["run_id"] for r in read_records(results_dir(config, root) / "runs.jsonl")
+            if r.get("preset") == config["preset"]}
+    return sum(run_id(setting_name(s), u) not in done for u in units(config) for s in config["settings"])
+
+
+def _rewrite(log: Path, records: list[dict[str, Any]]) -> None:
+    tmp = log.with_name(log.name + ".tmp")
+    tmp.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    os.replace(tmp, log)
+
+
+def _execute(config: dict[str, Any], todo: list[tuple[Unit, list[str]]], jobs: int) -> Iterator[dict[str, Any]]:
+    if jobs <= 1 or len(todo) <= 1:
+        for unit, settings in todo:
+            yield from run_unit(config, unit, settings)
+        return
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(run_unit, config, unit, settings) for unit, settings in todo]
+        for future in as_completed(futures):
+            yield from future.result()
+
+
+# ---- one unit ----------------------------------------------------------------------------
+def unit_seed(config: dict[str, Any], unit: Unit) -> int:
+    return int(config["seed"]) + 1000 * unit.repetition
+
+
+def build_model(config: dict[str, Any], seed: int) -> tuple[MDP, Any]:
+    """The experiment's model for one repetition (and, for mini-golf, its field)."""
+    params = dict(config["model"])
+    if config["environment"] == "gridworld":
+        from irlx.envs.gridworld import gridworld
+
+        mdp = gridworld(int(params.get("size", 100)), n_features=int(params.get("features", 5)),
+                        success=float(params.get("success", 0.7)), gamma=float(params.get("gamma", 0.9)), seed=seed)
+        return mdp, None
+    from irlx.envs.minigolf import build_minigolf, load_field
+
+    field = load_field(Path(config["base_dir"]) / params["field"])
+    return build_minigolf(field, gamma=float(params.get("gamma", 0.9)), seed=int(params.get("seed", 0))), field
+
+
+def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[dict[str, Any]]:
+    """Model, experts and demos of one unit, then every setting learned from empty and evaluated."""
+    seed = unit_seed(config, unit)
+    rng = np.random.default_rng(seed)
+    mdp, field = build_model(config, seed)
+    demo_cfg, learn_cfg, eval_cfg = config["demos"], config.get("learning", {}), config.get("evaluation", {})
+    length = int(demo_cfg.get("length", 125))
+    experts = _experts(config, mdp, field, unit, rng)
+    names = [e["name"] for e in experts]
+    expert_mu_exact = np.array([e["mu"] for e in experts])
+    strategies = []
+    for expert in experts:
+        demos = sample_trajectories(mdp, expert["policy"], unit.demos, length, rng)
+        strategies.append((expert["name"], empirical_feature_expectations(mdp, demos)))
+    tests = _test_mixtures(config, mdp, experts, unit, rng)
+    records = []
+    for setting in settings:
+        transfer = setting != NO_TRANSFER
+        epsilon = float(setting.removeprefix("eps-")) if transfer else float("nan")
+        began = time.perf_counter()
+        result = learn_strategies(
+            mdp, strategies, Library.empty("experiment", mdp), epsilon=epsilon if transfer else 1.0,
+            transfer=transfer, max_iter=int(learn_cfg.get("max_iter", 50)), tol=float(learn_cfg.get("tol", 1e-3)),
+            seed=seed,
+        )
+        wall = time.perf_counter() - began
+        library = result.library
+        eval_rng = np.random.default_rng([seed, settings.index(setting)])
+        rollouts = int(eval_cfg.get("rollouts", 100))
+        rollout_length = int(eval_cfg.get("rollout_length", length))
+        train = match_strategies(mdp, library, strategies, rollouts=rollouts, length=rollout_length, seed=seed)
+        test = match_strategies(mdp, library, [(t["name"], t["empirical_mu"]) for t in tests], rollouts=rollouts,
+                                length=rollout_length, seed=seed + 1)
+        counters = [r.counters for r in result.strategies]
+        record: dict[str, Any] = {
+            "version": RECORD_VERSION,
+            "experiment": config["name"],
+            "preset": config["preset"],
+            "run_id": run_id(setting, unit),
+            "setting": setting,
+            "epsilon": None if not transfer else epsilon,
+            "repetition": unit.repetition,
+            "demos": unit.demos,
+            "seed": seed,
+            "states": mdp.n_states,
+            "actions": mdp.n_actions,
+            "features": mdp.n_features,
+            "cpu_seconds": result.cpu_seconds,
+            "wall_seconds": wall,
+            "stored_policies": len(library),
+            "solves": sum(c.solves for c in counters),
+            "iterations": sum(c.iterations for c in counters),
+            "skipped_distance": sum(c.skipped_distance for c in counters),
+            "skipped_lp": sum(c.skipped_lp for c in counters),
+            "discarded": sum(c.discarded for c in counters),
+            "train": [_match_record(m, expert_mu_exact[i]) for i, m in enumerate(train)],
+            "test": [_match_record(m, t["exact_mu"]) | {"lambda_expert": t["mixture"]} for m, t in zip(test, tests,
+                                                                                                   strict=True)],
+            "strategies": names,
+        }
+        record |= _summary(record)
+        if "holes" in eval_cfg or config["environment"] == "minigolf":
+            record["holes"] = _hole_counts(config, mdp, field, library, experts, train, test, tests, eval_rng)
+        if eval_cfg.get("store_library", False):
+            record["library"] = {"weights": library.weights.tolist(), "mu": library.mu.tolist()}
+        records.append(record)
+    return records
+
+
+def _match_record(match: Any, exact_expert_mu: np.ndarray) -> dict[str, Any]:
+    """Errors of one matched strategy: empirical (the paper's), exact, and against the expert's exact mu."""
+    return {
+        "name": match.name,
+        "error_exact": match.error,
+        "error_empirical": match.empirical_error,
+        "error_vs_true_expert": float(np.linalg.norm(match.mu - exact_expert_mu)),
+        "policy_ids": match.policy_ids.tolist(),
+        "lambda": match.mixture.tolist(),
+    }
+
+
+def _summary(record: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for phase in ("train", "test"):
+        rows = record[phase]
+        for kind in ("exact", "empirical"):
+            values = [r[f"error_{kind}"] for r in rows if r[f"error_{kind}"] is not None]
+            out[f"{phase}_error_{kind}"] = float(np.mean(values)) if values else None
+    return out
+
+
+def _experts(config: dict[str, Any], mdp: MDP, field: Any, unit: Unit, rng: np.random.Generator) -> list[dict]:
+    """The expert strategies: random-weight experts (grid world) or the hole experts (mini-golf)."""
+    demo_cfg = config["demos"]
+    if config["environment"] == "minigolf":
+        from irlx.envs.minigolf.experts import hole_experts
+
+        found = hole_experts(mdp, field, candidates=int(demo_cfg.get("candidates", 100)),
+                             episodes=int(demo_cfg.get("selection_episodes", 100)),
+                             length=int(demo_cfg.get("length", 50)), rng=rng)
+        return [{"name": f"hole-{e.hole}", "policy": e.policy, "mu": e.mu, "weights": e.weight} for e in found]
+    weights = random_expert_weights(mdp, int(demo_cfg.get("experts", 10)), rng)
+    solutions = [optimal_policy(mdp, w / np.abs(w).sum()) for w in weights]
+    return [{"name": f"expert-{j}", "policy": s.policy, "mu": s.mu, "weights": w}
+            for j, (s, w) in enumerate(zip(solutions, weights, strict=True))]
+
+
+def _test_mixtures(config: dict[str, Any], mdp: MDP, experts: list[dict], unit: Unit,
+                   rng: np.random.Generator) -> list[dict[str, Any]]:
+    """Random mixtures of the experts, each demonstrated like an expert (mu from sampled episodes)."""
+    eval_cfg = config.get("evaluation", {})
+    count = int(eval_cfg.get("test_mixtures", 0))
+    length = int(config["demos"].get("length", 125))
+    policies = np.array([e["policy"] for e in experts])
+    mus = np.array([e["mu"] for e in experts])
+    tests = []
+    for index in range(count):
+        mixture = rng.dirichlet(np.ones(len(experts)))
+        trajectories, _ = sample_mixture(mdp, policies, mixture, unit.demos, length, rng)
+        tests.append({"name": f"mixture-{index}", "mixture": mixture.tolist(), "exact_mu": mixture @ mus,
+                      "empirical_mu": empirical_feature_expectations(mdp, trajectories)})
+    return tests
+
+
+def _hole_counts(config: dict[str, Any], mdp: MDP, field: Any, library: Library, experts: list[dict],
+                 train: list[Any], test: list[Any], tests: list[dict], rng: np.random.Generator) -> dict[str, Any]:
+    """Fig. 5's figures: per-hole sink counts of expert and learner for the first strategies."""
+    from irlx.envs.minigolf.experts import hole_success_counts
+
+    eval_cfg = config.get("evaluation", {})
+    episodes = int(eval_cfg.get("rollouts", 100))
+    length = int(eval_cfg.get("rollout_length", 50))
+    limit = int(eval_cfg.get("fig5_strategies", 15))
+    policies = np.array([e["policy"] for e in experts])
+    rows = []
+    expert_sides = [np.eye(len(experts))[i] for i in range(len(experts))] + [np.array(t["mixture"]) for t in tests]
+    for index, (match, expert_mixture) in enumerate(zip(list(train) + list(test), expert_sides, strict=True)):
+        if index >= limit:
+            break
+        expert_counts = hole_success_counts(mdp, field, policies, expert_mixture, episodes, length, rng)
+        learner_counts = hole_success_counts(mdp, field, library.policies[match.policy_ids], match.mixture, episodes,
+                                             length, rng)
+        rows.append({"name": match.name, "expert": expert_counts.tolist(), "learner": learner_counts.tolist()})
+    return {"episodes": episodes, "length": length, "strategies": rows}
+
