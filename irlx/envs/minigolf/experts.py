@@ -1,0 +1,91 @@
+"""The mini-golf experts (Sec. IV-B, ALGORITHM.md section 7) and per-hole success counts.
+
+The expert computes optimal policies for random weights, plays each for a number of
+episodes, and keeps for every hole the policy that sinks there most often (ties: the
+higher value under its own weight). A sunk ball sits in its hole's cell for one step and
+is then reset onto the tee, so a visit to a hole cell is one success.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from irlx.envs.minigolf.field import Field
+from irlx.envs.minigolf.model import hole_cells
+from irlx.errors import IrlxError
+from irlx.model import MDP
+from irlx.sampling import sample_mixture, sample_trajectories
+from irlx.solvers import optimal_policy
+
+
+@dataclass(frozen=True, eq=False)
+class HoleExpert:
+    """The policy chosen for one hole, with the weight it is optimal for and its record."""
+
+    hole: int
+    policy: np.ndarray
+    weight: np.ndarray
+    mu: np.ndarray
+    value: float
+    counts: np.ndarray
+
+
+def sink_counts(field: Field, trajectories: np.ndarray) -> np.ndarray:
+    """Sinks per hole in ``(episodes, length)`` trajectories: visits to each hole's cell."""
+    cells = hole_cells(field)
+    return (trajectories[..., None] == cells).sum(axis=tuple(range(trajectories.ndim)))
+
+
+def hole_success_counts(
+    mdp: MDP,
+    field: Field,
+    policies: np.ndarray,
+    mixture: np.ndarray,
+    episodes: int,
+    length: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Sinks per hole of a mixed policy (one policy drawn per episode) over ``episodes`` episodes (Fig. 5)."""
+    trajectories, _ = sample_mixture(mdp, np.atleast_2d(policies), np.asarray(mixture), episodes, length, rng)
+    return sink_counts(field, trajectories)
+
+
+def hole_experts(
+    mdp: MDP,
+    field: Field,
+    *,
+    candidates: int = 100,
+    episodes: int = 100,
+    length: int = 50,
+    rng: np.random.Generator,
+) -> list[HoleExpert]:
+    """One expert per hole, chosen among the optimal policies of ``candidates`` random weights.
+
+    Weights are uniform in [-1, 1]^k, L1-normalised. Each hole takes the candidate sinking
+    there most often over ``episodes`` episodes of ``length`` shots (ties: higher value),
+    among candidates not already taken by an earlier hole, so the experts are distinct.
+    """
+    if candidates < 1 or episodes < 1 or length < 1:
+        raise IrlxError(f"need at least one candidate, episode and shot, got {candidates}, {episodes}, {length}")
+    weights = rng.uniform(-1.0, 1.0, size=(candidates, mdp.n_features))
+    weights /= np.abs(weights).sum(axis=1, keepdims=True)
+    solutions = [optimal_policy(mdp, w) for w in weights]
+    counts = np.array([sink_counts(field, sample_trajectories(mdp, s.policy, episodes, length, rng))
+                       for s in solutions])
+    values = np.array([s.value for s in solutions])
+    experts: list[HoleExpert] = []
+    taken: set[int] = set()
+    for hole in range(counts.shape[1]):
+        order = np.lexsort((-values, -counts[:, hole]))  # most sinks first, then higher value
+        choice = next((int(i) for i in order if int(i) not in taken), None)
+        if choice is None or counts[choice, hole] == 0:
+            raise IrlxError(
+                f"no candidate policy sinks in hole {hole + 1} ({field.holes[hole].name}) of {field.source}"
+                f" in {episodes} episodes; use more candidates or check the field"
+            )
+        taken.add(choice)
+        s = solutions[choice]
+        experts.append(HoleExpert(hole, s.policy, weights[choice], s.mu, s.value, counts[choice]))
+    return experts
