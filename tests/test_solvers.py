@@ -1,0 +1,170 @@
+"""The exact solvers against a dense brute force over every deterministic policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from irlx.model import MDP
+from irlx.solvers import (
+    evaluate,
+    feature_expectations,
+    mixture_feature_expectations,
+    occupancy,
+    optimal_policy,
+    policy_value,
+)
+from tests.conftest import (
+    brute_force,
+    dense_occupancy,
+    dense_state_values,
+    dense_transitions,
+    random_mdp,
+    unit_l1,
+)
+
+SEEDS = range(25)
+
+
+def _weights(seed: int, k: int) -> np.ndarray:
+    return unit_l1(np.random.default_rng(1000 + seed).uniform(-1.0, 1.0, size=k))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_optimal_policy_attains_brute_force_optimum(seed: int) -> None:
+    mdp = random_mdp(seed, gamma=[0.5, 0.9, 0.95][seed % 3])
+    w = _weights(seed, mdp.n_features)
+    brute = brute_force(mdp, w)
+    sol = optimal_policy(mdp, w)
+    assert sol.value == pytest.approx(brute.best_value, abs=1e-9)
+    # optimal in every state, not only on average under alpha
+    np.testing.assert_allclose(sol.state_mu @ w, brute.best_state_values, atol=1e-9)
+    np.testing.assert_allclose(sol.mu, mdp.features.T @ dense_occupancy(mdp, sol.policy), atol=1e-12)
+    assert sol.value == pytest.approx(float(sol.mu @ w), abs=1e-14)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_optimal_policy_is_greedy_for_its_own_value(seed: int) -> None:
+    mdp = random_mdp(seed, n_states=6, n_actions=4)
+    w = _weights(seed, mdp.n_features)
+    sol = optimal_policy(mdp, w)
+    values = dense_state_values(mdp, sol.policy, w)
+    q = mdp.features @ w + mdp.gamma * dense_transitions(mdp) @ values  # (M, N)
+    chosen = q[sol.policy, np.arange(mdp.n_states)]
+    assert np.all(chosen >= q.max(axis=0) - 1e-10)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_exact_evaluation_matches_dense_solve(seed: int) -> None:
+    mdp = random_mdp(seed, n_states=7, n_actions=3, n_features=2)
+    policy = np.random.default_rng(seed).integers(mdp.n_actions, size=mdp.n_states)
+    d = dense_occupancy(mdp, policy)
+    np.testing.assert_allclose(occupancy(mdp, policy), d, atol=1e-12)
+    np.testing.assert_allclose(feature_expectations(mdp, policy), mdp.features.T @ d, atol=1e-12)
+    ev = evaluate(mdp, policy)
+    for j in range(mdp.n_features):
+        e = np.eye(mdp.n_features)[j]
+        np.testing.assert_allclose(ev.state_mu[:, j], dense_state_values(mdp, policy, e), atol=1e-12)
+    w = _weights(seed, mdp.n_features)
+    assert policy_value(mdp, policy, w) == pytest.approx(float(mdp.alpha @ dense_state_values(mdp, policy, w)),
+                                                          abs=1e-12)
+    # occupancy mass is 1 / (1 - gamma) and mu lies in [0, 1 / (1 - gamma)]^k
+    assert occupancy(mdp, policy).sum() == pytest.approx(1.0 / (1.0 - mdp.gamma))
+    assert np.all(ev.mu >= 0) and np.all(ev.mu <= 1.0 / (1.0 - mdp.gamma) + 1e-12)
+
+
+def test_mixture_feature_expectations_is_the_weighted_sum(tiny_mdp: MDP) -> None:
+    mus = np.array([[1.0, 2.0, 3.0], [3.0, 2.0, 1.0]])
+    np.testing.assert_allclose(mixture_feature_expectations(mus, [0.25, 0.75]), [2.5, 2.0, 1.5])
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_warm_and_cold_starts_agree(seed: int) -> None:
+    mdp = random_mdp(seed, n_states=8, n_actions=4)
+    rng = np.random.default_rng(seed)
+    w = _weights(seed, mdp.n_features)
+    cold = optimal_policy(mdp, w)
+    near = optimal_policy(mdp, unit_l1(w + rng.normal(0.0, 0.1, size=w.shape))).policy
+    arbitrary = rng.integers(mdp.n_actions, size=mdp.n_states)
+    for start in (near, arbitrary, evaluate(mdp, near), evaluate(mdp, arbitrary), cold.policy):
+        warm = optimal_policy(mdp, w, start=start)
+        assert warm.value == pytest.approx(cold.value, abs=1e-10)
+        # random continuous weights make the optimum unique: the same policy
+        np.testing.assert_array_equal(warm.policy, cold.policy)
+        np.testing.assert_allclose(warm.mu, cold.mu, atol=1e-10)
+
+
+def test_warm_start_from_the_optimum_takes_one_improvement(tiny_mdp: MDP) -> None:
+    w = _weights(0, tiny_mdp.n_features)
+    cold = optimal_policy(tiny_mdp, w)
+    warm = optimal_policy(tiny_mdp, w, start=evaluate(tiny_mdp, cold.policy))
+    assert warm.iterations == 1 and warm.sweeps == 0
+    np.testing.assert_array_equal(warm.policy, cold.policy)
+
+
+def _identical_actions_mdp(n_states: int = 5, n_actions: int = 4) -> MDP:
+    base = random_mdp(3, n_states=n_states, n_actions=1)
+    P = np.repeat(dense_transitions(base), n_actions, axis=0)
+    return MDP.from_arrays(P, base.features, base.alpha, base.gamma)
+
+
+@pytest.mark.parametrize("start", [None, "last", "mixed"])
+def test_ties_break_to_the_lowest_action(start: str | None) -> None:
+    mdp = _identical_actions_mdp()
+    w = _weights(7, mdp.n_features)
+    if start == "last":
+        initial = np.full(mdp.n_states, mdp.n_actions - 1)
+    elif start == "mixed":
+        initial = np.arange(mdp.n_states) % mdp.n_actions
+    else:
+        initial = None
+    sol = optimal_policy(mdp, w, start=initial)
+    np.testing.assert_array_equal(sol.policy, np.zeros(mdp.n_states, dtype=np.int64))
+
+
+def test_zero_reward_gives_the_all_zero_policy(tiny_mdp: MDP) -> None:
+    sol = optimal_policy(tiny_mdp, np.zeros(tiny_mdp.n_features))
+    np.testing.assert_array_equal(sol.policy, 0)
+    assert sol.value == 0.0
+
+
+def test_bad_arguments_are_refused(tiny_mdp: MDP) -> None:
+    from irlx.errors import ModelError
+
+    with pytest.raises(ModelError, match="entries"):
+        optimal_policy(tiny_mdp, np.ones(tiny_mdp.n_features + 1))
+    with pytest.raises(ModelError, match="finite"):
+        optimal_policy(tiny_mdp, np.full(tiny_mdp.n_features, np.nan))
+    with pytest.raises(ModelError, match="actions must lie"):
+        evaluate(tiny_mdp, np.full(tiny_mdp.n_states, tiny_mdp.n_actions))
+    with pytest.raises(ModelError, match="one action per state"):
+        evaluate(tiny_mdp, np.zeros(tiny_mdp.n_states + 1, dtype=int))
+    with pytest.raises(ValueError, match="tol"):
+        optimal_policy(tiny_mdp, np.ones(tiny_mdp.n_features), tol=0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n_states=st.integers(1, 5),
+    n_actions=st.integers(1, 3),
+    n_features=st.integers(1, 3),
+    gamma=st.floats(0.05, 0.97),
+    sparsity=st.floats(0.0, 0.9),
+    warm=st.booleans(),
+)
+def test_value_optimality_hypothesis(
+    seed: int, n_states: int, n_actions: int, n_features: int, gamma: float, sparsity: float, warm: bool
+) -> None:
+    mdp = random_mdp(seed, n_states=n_states, n_actions=n_actions, n_features=n_features, gamma=gamma,
+                     sparsity=sparsity)
+    w = np.random.default_rng(seed).uniform(-1.0, 1.0, size=n_features)
+    if np.abs(w).sum() > 0:
+        w = unit_l1(w)
+    start = np.random.default_rng(seed + 1).integers(n_actions, size=n_states) if warm else None
+    sol = optimal_policy(mdp, w, start=start)
+    brute = brute_force(mdp, w)
+    assert sol.value >= brute.best_value - 1e-9
+    np.testing.assert_allclose(sol.state_mu @ w, brute.best_state_values, atol=1e-9)
