@@ -159,7 +159,8 @@ def check_policy(mdp: MDP, policy: Any) -> np.ndarray:
 def stack_transitions(P: Any, n_states: int) -> sp.csr_matrix:
     """Canonical ``(M*N, N)`` CSR from a dense ``(M, N, N)`` array, ``M`` matrices, or the stack."""
     if sp.issparse(P):
-        stacked = sp.csr_matrix(P, dtype=np.float64)
+        # a copy: the clean-up below works in place, and the input may be another model's read-only arrays
+        stacked = sp.csr_matrix(P, dtype=np.float64, copy=True)
     else:
         if isinstance(P, (list, tuple)):
             if not P:
