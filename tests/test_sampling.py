@@ -1,0 +1,132 @@
+"""Sampled trajectories against the exact feature expectations they estimate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from irlx.envs.gridworld import gridworld
+from irlx.errors import ModelError
+from irlx.model import MDP
+from irlx.sampling import discounts, empirical_feature_expectations, sample_mixture, sample_trajectories
+from irlx.solvers import feature_expectations, mixture_feature_expectations, optimal_policy
+from tests.conftest import dense_transitions, random_mdp, unit_l1
+
+#: gamma = 0.9: 0.9^400 ~ 5e-19, far below the Monte-Carlo error, so truncation is negligible
+LONG = 400
+
+
+def _episode_returns(mdp: MDP, trajectories: np.ndarray) -> np.ndarray:
+    """Per-episode discounted feature sums ``(m, k)``: their mean is mu_hat, their spread its error."""
+    return np.einsum("t,itk->ik", discounts(mdp.gamma, trajectories.shape[1]), mdp.features[trajectories])
+
+
+def _assert_within_standard_errors(returns: np.ndarray, exact: np.ndarray, n_se: float = 4.0) -> None:
+    mean = returns.mean(axis=0)
+    se = returns.std(axis=0, ddof=1) / np.sqrt(returns.shape[0])
+    assert np.all(np.abs(mean - exact) <= n_se * se + 1e-12), (mean, exact, se)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_monte_carlo_mu_matches_exact_mu(seed: int) -> None:
+    mdp = random_mdp(seed)
+    policy = np.random.default_rng(seed).integers(mdp.n_actions, size=mdp.n_states)
+    traj = sample_trajectories(mdp, policy, 8000, LONG, np.random.default_rng(seed))
+    assert traj.shape == (8000, LONG)
+    returns = _episode_returns(mdp, traj)
+    np.testing.assert_allclose(empirical_feature_expectations(mdp, traj), returns.mean(axis=0), atol=1e-12)
+    _assert_within_standard_errors(returns, feature_expectations(mdp, policy))
+
+
+def test_monte_carlo_mu_matches_truncated_exact_mu_on_a_grid() -> None:
+    """Short demos: compare with ``sum_{t<L} gamma^t alpha^T P_pi^t Phi`` by repeated sparse matvecs."""
+    mdp = gridworld(10, seed=3)
+    w = unit_l1(np.random.default_rng(3).uniform(-1.0, 1.0, size=mdp.n_features))
+    policy = optimal_policy(mdp, w).policy
+    length = 25
+    P_pi_T = mdp.policy_matrix(policy).T.tocsr()
+    d, truncated = mdp.alpha.copy(), np.zeros(mdp.n_features)
+    for t in range(length):
+        truncated += mdp.gamma**t * (mdp.features.T @ d)
+        d = P_pi_T @ d
+    traj = sample_trajectories(mdp, policy, 6000, length, np.random.default_rng(5))
+    _assert_within_standard_errors(_episode_returns(mdp, traj), truncated)
+    # and the truncation is visible: the infinite-horizon mu differs by more than the error
+    assert np.abs(feature_expectations(mdp, policy) - truncated).max() > 0.1
+
+
+def test_one_step_frequencies_match_the_transition_row() -> None:
+    base = random_mdp(11, n_states=6, sparsity=0.5)
+    alpha = np.zeros(base.n_states)
+    alpha[2] = 1.0
+    mdp = MDP.from_arrays(base.transitions, base.features, alpha, base.gamma)
+    policy = np.full(mdp.n_states, 1)
+    m = 20000
+    traj = sample_trajectories(mdp, policy, m, 2, np.random.default_rng(0))
+    assert np.all(traj[:, 0] == 2)
+    row = dense_transitions(mdp)[1, 2]
+    freq = np.bincount(traj[:, 1], minlength=mdp.n_states) / m
+    assert np.all(freq[row == 0] == 0)
+    se = np.sqrt(row * (1 - row) / m)
+    assert np.all(np.abs(freq - row) <= 4 * se + 1e-12)
+
+
+def test_samples_follow_nonzero_transitions() -> None:
+    mdp = random_mdp(4, n_states=6, sparsity=0.6)
+    policy = np.arange(mdp.n_states) % mdp.n_actions
+    traj = sample_trajectories(mdp, policy, 200, 50, np.random.default_rng(1))
+    P = dense_transitions(mdp)
+    assert np.all(P[policy[traj[:, :-1]], traj[:, :-1], traj[:, 1:]] > 0)
+    assert np.all(mdp.alpha[traj[:, 0]] > 0)
+
+
+def test_mixture_monte_carlo_matches_exact_mixture_mu() -> None:
+    mdp = random_mdp(6)
+    rng = np.random.default_rng(6)
+    policies = rng.integers(mdp.n_actions, size=(3, mdp.n_states))
+    weights = np.array([0.2, 0.5, 0.3])
+    m = 9000
+    traj, components = sample_mixture(mdp, policies, weights, m, LONG, np.random.default_rng(7))
+    assert traj.shape == (m, LONG) and components.shape == (m,)
+    freq = np.bincount(components, minlength=3) / m
+    assert np.all(np.abs(freq - weights) <= 4 * np.sqrt(weights * (1 - weights) / m))
+    mus = np.array([feature_expectations(mdp, p) for p in policies])
+    _assert_within_standard_errors(_episode_returns(mdp, traj), mixture_feature_expectations(mus, weights))
+    # each episode follows its own component for the whole episode
+    P = dense_transitions(mdp)
+    acting = policies[components[:, None], traj[:, :-1]]
+    assert np.all(P[acting, traj[:, :-1], traj[:, 1:]] > 0)
+
+
+def test_seeded_rollouts_repeat_exactly() -> None:
+    mdp = gridworld(8, seed=1)
+    policy = np.arange(mdp.n_states) % mdp.n_actions
+    a = sample_trajectories(mdp, policy, 50, 30, np.random.default_rng(42))
+    b = sample_trajectories(mdp, policy, 50, 30, np.random.default_rng(42))
+    c = sample_trajectories(mdp, policy, 50, 30, np.random.default_rng(43))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    policies = np.stack([policy, np.zeros_like(policy)])
+    ma = sample_mixture(mdp, policies, [0.4, 0.6], 50, 30, np.random.default_rng(9))
+    mb = sample_mixture(mdp, policies, [0.4, 0.6], 50, 30, np.random.default_rng(9))
+    np.testing.assert_array_equal(ma[0], mb[0])
+    np.testing.assert_array_equal(ma[1], mb[1])
+
+
+def test_padding_contributes_nothing(tiny_mdp: MDP) -> None:
+    traj = np.array([[0, 1, -1, -1], [2, -1, -1, -1]])
+    g = tiny_mdp.gamma
+    expected = (tiny_mdp.features[0] + g * tiny_mdp.features[1] + tiny_mdp.features[2]) / 2
+    np.testing.assert_allclose(empirical_feature_expectations(tiny_mdp, traj), expected)
+
+
+def test_bad_sampling_arguments(tiny_mdp: MDP) -> None:
+    policy = np.zeros(tiny_mdp.n_states, dtype=int)
+    with pytest.raises(ModelError):
+        sample_trajectories(tiny_mdp, policy, 0, 5, np.random.default_rng(0))
+    with pytest.raises(ModelError):
+        sample_trajectories(tiny_mdp, policy, 5, 0, np.random.default_rng(0))
+    with pytest.raises(ModelError, match="distribution"):
+        sample_mixture(tiny_mdp, np.stack([policy, policy]), [0.7, 0.7], 5, 5, np.random.default_rng(0))
+    with pytest.raises(ModelError):
+        empirical_feature_expectations(tiny_mdp, np.zeros((0, 3), dtype=int))
