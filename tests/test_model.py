@@ -43,7 +43,7 @@ def _negative() -> np.ndarray:
     return P
 
 
-def _nan_P() -> np.ndarray:
+def _nan_transitions() -> np.ndarray:
     P = _parts()[0]
     P[2, 0, 0] = np.nan
     return P
@@ -61,7 +61,7 @@ def _nan_phi() -> np.ndarray:
         ({"P": _bad_rows()}, r"rows must sum to 1: state 2, action 1"),
         ({"P": np.full((3, 5, 5), 0.1)}, r"rows must sum to 1"),
         ({"P": _negative()}, r"negative entry \(state 3, action 0\)"),
-        ({"P": _nan_P()}, r"NaN or infinite"),
+        ({"P": _nan_transitions()}, r"NaN or infinite"),
         ({"phi": _nan_phi()}, r"features \(phi\) contain NaN or infinite"),
         ({"phi": _parts()[1] * 2.0}, r"features \(phi\) must lie in \[0, 1\]"),
         ({"phi": _parts()[1] - 0.5}, r"features \(phi\) must lie in \[0, 1\]"),
