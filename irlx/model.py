@@ -147,9 +147,10 @@ def check_policy(mdp: MDP, policy: Any) -> np.ndarray:
     arr = np.asarray(policy)
     if arr.shape != (mdp.n_states,):
         raise ModelError(f"a policy must have {mdp.n_states} entries (one action per state), got shape {arr.shape}")
-    if arr.dtype.kind not in "iu":
-        if arr.dtype.kind != "f" or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
-            raise ModelError("a policy must hold integer action indices")
+    if arr.dtype.kind not in "iu" and (
+        arr.dtype.kind != "f" or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr))
+    ):
+        raise ModelError("a policy must hold integer action indices")
     arr = arr.astype(np.int64)
     if arr.size and (arr.min() < 0 or arr.max() >= mdp.n_actions):
         raise ModelError(f"policy actions must lie in [0, {mdp.n_actions}), got [{arr.min()}, {arr.max()}]")

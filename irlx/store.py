@@ -275,7 +275,8 @@ class Store:
 
 # ---- model files brought by users ------------------------------------------------------
 def read_model_file(path: str | Path, *, kind: str = "imported") -> MDP:
-    """An MDP from a user's ``.npz`` or ``.h5``: ``P`` (dense ``(A, S, S)`` or CSR parts), ``phi``, ``alpha``, ``gamma``.
+    """An MDP from a user's ``.npz`` or ``.h5``: ``P`` (dense ``(A, S, S)`` or CSR parts), ``phi``, ``alpha``,
+    ``gamma``.
 
     CSR parts are ``P_data``, ``P_indices``, ``P_indptr``, ``P_shape`` in an npz, or a group
     ``P`` with ``data``/``indices``/``indptr`` and a ``shape`` attribute in HDF5; the
@@ -376,7 +377,8 @@ def _write_library(f: h5py.File, library: Library) -> None:
     policies.attrs["irlx_type"] = "policy_set"
     n_actions_max = int(library.policies.max()) if len(library) else 0
     action_type = np.uint8 if n_actions_max < 2**8 else np.uint16 if n_actions_max < 2**16 else np.int64
-    policies.create_dataset("actions", data=library.policies.astype(action_type), shape=(len(library), library.n_states))
+    policies.create_dataset("actions", data=library.policies.astype(action_type),
+                            shape=(len(library), library.n_states))
     policies.create_dataset("weights", data=library.weights.reshape(len(library), library.n_features))
     policies.create_dataset("mu", data=library.mu.reshape(len(library), library.n_features))
     policies.create_dataset("values", data=library.values)
@@ -485,7 +487,8 @@ def _read(path: Path, read: Callable[[h5py.File], Any]) -> Any:
     except IrlxError:
         raise
     except KeyError as exc:
-        raise StoreError(f"{path}: missing {exc.args[0] if exc.args else 'key'} (not an irlx file, or damaged)") from exc
+        key = exc.args[0] if exc.args else "key"
+        raise StoreError(f"{path}: missing {key} (not an irlx file, or damaged)") from exc
     except (OSError, ValueError, TypeError, IndexError, json.JSONDecodeError) as exc:
         raise StoreError(f"{path}: cannot read ({type(exc).__name__}: {exc}); the file is damaged or not HDF5") from exc
 

@@ -47,7 +47,8 @@ def gridworld(
 
     # P(move m | action a) = success * [a == m] + (1 - success) / 9
     move_prob = np.full((n_moves, n_moves), (1.0 - success) / n_moves) + success * np.eye(n_moves)
-    coo_rows = np.broadcast_to(np.arange(n_moves)[:, None, None] * n_states + np.arange(n_states), (n_moves,) * 2 + (n_states,))
+    action_rows = np.arange(n_moves)[:, None, None] * n_states + np.arange(n_states)
+    coo_rows = np.broadcast_to(action_rows, (n_moves, n_moves, n_states))
     coo_cols = np.broadcast_to(dest[None, :, :], coo_rows.shape)
     coo_data = np.broadcast_to(move_prob[:, :, None], coo_rows.shape)
     shape = (n_moves * n_states, n_states)
