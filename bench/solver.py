@@ -1,0 +1,174 @@
+"""The inner solver: irlx ``optimal_policy`` against pymdptoolbox, and warm against cold starts.
+
+Timings are wall-clock ``perf_counter`` seconds; repeated figures are medians. The peer
+(``mdptoolbox.mdp.ValueIteration``) gets its documented sparse input, a list of ``M``
+CSR matrices ``P[a]`` (``N x N``) and the state reward ``R = Phi w`` as an ``(N,)``
+vector, the same discount and ``epsilon`` equal to irlx's ``tol``. Its constructor is
+timed once (it checks and bounds the model in Python loops) and its ``run`` repeatedly.
+Both answers are compared exactly: each policy is evaluated by irlx's sparse LU.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import pstats
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from irlx.model import MDP
+from irlx.solvers import Evaluation, evaluate, optimal_policy
+
+
+def random_weight(rng: np.random.Generator, k: int) -> np.ndarray:
+    """A weight uniform in [-1, 1]^k, L1-normalised (ALGORITHM.md section 2)."""
+    w = rng.uniform(-1.0, 1.0, size=k)
+    return w / np.abs(w).sum()
+
+
+def nearby_weight(w: np.ndarray, rng: np.random.Generator, noise: float) -> np.ndarray:
+    """``w`` plus Gaussian noise of standard deviation ``noise``, renormalised to unit L1."""
+    near = w + rng.normal(0.0, noise, size=w.shape)
+    return near / np.abs(near).sum()
+
+
+def _median_seconds(run: Callable[[], Any], repeats: int) -> tuple[float, list[float], Any]:
+    times, result = [], None
+    for _ in range(repeats):
+        began = time.perf_counter()
+        result = run()
+        times.append(time.perf_counter() - began)
+    return statistics.median(times), times, result
+
+
+def irlx_cold(mdp: MDP, w: np.ndarray, *, tol: float, repeats: int) -> dict[str, Any]:
+    """Cold ``optimal_policy`` solves; the first call also builds the cached operator and fill order."""
+    began = time.perf_counter()
+    first = optimal_policy(mdp, w, tol=tol)
+    first_seconds = time.perf_counter() - began
+    median, times, solution = _median_seconds(lambda: optimal_policy(mdp, w, tol=tol), repeats)
+    return {
+        "first_call_seconds": first_seconds,
+        "median_seconds": median,
+        "seconds": times,
+        "iterations": solution.iterations,
+        "sweeps": solution.sweeps,
+        "value": solution.value,
+        "policy_equal_first": bool(np.array_equal(first.policy, solution.policy)),
+        "_solution": solution,
+    }
+
+
+def peer_value_iteration(mdp: MDP, w: np.ndarray, *, tol: float, runs: int) -> dict[str, Any]:
+    """pymdptoolbox ``ValueIteration``: constructor once, ``run`` ``runs`` times from V = 0."""
+    from mdptoolbox.mdp import ValueIteration
+
+    transitions = [sp.csr_matrix(mdp.action_matrix(a)) for a in range(mdp.n_actions)]
+    reward = np.asarray(mdp.features @ w)
+    began = time.perf_counter()
+    peer = ValueIteration(transitions, reward, mdp.gamma, epsilon=tol)
+    constructor = time.perf_counter() - began
+
+    def run() -> tuple[np.ndarray, int]:
+        peer.V = np.zeros(mdp.n_states)  # run() leaves V as a tuple: restart from its own initial value
+        peer.iter = 0
+        peer.run()
+        return np.asarray(peer.policy, dtype=np.int64), int(peer.iter)
+
+    median, times, (policy, iterations) = _median_seconds(run, runs)
+    return {
+        "constructor_seconds": constructor,
+        "run_median_seconds": median,
+        "run_seconds": times,
+        "iterations": iterations,
+        "max_iter_bound": int(peer.max_iter),
+        "_policy": policy,
+    }
+
+
+def compare_policies(mdp: MDP, w: np.ndarray, ours: Evaluation | Any, theirs: np.ndarray) -> dict[str, Any]:
+    """Exact values of both policies (irlx's LU): the alpha-weighted gap and the worst per-state gap."""
+    mine = ours.state_mu @ w
+    other = evaluate(mdp, theirs).state_mu @ w
+    return {
+        "differing_states": int(np.count_nonzero(ours.policy != theirs)),
+        "value_irlx": float(mdp.alpha @ mine),
+        "value_peer": float(mdp.alpha @ other),
+        "value_gap": float(mdp.alpha @ (mine - other)),
+        "max_state_gap": float(np.max(np.abs(mine - other))),
+    }
+
+
+def warm_against_cold(
+    mdp: MDP, w: np.ndarray, *, tol: float, repeats: int, noise: float, rng: np.random.Generator
+) -> dict[str, Any]:
+    """Solves of ``w`` warm-started from the optimum of a nearby weight, against cold solves.
+
+    Each repetition draws a fresh nearby weight; its optimal policy and exact evaluation
+    are prepared untimed (the learner has them from its library). Timed: a cold solve,
+    a warm solve from the :class:`Evaluation` (a free start) and one from the bare policy
+    (which pays one exact evaluation first).
+    """
+    cold, warm, warm_policy, checks = [], [], [], []
+    iterations: dict[str, list[int]] = {"cold": [], "warm": []}
+    for _ in range(repeats):
+        start = evaluate(mdp, optimal_policy(mdp, nearby_weight(w, rng, noise), tol=tol).policy)
+        began = time.perf_counter()
+        c = optimal_policy(mdp, w, tol=tol)
+        cold.append(time.perf_counter() - began)
+        began = time.perf_counter()
+        h = optimal_policy(mdp, w, tol=tol, start=start)
+        warm.append(time.perf_counter() - began)
+        began = time.perf_counter()
+        p = optimal_policy(mdp, w, tol=tol, start=start.policy)
+        warm_policy.append(time.perf_counter() - began)
+        iterations["cold"].append(c.iterations)
+        iterations["warm"].append(h.iterations)
+        checks.append(bool(np.array_equal(c.policy, h.policy) and np.array_equal(c.policy, p.policy)))
+        checks[-1] &= abs(c.value - h.value) <= 1e-9
+    cold_m, warm_m, warm_p = statistics.median(cold), statistics.median(warm), statistics.median(warm_policy)
+    return {
+        "noise": noise,
+        "cold_median_seconds": cold_m,
+        "warm_median_seconds": warm_m,
+        "warm_from_policy_median_seconds": warm_p,
+        "ratio": cold_m / warm_m,
+        "ratio_from_policy": cold_m / warm_p,
+        "cold_iterations": iterations["cold"],
+        "warm_iterations": iterations["warm"],
+        "same_optimum": all(checks),
+    }
+
+
+def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | None = None) -> dict[str, Any]:
+    """Where one solve's time goes: exact evaluations (sparse LU), full backups, row extraction, the rest.
+
+    "rest" is mostly the partial-evaluation sweeps, which run inline in ``optimal_policy``.
+    """
+    profiler = cProfile.Profile()
+    profiler.enable()
+    solution = optimal_policy(mdp, w, tol=tol, start=start)
+    profiler.disable()
+    stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
+    parts = {"evaluate": 0.0, "backup": 0.0, "rows": 0.0, "_greedy": 0.0}
+    calls = dict.fromkeys(parts, 0)
+    for (filename, _line, name), (_cc, n_calls, _tt, cumulative, _callers) in stats.items():
+        if filename.endswith("solvers.py") and name in parts:
+            parts[name] += cumulative
+            calls[name] += n_calls
+    total = solution.seconds
+    rest = max(total - sum(parts.values()), 0.0)
+    return {
+        "seconds": total,
+        "iterations": solution.iterations,
+        "sweeps": solution.sweeps,
+        "exact_evaluations": {"calls": calls["evaluate"], "seconds": parts["evaluate"]},
+        "full_backups": {"calls": calls["backup"], "seconds": parts["backup"]},
+        "row_extraction": {"calls": calls["rows"], "seconds": parts["rows"]},
+        "greedy": {"calls": calls["_greedy"], "seconds": parts["_greedy"]},
+        "sweeps_and_rest_seconds": rest,
+    }
