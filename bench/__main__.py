@@ -33,7 +33,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="seed of the grid world and the reward")
     parser.add_argument("--tol", type=float, default=1e-8, help="solver tolerance, also the peer's epsilon")
     parser.add_argument("--repeats", type=int, default=9, help="repetitions for each median (at least 7 for figures)")
-    parser.add_argument("--peer-runs", type=int, default=5, help="timed runs of the peer's run()")
+    parser.add_argument("--peer-runs", type=int, default=9,
+                        help="timed runs of the peer's run(), alternating with irlx solves")
     parser.add_argument("--noise", type=float, default=0.02, help="std of the noise making the nearby weight")
     parser.add_argument("--out", type=Path, default=Path("results") / "bench.json", help="where to write the JSON")
     return parser.parse_args(argv)
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             peer = solver.peer_value_iteration(mdp, w, tol=args.tol, runs=args.peer_runs)
         result["peer"] = {k: v for k, v in peer.items() if not k.startswith("_")}
         result["peer"]["comparison"] = solver.compare_policies(mdp, w, solution, peer["_policy"])
-        irlx_seconds = cold["median_seconds"]
+        irlx_seconds = peer["irlx_interleaved_median_seconds"]
         ratios["peer_as_called"] = (peer["constructor_seconds"] + peer["run_median_seconds"]) / irlx_seconds
         ratios["peer_run"] = peer["run_median_seconds"] / irlx_seconds
     warm = solver.warm_against_cold(mdp, w, tol=args.tol, repeats=args.repeats, noise=args.noise, rng=rng)
@@ -97,7 +98,8 @@ def format_table(result: dict[str, Any]) -> str:
         comparison = peer["comparison"]
         lines.append(f"pymdptoolbox constructor: {peer['constructor_seconds'] * 1e3:9.1f} ms  (once)")
         lines.append(f"pymdptoolbox run():       {peer['run_median_seconds'] * 1e3:9.1f} ms  "
-                     f"({peer['iterations']} iterations, bound {peer['max_iter_bound']})")
+                     f"({peer['iterations']} iterations, bound {peer['max_iter_bound']}); irlx alternating with it "
+                     f"{peer['irlx_interleaved_median_seconds'] * 1e3:.1f} ms")
         lines.append(f"same optimum: value gap {comparison['value_gap']:.2e}, worst state gap "
                      f"{comparison['max_state_gap']:.2e}, {comparison['differing_states']} states act differently")
     warm = result["warm_vs_cold"]

@@ -45,12 +45,16 @@ def _median_seconds(run: Callable[[], Any], repeats: int) -> tuple[float, list[f
     return statistics.median(times), times, result
 
 
+def _cold_solve(mdp: MDP, w: np.ndarray, tol: float) -> Callable[[], Any]:
+    return lambda: optimal_policy(mdp, w, tol=tol)
+
+
 def irlx_cold(mdp: MDP, w: np.ndarray, *, tol: float, repeats: int) -> dict[str, Any]:
     """Cold ``optimal_policy`` solves; the first call also builds the cached operator and fill order."""
     began = time.perf_counter()
     first = optimal_policy(mdp, w, tol=tol)
     first_seconds = time.perf_counter() - began
-    median, times, solution = _median_seconds(lambda: optimal_policy(mdp, w, tol=tol), repeats)
+    median, times, solution = _median_seconds(_cold_solve(mdp, w, tol), repeats)
     return {
         "first_call_seconds": first_seconds,
         "median_seconds": median,
@@ -64,7 +68,11 @@ def irlx_cold(mdp: MDP, w: np.ndarray, *, tol: float, repeats: int) -> dict[str,
 
 
 def peer_value_iteration(mdp: MDP, w: np.ndarray, *, tol: float, runs: int) -> dict[str, Any]:
-    """pymdptoolbox ``ValueIteration``: constructor once, ``run`` ``runs`` times from V = 0."""
+    """pymdptoolbox ``ValueIteration``: constructor once, then ``run`` ``runs`` times from V = 0.
+
+    The peer's runs alternate with irlx cold solves of the same reward, so both medians
+    see the same machine state (other load drifts over the minute the constructor takes).
+    """
     from mdptoolbox.mdp import ValueIteration
 
     transitions = [sp.csr_matrix(mdp.action_matrix(a)) for a in range(mdp.n_actions)]
@@ -79,11 +87,18 @@ def peer_value_iteration(mdp: MDP, w: np.ndarray, *, tol: float, runs: int) -> d
         peer.run()
         return np.asarray(peer.policy, dtype=np.int64), int(peer.iter)
 
-    median, times, (policy, iterations) = _median_seconds(run, runs)
+    ours = _cold_solve(mdp, w, tol)
+    peer_times, irlx_times = [], []
+    for _ in range(runs):
+        irlx_times.append(_median_seconds(ours, 1)[0])
+        seconds, _, (policy, iterations) = _median_seconds(run, 1)
+        peer_times.append(seconds)
     return {
         "constructor_seconds": constructor,
-        "run_median_seconds": median,
-        "run_seconds": times,
+        "run_median_seconds": statistics.median(peer_times),
+        "run_seconds": peer_times,
+        "irlx_interleaved_median_seconds": statistics.median(irlx_times),
+        "irlx_interleaved_seconds": irlx_times,
         "iterations": iterations,
         "max_iter_bound": int(peer.max_iter),
         "_policy": policy,
