@@ -51,6 +51,8 @@ class DemoSet:
             raise DemoError(f"one strategy label per trajectory expected, got {strat.shape} for {traj.shape[0]}")
         if not self.labels or len(set(self.labels)) != len(self.labels):
             raise DemoError("strategy labels must be distinct and non-empty")
+        if any("\x00" in label for label in self.labels):
+            raise DemoError("strategy labels must not contain NUL characters (the store cannot hold them)")
         if strat.min() < 0 or strat.max() >= len(self.labels) or np.unique(strat).size != len(self.labels):
             raise DemoError("every strategy label must have at least one trajectory")
         if np.any(traj[:, 0] < 0):
@@ -184,7 +186,10 @@ def parse_demo_csv(text: str, mdp: MDP, *, source: str = "<csv>") -> DemoSet:
             raise DemoError(f"{source}: episode {label}/{episode} skips time steps (t must run 0, 1, 2, ...)")
         trajectories[i, : len(steps)] = [steps[t] for t in range(len(steps))]
         strategy[i] = order.index(label)
-    return DemoSet(trajectories, strategy, tuple(order), mdp.fingerprint, params={"source": source})
+    try:
+        return DemoSet(trajectories, strategy, tuple(order), mdp.fingerprint, params={"source": source})
+    except DemoError as exc:
+        raise DemoError(f"{source}: {exc}") from exc
 
 
 def _integer(cell: str, source: str, line_no: int, what: str) -> int:
