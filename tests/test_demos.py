@@ -56,6 +56,8 @@ def test_demo_set_checks_its_model(grid: MDP) -> None:
     demos = generate_demos(grid, experts=1, demos=1, length=3)
     with pytest.raises(FingerprintError):
         demos.check_model(gridworld(6, seed=2))
+    with pytest.raises(DemoError, match="NUL"):
+        DemoSet(np.zeros((1, 2), dtype=np.int64), np.zeros(1, dtype=np.int64), ("a\x00b",), "")
     with pytest.raises(DemoError, match="every strategy label"):
         DemoSet(np.zeros((2, 2), dtype=np.int64), np.zeros(2, dtype=np.int64), ("a", "b"), "")
 
@@ -114,6 +116,7 @@ def test_valid_csv(tmp_path: Path) -> None:
         ("strategy,episode,t,state\nleft,0,0,1,9\n", "line 2 has 5 fields"),
         ("strategy,episode,t,state\n,0,0,1\n", "empty strategy"),
         ("strategy,episode,t,state\nleft,0,-1,1\n", "negative time step"),
+        ("strategy,episode,t,state\nle\x00ft,0,0,1\n", "NUL"),
     ],
 )
 def test_bad_csv_is_a_demo_error_naming_the_file(tmp_path: Path, text: str, message: str) -> None:
