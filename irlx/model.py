@@ -147,9 +147,10 @@ def check_policy(mdp: MDP, policy: Any) -> np.ndarray:
     arr = np.asarray(policy)
     if arr.shape != (mdp.n_states,):
         raise ModelError(f"a policy must have {mdp.n_states} entries (one action per state), got shape {arr.shape}")
-    if arr.dtype.kind not in "iu":
-        if arr.dtype.kind != "f" or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
-            raise ModelError("a policy must hold integer action indices")
+    if arr.dtype.kind not in "iu" and (
+        arr.dtype.kind != "f" or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr))
+    ):
+        raise ModelError("a policy must hold integer action indices")
     arr = arr.astype(np.int64)
     if arr.size and (arr.min() < 0 or arr.max() >= mdp.n_actions):
         raise ModelError(f"policy actions must lie in [0, {mdp.n_actions}), got [{arr.min()}, {arr.max()}]")
@@ -159,7 +160,8 @@ def check_policy(mdp: MDP, policy: Any) -> np.ndarray:
 def stack_transitions(P: Any, n_states: int) -> sp.csr_matrix:
     """Canonical ``(M*N, N)`` CSR from a dense ``(M, N, N)`` array, ``M`` matrices, or the stack."""
     if sp.issparse(P):
-        stacked = sp.csr_matrix(P, dtype=np.float64)
+        # a copy: the clean-up below works in place, and the input may be another model's read-only arrays
+        stacked = sp.csr_matrix(P, dtype=np.float64, copy=True)
     else:
         if isinstance(P, (list, tuple)):
             if not P:
