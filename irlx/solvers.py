@@ -112,6 +112,41 @@ def optimal_policy(
     whose exact value under ``w`` initialises the search: the paper's "value iteration
     starting from pi_init". Ties break towards the lowest action index.
     """
+    solution = _search(mdp, w, start=start, tol=tol, max_iterations=max_iterations, floor=None)
+    assert solution is not None  # no floor: the search always ends with a solution
+    return solution
+
+
+def optimal_policy_above(
+    mdp: MDP,
+    w: np.ndarray,
+    floor: float,
+    *,
+    start: np.ndarray | Evaluation | None = None,
+    tol: float = 1e-8,
+    max_iterations: int = 10_000,
+) -> Solution | None:
+    """:func:`optimal_policy`, or None as soon as the optimal value is certified below ``floor``.
+
+    The iterates rise monotonically towards ``V*`` (they start below it: at ``min R /
+    (1 - gamma)`` or at the exact value of ``start``), and a backup bounds it from above,
+    ``V* <= T V + gamma / (1 - gamma) max(T V - V)``. Once ``alpha^T`` of that bound falls
+    below ``floor`` no policy can reach it, so the search stops without the exact
+    evaluation. This decides Lemma 1 (eq. 4) for ``floor = V_init + epsilon`` exactly, at
+    the cost of a few sweeps, when the answer is "discard".
+    """
+    return _search(mdp, w, start=start, tol=tol, max_iterations=max_iterations, floor=float(floor))
+
+
+def _search(
+    mdp: MDP,
+    w: np.ndarray,
+    *,
+    start: np.ndarray | Evaluation | None,
+    tol: float,
+    max_iterations: int,
+    floor: float | None,
+) -> Solution | None:
     began = time.perf_counter()
     w = check_weights(mdp, w)
     if not tol > 0:
@@ -127,6 +162,7 @@ def optimal_policy(
         exact = start if isinstance(start, Evaluation) else evaluate(mdp, start)
         values = exact.state_mu @ w
     threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
+    lookahead = mdp.gamma / (1.0 - mdp.gamma)
     n, m = mdp.n_states, mdp.n_actions
     states = np.arange(n)
     iterations = sweeps = 0
@@ -137,7 +173,10 @@ def optimal_policy(
         policy = _greedy(q, best)
         if exact is not None and np.array_equal(policy, exact.policy):
             break
-        if np.max(np.abs(best - values)) <= threshold:
+        residual = float(np.max(np.abs(best - values)))
+        if floor is not None and mdp.alpha @ best + lookahead * residual < floor:
+            return None
+        if residual <= threshold:
             exact = evaluate(mdp, policy)
             values = exact.state_mu @ w
             continue

@@ -29,7 +29,7 @@ from irlx.projection import (
     normalise,
     project,
 )
-from irlx.solvers import Evaluation, Solution, evaluate, optimal_policy
+from irlx.solvers import Evaluation, Solution, evaluate, optimal_policy, optimal_policy_above
 
 DEFAULT_EPSILON = 0.1
 DEFAULT_MAX_ITER = 50
@@ -249,9 +249,12 @@ def _learn_one(
         elif not epsilon_better_possible(w_hat, mus[init], weights, mus, epsilon, upper):
             counters.skipped_lp += 1
         else:
-            solution = optimal_policy(mdp, w_hat, start=work.evaluation(mdp, init), tol=solver_tol)
+            # Lemma 1 (eq. 4): keep the optimal policy only if epsilon-better than pi_init; the solver
+            # stops early, with None, once its upper bound proves that no policy can be
+            floor = float(w_hat @ mus[init]) + epsilon
+            solution = optimal_policy_above(mdp, w_hat, floor, start=work.evaluation(mdp, init), tol=solver_tol)
             counters.solves += 1
-            if w_hat @ (solution.mu - mus[init]) >= epsilon:  # Lemma 1, eq. (4)
+            if solution is not None and w_hat @ (solution.mu - mus[init]) >= epsilon:
                 work.add(NewPolicy(solution.policy, w_hat, solution.mu, name, iteration, epsilon),
                          _as_evaluation(solution))
                 counters.policies_added += 1
