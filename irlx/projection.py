@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irlx.model import MDP
-from irlx.solvers import evaluate, optimal_policy
+from irlx.solvers import optimal_policy
 
 #: ``||w_new - w||_2`` at or below which the weight counts as unchanged (stalled).
 STALL_TOL = 1e-12
@@ -84,16 +84,24 @@ def learn_from_scratch(
 ) -> tuple[list[NewPolicy], StrategyCounters]:
     """The no-transfer baseline: projection from a random ``pi_0``, cold solves, every solved policy kept.
 
-    ``pi_0`` itself is not kept (it is optimal for no weight), so a strategy that never
-    converges adds ``max_iter`` policies, as in the paper's Table I.
+    ``pi_0`` is the optimal policy of a random unit-L1 weight (one cold solve, counted as
+    iteration 1) and is kept with the others: ``mu_bar`` is a convex combination of
+    ``mu_0, mu_1, ...``, so only when every one of them is stored can the strategy's
+    mixture (eq. 2 over its own policies) reach the point the projection matched. A
+    uniformly random ``pi_0`` is optimal for no weight and cannot be stored; leaving it
+    out left "matched" strategies with mixture errors up to ``||mu_E - mu_1||``. A
+    strategy that never converges still adds exactly ``max_iter`` policies (Table I).
     """
     counters = StrategyCounters()
-    pi_0 = rng.integers(0, mdp.n_actions, size=mdp.n_states)
-    mu_bar = evaluate(mdp, pi_0).mu
+    w_0 = normalise(rng.uniform(-1.0, 1.0, size=mdp.n_features))
+    assert w_0 is not None
+    first = optimal_policy(mdp, w_0, tol=solver_tol)
+    kept: list[NewPolicy] = [NewPolicy(first.policy, w_0, first.mu, name, 0, float("nan"))]
+    counters.iterations = counters.solves = counters.policies_added = 1
+    mu_bar = first.mu
     w = mu_expert - mu_bar
-    kept: list[NewPolicy] = []
     counters.status = "max_iter"
-    for iteration in range(1, max_iter + 1):
+    for iteration in range(1, max_iter):
         if np.linalg.norm(w) <= tol:
             counters.status = "matched"
             break
