@@ -14,6 +14,7 @@ processes learning into one library at once both keep every policy they add.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -96,6 +97,17 @@ def load_demos(store: Store, mdp_name: str, mdp: MDP, demos: str) -> DemoSet:
     return demo_set
 
 
+def mu_strategy_name(mu: np.ndarray) -> str:
+    """The name of a strategy given as ``--mu``: from its values, so the same ``mu`` always gets the same name.
+
+    A library records strategies by name, and a name learned again replaces its entry; a
+    positional name (``mu-0`` for the first ``--mu`` of every run) made a later run, or a
+    concurrent one, overwrite the record of a different strategy.
+    """
+    digest = hashlib.sha256(np.ascontiguousarray(mu, dtype=np.float64).tobytes()).hexdigest()
+    return f"mu-{digest[:10]}"
+
+
 def strategies_from(
     store: Store, mdp_name: str, mdp: MDP, *, demos: str | None = None, mus: Sequence[Sequence[float]] = ()
 ) -> list[tuple[str, np.ndarray]]:
@@ -104,11 +116,11 @@ def strategies_from(
     if demos is not None:
         demo_set = load_demos(store, mdp_name, mdp, demos)
         strategies += list(demo_set.feature_expectations(mdp).items())
-    for index, mu in enumerate(mus):
+    for mu in mus:
         arr = np.asarray(mu, dtype=np.float64)
         if arr.shape != (mdp.n_features,) or not np.all(np.isfinite(arr)):
             raise IrlxError(f"--mu must have {mdp.n_features} finite numbers (one per feature), got {arr.size}")
-        strategies.append((f"mu-{index}", arr))
+        strategies.append((mu_strategy_name(arr), arr))
     if not strategies:
         raise IrlxError("give a demo set (name or .csv path) or at least one --mu")
     return strategies
