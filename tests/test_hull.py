@@ -1,0 +1,139 @@
+"""The hull QP (eq. 2) against scipy's NNLS, and the LP test (eq. 11) against cases built to pass or fail."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import nnls
+
+from irlx.hull import closest_point, epsilon_better_possible
+from irlx.projection import normalise
+from irlx.solvers import optimal_policy
+from tests.helpers_learn import brute_force, tiny_mdp
+
+RHO = 1e5  # weight of the sum-to-one row: its violation is O(residual / RHO^2), far below the 1e-6 compared
+
+
+def nnls_closest(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Independent eq. (2): NNLS on ``[M; rho 1^T] lambda ~ [mu_E; rho]``, then the point ``M lambda``."""
+    A = np.vstack([mus.T, np.full((1, mus.shape[0]), RHO)])
+    b = np.concatenate([target, [RHO]])
+    weights, _ = nnls(A, b, maxiter=50 * A.shape[1])
+    return (weights / weights.sum()) @ mus
+
+
+@settings(max_examples=80, deadline=None)
+@given(n_points=st.integers(1, 60), k=st.integers(2, 13), seed=st.integers(0, 2**32 - 1), inside=st.booleans())
+def test_closest_point_equals_nnls(n_points: int, k: int, seed: int, inside: bool) -> None:
+    rng = np.random.default_rng(seed)
+    mus = rng.uniform(0.0, 10.0, size=(n_points, k))
+    if inside:
+        target = rng.dirichlet(np.ones(n_points)) @ mus
+    else:
+        target = rng.uniform(-5.0, 15.0, size=k)
+    point = closest_point(mus, target)
+    expected = nnls_closest(mus, target)
+    np.testing.assert_allclose(point.mu, expected, atol=1e-6)
+    assert point.error == pytest.approx(float(np.linalg.norm(expected - target)), abs=1e-6)
+    if inside:
+        assert point.error <= 1e-6
+    # the mixture itself is a distribution over distinct rows that reproduces the point
+    assert np.all(point.mixture > 0) and point.mixture.sum() == pytest.approx(1.0, abs=1e-12)
+    assert len(set(point.policy_ids.tolist())) == point.policy_ids.size
+    np.testing.assert_allclose(point.mixture @ mus[point.policy_ids], point.mu, atol=1e-12)
+
+
+def test_closest_point_of_duplicated_points() -> None:
+    mus = np.array([[1.0, 2.0], [1.0, 2.0], [3.0, 0.0], [3.0, 0.0]])
+    target = np.array([2.0, 5.0])
+    point = closest_point(mus, target)
+    np.testing.assert_allclose(point.mu, nnls_closest(mus, target), atol=1e-6)
+
+
+# ---- the LP test of eq. (11) -----------------------------------------------------------------
+def _library_of_optima(mdp, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised weights and the exact mu of their optimal policies: a valid epsilon-better library."""
+    w_hats = np.array([normalise(w) for w in weights])
+    return w_hats, np.array([optimal_policy(mdp, w).mu for w in w_hats])
+
+
+def test_lp_never_rejects_when_an_epsilon_better_policy_exists() -> None:
+    """Whenever brute force finds a policy epsilon-better than ``pi_init``, the LP must be feasible.
+
+    The brute-force optimum at ``w_hat`` satisfies eq. (9) by construction: each stored
+    policy is optimal for its own weight, so no achievable ``mu`` beats it there.
+    """
+    cases = 0
+    for seed in range(12):
+        mdp = tiny_mdp(seed, states=5, actions=3, features=3)
+        brute = brute_force(mdp)
+        rng = np.random.default_rng(seed)
+        upper = 1.0 / (1.0 - mdp.gamma)
+        for _ in range(6):
+            stored_w, stored_mu = _library_of_optima(mdp, rng.uniform(-1, 1, size=(rng.integers(1, 5), 3)))
+            w_hat = normalise(rng.uniform(-1, 1, size=3))
+            mu_init = stored_mu[int(np.argmax(stored_mu @ w_hat))]
+            gain = brute.best_value(w_hat) - w_hat @ mu_init
+            for epsilon in (0.01, 0.05, 0.2):
+                if gain > epsilon:
+                    cases += 1
+                    assert epsilon_better_possible(w_hat, mu_init, stored_w, stored_mu, epsilon, upper)
+    assert cases >= 20  # the construction really produced cases to check
+
+
+def _max_over_polygon(w: np.ndarray, normals: np.ndarray, offsets: np.ndarray, upper: float) -> float:
+    """``max w^T mu`` over ``{mu in [0, upper]^2 : normals mu <= offsets}`` by enumerating vertices (k = 2)."""
+    lines = [(n, b) for n, b in zip(normals, offsets, strict=True)]
+    lines += [(np.array([1.0, 0.0]), upper), (np.array([-1.0, 0.0]), 0.0),
+              (np.array([0.0, 1.0]), upper), (np.array([0.0, -1.0]), 0.0)]
+    best = -np.inf
+    for (n1, b1), (n2, b2) in itertools.combinations(lines, 2):
+        A = np.vstack([n1, n2])
+        if abs(np.linalg.det(A)) < 1e-12:
+            continue
+        vertex = np.linalg.solve(A, [b1, b2])
+        if np.all(vertex >= -1e-9) and np.all(vertex <= upper + 1e-9) and np.all(normals @ vertex <= offsets + 1e-9):
+            best = max(best, float(w @ vertex))
+    return best
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_lp_decision_matches_exact_polygon_bound(seed: int) -> None:
+    """For k = 2 the LP's answer is decided independently by the vertices of the feasible polygon."""
+    mdp = tiny_mdp(100 + seed, states=5, actions=3, features=2)
+    rng = np.random.default_rng(seed)
+    upper = 1.0 / (1.0 - mdp.gamma)
+    stored_w, stored_mu = _library_of_optima(mdp, rng.uniform(-1, 1, size=(4, 2)))
+    w_hat = normalise(rng.uniform(-1, 1, size=2))
+    mu_init = stored_mu[int(np.argmax(stored_mu @ w_hat))]
+    bound = _max_over_polygon(w_hat, stored_w, np.einsum("ij,ij->i", stored_w, stored_mu), upper) - w_hat @ mu_init
+    assert bound >= -1e-9  # mu_init itself is feasible
+    if bound > 2e-3:
+        assert epsilon_better_possible(w_hat, mu_init, stored_w, stored_mu, bound - 1e-3, upper)
+    assert not epsilon_better_possible(w_hat, mu_init, stored_w, stored_mu, bound + 1e-3, upper)
+
+
+def test_lp_rejects_when_stored_optima_surround_the_weight() -> None:
+    """Optimal policies stored at weights on both sides of ``w_hat`` cut off every epsilon-better ``mu``."""
+    mdp = tiny_mdp(7, states=6, actions=2, features=2)
+    brute = brute_force(mdp)
+    upper = 1.0 / (1.0 - mdp.gamma)
+    angle = 0.9
+    surrounding = [np.array([np.cos(a), np.sin(a)]) for a in (angle - 0.05, angle + 0.05)]
+    stored_w, stored_mu = _library_of_optima(mdp, np.array(surrounding))
+    w_hat = normalise(np.array([np.cos(angle), np.sin(angle)]))
+    mu_init = stored_mu[int(np.argmax(stored_mu @ w_hat))]
+    # the two half-planes meet in a wedge whose tip bounds every mu at w_hat (w_hat lies between their normals)
+    tip = np.linalg.solve(stored_w, np.einsum("ij,ij->i", stored_w, stored_mu))
+    slack = float(w_hat @ tip - w_hat @ mu_init)
+    epsilon = slack + 0.01
+    assert epsilon < 0.5  # the constraints really are tight here
+    assert brute.best_value(w_hat) - w_hat @ mu_init < epsilon  # and brute force agrees none exists
+    assert not epsilon_better_possible(w_hat, mu_init, stored_w, stored_mu, epsilon, upper)
+    # with the optimum for w_hat itself stored no positive epsilon is possible at all
+    own_w, own_mu = _library_of_optima(mdp, np.array([w_hat]))
+    assert not epsilon_better_possible(w_hat, own_mu[0], own_w, own_mu, 1e-6, upper)
