@@ -11,7 +11,6 @@ from typer.main import get_command
 from typer.testing import CliRunner
 
 from irlx.cli import app
-from irlx.store import Store
 
 runner = CliRunner()
 
@@ -56,7 +55,7 @@ def all_commands() -> list[tuple[str, ...]]:
 
 def test_every_command_has_help() -> None:
     commands = all_commands()
-    assert EXPECTED_COMMANDS <= set(commands)
+    assert set(commands) >= EXPECTED_COMMANDS
     for path in commands:
         result = runner.invoke(app, [*path, "--help"])
         assert result.exit_code == 0, path
@@ -77,7 +76,7 @@ def snapshot(root: Path) -> dict[str, bytes]:
 
 def test_mdp_commands(store: Path, tmp_path: Path) -> None:
     info = ok_json("mdp", "show", "g", store=store)
-    assert MDP_SHOW_KEYS <= set(info)
+    assert set(info) >= MDP_SHOW_KEYS
     assert (info["name"], info["kind"], info["states"], info["actions"], info["features"]) == ("g", "gridworld", 36,
                                                                                                 9, 3)
     assert info["gamma"] == 0.9 and info["params"]["size"] == 6
@@ -110,7 +109,7 @@ def test_demo_commands(store: Path, tmp_path: Path) -> None:
 def test_solve_json_and_warm_start_round_trip(store: Path, tmp_path: Path) -> None:
     policy_file = tmp_path / "policy.npy"
     cold = ok_json("solve", "g", "--weights", "0.5,-0.2,0.3", "--out", str(policy_file), store=store)
-    assert SOLVE_KEYS <= set(cold)
+    assert set(cold) >= SOLVE_KEYS
     assert len(cold["policy"]) == 36 and len(cold["mu"]) == 3
     np.testing.assert_array_equal(np.load(policy_file), cold["policy"])
     assert cold["value"] == pytest.approx(np.dot([0.5, -0.2, 0.3], cold["mu"]), abs=1e-10)
@@ -123,20 +122,20 @@ def test_solve_json_and_warm_start_round_trip(store: Path, tmp_path: Path) -> No
 
 def test_learn_match_and_library_commands(store: Path, tmp_path: Path) -> None:
     learned = ok_json("learn", "g", "d", "--epsilon", "0.1", "--max-iter", "20", store=store)
-    assert LEARN_KEYS <= set(learned)
+    assert set(learned) >= LEARN_KEYS
     assert (learned["mdp"], learned["library"], learned["epsilon"]) == ("g", "default", 0.1)
     assert [s["name"] for s in learned["strategies"]] == ["expert-0", "expert-1", "expert-2"]
     for s in learned["strategies"]:
-        assert LEARN_STRATEGY_KEYS <= set(s)
+        assert set(s) >= LEARN_STRATEGY_KEYS
         assert s["solves"] == s["policies_added"] + s["discarded"]
         assert s["iterations"] == s["solves"] + s["skipped_distance"] + s["skipped_lp"]
     assert learned["policies"] == sum(s["policies_added"] for s in learned["strategies"])
 
     mus = {s["name"]: s["mu"] for s in ok_json("demo", "show", "d", store=store)["strategies"]}
     matched = ok_json("match", "g", "d", store=store)
-    assert MATCH_KEYS <= set(matched)
+    assert set(matched) >= MATCH_KEYS
     for s, learned_s in zip(matched["strategies"], learned["strategies"], strict=True):
-        assert MATCH_STRATEGY_KEYS <= set(s)
+        assert set(s) >= MATCH_STRATEGY_KEYS
         assert s["empirical_error"] is None
         assert sum(s["lambda"]) == pytest.approx(1.0)
         assert s["error"] == pytest.approx(np.linalg.norm(np.subtract(s["mu"], mus[s["name"]])), abs=1e-9)

@@ -31,10 +31,7 @@ def nnls_closest(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
 def test_closest_point_equals_nnls(n_points: int, k: int, seed: int, inside: bool) -> None:
     rng = np.random.default_rng(seed)
     mus = rng.uniform(0.0, 10.0, size=(n_points, k))
-    if inside:
-        target = rng.dirichlet(np.ones(n_points)) @ mus
-    else:
-        target = rng.uniform(-5.0, 15.0, size=k)
+    target = rng.dirichlet(np.ones(n_points)) @ mus if inside else rng.uniform(-5.0, 15.0, size=k)
     point = closest_point(mus, target)
     expected = nnls_closest(mus, target)
     np.testing.assert_allclose(point.mu, expected, atol=1e-6)
