@@ -45,11 +45,7 @@ def closest_point(mus: np.ndarray, target: np.ndarray) -> HullPoint:
     target = np.asarray(target, dtype=np.float64)
     if mus.ndim != 2 or mus.shape[0] == 0 or mus.shape[1] != target.shape[0]:
         raise SolverError(f"hull QP needs a non-empty (T, {target.shape[0]}) array of feature expectations")
-    n_points, k = mus.shape
-    if n_points == 1:
-        weights = np.ones(1)
-    else:
-        weights = _solve_lifted_qp(mus, target)
+    weights = np.ones(1) if mus.shape[0] == 1 else _polish(mus, target, _solve_lifted_qp(mus, target))
     weights = np.where(weights < LAMBDA_FLOOR, 0.0, weights)
     if weights.sum() <= 0:
         raise SolverError("hull QP returned no positive weight")
@@ -75,6 +71,44 @@ def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
     if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
         raise SolverError(f"hull QP (eq. 2) failed in PIQP: {solution.extras.get('info', 'no solution found')}")
     return np.clip(solution.x[:n_points], 0.0, None)
+
+
+def _polish(mus: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Refine the interior-point answer to eq. (2) by a few active-set steps on exact KKT systems.
+
+    PIQP stops at its tolerance (about 1e-8 in the objective). On a support ``S``,
+    ``min ||S^T lambda - mu_E||^2`` with ``1^T lambda = 1`` is a small linear system; a
+    support whose solution has negative weights loses them, and one that some policy off
+    it could improve, ``(mu_i - mu)^T (mu - mu_E) < 0``, gains that policy. Starting from
+    PIQP's support this ends in a step or two at the optimality conditions of the
+    simplex-constrained least-squares problem; if it does not, PIQP's answer stands.
+    """
+    support = np.flatnonzero(weights > 1e-7 * weights.max())
+    tol = 1e-12 * max(1.0, float(np.abs(mus).max()) + float(np.abs(target).max())) ** 2
+    for _ in range(2 * mus.shape[0]):
+        points = mus[support]
+        size = support.size
+        kkt = np.zeros((size + 1, size + 1))
+        kkt[:size, :size] = 2.0 * points @ points.T
+        kkt[:size, size] = kkt[size, :size] = 1.0
+        rhs = np.concatenate([2.0 * points @ target, [1.0]])
+        refined = np.linalg.lstsq(kkt, rhs, rcond=None)[0][:size]
+        if not np.all(np.isfinite(refined)):
+            break
+        if refined.min() < 0.0:
+            support = support[refined > 0.0]
+            if not support.size:
+                break
+            continue
+        point = refined @ points
+        slack = (mus - point) @ (point - target)
+        worst = int(np.argmin(slack))
+        if slack[worst] >= -tol or worst in support:
+            polished = np.zeros_like(weights)
+            polished[support] = refined
+            return polished
+        support = np.append(support, worst)
+    return weights
 
 
 def epsilon_better_possible(
