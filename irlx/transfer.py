@@ -149,6 +149,7 @@ def learn_strategies(
     relearn: bool = False,
     solver_tol: float = 1e-8,
     progress: Progress | None = None,
+    step: str = "segment",
 ) -> LearnResult:
     """Learn each ``(name, mu_E)`` in turn into ``library`` (Algorithm 1, or the baseline).
 
@@ -178,7 +179,7 @@ def learn_strategies(
         wall, cpu = time.perf_counter(), time.process_time()
         if transfer:
             counters = _learn_one(mdp, work, name, mu_expert, epsilon=epsilon, max_iter=max_iter, tol=tol,
-                                  rng=rng, solver_tol=solver_tol, progress=progress)
+                                  rng=rng, solver_tol=solver_tol, progress=progress, step=step)
             match = closest_point(work.mus(), mu_expert)
         else:
             first = len(work)
@@ -216,6 +217,7 @@ def _learn_one(
     rng: np.random.Generator,
     solver_tol: float,
     progress: Progress | None,
+    step: str = "segment",
 ) -> StrategyCounters:
     """Algorithm 1 for one strategy, growing ``work`` in place."""
     counters = StrategyCounters()
@@ -261,7 +263,10 @@ def _learn_one(
                 mu_new = solution.mu
             else:
                 counters.discarded += 1
-        moved = project(mu_bar, mu_new, mu_expert)
+        if step == "hull":
+            moved = closest_point(work.mus(), mu_expert).mu
+        else:
+            moved = project(mu_bar, mu_new, mu_expert)
         if moved is None:
             counters.status = "stalled"
             break
