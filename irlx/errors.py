@@ -33,3 +33,7 @@ class FingerprintError(IrlxError):
 
 class SolverError(IrlxError):
     """A QP or LP that did not solve (its status is reported)."""
+
+
+class FieldError(IrlxError):
+    """A mini-golf field file that cannot be read or describes an impossible field."""

@@ -1,0 +1,1 @@
+"""Built-in environments: each builds a validated :class:`irlx.model.MDP`."""

@@ -1,0 +1,35 @@
+"""The mini-golf task of Tanwani & Billard (Sec. IV-B): field files, ball physics, the tabular MDP."""
+
+from irlx.envs.minigolf.field import Field, Hole, Physics, Wall, load_field, parse_field
+from irlx.envs.minigolf.model import (
+    DIRECTIONS,
+    action_index,
+    build_minigolf,
+    cell_centers,
+    features,
+    hole_cells,
+    tee_cells,
+    transition_matrix,
+)
+from irlx.envs.minigolf.physics import ShotOutcome, ShotPath, shot_path, simulate_shots
+
+__all__ = [
+    "DIRECTIONS",
+    "Field",
+    "Hole",
+    "Physics",
+    "ShotOutcome",
+    "ShotPath",
+    "Wall",
+    "action_index",
+    "build_minigolf",
+    "cell_centers",
+    "features",
+    "hole_cells",
+    "load_field",
+    "parse_field",
+    "shot_path",
+    "simulate_shots",
+    "tee_cells",
+    "transition_matrix",
+]

@@ -1,0 +1,179 @@
+"""Vectorised rolling-ball simulation on a mini-golf field.
+
+A shot starts at a point with a unit direction and a speed ``v``; the ball decelerates
+uniformly (``friction``), so it rolls ``v**2 / (2 friction)`` cells in all and its speed with
+``r`` cells still to roll is ``sqrt(2 friction r)``. Walls are capsules of radius
+``ball_radius`` around their segments: the ball's centre reflects (angle of incidence equals
+angle of reflection, about the contact normal) the first time it reaches that distance, so
+it never crosses a segment, and endpoints and corners reflect off their round caps. A ball
+whose path passes within a hole's radius of its centre, with speed at most ``sink_speed``
+at the closest point, sinks there; a faster ball rolls on.
+
+The simulation is event-driven: every round moves each still-rolling ball to its next wall
+contact (or to rest, or into a hole), for all balls at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from irlx.envs.minigolf.field import Field
+
+_NO_HIT = np.inf
+
+
+@dataclass(frozen=True)
+class ShotOutcome:
+    """Where a batch of shots ended.
+
+    Attributes:
+        end: ``(B, 2)`` rest point of each ball (the hole centre for a sunk ball).
+        hole: ``(B,)`` index of the hole the ball sank in, ``-1`` if it came to rest.
+    """
+
+    end: np.ndarray
+    hole: np.ndarray
+
+
+@dataclass(frozen=True)
+class ShotPath:
+    """The path of one shot, for drawing: ``points`` ``(P, 2)`` from start via each contact to rest."""
+
+    points: np.ndarray
+    hole: int
+
+
+def simulate_shots(field: Field, start: np.ndarray, direction: np.ndarray, speed: np.ndarray) -> ShotOutcome:
+    """Roll ``B`` balls at once: ``start`` ``(B, 2)``, ``direction`` ``(B, 2)`` (normalised here), ``speed`` ``(B,)``."""
+    end, hole, _ = _simulate(field, start, direction, speed, record=False)
+    return ShotOutcome(end, hole)
+
+
+def shot_path(field: Field, start: tuple[float, float], angle: float, speed: float) -> ShotPath:
+    """The path of one shot from ``start`` at ``angle`` (radians, from the x axis) and ``speed``."""
+    direction = np.array([[np.cos(angle), np.sin(angle)]])
+    _, hole, points = _simulate(field, np.array([start], dtype=np.float64), direction, np.array([speed]), record=True)
+    return ShotPath(np.array(points), int(hole[0]))
+
+
+def _simulate(
+    field: Field, start: np.ndarray, direction: np.ndarray, speed: np.ndarray, *, record: bool
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    phys = field.physics
+    pos = np.array(start, dtype=np.float64).reshape(-1, 2)
+    d = np.array(direction, dtype=np.float64).reshape(-1, 2)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    remaining = np.maximum(np.asarray(speed, dtype=np.float64).reshape(-1), 0.0) ** 2 / (2.0 * phys.friction)
+    hole = np.full(pos.shape[0], -1, dtype=np.int64)
+    walls = _Walls(field)
+    centers, radii = field.hole_centers(), field.hole_radii()
+    sink_remaining = phys.sink_speed**2 / (2.0 * phys.friction)
+    points = [pos[0].copy()] if record else []
+    active = np.flatnonzero(remaining > 0)
+    for bounce in range(phys.max_bounces + 1):
+        if active.size == 0:
+            break
+        p, v, rem = pos[active], d[active], remaining[active]
+        t_hit, normal = walls.first_contact(p, v)
+        length = np.minimum(t_hit, rem)
+        sunk_at, sunk_hole = _first_sink(p, v, rem, length, centers, radii, sink_remaining)
+        sinks = sunk_hole >= 0
+        # Out of bounces, a ball stops at its next contact rather than passing the wall.
+        bounces = ~sinks & (t_hit < rem) & (bounce < phys.max_bounces)
+        new_p = p + length[:, None] * v
+        new_p[sinks] = centers[sunk_hole[sinks]]
+        n = normal[bounces]
+        v[bounces] -= 2.0 * np.sum(v[bounces] * n, axis=1, keepdims=True) * n
+        pos[active], d[active] = new_p, v
+        remaining[active] = np.where(bounces, rem - length, 0.0)
+        hole[active[sinks]] = sunk_hole[sinks]
+        if record:
+            if sinks[0]:
+                points.append(p[0] + sunk_at[0] * v[0])
+            points.append(new_p[0].copy())
+        active = active[bounces]
+    return pos, hole, points
+
+
+def _first_sink(
+    p: np.ndarray,
+    v: np.ndarray,
+    rem: np.ndarray,
+    length: np.ndarray,
+    centers: np.ndarray,
+    radii: np.ndarray,
+    sink_remaining: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each ball rolling ``length`` cells from ``p`` along ``v``: the first hole it drops into.
+
+    Returns the distance along the path of the closest approach to that hole, and its index
+    (``-1`` where the ball sinks in none). The ball is slow enough when the distance it still
+    has to roll there, ``rem - t``, is at most ``sink_remaining`` (speed at most ``sink_speed``).
+    """
+    rel = centers[None, :, :] - p[:, None, :]
+    t = np.clip(np.einsum("bhk,bk->bh", rel, v), 0.0, length[:, None])
+    gap = rel - t[:, :, None] * v[:, None, :]
+    over = np.einsum("bhk,bhk->bh", gap, gap) <= radii[None, :] ** 2
+    slow = rem[:, None] - t <= sink_remaining
+    t_sink = np.where(over & slow, t, np.inf)
+    first = np.argmin(t_sink, axis=1)
+    at = t_sink[np.arange(p.shape[0]), first]
+    return at, np.where(np.isfinite(at), first, -1)
+
+
+class _Walls:
+    """Wall segments as capsules of radius ``ball_radius``; finds a ray's first contact."""
+
+    def __init__(self, field: Field) -> None:
+        segments = field.wall_array()
+        self.a, self.b = segments[:, 0], segments[:, 1]
+        edge = self.b - self.a
+        self.length = np.linalg.norm(edge, axis=1)
+        self.u = edge / self.length[:, None]
+        self.n = np.stack([-self.u[:, 1], self.u[:, 0]], axis=1)
+        self.rho = field.physics.ball_radius
+
+    def first_contact(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance along ``v`` to the first wall contact (``inf`` if none) and the unit contact normal.
+
+        Only walls the ball is approaching count, so a ball just reflected (at contact
+        distance, moving away) is not caught again by the wall it left.
+        """
+        t = np.minimum(self._side_contact(p, v), self._cap_contact(p, v, self.a))
+        t = np.minimum(t, self._cap_contact(p, v, self.b))
+        wall = np.argmin(t, axis=1)
+        rows = np.arange(p.shape[0])
+        t_hit = t[rows, wall]
+        hit = p + np.where(np.isfinite(t_hit), t_hit, 0.0)[:, None] * v
+        a, u = self.a[wall], self.u[wall]
+        along = np.clip(np.sum((hit - a) * u, axis=1), 0.0, self.length[wall])
+        normal = hit - (a + along[:, None] * u)
+        norm = np.linalg.norm(normal, axis=1, keepdims=True)
+        fallback = self.n[wall] * -np.sign(np.sum(v * self.n[wall], axis=1, keepdims=True))
+        normal = np.where(norm > 1e-12, normal / np.maximum(norm, 1e-300), fallback)
+        return t_hit, normal
+
+    def _side_contact(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``(B, W)`` distance to the flat sides of each capsule, ``inf`` where not approached."""
+        signed = np.einsum("bwk,wk->bw", p[:, None, :] - self.a[None], self.n)
+        normal_speed = v @ self.n.T
+        # A ball exactly on a wall's line counts as being on the side it moves away from.
+        side = np.where(signed != 0, np.sign(signed), -np.sign(normal_speed))
+        closing = -normal_speed * side
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.maximum((np.abs(signed) - self.rho) / closing, 0.0)
+        hit = p[:, None, :] + t[:, :, None] * v[:, None, :]
+        along = np.einsum("bwk,wk->bw", hit - self.a[None], self.u)
+        valid = (closing > 0) & (along >= 0) & (along <= self.length[None])
+        return np.where(valid, t, _NO_HIT)
+
+    def _cap_contact(self, p: np.ndarray, v: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """``(B, W)`` distance to the round cap at each wall end point, ``inf`` where not approached."""
+        rel = p[:, None, :] - ends[None]
+        b = np.einsum("bwk,bk->bw", rel, v)
+        disc = b * b - (np.einsum("bwk,bwk->bw", rel, rel) - self.rho**2)
+        valid = (b < 0) & (disc >= 0)
+        t = np.maximum(-b - np.sqrt(np.where(valid, disc, 0.0)), 0.0)
+        return np.where(valid, t, _NO_HIT)
