@@ -168,8 +168,9 @@ def snap_to_cells(field: Field, points: np.ndarray) -> np.ndarray:
     cells = _floor_cells(field, points)
     centers = cell_centers(field)
     rho = field.physics.ball_radius
-    near_wall = _wall_distances(field, centers).min(axis=1) <= _CELL_HALF_DIAGONAL + rho
-    suspect = np.flatnonzero(near_wall[cells])
+    wall_distance = _wall_distances(field, centers).min(axis=1)
+    near = np.flatnonzero(wall_distance[cells] <= _CELL_HALF_DIAGONAL + rho)
+    suspect = near[_crosses_any_wall(field, points[near], centers[cells[near]]) | (wall_distance[cells[near]] <= rho)]
     if suspect.size == 0:
         return cells
     p = points[suspect]
@@ -178,7 +179,7 @@ def snap_to_cells(field: Field, points: np.ndarray) -> np.ndarray:
     cj = np.clip(np.floor(p[:, None, 1]) + offsets[None, :, 1], 0, field.height - 1)
     candidates = (ci * field.height + cj).astype(np.int64)
     target = centers[candidates]
-    blocked = _wall_distances(field, centers).min(axis=1) <= rho
+    blocked = wall_distance <= rho
     visible = ~_crosses_any_wall(field, np.broadcast_to(p[:, None, :], target.shape), target) & ~blocked[candidates]
     distance = np.where(visible, np.linalg.norm(target - p[:, None, :], axis=2), np.inf)
     best = np.argmin(distance, axis=1)

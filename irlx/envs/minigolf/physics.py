@@ -112,19 +112,24 @@ def _first_sink(
     (``-1`` where the ball sinks in none). The ball is slow enough when the distance it still
     has to roll there, ``rem - t``, is at most ``sink_remaining`` (speed at most ``sink_speed``).
     """
-    rel = centers[None, :, :] - p[:, None, :]
-    t = np.clip(np.einsum("bhk,bk->bh", rel, v), 0.0, length[:, None])
-    gap = rel - t[:, :, None] * v[:, None, :]
-    over = np.einsum("bhk,bhk->bh", gap, gap) <= radii[None, :] ** 2
-    slow = rem[:, None] - t <= sink_remaining
-    t_sink = np.where(over & slow, t, np.inf)
+    # |c - p - t v|^2 = |c - p|^2 - 2 t (c - p).v + t^2 for unit v, with (c - p).v = c.v - p.v.
+    along = v @ centers.T - np.sum(p * v, axis=1)[:, None]
+    t = np.clip(along, 0.0, length[:, None])
+    rel2 = np.sum(p * p, axis=1)[:, None] - 2.0 * (p @ centers.T) + np.sum(centers * centers, axis=1)[None]
+    gap2 = rel2 - 2.0 * t * along + t * t
+    sinks = (gap2 <= radii[None, :] ** 2) & (rem[:, None] - t <= sink_remaining)
+    t_sink = np.where(sinks, t, np.inf)
     first = np.argmin(t_sink, axis=1)
     at = t_sink[np.arange(p.shape[0]), first]
     return at, np.where(np.isfinite(at), first, -1)
 
 
 class _Walls:
-    """Wall segments as capsules of radius ``ball_radius``; finds a ray's first contact."""
+    """Wall segments as capsules of radius ``ball_radius``; finds a ray's first contact.
+
+    Every projection onto a wall's axes is written as a ``(B, 2) @ (2, W)`` product, which
+    keeps the per-round cost to a few passes over ``(B, W)`` arrays.
+    """
 
     def __init__(self, field: Field) -> None:
         segments = field.wall_array()
@@ -133,6 +138,8 @@ class _Walls:
         self.length = np.linalg.norm(edge, axis=1)
         self.u = edge / self.length[:, None]
         self.n = np.stack([-self.u[:, 1], self.u[:, 0]], axis=1)
+        self.a_n = np.sum(self.a * self.n, axis=1)
+        self.a_u = np.sum(self.a * self.u, axis=1)
         self.rho = field.physics.ball_radius
 
     def first_contact(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -141,8 +148,9 @@ class _Walls:
         Only walls the ball is approaching count, so a ball just reflected (at contact
         distance, moving away) is not caught again by the wall it left.
         """
-        t = np.minimum(self._side_contact(p, v), self._cap_contact(p, v, self.a))
-        t = np.minimum(t, self._cap_contact(p, v, self.b))
+        p_dot_v, p_dot_p = np.sum(p * v, axis=1)[:, None], np.sum(p * p, axis=1)[:, None]
+        t = np.minimum(self._side_contact(p, v), self._cap_contact(p, v, self.a, p_dot_v, p_dot_p))
+        t = np.minimum(t, self._cap_contact(p, v, self.b, p_dot_v, p_dot_p))
         wall = np.argmin(t, axis=1)
         rows = np.arange(p.shape[0])
         t_hit = t[rows, wall]
@@ -157,23 +165,24 @@ class _Walls:
 
     def _side_contact(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``(B, W)`` distance to the flat sides of each capsule, ``inf`` where not approached."""
-        signed = np.einsum("bwk,wk->bw", p[:, None, :] - self.a[None], self.n)
+        signed = p @ self.n.T - self.a_n
         normal_speed = v @ self.n.T
         # A ball exactly on a wall's line counts as being on the side it moves away from.
         side = np.where(signed != 0, np.sign(signed), -np.sign(normal_speed))
         closing = -normal_speed * side
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.maximum((np.abs(signed) - self.rho) / closing, 0.0)
-        hit = p[:, None, :] + t[:, :, None] * v[:, None, :]
-        along = np.einsum("bwk,wk->bw", hit - self.a[None], self.u)
-        valid = (closing > 0) & (along >= 0) & (along <= self.length[None])
+        valid = closing > 0
+        t = np.maximum((np.abs(signed) - self.rho) / np.where(valid, closing, 1.0), 0.0)
+        along = p @ self.u.T + t * (v @ self.u.T) - self.a_u
+        valid &= (along >= 0) & (along <= self.length)
         return np.where(valid, t, _NO_HIT)
 
-    def _cap_contact(self, p: np.ndarray, v: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    def _cap_contact(
+        self, p: np.ndarray, v: np.ndarray, ends: np.ndarray, p_dot_v: np.ndarray, p_dot_p: np.ndarray
+    ) -> np.ndarray:
         """``(B, W)`` distance to the round cap at each wall end point, ``inf`` where not approached."""
-        rel = p[:, None, :] - ends[None]
-        b = np.einsum("bwk,bk->bw", rel, v)
-        disc = b * b - (np.einsum("bwk,bwk->bw", rel, rel) - self.rho**2)
+        b = p_dot_v - v @ ends.T
+        rel2 = p_dot_p - 2.0 * (p @ ends.T) + np.sum(ends * ends, axis=1)
+        disc = b * b - (rel2 - self.rho**2)
         valid = (b < 0) & (disc >= 0)
         t = np.maximum(-b - np.sqrt(np.where(valid, disc, 0.0)), 0.0)
         return np.where(valid, t, _NO_HIT)
