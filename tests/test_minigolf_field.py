@@ -1,0 +1,84 @@
+"""The mini-golf field file: the shipped field loads, malformed files give one clear error."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from irlx.envs.minigolf import load_field
+from irlx.errors import FieldError, IrlxError
+
+PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
+
+
+def test_shipped_field_loads() -> None:
+    field = load_field(PAPER)
+    assert (field.width, field.height) == (81, 56)
+    assert len(field.walls) == 8 and len(field.holes) == 5
+    assert len(field.physics.speeds) == 6
+    assert field.source == "paper.toml"
+    assert re.fullmatch(r"[0-9a-f]{64}", field.sha256)
+    assert len({h.name for h in field.holes}) == 5
+
+
+def _write_variant(tmp_path: Path, old: str, new: str) -> Path:
+    text = PAPER.read_text()
+    assert old in text, old
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+MALFORMED = [
+    pytest.param("center = [37.5, 28.5]", "center = [55.3, 28.5]", "inside or overlaps wall", id="hole-in-wall"),
+    pytest.param("center = [37.5, 28.5]", "center = [90.5, 28.5]", "outside the field", id="hole-outside"),
+    pytest.param("center = [37.5, 28.5]", "center = [65.5, 29.0]", "holes[1] (bank) overlaps holes[0] (straight)", id="holes-overlap"),
+    pytest.param("start = [5.5, 22.0]", "start = [-3.0, 22.0]", "tee", id="tee-outside"),
+    pytest.param("start = [5.5, 22.0]", "start = [5.5, 0.02]", "tee touches wall", id="tee-on-wall"),
+    pytest.param("speeds = [2.0, 4.0, 6.0, 8.0, 11.0, 15.0]", "speeds = [2.0, 4.0]", "exactly 6 speeds", id="speeds"),
+    pytest.param("speeds = [2.0, 4.0,", "speeds = [4.0, 2.0,", "increasing", id="speeds-order"),
+    pytest.param("friction = 1.0", "friction = 0.0", "physics.friction must be positive", id="friction-zero"),
+    pytest.param("friction = 1.0", "friction = -2", "physics.friction must be positive", id="friction-negative"),
+    pytest.param("friction = 1.0", 'friction = "high"', "finite number", id="friction-type"),
+    pytest.param("noise_samples = 16", "noise_samples = 1.5", "positive integer", id="samples-type"),
+    pytest.param("sink_speed = 2.5", "sink_speed = 2.5\nspin = 3", "unknown key(s) in [physics]: spin", id="unknown"),
+    pytest.param("[grid]", "colour = 'green'\n[grid]", "unknown key(s) in the top level: colour", id="unknown-top"),
+    pytest.param("radius = 0.9", "radius = 0.9\ndepth = 1", "unknown key(s) in holes[0]: depth", id="unknown-hole"),
+    pytest.param("radius = 0.9", "radius = 0.3", "sqrt(1/2)", id="hole-too-small"),
+    pytest.param("width = 81", "width = 81 81", "TOML syntax error", id="syntax"),
+    pytest.param("height = 56", "", "missing key(s) in [grid]: height", id="missing"),
+    pytest.param('name = "top shelf"', 'name = "top shelf"\nstart = [1.0, 1.0]', "TOML syntax error", id="dup-key"),
+    pytest.param("end = [40.0, 42.0]", "end = [10.0, 42.0]", "zero length", id="zero-wall"),
+    pytest.param("end = [40.0, 42.0]", "end = [90.0, 42.0]", "leaves the 81 x 56 field", id="wall-outside"),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "message"), MALFORMED)
+def test_malformed_field_is_one_clear_error(tmp_path: Path, old: str, new: str, message: str) -> None:
+    path = _write_variant(tmp_path, old, new)
+    with pytest.raises(FieldError) as info:
+        load_field(path)
+    text = str(info.value)
+    assert text.startswith("bad.toml: "), text
+    assert message in text, text
+    assert "\n" not in text.split(" at line")[0]
+
+
+def test_wrong_number_of_walls(tmp_path: Path) -> None:
+    text = PAPER.read_text()
+    head, _, tail = text.partition('[[walls]]\nname = "top shelf"')
+    path = tmp_path / "seven.toml"
+    path.write_text(head + tail.split("\n\n", 1)[1])
+    with pytest.raises(FieldError, match=r"seven.toml: the field must have exactly 8 walls, got 7"):
+        load_field(path)
+
+
+def test_missing_file_names_it(tmp_path: Path) -> None:
+    with pytest.raises(IrlxError, match="nowhere.toml: cannot read field file"):
+        load_field(tmp_path / "nowhere.toml")
+
+
+def test_field_error_is_an_irlx_error() -> None:
+    assert issubclass(FieldError, IrlxError)
