@@ -34,7 +34,9 @@ def _write_variant(tmp_path: Path, old: str, new: str) -> Path:
 MALFORMED = [
     pytest.param("center = [37.5, 28.5]", "center = [55.3, 28.5]", "inside or overlaps wall", id="hole-in-wall"),
     pytest.param("center = [37.5, 28.5]", "center = [90.5, 28.5]", "outside the field", id="hole-outside"),
-    pytest.param("center = [37.5, 28.5]", "center = [65.5, 29.0]", "holes[1] (bank) overlaps holes[0] (straight)", id="holes-overlap"),
+    pytest.param(
+        "center = [37.5, 28.5]", "center = [65.5, 29.0]", "holes[1] (bank) overlaps holes[0] (straight)", id="overlap"
+    ),
     pytest.param("start = [5.5, 22.0]", "start = [-3.0, 22.0]", "tee", id="tee-outside"),
     pytest.param("start = [5.5, 22.0]", "start = [5.5, 0.02]", "tee touches wall", id="tee-on-wall"),
     pytest.param("speeds = [2.0, 4.0, 6.0, 8.0, 11.0, 15.0]", "speeds = [2.0, 4.0]", "exactly 6 speeds", id="speeds"),
@@ -76,7 +78,7 @@ def test_wrong_number_of_walls(tmp_path: Path) -> None:
 
 
 def test_missing_file_names_it(tmp_path: Path) -> None:
-    with pytest.raises(IrlxError, match="nowhere.toml: cannot read field file"):
+    with pytest.raises(IrlxError, match=r"nowhere\.toml: cannot read field file"):
         load_field(tmp_path / "nowhere.toml")
 
 

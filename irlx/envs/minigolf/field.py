@@ -11,6 +11,7 @@ Coordinates are in cell units: the field is the box ``[0, width] x [0, height]``
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 import tomllib
 from collections.abc import Mapping
@@ -172,7 +173,7 @@ def _parse_physics(ctx: _Context, table: Mapping[str, Any]) -> Physics:
         count = len(speeds) if isinstance(speeds, list) else "not a list"
         raise FieldError(f"{ctx.source}: physics.speeds must list exactly {N_SPEEDS} speeds, got {count}")
     values = tuple(ctx.number(v, f"physics.speeds[{k}]") for k, v in enumerate(speeds))
-    if any(v <= 0 for v in values) or any(b <= a for a, b in zip(values, values[1:], strict=False)):
+    if any(v <= 0 for v in values) or any(b <= a for a, b in itertools.pairwise(values)):
         raise FieldError(f"{ctx.source}: physics.speeds must be positive and increasing, got {list(values)}")
     physics = Physics(
         friction=ctx.positive(table, "friction", "physics"),

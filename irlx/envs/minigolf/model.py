@@ -87,10 +87,7 @@ def features(field: Field) -> np.ndarray:
     centers = cell_centers(field)
     walls = _wall_distances(field, centers) / field.diagonal
     hole_d = np.linalg.norm(centers[:, None, :] - field.hole_centers()[None], axis=2)
-    if field.hole_scale is None:
-        holes = hole_d / field.diagonal
-    else:
-        holes = -np.expm1(-hole_d / field.hole_scale)
+    holes = hole_d / field.diagonal if field.hole_scale is None else -np.expm1(-hole_d / field.hole_scale)
     return np.clip(np.concatenate([walls, holes], axis=1), 0.0, 1.0)
 
 

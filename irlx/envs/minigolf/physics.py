@@ -46,7 +46,10 @@ class ShotPath:
 
 
 def simulate_shots(field: Field, start: np.ndarray, direction: np.ndarray, speed: np.ndarray) -> ShotOutcome:
-    """Roll ``B`` balls at once: ``start`` ``(B, 2)``, ``direction`` ``(B, 2)`` (normalised here), ``speed`` ``(B,)``."""
+    """Roll ``B`` balls at once from ``start`` ``(B, 2)`` along ``direction`` ``(B, 2)`` at ``speed`` ``(B,)``.
+
+    Directions need not be unit vectors (they are normalised here).
+    """
     end, hole, _ = _simulate(field, start, direction, speed, record=False)
     return ShotOutcome(end, hole)
 
