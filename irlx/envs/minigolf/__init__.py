@@ -8,6 +8,7 @@ from irlx.envs.minigolf.model import (
     cell_centers,
     features,
     hole_cells,
+    snap_to_cells,
     tee_cells,
     transition_matrix,
 )
@@ -30,6 +31,7 @@ __all__ = [
     "parse_field",
     "shot_path",
     "simulate_shots",
+    "snap_to_cells",
     "tee_cells",
     "transition_matrix",
 ]

@@ -1,0 +1,159 @@
+"""The mini-golf MDP: the model contract, seeded builds, hand-checked rows, and sinkable holes."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from irlx.envs.minigolf import (
+    Field,
+    action_index,
+    build_minigolf,
+    cell_centers,
+    hole_cells,
+    load_field,
+    parse_field,
+    snap_to_cells,
+    tee_cells,
+    transition_matrix,
+)
+from irlx.model import MDP
+
+PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
+
+
+@pytest.fixture(scope="module")
+def field() -> Field:
+    return load_field(PAPER)
+
+
+@pytest.fixture(scope="module")
+def mdp(field: Field) -> MDP:
+    return build_minigolf(field, gamma=0.9, seed=0)
+
+
+def _noise_free(field: Field) -> Field:
+    physics = dataclasses.replace(field.physics, speed_noise=0.0, direction_noise_deg=0.0, noise_samples=1)
+    return dataclasses.replace(field, physics=physics)
+
+
+def test_model_contract(mdp: MDP) -> None:
+    assert (mdp.n_states, mdp.n_actions, mdp.n_features) == (81 * 56, 24, 13)
+    assert mdp.kind == "minigolf"
+    assert mdp.features.min() >= 0 and mdp.features.max() <= 1
+    sums = np.asarray(mdp.transitions.sum(axis=1)).ravel()
+    np.testing.assert_allclose(sums, 1.0, atol=1e-12)
+    assert mdp.transitions.data.min() > 0
+
+
+def test_params_record_the_field(mdp: MDP, field: Field) -> None:
+    assert mdp.params == {"field": "paper.toml", "field_sha256": field.sha256, "gamma": 0.9, "seed": 0}
+
+
+def test_alpha_is_uniform_on_the_tee(mdp: MDP, field: Field) -> None:
+    tee = tee_cells(field)
+    assert tee.size == 13  # the line x = 5.5, y in [22, 35]: cells (5, 22) .. (5, 34)
+    np.testing.assert_array_equal(np.flatnonzero(mdp.alpha), tee)
+    np.testing.assert_allclose(mdp.alpha[tee], 1.0 / 13)
+    np.testing.assert_array_equal(tee, 5 * 56 + np.arange(22, 35))
+
+
+def test_hole_cells_reset_to_the_tee(mdp: MDP, field: Field) -> None:
+    holes = hole_cells(field)
+    assert len(set(holes.tolist())) == 5
+    for action in range(mdp.n_actions):
+        rows = mdp.action_matrix(action)[holes].toarray()
+        np.testing.assert_allclose(rows, np.broadcast_to(mdp.alpha, rows.shape))
+
+
+def test_features_are_distances(mdp: MDP, field: Field) -> None:
+    centers = cell_centers(field)
+    south = mdp.features[:, 0]
+    np.testing.assert_allclose(south, centers[:, 1] / field.diagonal)
+    holes = hole_cells(field)
+    np.testing.assert_allclose(mdp.features[holes, 8:], np.where(np.eye(5, dtype=bool), 0.0, mdp.features[holes, 8:]))
+    assert np.all(mdp.features[holes, 8 + np.arange(5)] == 0)
+
+
+def test_seeded_build_is_identical(mdp: MDP, field: Field) -> None:
+    again = build_minigolf(field, gamma=0.9, seed=0)
+    assert again.fingerprint == mdp.fingerprint
+    cheap = dataclasses.replace(field, physics=dataclasses.replace(field.physics, noise_samples=4))
+    first, second, reseeded = (transition_matrix(cheap, seed=s) for s in (5, 5, 6))
+    assert (first != second).nnz == 0
+    assert (first != reseeded).nnz > 0
+
+
+def test_noise_free_rows_land_where_a_hand_computation_says(field: Field) -> None:
+    exact = _noise_free(field)
+    P = transition_matrix(exact)
+    n = field.n_cells
+
+    def lands(cell: tuple[int, int], direction: int, speed: int) -> tuple[int, int]:
+        row = P[action_index(direction, speed, 6) * n + cell[0] * field.height + cell[1]]
+        assert row.nnz == 1 and row.data[0] == 1.0
+        return divmod(int(row.indices[0]), field.height)
+
+    assert lands((20, 20), 0, 2) == (38, 20)  # east at speed 6: 18 cells on open ground
+    assert lands((20, 20), 1, 1) == (20, 28)  # north at speed 4: 8 cells
+    assert lands((30, 30), 2, 0) == (28, 30)  # west at speed 2: 2 cells
+    assert lands((5, 28), 0, 3) == divmod(int(hole_cells(field)[0]), field.height)  # the straight hole
+    assert lands((70, 20), 0, 2) == (73, 20)  # bounce off the east wall: 10.45 out, 7.55 back to x = 73.4
+    assert lands((55, 50), 0, 3) == divmod(int(hole_cells(field)[1]), field.height)  # the bank shot
+
+
+def test_blocked_cells_self_loop() -> None:
+    shifted = "start = [10.5, 14.5]\nend = [40.5, 14.5]"
+    text = PAPER.read_text().replace("start = [10.0, 14.0]\nend = [40.0, 14.0]", shifted)
+    assert shifted in text
+    field = _noise_free(parse_field(text, source="through-centres.toml"))
+    P = transition_matrix(field)
+    cell = 20 * field.height + 14  # centre (20.5, 14.5) lies on the shifted shelf
+    for action in (0, 23):
+        row = P[action * field.n_cells + cell]
+        assert row.indices.tolist() == [cell] and row.data.tolist() == [1.0]
+
+
+def _value_iteration(mdp: MDP, w: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    reward = mdp.features @ w
+    n, m = mdp.n_states, mdp.n_actions
+    value = np.zeros(n)
+    for _ in range(2000):
+        q = reward + mdp.gamma * (mdp.transitions @ value).reshape(m, n)
+        new = q.max(axis=0)
+        if np.abs(new - value).max() < tol:
+            break
+        value = new
+    return q.argmax(axis=0)
+
+
+def test_each_hole_is_sunk_by_a_reward_that_prefers_it(mdp: MDP, field: Field) -> None:
+    """The expert of Sec. IV-B needs every hole reachable and preferred by some reward (w = -1 on its distance)."""
+    holes = hole_cells(field)
+    for h in range(5):
+        w = np.zeros(13)
+        w[8 + h] = -1.0
+        policy = _value_iteration(mdp, w)
+        P_pi = mdp.policy_matrix(policy)
+        d, sinks = mdp.alpha.copy(), np.zeros(5)
+        for _ in range(50):  # expected visits to each hole cell over a 50-shot episode from the tee
+            sinks += d[holes]
+            d = P_pi.T @ d
+        assert sinks[h] >= 3.0, (field.holes[h].name, sinks)
+        assert sinks[h] >= 10 * np.delete(sinks, h).sum(), (field.holes[h].name, sinks)
+
+
+@pytest.mark.parametrize(
+    ("point", "cell"),
+    [
+        ((66.1, 49.8), (65, 49)),  # below the deflector, in a cell whose centre lies on it
+        ((66.9, 49.2), (67, 49)),  # the same cell, from the pocket side
+        ((20.3, 20.7), (20, 20)),  # open ground: the cell itself
+    ],
+)
+def test_rest_points_snap_to_a_cell_on_their_side_of_the_wall(field: Field, point: tuple, cell: tuple) -> None:
+    got = snap_to_cells(field, np.array([point]))
+    assert divmod(int(got[0]), field.height) == cell
