@@ -26,6 +26,7 @@ from irlx.model import MDP
 
 DIRECTIONS = ("east", "north", "west", "south")
 _CELL_HALF_DIAGONAL = float(np.sqrt(0.5))
+_BATCH = 1 << 15
 
 
 def build_minigolf(field: Field | str | Path, *, gamma: float = 0.9, seed: int = 0) -> MDP:
@@ -119,15 +120,13 @@ def transition_matrix(field: Field, *, seed: int = 0) -> sp.csr_matrix:
         angle = direction * np.pi / 2 + np.broadcast_to(angle_noise, (n_speeds, sources.size, k))
         speed = (speeds[:, None, None] * speed_factor[None, None, :]) * np.ones((1, sources.size, 1))
         start = np.broadcast_to(centers[sources][None, :, None, :], (n_speeds, sources.size, k, 2))
-        outcome = simulate_shots(
+        end = _simulate_cells(
             field,
             start.reshape(-1, 2),
             np.stack([np.cos(angle), np.sin(angle)], axis=-1).reshape(-1, 2),
             speed.reshape(-1),
+            holes,
         )
-        end = snap_to_cells(field, outcome.end)
-        sunk = outcome.hole >= 0
-        end[sunk] = holes[outcome.hole[sunk]]
         actions = direction * n_speeds + np.arange(n_speeds)
         rows.append(np.repeat((actions[:, None] * n + sources[None, :]).reshape(-1), k))
         cols.append(end)
@@ -137,6 +136,21 @@ def transition_matrix(field: Field, *, seed: int = 0) -> sp.csr_matrix:
     counts.sum_duplicates()
     simulated = counts.multiply(1.0 / k).tocsr()
     return simulated + _fixed_rows(field, n_actions, holes, np.flatnonzero(blocked))
+
+
+def _simulate_cells(
+    field: Field, start: np.ndarray, direction: np.ndarray, speed: np.ndarray, holes: np.ndarray
+) -> np.ndarray:
+    """End state of every shot, simulated in cache-sized batches (whole-array rounds thrash memory)."""
+    end = np.empty(speed.size, dtype=np.int64)
+    for lo in range(0, speed.size, _BATCH):
+        hi = lo + _BATCH
+        outcome = simulate_shots(field, start[lo:hi], direction[lo:hi], speed[lo:hi])
+        cells = snap_to_cells(field, outcome.end)
+        sunk = outcome.hole >= 0
+        cells[sunk] = holes[outcome.hole[sunk]]
+        end[lo:hi] = cells
+    return end
 
 
 def _fixed_rows(field: Field, n_actions: int, holes: np.ndarray, blocked: np.ndarray) -> sp.csr_matrix:

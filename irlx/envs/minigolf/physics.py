@@ -116,9 +116,9 @@ def _first_sink(
     has to roll there, ``rem - t``, is at most ``sink_remaining`` (speed at most ``sink_speed``).
     """
     # |c - p - t v|^2 = |c - p|^2 - 2 t (c - p).v + t^2 for unit v, with (c - p).v = c.v - p.v.
-    along = v @ centers.T - np.sum(p * v, axis=1)[:, None]
+    along = _outer_dot(v, centers) - np.sum(p * v, axis=1)[:, None]
     t = np.clip(along, 0.0, length[:, None])
-    rel2 = np.sum(p * p, axis=1)[:, None] - 2.0 * (p @ centers.T) + np.sum(centers * centers, axis=1)[None]
+    rel2 = np.sum(p * p, axis=1)[:, None] - 2.0 * _outer_dot(p, centers) + np.sum(centers * centers, axis=1)[None]
     gap2 = rel2 - 2.0 * t * along + t * t
     sinks = (gap2 <= radii[None, :] ** 2) & (rem[:, None] - t <= sink_remaining)
     t_sink = np.where(sinks, t, np.inf)
@@ -127,10 +127,19 @@ def _first_sink(
     return at, np.where(np.isfinite(at), first, -1)
 
 
+def _outer_dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``(B, W)`` dot products of the rows of ``x`` ``(B, 2)`` with the rows of ``y`` ``(W, 2)``.
+
+    Written out rather than as ``x @ y.T``: a BLAS call with an inner dimension of 2 is no
+    faster, and its threads only contend with the elementwise work on a loaded machine.
+    """
+    return x[:, :1] * y[:, 0] + x[:, 1:] * y[:, 1]
+
+
 class _Walls:
     """Wall segments as capsules of radius ``ball_radius``; finds a ray's first contact.
 
-    Every projection onto a wall's axes is written as a ``(B, 2) @ (2, W)`` product, which
+    Every projection onto a wall's axes is written as a ``(B, 2) x (W, 2)`` dot product, which
     keeps the per-round cost to a few passes over ``(B, W)`` arrays.
     """
 
@@ -168,14 +177,14 @@ class _Walls:
 
     def _side_contact(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``(B, W)`` distance to the flat sides of each capsule, ``inf`` where not approached."""
-        signed = p @ self.n.T - self.a_n
-        normal_speed = v @ self.n.T
+        signed = _outer_dot(p, self.n) - self.a_n
+        normal_speed = _outer_dot(v, self.n)
         # A ball exactly on a wall's line counts as being on the side it moves away from.
         side = np.where(signed != 0, np.sign(signed), -np.sign(normal_speed))
         closing = -normal_speed * side
         valid = closing > 0
         t = np.maximum((np.abs(signed) - self.rho) / np.where(valid, closing, 1.0), 0.0)
-        along = p @ self.u.T + t * (v @ self.u.T) - self.a_u
+        along = _outer_dot(p, self.u) + t * _outer_dot(v, self.u) - self.a_u
         valid &= (along >= 0) & (along <= self.length)
         return np.where(valid, t, _NO_HIT)
 
@@ -183,8 +192,8 @@ class _Walls:
         self, p: np.ndarray, v: np.ndarray, ends: np.ndarray, p_dot_v: np.ndarray, p_dot_p: np.ndarray
     ) -> np.ndarray:
         """``(B, W)`` distance to the round cap at each wall end point, ``inf`` where not approached."""
-        b = p_dot_v - v @ ends.T
-        rel2 = p_dot_p - 2.0 * (p @ ends.T) + np.sum(ends * ends, axis=1)
+        b = p_dot_v - _outer_dot(v, ends)
+        rel2 = p_dot_p - 2.0 * _outer_dot(p, ends) + np.sum(ends * ends, axis=1)
         disc = b * b - (rel2 - self.rho**2)
         valid = (b < 0) & (disc >= 0)
         t = np.maximum(-b - np.sqrt(np.where(valid, disc, 0.0)), 0.0)
