@@ -126,12 +126,12 @@ def _random_shots(field: Field, count: int, rng: np.random.Generator) -> list[tu
     return shots
 
 
-def test_no_path_crosses_a_wall(field: Field) -> None:
-    rng = np.random.default_rng(7)
+def _assert_paths_clear(field: Field, shots: list[tuple[Point, float, float]]) -> int:
+    """Check every path segment against every wall; return how many shots were checked."""
     walls = [(tuple(w.start), tuple(w.end)) for w in field.walls]
     rho = field.physics.ball_radius
     checked = 0
-    for start, angle, speed in _random_shots(field, 400, rng):
+    for start, angle, speed in shots:
         if any(_point_segment_distance(start, a, b) <= rho for a, b in walls):
             continue  # a ball cannot start on a wall
         points = shot_path(field, start, angle, speed).points
@@ -141,7 +141,21 @@ def test_no_path_crosses_a_wall(field: Field) -> None:
                 assert _segment_distance(tuple(p), tuple(q), a, b) >= rho * (1 - 1e-6), (start, angle, speed)
         assert np.all((points >= 0) & (points <= [field.width, field.height]))
         checked += 1
-    assert checked > 300
+    return checked
+
+
+def test_no_path_crosses_a_wall(field: Field) -> None:
+    assert _assert_paths_clear(field, _random_shots(field, 400, np.random.default_rng(7))) > 300
+
+
+def test_no_path_leaves_the_acute_corner_of_the_pocket(field: Field) -> None:
+    # The deflector meets the north wall at 45 degrees at (60, 56): a wedge where both capsules overlap.
+    rng = np.random.default_rng(11)
+    shots = []
+    for _ in range(150):
+        start = (float(rng.uniform(61.0, 66.0)), float(rng.uniform(55.0, 55.9)))
+        shots.append((start, float(rng.uniform(0, 2 * np.pi)), float(rng.uniform(2.0, 20.0))))
+    assert _assert_paths_clear(field, shots) > 50
 
 
 def _point_segment_distance(p: Point, a: Point, b: Point) -> float:
