@@ -25,6 +25,7 @@ from irlx.envs.minigolf.physics import simulate_shots
 from irlx.model import MDP
 
 DIRECTIONS = ("east", "north", "west", "south")
+_AXES = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
 _CELL_HALF_DIAGONAL = float(np.sqrt(0.5))
 _BATCH = 1 << 15
 
@@ -102,7 +103,7 @@ def noise_draws(field: Field, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def transition_matrix(field: Field, *, seed: int = 0) -> sp.csr_matrix:
-    """Stacked ``(M*N, N)`` CSR, row ``a*N + s`` = ``P(. | s, a)``, simulated for all shots at once."""
+    """Stacked ``(M*N, N)`` CSR, row ``a*N + s`` = ``P(. | s, a)``: every shot of a direction simulated together."""
     n, n_speeds = field.n_cells, len(field.physics.speeds)
     n_actions = len(DIRECTIONS) * n_speeds
     speed_factor, angle_noise = noise_draws(field, seed)
@@ -117,13 +118,16 @@ def transition_matrix(field: Field, *, seed: int = 0) -> sp.csr_matrix:
     rows, cols = [], []
     for direction in range(len(DIRECTIONS)):
         # Balls ordered (speed, source cell, noise draw) within one direction.
-        angle = direction * np.pi / 2 + np.broadcast_to(angle_noise, (n_speeds, sources.size, k))
+        # The noise rotates an exact unit vector, so noise-free shots run exactly along an axis.
+        base = _AXES[direction]
+        cos, sin = np.cos(angle_noise), np.sin(angle_noise)
+        unit = np.stack([base[0] * cos - base[1] * sin, base[0] * sin + base[1] * cos], axis=-1)
         speed = (speeds[:, None, None] * speed_factor[None, None, :]) * np.ones((1, sources.size, 1))
         start = np.broadcast_to(centers[sources][None, :, None, :], (n_speeds, sources.size, k, 2))
         end = _simulate_cells(
             field,
             start.reshape(-1, 2),
-            np.stack([np.cos(angle), np.sin(angle)], axis=-1).reshape(-1, 2),
+            np.broadcast_to(unit[None, None], (n_speeds, sources.size, k, 2)).reshape(-1, 2),
             speed.reshape(-1),
             holes,
         )
