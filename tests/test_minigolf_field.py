@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from irlx.envs.minigolf import load_field
+from irlx.envs.minigolf import load_field, parse_field
 from irlx.errors import FieldError, IrlxError
 
 PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
@@ -84,3 +87,45 @@ def test_missing_file_names_it(tmp_path: Path) -> None:
 
 def test_field_error_is_an_irlx_error() -> None:
     assert issubclass(FieldError, IrlxError)
+
+
+_number = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True, width=64),
+    st.integers(-(10**6), 10**6),
+    st.booleans(),
+    st.text(max_size=3),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=_number, y=_number, radius=_number, friction=_number)
+def test_any_hole_or_friction_loads_or_is_a_field_error(x: object, y: object, radius: object, friction: object) -> None:
+    def toml_value(value: object) -> str:
+        if isinstance(value, bool):
+            return str(value).lower()
+        if isinstance(value, float) and not math.isfinite(value):
+            return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+        if isinstance(value, str):
+            return '"' + value.encode("unicode_escape").decode().replace('"', '\\"') + '"'
+        return repr(value)
+
+    text = PAPER.read_text().replace("center = [37.5, 28.5]\nradius = 0.9", "center = [X, Y]\nradius = R", 1)
+    text = text.replace("friction = 1.0", "friction = F", 1)
+    text = (
+        text.replace("[X, Y]", f"[{toml_value(x)}, {toml_value(y)}]")
+        .replace("radius = R", f"radius = {toml_value(radius)}")
+        .replace("friction = F", f"friction = {toml_value(friction)}")
+    )
+    try:
+        field = parse_field(text, source="generated.toml")
+    except FieldError as exc:
+        assert str(exc).startswith("generated.toml: ")
+    else:
+        assert field.physics.friction > 0 and field.holes[0].radius >= math.sqrt(0.5)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.binary(max_size=200))
+def test_arbitrary_bytes_are_a_field_error(content: bytes) -> None:
+    with pytest.raises(FieldError, match=r"^junk\.toml: "):
+        parse_field(content, source="junk.toml")
