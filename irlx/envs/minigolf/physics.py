@@ -74,11 +74,12 @@ def _simulate(
     centers, radii = field.hole_centers(), field.hole_radii()
     sink_remaining = phys.sink_speed**2 / (2.0 * phys.friction)
     points = [pos[0].copy()] if record else []
+    # Compacted state of the balls still rolling; finished balls are written out once.
     active = np.flatnonzero(remaining > 0)
+    p, v, rem = pos[active], d[active], remaining[active]
     for bounce in range(phys.max_bounces + 1):
         if active.size == 0:
             break
-        p, v, rem = pos[active], d[active], remaining[active]
         t_hit, normal = walls.first_contact(p, v)
         length = np.minimum(t_hit, rem)
         sunk_at, sunk_hole = _first_sink(p, v, rem, length, centers, radii, sink_remaining)
@@ -87,16 +88,16 @@ def _simulate(
         bounces = ~sinks & (t_hit < rem) & (bounce < phys.max_bounces)
         new_p = p + length[:, None] * v
         new_p[sinks] = centers[sunk_hole[sinks]]
-        n = normal[bounces]
-        v[bounces] -= 2.0 * np.sum(v[bounces] * n, axis=1, keepdims=True) * n
-        pos[active], d[active] = new_p, v
-        remaining[active] = np.where(bounces, rem - length, 0.0)
-        hole[active[sinks]] = sunk_hole[sinks]
         if record:
             if sinks[0]:
                 points.append(p[0] + sunk_at[0] * v[0])
             points.append(new_p[0].copy())
-        active = active[bounces]
+        done = ~bounces
+        pos[active[done]] = new_p[done]
+        hole[active[sinks]] = sunk_hole[sinks]
+        n, v = normal[bounces], v[bounces]
+        v -= 2.0 * np.sum(v * n, axis=1, keepdims=True) * n
+        p, rem, active = new_p[bounces], (rem - length)[bounces], active[bounces]
     return pos, hole, points
 
 
@@ -153,6 +154,8 @@ class _Walls:
         self.a_n = np.sum(self.a * self.n, axis=1)
         self.a_u = np.sum(self.a * self.u, axis=1)
         self.rho = field.physics.ball_radius
+        self.ends = np.concatenate([self.a, self.b])  # caps: start points, then end points
+        self.ends_offset = np.sum(self.ends * self.ends, axis=1) - self.rho**2
 
     def first_contact(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance along ``v`` to the first wall contact (``inf`` if none) and the unit contact normal.
@@ -160,9 +163,9 @@ class _Walls:
         Only walls the ball is approaching count, so a ball just reflected (at contact
         distance, moving away) is not caught again by the wall it left.
         """
-        p_dot_v, p_dot_p = np.sum(p * v, axis=1)[:, None], np.sum(p * p, axis=1)[:, None]
-        t = np.minimum(self._side_contact(p, v), self._cap_contact(p, v, self.a, p_dot_v, p_dot_p))
-        t = np.minimum(t, self._cap_contact(p, v, self.b, p_dot_v, p_dot_p))
+        caps = self._cap_contact(p, v)
+        n_walls = self.a.shape[0]
+        t = np.minimum(self._side_contact(p, v), np.minimum(caps[:, :n_walls], caps[:, n_walls:]))
         wall = np.argmin(t, axis=1)
         rows = np.arange(p.shape[0])
         t_hit = t[rows, wall]
@@ -188,13 +191,14 @@ class _Walls:
         valid &= (along >= 0) & (along <= self.length)
         return np.where(valid, t, _NO_HIT)
 
-    def _cap_contact(
-        self, p: np.ndarray, v: np.ndarray, ends: np.ndarray, p_dot_v: np.ndarray, p_dot_p: np.ndarray
-    ) -> np.ndarray:
-        """``(B, W)`` distance to the round cap at each wall end point, ``inf`` where not approached."""
-        b = p_dot_v - _outer_dot(v, ends)
-        rel2 = p_dot_p - 2.0 * _outer_dot(p, ends) + np.sum(ends * ends, axis=1)
-        disc = b * b - (rel2 - self.rho**2)
+    def _cap_contact(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``(B, 2W)`` distance to the round cap at each wall end point, ``inf`` where not approached.
+
+        Solves ``|p + t v - e|^2 = rho^2`` for the smaller root, with ``b = (p - e).v``.
+        """
+        b = np.sum(p * v, axis=1)[:, None] - _outer_dot(v, self.ends)
+        excess = np.sum(p * p, axis=1)[:, None] - 2.0 * _outer_dot(p, self.ends) + self.ends_offset
+        disc = b * b - excess
         valid = (b < 0) & (disc >= 0)
-        t = np.maximum(-b - np.sqrt(np.where(valid, disc, 0.0)), 0.0)
+        t = np.maximum(-b - np.sqrt(np.maximum(disc, 0.0)), 0.0)
         return np.where(valid, t, _NO_HIT)
