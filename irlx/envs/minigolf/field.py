@@ -6,6 +6,22 @@ problem is a :class:`~irlx.errors.FieldError` whose message names the file and t
 
 Coordinates are in cell units: the field is the box ``[0, width] x [0, height]`` and cell
 ``(i, j)`` is the unit square ``[i, i+1) x [j, j+1)`` with centre ``(i + 0.5, j + 0.5)``.
+
+Keys (all required unless marked; any other key is an error)::
+
+    [grid]      width, height                     positive integers (cells)
+    [physics]   friction                          > 0, uniform deceleration (cells / s^2)
+                speeds                            exactly 6, positive, increasing (cells / s)
+                sink_speed                        > 0, fastest speed at which a ball drops in
+                speed_noise                       >= 0, relative std of the hit speed
+                direction_noise_deg               >= 0, std of the hit direction (degrees)
+                noise_samples                     positive integer, seeded draws per shot
+                ball_radius                       in (0, 0.5), collision distance to walls
+                max_bounces                       positive integer
+    [features]  hole_scale (optional)             > 0; hole features 1 - exp(-d / hole_scale)
+    [tee]       start, end                        [x, y] points strictly inside the field
+    [[walls]]   exactly 8: start, end, name (optional)
+    [[holes]]   exactly 5: center, radius (>= sqrt(1/2)), name (optional)
 """
 
 from __future__ import annotations
