@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from irlx.envs.minigolf import Field, load_field, shot_path, simulate_shots
+from irlx.envs.minigolf import Field, load_field, parse_field, shot_path, simulate_shots
 
 PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
 Point = tuple[float, float]
@@ -193,3 +193,14 @@ def test_shot_into_a_corner_comes_back(field: Field) -> None:
     back = (12.5 - to_corner) / math.sqrt(2.0)
     np.testing.assert_allclose(path.points[1], [rho, rho], atol=1e-9)
     np.testing.assert_allclose(path.points[-1], [rho + back, rho + back], atol=1e-9)
+
+
+def test_ball_resting_inside_the_radius_sinks_even_past_the_centre() -> None:
+    text = PAPER.read_text().replace("sink_speed = 2.5", "sink_speed = 0.1")
+    strict = parse_field(text, source="strict.toml")
+    # Passes the straight hole's centre with 0.8 cells to go (speed 1.26 > 0.1), stops inside its radius.
+    start, speed = (30.5, 28.5), math.sqrt(2.0 * (7.0 + 0.8))
+    out = simulate_shots(strict, np.array([start]), np.array([[1.0, 0.0]]), np.array([speed]))
+    assert out.hole.tolist() == [0]
+    passing = simulate_shots(strict, np.array([start]), np.array([[1.0, 0.0]]), np.array([math.sqrt(2.0 * 8.0)]))
+    assert passing.hole.tolist() == [-1]

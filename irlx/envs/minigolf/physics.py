@@ -7,7 +7,8 @@ uniformly (``friction``), so it rolls ``v**2 / (2 friction)`` cells in all and i
 angle of reflection, about the contact normal) the first time it reaches that distance, so
 it never crosses a segment, and endpoints and corners reflect off their round caps. A ball
 whose path passes within a hole's radius of its centre, with speed at most ``sink_speed``
-at the closest point, sinks there; a faster ball rolls on.
+at the closest point, sinks there, as does a ball that stops within the radius; a faster
+ball rolls on.
 
 The simulation is event-driven: every round moves each still-rolling ball to its next wall
 contact (or to rest, or into a hole), for all balls at once.
@@ -114,15 +115,20 @@ def _first_sink(
 
     Returns the distance along the path of the closest approach to that hole, and its index
     (``-1`` where the ball sinks in none). The ball is slow enough when the distance it still
-    has to roll there, ``rem - t``, is at most ``sink_remaining`` (speed at most ``sink_speed``).
+    has to roll there, ``rem - t``, is at most ``sink_remaining`` (speed at most ``sink_speed``);
+    a ball that stops within a hole's radius sinks too, so a ball never rests in a hole's cell.
     """
     # |c - p - t v|^2 = |c - p|^2 - 2 t (c - p).v + t^2 for unit v, with (c - p).v = c.v - p.v.
     along = _outer_dot(v, centers) - np.sum(p * v, axis=1)[:, None]
     t = np.clip(along, 0.0, length[:, None])
     rel2 = np.sum(p * p, axis=1)[:, None] - 2.0 * _outer_dot(p, centers) + np.sum(centers * centers, axis=1)[None]
     gap2 = rel2 - 2.0 * t * along + t * t
-    sinks = (gap2 <= radii[None, :] ** 2) & (rem[:, None] - t <= sink_remaining)
-    t_sink = np.where(sinks, t, np.inf)
+    radii2 = radii[None, :] ** 2
+    sinks = (gap2 <= radii2) & (rem[:, None] - t <= sink_remaining)
+    # A ball that comes to rest inside a hole's radius is in it, however fast it passed the centre.
+    rest = (length >= rem)[:, None]
+    rests_inside = rest & (rel2 - 2.0 * rem[:, None] * along + (rem * rem)[:, None] <= radii2)
+    t_sink = np.where(sinks, t, np.where(rests_inside, rem[:, None], np.inf))
     first = np.argmin(t_sink, axis=1)
     at = t_sink[np.arange(p.shape[0]), first]
     return at, np.where(np.isfinite(at), first, -1)
