@@ -40,7 +40,11 @@ class ShotOutcome:
 
 @dataclass(frozen=True)
 class ShotPath:
-    """The path of one shot, for drawing: ``points`` ``(P, 2)`` from start via each contact to rest."""
+    """The path of one shot, for drawing: ``points`` ``(P, 2)`` from start via each wall contact to rest.
+
+    A sunk ball's path runs to its closest approach to the hole, then to the hole's centre;
+    ``hole`` is the hole's index, ``-1`` if the ball came to rest.
+    """
 
     points: np.ndarray
     hole: int
@@ -65,6 +69,7 @@ def shot_path(field: Field, start: tuple[float, float], angle: float, speed: flo
 def _simulate(
     field: Field, start: np.ndarray, direction: np.ndarray, speed: np.ndarray, *, record: bool
 ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Event-driven rounds over all balls; with ``record``, also the path points of ball 0."""
     phys = field.physics
     pos = np.array(start, dtype=np.float64).reshape(-1, 2)
     d = np.array(direction, dtype=np.float64).reshape(-1, 2)
