@@ -35,13 +35,15 @@ def _write_variant(tmp_path: Path, old: str, new: str) -> Path:
 
 
 MALFORMED = [
-    pytest.param("center = [37.5, 28.5]", "center = [55.3, 28.5]", "inside or overlaps wall", id="hole-in-wall"),
-    pytest.param("center = [37.5, 28.5]", "center = [90.5, 28.5]", "outside the field", id="hole-outside"),
     pytest.param(
-        "center = [37.5, 28.5]", "center = [65.5, 29.0]", "holes[1] (bank) overlaps holes[0] (straight)", id="overlap"
+        "center = [58.5, 28.5]", "center = [25.3, 28.5]", "inside or overlaps wall west barrier", id="in-wall"
     ),
-    pytest.param("start = [5.5, 22.0]", "start = [-3.0, 22.0]", "tee", id="tee-outside"),
-    pytest.param("start = [5.5, 22.0]", "start = [5.5, 0.02]", "tee touches wall", id="tee-on-wall"),
+    pytest.param("center = [58.5, 28.5]", "center = [90.5, 28.5]", "outside the field", id="hole-outside"),
+    pytest.param(
+        "center = [58.5, 28.5]", "center = [14.5, 29.0]", "holes[1] (bank) overlaps holes[0] (straight)", id="overlap"
+    ),
+    pytest.param("start = [40.5, 22.0]", "start = [-3.0, 22.0]", "tee", id="tee-outside"),
+    pytest.param("start = [40.5, 22.0]", "start = [40.5, 12.02]", "tee touches wall bottom shelf", id="tee-on-wall"),
     pytest.param("speeds = [2.0, 4.0, 6.0, 8.0, 11.0, 15.0]", "speeds = [2.0, 4.0]", "exactly 6 speeds", id="speeds"),
     pytest.param("speeds = [2.0, 4.0,", "speeds = [4.0, 2.0,", "increasing", id="speeds-order"),
     pytest.param("friction = 1.0", "friction = 0.0", "physics.friction must be positive", id="friction-zero"),
@@ -55,8 +57,8 @@ MALFORMED = [
     pytest.param("width = 81", "width = 81 81", "TOML syntax error", id="syntax"),
     pytest.param("height = 56", "", "missing key(s) in [grid]: height", id="missing"),
     pytest.param('name = "top shelf"', 'name = "top shelf"\nstart = [1.0, 1.0]', "TOML syntax error", id="dup-key"),
-    pytest.param("end = [40.0, 42.0]", "end = [10.0, 42.0]", "zero length", id="zero-wall"),
-    pytest.param("end = [40.0, 42.0]", "end = [90.0, 42.0]", "leaves the 81 x 56 field", id="wall-outside"),
+    pytest.param("end = [81.0, 44.0]", "end = [50.0, 44.0]", "zero length", id="zero-wall"),
+    pytest.param("end = [81.0, 44.0]", "end = [90.0, 44.0]", "leaves the 81 x 56 field", id="wall-outside"),
 ]
 
 
@@ -109,7 +111,7 @@ def test_any_hole_or_friction_loads_or_is_a_field_error(x: object, y: object, ra
             return '"' + value.encode("unicode_escape").decode().replace('"', '\\"') + '"'
         return repr(value)
 
-    text = PAPER.read_text().replace("center = [37.5, 28.5]\nradius = 0.9", "center = [X, Y]\nradius = R", 1)
+    text = PAPER.read_text().replace("center = [58.5, 28.5]\nradius = 0.9", "center = [X, Y]\nradius = R", 1)
     text = text.replace("friction = 1.0", "friction = F", 1)
     text = (
         text.replace("[X, Y]", f"[{toml_value(x)}, {toml_value(y)}]")

@@ -55,10 +55,10 @@ def test_params_record_the_field(mdp: MDP, field: Field) -> None:
 
 def test_alpha_is_uniform_on_the_tee(mdp: MDP, field: Field) -> None:
     tee = tee_cells(field)
-    assert tee.size == 13  # the line x = 5.5, y in [22, 35]: cells (5, 22) .. (5, 34)
+    assert tee.size == 13  # the line x = 40.5, y in [22, 35]: cells (40, 22) .. (40, 34)
     np.testing.assert_array_equal(np.flatnonzero(mdp.alpha), tee)
     np.testing.assert_allclose(mdp.alpha[tee], 1.0 / 13)
-    np.testing.assert_array_equal(tee, 5 * 56 + np.arange(22, 35))
+    np.testing.assert_array_equal(tee, 40 * 56 + np.arange(22, 35))
 
 
 def test_hole_cells_reset_to_the_tee(mdp: MDP, field: Field) -> None:
@@ -97,21 +97,21 @@ def test_noise_free_rows_land_where_a_hand_computation_says(field: Field) -> Non
         assert row.nnz == 1 and row.data[0] == 1.0
         return divmod(int(row.indices[0]), field.height)
 
-    assert lands((20, 20), 0, 2) == (38, 20)  # east at speed 6: 18 cells on open ground
+    assert lands((30, 20), 0, 2) == (48, 20)  # east at speed 6: 18 cells on open ground
     assert lands((20, 20), 1, 1) == (20, 28)  # north at speed 4: 8 cells
     assert lands((30, 30), 2, 0) == (28, 30)  # west at speed 2: 2 cells
-    assert lands((5, 28), 0, 3) == divmod(int(hole_cells(field)[0]), field.height)  # the straight hole
+    assert lands((40, 28), 0, 2) == divmod(int(hole_cells(field)[0]), field.height)  # the straight hole
     assert lands((70, 20), 0, 2) == (73, 20)  # bounce off the east wall: 10.45 out, 7.55 back to x = 73.4
-    assert lands((55, 50), 0, 3) == divmod(int(hole_cells(field)[1]), field.height)  # the bank shot
+    assert lands((27, 46), 2, 3) == divmod(int(hole_cells(field)[1]), field.height)  # the bank shot
 
 
 def test_blocked_cells_self_loop() -> None:
-    shifted = "start = [10.5, 14.5]\nend = [40.5, 14.5]"
-    text = PAPER.read_text().replace("start = [10.0, 14.0]\nend = [40.0, 14.0]", shifted)
+    shifted = "start = [30.5, 12.5]\nend = [60.5, 12.5]"
+    text = PAPER.read_text().replace("start = [30.0, 12.0]\nend = [60.0, 12.0]", shifted)
     assert shifted in text
     field = _noise_free(parse_field(text, source="through-centres.toml"))
     P = transition_matrix(field)
-    cell = 20 * field.height + 14  # centre (20.5, 14.5) lies on the shifted shelf
+    cell = 40 * field.height + 12  # centre (40.5, 12.5) lies on the shifted shelf
     for action in (0, 23):
         row = P[action * field.n_cells + cell]
         assert row.indices.tolist() == [cell] and row.data.tolist() == [1.0]
@@ -149,8 +149,8 @@ def test_each_hole_is_sunk_by_a_reward_that_prefers_it(mdp: MDP, field: Field) -
 @pytest.mark.parametrize(
     ("point", "cell"),
     [
-        ((66.1, 49.8), (65, 49)),  # below the deflector, in a cell whose centre lies on it
-        ((66.9, 49.2), (67, 49)),  # the same cell, from the pocket side
+        ((12.9, 44.2), (13, 44)),  # below the deflector, in a cell whose centre lies on it
+        ((12.1, 44.7), (11, 44)),  # the same cell, from the other side
         ((20.3, 20.7), (20, 20)),  # open ground: the cell itself
     ],
 )

@@ -55,11 +55,11 @@ def test_reflection_off_a_side_wall_has_equal_angles(field: Field) -> None:
 
 
 def test_bank_shot_off_the_diagonal_deflector_turns_south(field: Field) -> None:
-    path = shot_path(field, (45.5, 50.5), 0.0, 9.0)
+    path = shot_path(field, (40.5, 46.5), math.pi, 9.0)
     contact, after = path.points[1], path.points[2]
     incoming = contact - path.points[0]
     outgoing = after - contact
-    normal = np.array([1.0, 1.0]) / math.sqrt(2.0)
+    normal = np.array([1.0, -1.0]) / math.sqrt(2.0)
     assert _angle_to_normal(incoming, normal) == pytest.approx(45.0)
     assert _angle_to_normal(outgoing, normal) == pytest.approx(45.0)
     assert outgoing[0] == pytest.approx(0.0, abs=1e-9) and outgoing[1] < 0
@@ -74,15 +74,15 @@ def test_head_on_bounce_distance_by_hand(field: Field) -> None:
 
 @pytest.mark.parametrize("speed", [2.0, 4.0, 6.0])
 def test_open_straight_shot_rolls_v2_over_2f(field: Field, speed: float) -> None:
-    start = np.array([[20.5, 20.5]])
+    start = np.array([[30.5, 20.5]])
     out = simulate_shots(field, start, np.array([[1.0, 0.0]]), np.array([speed]))
     distance = speed**2 / (2.0 * field.physics.friction)
-    np.testing.assert_allclose(out.end, [[20.5 + distance, 20.5]])
+    np.testing.assert_allclose(out.end, [[30.5 + distance, 20.5]])
     assert out.hole.tolist() == [-1]
 
 
 def test_slow_ball_sinks_fast_ball_rolls_on(field: Field) -> None:
-    start, hole = (5.5, 28.5), field.holes[0].center  # the straight hole, 32 cells east of the tee's middle
+    start, hole = (40.5, 28.5), field.holes[0].center  # the straight hole, 18 cells east of the tee's middle
     distance = hole[0] - start[0]
     f, sink = field.physics.friction, field.physics.sink_speed
     slow = math.sqrt(2 * f * distance + (0.8 * sink) ** 2)  # passes the hole at 0.8 x the sink speed
@@ -94,8 +94,8 @@ def test_slow_ball_sinks_fast_ball_rolls_on(field: Field) -> None:
 
 
 def test_ball_stopping_within_the_radius_sinks(field: Field) -> None:
-    # Rolls 0.5 cells to (36.7, 28.7), 0.82 cells from the hole's centre (radius 0.9).
-    out = simulate_shots(field, np.array([[36.2, 28.7]]), np.array([[1.0, 0.0]]), np.array([1.0]))
+    # Rolls 0.5 cells to (57.7, 28.7), 0.82 cells from the hole's centre (radius 0.9).
+    out = simulate_shots(field, np.array([[57.2, 28.7]]), np.array([[1.0, 0.0]]), np.array([1.0]))
     assert out.hole.tolist() == [0]
 
 
@@ -148,14 +148,20 @@ def test_no_path_crosses_a_wall(field: Field) -> None:
     assert _assert_paths_clear(field, _random_shots(field, 400, np.random.default_rng(7))) > 300
 
 
-def test_no_path_leaves_the_acute_corner_of_the_pocket(field: Field) -> None:
-    # The deflector meets the north wall at 45 degrees at (60, 56): a wedge where both capsules overlap.
+def test_no_path_crosses_a_wall_near_its_ends_and_joints(field: Field) -> None:
+    # Starts within 1.5 cells of every wall end point (the corners, the free ends, the shelf
+    # meeting the east wall), in every direction.
     rng = np.random.default_rng(11)
     shots = []
-    for _ in range(150):
-        start = (float(rng.uniform(61.0, 66.0)), float(rng.uniform(55.0, 55.9)))
-        shots.append((start, float(rng.uniform(0, 2 * np.pi)), float(rng.uniform(2.0, 20.0))))
-    assert _assert_paths_clear(field, shots) > 50
+    for wall in field.walls:
+        for end in (wall.start, wall.end):
+            for _ in range(12):
+                start = (
+                    float(np.clip(end[0] + rng.uniform(-1.5, 1.5), 0.1, field.width - 0.1)),
+                    float(np.clip(end[1] + rng.uniform(-1.5, 1.5), 0.1, field.height - 0.1)),
+                )
+                shots.append((start, float(rng.uniform(0, 2 * np.pi)), float(rng.uniform(2.0, 20.0))))
+    assert _assert_paths_clear(field, shots) > 150
 
 
 def _point_segment_distance(p: Point, a: Point, b: Point) -> float:
@@ -176,30 +182,30 @@ def _segment_distance(p: Point, q: Point, a: Point, b: Point) -> float:
 
 
 def test_shot_along_a_wall_line_reflects_off_its_end(field: Field) -> None:
-    # East along the bottom shelf's own line (y = 14) into its end cap at x = 10: straight back,
-    # then off the west wall: 7.45 + 9.9 cells, and the last 0.65 of the 18 cells east again.
+    # East along the bottom shelf's own line (y = 12) into its end cap at x = 30: straight back
+    # west for the rest of the 18 cells.
     rho = field.physics.ball_radius
-    path = shot_path(field, (2.5, 14.0), 0.0, 6.0)
-    np.testing.assert_allclose(path.points[1], [10.0 - rho, 14.0])
-    np.testing.assert_allclose(path.points[2], [rho, 14.0])
-    np.testing.assert_allclose(path.points[-1], [rho + 18.0 - (10.0 - rho - 2.5) - (10.0 - 2 * rho), 14.0])
+    path = shot_path(field, (22.5, 12.0), 0.0, 6.0)
+    assert path.points.shape[0] == 3
+    np.testing.assert_allclose(path.points[1], [30.0 - rho, 12.0])
+    np.testing.assert_allclose(path.points[-1], [30.0 - rho - (18.0 - (30.0 - rho - 22.5)), 12.0])
 
 
 def test_shot_into_a_corner_comes_back(field: Field) -> None:
-    # Aimed exactly at the south-west corner: both walls reflect it, so it returns along its line.
+    # Aimed exactly at the south-east corner: both walls reflect it, so it returns along its line.
     rho = field.physics.ball_radius
-    path = shot_path(field, (6.5, 6.5), math.radians(225.0), 5.0)  # rolls 12.5 cells
+    path = shot_path(field, (74.5, 6.5), math.radians(-45.0), 5.0)  # rolls 12.5 cells
     to_corner = (6.5 - rho) * math.sqrt(2.0)
     back = (12.5 - to_corner) / math.sqrt(2.0)
-    np.testing.assert_allclose(path.points[1], [rho, rho], atol=1e-9)
-    np.testing.assert_allclose(path.points[-1], [rho + back, rho + back], atol=1e-9)
+    np.testing.assert_allclose(path.points[1], [81.0 - rho, rho], atol=1e-9)
+    np.testing.assert_allclose(path.points[-1], [81.0 - rho - back, rho + back], atol=1e-9)
 
 
 def test_ball_resting_inside_the_radius_sinks_even_past_the_centre() -> None:
     text = PAPER.read_text().replace("sink_speed = 2.5", "sink_speed = 0.1")
     strict = parse_field(text, source="strict.toml")
     # Passes the straight hole's centre with 0.8 cells to go (speed 1.26 > 0.1), stops inside its radius.
-    start, speed = (30.5, 28.5), math.sqrt(2.0 * (7.0 + 0.8))
+    start, speed = (51.5, 28.5), math.sqrt(2.0 * (7.0 + 0.8))
     out = simulate_shots(strict, np.array([start]), np.array([[1.0, 0.0]]), np.array([speed]))
     assert out.hole.tolist() == [0]
     passing = simulate_shots(strict, np.array([start]), np.array([[1.0, 0.0]]), np.array([math.sqrt(2.0 * 8.0)]))
