@@ -194,8 +194,10 @@ def snap_to_cells(field: Field, points: np.ndarray) -> np.ndarray:
     cj = np.clip(np.floor(p[:, None, 1]) + offsets[None, :, 1], 0, field.height - 1)
     candidates = (ci * field.height + cj).astype(np.int64)
     target = centers[candidates]
-    blocked = wall_distance <= rho
-    visible = ~_crosses_any_wall(field, np.broadcast_to(p[:, None, :], target.shape), target) & ~blocked[candidates]
+    # Neither a cell on a wall nor a hole's cell (that would sink a ball that stopped outside it).
+    forbidden = wall_distance <= rho
+    forbidden[hole_cells(field)] = True
+    visible = ~_crosses_any_wall(field, np.broadcast_to(p[:, None, :], target.shape), target) & ~forbidden[candidates]
     distance = np.where(visible, np.linalg.norm(target - p[:, None, :], axis=2), np.inf)
     best = np.argmin(distance, axis=1)
     chosen = candidates[np.arange(suspect.size), best]
