@@ -11,6 +11,7 @@ import pytest
 from irlx.envs.minigolf import (
     Field,
     action_index,
+    action_path,
     build_minigolf,
     cell_centers,
     hole_cells,
@@ -157,3 +158,11 @@ def test_each_hole_is_sunk_by_a_reward_that_prefers_it(mdp: MDP, field: Field) -
 def test_rest_points_snap_to_a_cell_on_their_side_of_the_wall(field: Field, point: tuple, cell: tuple) -> None:
     got = snap_to_cells(field, np.array([point]))
     assert divmod(int(got[0]), field.height) == cell
+
+
+def test_action_path_draws_the_noise_free_shot(field: Field) -> None:
+    bank = action_path(field, 27 * field.height + 46, action_index(2, 3, 6))  # west at speed 8 from (27, 46)
+    assert bank.hole == 1
+    np.testing.assert_allclose(bank.points[0], [27.5, 46.5])
+    assert bank.points[1][0] == pytest.approx(14.5 + field.physics.ball_radius * np.sqrt(2.0))  # the deflector
+    np.testing.assert_allclose(bank.points[-1], field.holes[1].center)

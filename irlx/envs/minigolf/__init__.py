@@ -4,6 +4,7 @@ from irlx.envs.minigolf.field import Field, Hole, Physics, Wall, load_field, par
 from irlx.envs.minigolf.model import (
     DIRECTIONS,
     action_index,
+    action_path,
     build_minigolf,
     cell_centers,
     features,
@@ -23,6 +24,7 @@ __all__ = [
     "ShotPath",
     "Wall",
     "action_index",
+    "action_path",
     "build_minigolf",
     "cell_centers",
     "features",

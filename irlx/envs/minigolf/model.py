@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from irlx.envs.minigolf.field import Field, load_field
-from irlx.envs.minigolf.physics import simulate_shots
+from irlx.envs.minigolf.physics import ShotPath, shot_path, simulate_shots
 from irlx.model import MDP
 
 DIRECTIONS = ("east", "north", "west", "south")
@@ -48,6 +48,16 @@ def build_minigolf(field: Field | str | Path, *, gamma: float = 0.9, seed: int =
 def action_index(direction: int, speed: int, n_speeds: int) -> int:
     """Action number of a shot in ``direction`` (0 east, 1 north, 2 west, 3 south) at speed level ``speed``."""
     return direction * n_speeds + speed
+
+
+def action_path(field: Field, state: int, action: int) -> ShotPath:
+    """The noise-free path of ``action`` from the centre of ``state``, for drawing trajectories."""
+    n_speeds = len(field.physics.speeds)
+    direction, speed = divmod(action, n_speeds)
+    if not (0 <= state < field.n_cells and 0 <= direction < len(DIRECTIONS)):
+        raise ValueError(f"no state {state} / action {action} on a {field.width} x {field.height} field")
+    i, j = divmod(state, field.height)
+    return shot_path(field, (i + 0.5, j + 0.5), direction * np.pi / 2, field.physics.speeds[speed])
 
 
 def cell_centers(field: Field) -> np.ndarray:
