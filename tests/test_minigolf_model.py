@@ -14,6 +14,7 @@ from irlx.envs.minigolf import (
     action_path,
     build_minigolf,
     cell_centers,
+    features,
     hole_cells,
     load_field,
     parse_field,
@@ -166,3 +167,12 @@ def test_action_path_draws_the_noise_free_shot(field: Field) -> None:
     np.testing.assert_allclose(bank.points[0], [27.5, 46.5])
     assert bank.points[1][0] == pytest.approx(14.5 + field.physics.ball_radius * np.sqrt(2.0))  # the deflector
     np.testing.assert_allclose(bank.points[-1], field.holes[1].center)
+
+
+def test_hole_features_follow_the_field_scale(field: Field) -> None:
+    centers = cell_centers(field)
+    distance = np.linalg.norm(centers - np.array(field.holes[2].center), axis=1)
+    np.testing.assert_allclose(features(field)[:, 10], 1.0 - np.exp(-distance / field.hole_scale))
+    plain = features(dataclasses.replace(field, hole_scale=None))
+    np.testing.assert_allclose(plain[:, 10], distance / field.diagonal)
+    assert plain.min() >= 0 and plain.max() <= 1
