@@ -19,6 +19,7 @@ from functools import cache
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from irlx.errors import SolverError
 from irlx.model import MDP, check_policy, check_weights
@@ -27,8 +28,8 @@ from irlx.model import MDP, check_policy, check_weights
 EVALUATION_SWEEPS = 20
 #: Relative width within which actions count as tied; ties go to the lowest action index.
 TIE_TOL = 1e-12
-#: Column order for SuperLU, the fastest measured on both paper models (see bench/).
-PERMC_SPEC = "COLAMD"
+#: Minimum degree ordering is tried only when the union pattern has at most this many entries per state.
+MMD_MAX_DENSITY = 40
 
 
 @dataclass(frozen=True, eq=False)
@@ -282,33 +283,53 @@ def _solve(mdp: MDP, policy: np.ndarray, rhs: np.ndarray, *, values: bool) -> np
     strictly diagonally dominant, so no pivoting is needed and one order serves every policy.
     """
     order = _fill_order(mdp)
-    A = sp.identity(mdp.n_states, format="csr") - mdp.gamma * mdp.policy_matrix(policy)
-    A = A[order][:, order]
-    transposed = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape[::-1])
-    lu = spla.splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                   options={"SymmetricMode": True, "Equil": False})
+    lu = _factor(mdp, policy, order)
     permuted = lu.solve(np.asfortranarray(rhs[order], dtype=np.float64), trans="T" if values else "N")
     out = np.empty_like(permuted)
     out[order] = permuted
     return out
 
 
-def _fill_order(mdp: MDP) -> np.ndarray:
-    """A fill-reducing symmetric order of the union pattern of all actions, cached on the model.
+def _factor(mdp: MDP, policy: np.ndarray, order: np.ndarray) -> spla.SuperLU:
+    """SuperLU of ``(I - gamma P_pi)^T`` permuted symmetrically by ``order``, without pivoting."""
+    A = sp.identity(mdp.n_states, format="csr") - mdp.gamma * mdp.policy_matrix(policy)
+    A = A[order][:, order]
+    transposed = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape[::-1])
+    return spla.splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                     options={"SymmetricMode": True, "Equil": False})
 
-    Every policy's ``I - gamma P_pi`` has a sub-pattern of the union, so one minimum-degree
-    order (SuperLU's ``MMD_AT_PLUS_A``) computed here bounds the fill of them all.
+
+def _fill_order(mdp: MDP) -> np.ndarray:
+    """A fill-reducing symmetric order for every policy's ``I - gamma P_pi``, chosen once per model.
+
+    Every policy's matrix has a sub-pattern of the union of all actions' patterns. Two
+    candidate orders of that union: reverse Cuthill-McKee (milliseconds, and the best
+    here when each state reaches many others, as in mini-golf) and, when the union is
+    sparse enough for it to be cheap, SuperLU's minimum degree (the best on local
+    stencils such as the grid world, where RCM's band fills in). The candidate giving the
+    smaller LU of the all-zeros policy wins; it depends on the model alone, so the same
+    model always factorises the same way.
     """
     cached = mdp.__dict__.get("_fill_order")
-    if cached is None:
-        n = mdp.n_states
-        P = mdp.transitions
-        union = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
-        union = sp.csr_matrix(sp.identity(n) * (mdp.n_actions + 1.0)) + sum(
-            union[a * n : (a + 1) * n] for a in range(mdp.n_actions)
-        )
-        lu = spla.splu(sp.csc_matrix(union), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-        cached = np.argsort(lu.perm_c)
-        object.__setattr__(mdp, "_fill_order", cached)
+    if cached is not None:
+        return cached
+    n = mdp.n_states
+    P = mdp.transitions
+    pattern = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
+    union = sp.csr_matrix(sum(pattern[a * n : (a + 1) * n] for a in range(mdp.n_actions)) + sp.identity(n))
+    candidates = [reverse_cuthill_mckee(union, symmetric_mode=False)]
+    if union.nnz <= MMD_MAX_DENSITY * n:
+        weighted = sp.csc_matrix(union + sp.identity(n) * (mdp.n_actions + 1.0))
+        lu = spla.splu(weighted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        candidates.append(np.argsort(lu.perm_c))
+    if len(candidates) == 1:
+        cached = candidates[0]
+    else:
+        probe = np.zeros(n, dtype=np.int64)
+        cached = min(candidates, key=lambda order: _lu_size(_factor(mdp, probe, order)))
+    object.__setattr__(mdp, "_fill_order", cached)
     return cached
+
+
+def _lu_size(lu: spla.SuperLU) -> int:
+    return int(lu.L.nnz + lu.U.nnz)
