@@ -131,6 +131,29 @@ def create_gridworld(
               f"{mdp.n_features} features, fingerprint {mdp.fingerprint} ({path})")
 
 
+@create_app.command("minigolf")
+@handled
+def create_minigolf(
+    name: Annotated[str, typer.Argument(help="Name of the new model.")],
+    field: Annotated[Path, typer.Option(help="Field file (TOML).")] = Path("experiments/fields/paper.toml"),
+    gamma: Annotated[float, typer.Option(help="Discount factor.")] = 0.9,
+    seed: Annotated[int, typer.Option(help="Seed of the shot-noise draws.")] = 0,
+    force: Annotated[bool, typer.Option("--force", help="Replace a model of that name.")] = False,
+    store: StoreOpt = None,
+) -> None:
+    """The mini-golf field (Sec. IV-B): ball cells as states, 4 directions x 6 speeds, 13 distance features."""
+    from irlx.envs.minigolf import build_minigolf, load_field
+
+    target = _store(store)
+    target.model_path(name)
+    loaded = load_field(field)
+    with err.status(f"simulating every shot on {loaded.width} x {loaded.height} cells"):
+        mdp = build_minigolf(loaded, gamma=gamma, seed=seed)
+    path = target.save_model(name, mdp, overwrite=force)
+    out.print(f"created model [bold]{name}[/]: {mdp.n_states} states, {mdp.n_actions} actions, "
+              f"{mdp.n_features} features, {mdp.nnz} transitions, fingerprint {mdp.fingerprint} ({path})")
+
+
 @mdp_app.command("import")
 @handled
 def mdp_import(
@@ -210,17 +233,28 @@ def demo_generate(
     name: Annotated[str, typer.Argument(help="Name of the new demo set.")],
     experts: Annotated[int, typer.Option(help="Number of random experts (weights uniform in [-1, 1]^k).")] = 10,
     demos: Annotated[int, typer.Option(help="Trajectories per expert.")] = 100,
-    length: Annotated[int, typer.Option(help="Steps per trajectory.")] = 125,
+    length: Annotated[int | None, typer.Option(help="Steps per trajectory [125; 50 with --hole-experts].",
+                                               show_default=False)] = None,
+    hole_experts: Annotated[bool, typer.Option("--hole-experts", help="Mini-golf: the best policy per hole.")] = False,
+    candidates: Annotated[int, typer.Option(help="With --hole-experts: random weights to choose from.")] = 100,
     seed: Annotated[int, typer.Option(help="Seed of the weights and the sampling.")] = 0,
     force: Annotated[bool, typer.Option("--force", help="Replace a demo set of that name.")] = False,
     store: StoreOpt = None,
 ) -> None:
-    """Random experts, each demonstrating trajectories from its optimal policy."""
+    """Random experts, each demonstrating trajectories from its optimal policy (or mini-golf's hole experts)."""
     target = _store(store)
     target.demos_path(name)
     model = target.load_model(mdp)
-    with err.status(f"solving {experts} experts and sampling {experts * demos} trajectories"):
-        demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed)
+    if hole_experts:
+        from irlx.envs.minigolf.experts import generate_hole_demos
+
+        length = 50 if length is None else length
+        with err.status(f"solving {candidates} candidate experts and playing {candidates * demos} episodes"):
+            demo_set = generate_hole_demos(model, candidates=candidates, demos=demos, length=length, seed=seed)
+    else:
+        length = 125 if length is None else length
+        with err.status(f"solving {experts} experts and sampling {experts * demos} trajectories"):
+            demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed)
     target.save_demos(name, demo_set, mdp_name=mdp, overwrite=force)
     out.print(f"generated demo set [bold]{name}[/]: {len(demo_set.labels)} strategies x {demos} trajectories "
               f"of {length} steps on model {mdp}")
@@ -501,6 +535,55 @@ def library_remove(mdp: Annotated[str, typer.Argument(help="Model name.")],
     """Remove a library."""
     _store(store).remove_library(mdp, name)
     out.print(f"removed library {name} of {mdp}")
+
+
+# ---- pictures ------------------------------------------------------------------------------
+@app.command("render")
+@handled
+def render_command(
+    mdp: Annotated[str, typer.Argument(help="Model name.")],
+    out_file: Annotated[Path, typer.Argument(help="Output picture (.png).")],
+    library: Annotated[str | None, typer.Option(help="Play a library's learned strategy or policy.")] = None,
+    demos: Annotated[str | None, typer.Option(help="Draw trajectories of a demo set.")] = None,
+    strategy: Annotated[str | None, typer.Option(help="The strategy (library) or label (demo set) to draw.")] = None,
+    policy: Annotated[int | None, typer.Option(help="With --library: play this policy id instead.")] = None,
+    episodes: Annotated[int, typer.Option(help="Episodes to draw.")] = 3,
+    length: Annotated[int, typer.Option(help="Steps (shots) per drawn episode.")] = 8,
+    seed: Annotated[int, typer.Option(help="Seed of the sampled episodes.")] = 0,
+    store: StoreOpt = None,
+) -> None:
+    """Draw the model (mini-golf: walls, holes, tee) and sampled plays, each shot with its bounces."""
+    from irlx.render import render
+    from irlx.sampling import sample_mixture
+
+    target = _store(store)
+    model = target.load_model(mdp)
+    if library is not None and demos is not None:
+        raise IrlxError("give --library or --demos, not both")
+    rng = np.random.default_rng(seed)
+    trajectories: list[np.ndarray] = []
+    title = f"{mdp}"
+    if demos is not None:
+        demo_set = api.load_demos(target, mdp, model, demos)
+        label = strategy or demo_set.labels[0]
+        if label not in demo_set.labels:
+            raise IrlxError(f"demo set {demos!r} has no strategy {label!r} (it has {', '.join(demo_set.labels)})")
+        trajectories = [t[:length + 1] for t in demo_set.strategy_trajectories(label)[:episodes]]
+        title += f": demonstrations of {label}"
+    elif library is not None:
+        lib = target.load_library(mdp, library, mdp=model)
+        if policy is not None:
+            if not 0 <= policy < len(lib):
+                raise IrlxError(f"library {library!r} has policies 0..{len(lib) - 1}, not {policy}")
+            ids, mixture, title = np.array([policy]), np.ones(1), title + f": policy {policy} of {library}"
+        else:
+            learned = lib.strategy(strategy) if strategy else (lib.strategies[0] if lib.strategies else None)
+            if learned is None:
+                raise IrlxError(f"library {library!r} has no learned strategy {strategy or ''!r}".replace(" ''", ""))
+            ids, mixture, title = learned.policy_ids, learned.mixture, title + f": {learned.name} from {library}"
+        trajectories = list(sample_mixture(model, lib.policies[ids], mixture, episodes, length + 1, rng)[0])
+    path = render(model, out_file, trajectories, title=title)
+    out.print(f"wrote {path}")
 
 
 # ---- experiments and reports ---------------------------------------------------------------

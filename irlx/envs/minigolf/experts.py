@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from irlx.envs.minigolf.field import Field
-from irlx.envs.minigolf.model import hole_cells
+from irlx.demos import DemoSet
+from irlx.envs.minigolf.model import field_of, hole_cells
 from irlx.errors import IrlxError
 from irlx.model import MDP
 from irlx.sampling import sample_mixture, sample_trajectories
@@ -89,3 +90,29 @@ def hole_experts(
         s = solutions[choice]
         experts.append(HoleExpert(hole, s.policy, weights[choice], s.mu, s.value, counts[choice]))
     return experts
+
+
+def generate_hole_demos(
+    mdp: MDP,
+    *,
+    candidates: int = 100,
+    demos: int = 100,
+    length: int = 50,
+    selection_episodes: int = 100,
+    seed: int = 0,
+) -> DemoSet:
+    """A demo set of the hole experts: ``demos`` episodes of ``length`` shots per hole (labels ``hole-1``...)."""
+    field = field_of(mdp)
+    rng = np.random.default_rng(seed)
+    experts = hole_experts(mdp, field, candidates=candidates, episodes=selection_episodes, length=length, rng=rng)
+    trajectories = [sample_trajectories(mdp, e.policy, demos, length, rng) for e in experts]
+    return DemoSet(
+        trajectories=np.concatenate(trajectories),
+        strategy=np.repeat(np.arange(len(experts)), demos),
+        labels=tuple(f"hole-{e.hole + 1}" for e in experts),
+        fingerprint=mdp.fingerprint,
+        expert_weights=np.array([e.weight for e in experts]),
+        params={"source": "hole-experts", "candidates": candidates, "demos": demos, "length": length,
+                "selection_episodes": selection_episodes, "seed": seed,
+                "selection_counts": [e.counts.tolist() for e in experts]},
+    )

@@ -115,6 +115,7 @@ class Field:
             ``None`` means plain distance over the field diagonal.
         source: the file name the field came from (for messages and model params).
         sha256: hash of the file's bytes (model params record it).
+        text: the file's TOML text, kept with the model so its field can be rebuilt anywhere.
     """
 
     width: int
@@ -126,6 +127,7 @@ class Field:
     hole_scale: float | None
     source: str
     sha256: str
+    text: str = ""
 
     @property
     def n_cells(self) -> int:
@@ -178,7 +180,8 @@ def parse_field(content: bytes | str, *, source: str = "<field>") -> Field:
     tee = (ctx.point(tee_table, "start", "tee"), ctx.point(tee_table, "end", "tee"))
     walls = tuple(_parse_wall(ctx, item, k) for k, item in enumerate(ctx.array(doc, "walls", N_WALLS)))
     holes = tuple(_parse_hole(ctx, item, k) for k, item in enumerate(ctx.array(doc, "holes", N_HOLES)))
-    field = Field(width, height, walls, holes, tee, physics, hole_scale, source, hashlib.sha256(raw).hexdigest())
+    field = Field(width, height, walls, holes, tee, physics, hole_scale, source, hashlib.sha256(raw).hexdigest(),
+                  raw.decode("utf-8"))
     _check_geometry(ctx, field)
     return field
 

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from irlx.envs.minigolf.field import Field, load_field
+from irlx.envs.minigolf.field import Field, load_field, parse_field
+from irlx.errors import IrlxError
 from irlx.envs.minigolf.physics import ShotPath, shot_path, simulate_shots
 from irlx.model import MDP
 
@@ -41,8 +42,16 @@ def build_minigolf(field: Field | str | Path, *, gamma: float = 0.9, seed: int =
         tee_distribution(field),
         gamma,
         kind="minigolf",
-        params={"field": field.source, "field_sha256": field.sha256, "gamma": gamma, "seed": seed},
+        params={"field": field.source, "field_sha256": field.sha256, "gamma": gamma, "seed": seed,
+                "field_toml": field.text},
     )
+
+
+def field_of(mdp: MDP) -> Field:
+    """The field a mini-golf model was built from, rebuilt from the TOML text kept in its params."""
+    if mdp.kind != "minigolf" or "field_toml" not in mdp.params:
+        raise IrlxError(f"this model is a {mdp.kind}, not a mini-golf model built by irlx")
+    return parse_field(mdp.params["field_toml"], source=str(mdp.params.get("field", "<field>")))
 
 
 def action_index(direction: int, speed: int, n_speeds: int) -> int:
