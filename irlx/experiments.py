@@ -261,12 +261,18 @@ def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[di
 
 
 def _match_record(match: Any, exact_expert_mu: np.ndarray) -> dict[str, Any]:
-    """Errors of one matched strategy: empirical (the paper's), exact, and against the expert's exact mu."""
+    """Errors of one matched strategy, three ways.
+
+    ``error_empirical`` is the paper's, ``||mu_hat_E - mu_hat_A||`` with both sides
+    estimated from sampled episodes; ``error_exact`` is ``||mu_E - mu_A||`` with both sides
+    exact (the expert's true policy or mixture, the learner's mixture); ``error_fit`` is
+    what the learner minimised, ``||mu_hat_E - mu_A||``.
+    """
     return {
         "name": match.name,
-        "error_exact": match.error,
+        "error_exact": float(np.linalg.norm(match.mu - exact_expert_mu)),
         "error_empirical": match.empirical_error,
-        "error_vs_true_expert": float(np.linalg.norm(match.mu - exact_expert_mu)),
+        "error_fit": match.error,
         "policy_ids": match.policy_ids.tolist(),
         "lambda": match.mixture.tolist(),
     }

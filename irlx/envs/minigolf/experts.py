@@ -61,35 +61,58 @@ def hole_experts(
     episodes: int = 100,
     length: int = 50,
     rng: np.random.Generator,
+    max_rounds: int = 10,
 ) -> list[HoleExpert]:
-    """One expert per hole, chosen among the optimal policies of ``candidates`` random weights.
+    """One expert per hole, chosen among the optimal policies of random weights.
 
-    Weights are uniform in [-1, 1]^k, L1-normalised. Each hole takes the candidate sinking
-    there most often over ``episodes`` episodes of ``length`` shots (ties: higher value),
-    among candidates not already taken by an earlier hole, so the experts are distinct.
+    Weights are uniform in [-1, 1]^k, L1-normalised, drawn ``candidates`` at a time. Each
+    hole takes the candidate sinking there most often over ``episodes`` episodes of
+    ``length`` shots (ties: higher value), among candidates not already taken by an
+    earlier hole, so the experts are distinct. The paper draws 100 once; when a hole is
+    sunk by none of them (a rarely preferred hole), another ``candidates`` are drawn, up
+    to ``max_rounds`` rounds, so that every hole gets its strategy.
     """
     if candidates < 1 or episodes < 1 or length < 1:
         raise IrlxError(f"need at least one candidate, episode and shot, got {candidates}, {episodes}, {length}")
-    weights = rng.uniform(-1.0, 1.0, size=(candidates, mdp.n_features))
-    weights /= np.abs(weights).sum(axis=1, keepdims=True)
-    solutions = [optimal_policy(mdp, w) for w in weights]
-    counts = np.array([sink_counts(field, sample_trajectories(mdp, s.policy, episodes, length, rng))
-                       for s in solutions])
-    values = np.array([s.value for s in solutions])
-    experts: list[HoleExpert] = []
+    n_holes = len(field.holes)
+    weights = np.zeros((0, mdp.n_features))
+    solutions: list = []
+    counts = np.zeros((0, n_holes), dtype=np.int64)
+    for _ in range(max_rounds):
+        batch = rng.uniform(-1.0, 1.0, size=(candidates, mdp.n_features))
+        batch /= np.abs(batch).sum(axis=1, keepdims=True)
+        batch_solutions = [optimal_policy(mdp, w) for w in batch]
+        batch_counts = np.array([sink_counts(field, sample_trajectories(mdp, s.policy, episodes, length, rng))
+                                 for s in batch_solutions])
+        weights = np.vstack([weights, batch])
+        solutions += batch_solutions
+        counts = np.vstack([counts, batch_counts])
+        chosen = _choose(counts, np.array([s.value for s in solutions]))
+        if all(choice is not None for choice in chosen):
+            break
+    else:
+        missing = [f"{h + 1} ({field.holes[h].name})" for h, c in enumerate(chosen) if c is None]
+        raise IrlxError(
+            f"no candidate policy sinks in hole {', '.join(missing)} of {field.source} after {len(solutions)}"
+            " random weights; check the field"
+        )
+    return [HoleExpert(hole, solutions[c].policy, weights[c], solutions[c].mu, solutions[c].value, counts[c])
+            for hole, c in enumerate(chosen)]
+
+
+def _choose(counts: np.ndarray, values: np.ndarray) -> list[int | None]:
+    """Per hole, the untaken candidate with most sinks there (ties: higher value); None if none sinks there."""
     taken: set[int] = set()
+    chosen: list[int | None] = []
     for hole in range(counts.shape[1]):
         order = np.lexsort((-values, -counts[:, hole]))  # most sinks first, then higher value
         choice = next((int(i) for i in order if int(i) not in taken), None)
-        if choice is None or counts[choice, hole] == 0:
-            raise IrlxError(
-                f"no candidate policy sinks in hole {hole + 1} ({field.holes[hole].name}) of {field.source}"
-                f" in {episodes} episodes; use more candidates or check the field"
-            )
-        taken.add(choice)
-        s = solutions[choice]
-        experts.append(HoleExpert(hole, s.policy, weights[choice], s.mu, s.value, counts[choice]))
-    return experts
+        if choice is not None and counts[choice, hole] == 0:
+            choice = None
+        if choice is not None:
+            taken.add(choice)
+        chosen.append(choice)
+    return chosen
 
 
 def generate_hole_demos(
