@@ -166,7 +166,11 @@ def stack_transitions(P: Any, n_states: int) -> sp.csr_matrix:
         if isinstance(P, (list, tuple)):
             if not P:
                 raise ModelError("transitions (P) hold no action")
-            blocks = [sp.csr_matrix(np.asarray(b, dtype=np.float64) if not sp.issparse(b) else b) for b in P]
+            blocks = [
+                sp.csr_matrix(b, dtype=np.float64) if sp.issparse(b)
+                else sp.csr_matrix(_float_array(b, f"transitions (P) of action {a}", ndim=2))
+                for a, b in enumerate(P)
+            ]
             if any(b.shape != (n_states, n_states) for b in blocks):
                 shapes = sorted({b.shape for b in blocks})
                 raise ModelError(f"each action's transition matrix must be {n_states} x {n_states}, got {shapes}")
