@@ -320,8 +320,7 @@ def _read_npz(path: Path) -> dict[str, Any]:
     except Exception as exc:  # numpy raises many types for a damaged zip
         raise IrlxError(f"{path}: not a readable .npz file: {exc}") from exc
     if "P" not in out and {"P_data", "P_indices", "P_indptr", "P_shape"} <= keys:
-        shape = tuple(int(x) for x in np.asarray(out["P_shape"]).ravel())
-        out["P"] = _csr_from_parts(out["P_data"], out["P_indices"], out["P_indptr"], shape, path)
+        out["P"] = _csr_from_parts(out["P_data"], out["P_indices"], out["P_indptr"], out["P_shape"])
     return _require(out, path)
 
 
@@ -338,8 +337,8 @@ def _read_model_h5(path: Path) -> dict[str, Any]:
                 group = f["P"]
                 if "shape" not in group.attrs or not {"data", "indices", "indptr"} <= set(group):
                     raise IrlxError(f"{path}: group P needs data, indices, indptr datasets and a shape attribute")
-                shape = tuple(int(x) for x in group.attrs["shape"])
-                out["P"] = _csr_from_parts(group["data"][()], group["indices"][()], group["indptr"][()], shape, path)
+                out["P"] = _csr_from_parts(group["data"][()], group["indices"][()], group["indptr"][()],
+                                           group.attrs["shape"])
             else:
                 out["P"] = f["P"][()]
         return _require(out, path)
@@ -354,15 +353,21 @@ def _require(arrays: dict[str, Any], path: Path) -> dict[str, Any]:
     return arrays
 
 
-def _csr_from_parts(data: Any, indices: Any, indptr: Any, shape: tuple[int, ...], path: Path) -> sp.csr_matrix:
+def _csr_from_parts(data: Any, indices: Any, indptr: Any, shape_parts: Any) -> sp.csr_matrix:
+    """The stacked transitions from CSR parts; the caller's ModelError handler adds the file name."""
     try:
+        shape = tuple(int(x) for x in np.asarray(shape_parts).ravel())
         if len(shape) != 2:
             raise ValueError(f"shape must have two entries, got {shape}")
-        matrix = sp.csr_matrix((np.asarray(data, dtype=np.float64), np.asarray(indices), np.asarray(indptr)),
-                               shape=shape)
+        indices, indptr = np.asarray(indices), np.asarray(indptr)
+        if indices.dtype.kind not in "iu" or indptr.dtype.kind not in "iu":
+            raise ValueError(f"indices and indptr must be integer arrays, got {indices.dtype} and {indptr.dtype}")
+        if np.asarray(data).dtype.kind not in "biuf":
+            raise ValueError(f"data must be real numbers, got {np.asarray(data).dtype}")
+        matrix = sp.csr_matrix((np.asarray(data, dtype=np.float64), indices, indptr), shape=shape)
         matrix.check_format(full_check=True)
-    except (ValueError, TypeError, IndexError) as exc:
-        raise ModelError(f"{path}: transition CSR parts are inconsistent: {exc}") from exc
+    except (ValueError, TypeError, IndexError, OverflowError) as exc:
+        raise ModelError(f"transition CSR parts are inconsistent: {exc}") from exc
     return matrix
 
 
