@@ -67,7 +67,10 @@ class MDP:
         transitions = stack_transitions(P, n_states)
         alpha_arr = _float_array(alpha, "alpha", ndim=1)
         try:
-            gamma_val = float(np.asarray(gamma).reshape(()))
+            gamma_arr = np.asarray(gamma)
+            if gamma_arr.dtype.kind == "c":
+                raise TypeError("a complex number")
+            gamma_val = float(gamma_arr.reshape(()))
         except (TypeError, ValueError) as exc:
             raise ModelError(f"gamma must be a single number, got {gamma!r}") from exc
         return cls(transitions, features, alpha_arr, gamma_val, kind=kind, params=dict(params or {}))
@@ -161,13 +164,15 @@ def stack_transitions(P: Any, n_states: int) -> sp.csr_matrix:
     """Canonical ``(M*N, N)`` CSR from a dense ``(M, N, N)`` array, ``M`` matrices, or the stack."""
     if sp.issparse(P):
         # a copy: the clean-up below works in place, and the input may be another model's read-only arrays
+        if P.dtype.kind == "c":
+            raise ModelError("transitions (P) must hold real numbers, got complex values")
         stacked = sp.csr_matrix(P, dtype=np.float64, copy=True)
     else:
         if isinstance(P, (list, tuple)):
             if not P:
                 raise ModelError("transitions (P) hold no action")
             blocks = [
-                sp.csr_matrix(b, dtype=np.float64) if sp.issparse(b)
+                sp.csr_matrix(b, dtype=np.float64) if sp.issparse(b) and b.dtype.kind != "c"
                 else sp.csr_matrix(_float_array(b, f"transitions (P) of action {a}", ndim=2))
                 for a, b in enumerate(P)
             ]
@@ -198,7 +203,10 @@ def stack_transitions(P: Any, n_states: int) -> sp.csr_matrix:
 
 def _float_array(value: Any, what: str, *, ndim: int) -> np.ndarray:
     try:
-        arr = np.array(value, dtype=np.float64)
+        raw = np.asarray(value)
+        if raw.dtype.kind == "c":
+            raise ModelError(f"{what} must hold real numbers, got complex values")
+        arr = np.array(raw, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ModelError(f"{what} must be a numeric array: {exc}") from exc
     if arr.ndim != ndim:
