@@ -314,7 +314,8 @@ def write_model_npz(path: str | Path, mdp: MDP) -> None:
 
 def _read_npz(path: Path) -> dict[str, Any]:
     try:
-        with np.load(path, allow_pickle=False) as data:
+        # our own handle: np.load leaks the one it opens when the file is not a zip
+        with open(path, "rb") as handle, np.load(handle, allow_pickle=False) as data:
             keys = set(data.files)
             out = {k: data[k] for k in keys}
     except Exception as exc:  # numpy raises many types for a damaged zip
@@ -356,7 +357,10 @@ def _require(arrays: dict[str, Any], path: Path) -> dict[str, Any]:
 def _csr_from_parts(data: Any, indices: Any, indptr: Any, shape_parts: Any) -> sp.csr_matrix:
     """The stacked transitions from CSR parts; the caller's ModelError handler adds the file name."""
     try:
-        shape = tuple(int(x) for x in np.asarray(shape_parts).ravel())
+        shape_array = np.asarray(shape_parts)
+        if shape_array.dtype.kind not in "iuf":
+            raise ValueError(f"shape must be two integers, got {shape_array.dtype} values")
+        shape = tuple(int(x) for x in shape_array.ravel())
         if len(shape) != 2:
             raise ValueError(f"shape must have two entries, got {shape}")
         indices, indptr = np.asarray(indices), np.asarray(indptr)
