@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from irlx.demos import DemoSet
-from irlx.errors import IrlxError, ModelError, NotFoundError, StoreError
+from irlx.errors import FingerprintError, IrlxError, ModelError, NotFoundError, StoreError
 from irlx.library import DEFAULT_LIBRARY, LearnedStrategy, Library
 from irlx.model import MDP
 
@@ -225,7 +225,10 @@ class Store:
             )
         library = _read(path, lambda f: _read_library(f, path))
         if mdp is not None:
-            library.check_model(mdp)
+            try:
+                library.check_model(mdp)
+            except FingerprintError as exc:
+                raise FingerprintError(f"{path}: {exc}") from exc
         return library
 
     def load_or_empty_library(self, mdp_name: str, mdp: MDP, name: str = DEFAULT_LIBRARY) -> Library:
