@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import glob
 import json
 import os
 import re
@@ -245,6 +246,7 @@ class Store:
         with open(lock_path, "a+b") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             try:
+                _remove_stale_temporaries(path)
                 yield path
             finally:
                 fcntl.flock(lock, fcntl.LOCK_UN)
@@ -531,6 +533,17 @@ def _atomic_replace(path: Path, make: Callable[[Path], None]) -> None:
         os.fsync(directory)
     finally:
         os.close(directory)
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Delete temporary files of ``path`` left by a writer killed mid-write.
+
+    Called under the library's lock: every write of a library holds it, so no live
+    writer owns a temporary of that library at this moment.
+    """
+    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        with contextlib.suppress(OSError):
+            stale.unlink()
 
 
 def _names(folder: Path) -> list[str]:
