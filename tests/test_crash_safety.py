@@ -10,6 +10,7 @@ them. The default suite makes at least 10 kills; ``make stress`` makes 50.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -80,6 +81,24 @@ def _assert_before_or_later(before: Library | None, after: Library | None, mdp_s
     return len(after) > len(before) or len(after.strategies) > len(before.strategies)
 
 
+def _signature(folder: Path) -> tuple[object, ...]:
+    """What changes the moment a write of the library starts: a temporary appears, or the file changes."""
+    entries = []
+    for path in sorted(folder.iterdir()) if folder.is_dir() else []:
+        with contextlib.suppress(FileNotFoundError):
+            info = path.stat()
+            entries.append((path.name, info.st_ino, info.st_size, info.st_mtime_ns))
+    return tuple(entries)
+
+
+def _wait_for_write(child: subprocess.Popen[bytes], folder: Path, duration: float) -> None:
+    """Poll until the library folder changes (a write has begun) or the child exits."""
+    start = _signature(folder)
+    deadline = time.perf_counter() + 3 * duration
+    while child.poll() is None and time.perf_counter() < deadline and _signature(folder) == start:
+        time.sleep(0.0002)
+
+
 def _kill_runs(tmp_path: Path, kills_wanted: int, seed: int) -> KillTally:
     root = tmp_path / "store"
     store = Store.open(root)
@@ -97,7 +116,12 @@ def _kill_runs(tmp_path: Path, kills_wanted: int, seed: int) -> KillTally:
         before = _assert_store_opens(store)
         child = subprocess.Popen(cli_command(["learn", "g", *_strategy_args(rng), "--json"], root), env=cli_env(),
                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        time.sleep(float(rng.uniform(0.05, 1.1)) * duration)
+        # half the kills anywhere in the run, half hunting the library write itself
+        if rng.random() < 0.5:
+            _wait_for_write(child, root / "libraries" / "g", duration)
+            time.sleep(float(rng.uniform(0.0, 0.004)))
+        else:
+            time.sleep(float(rng.uniform(0.05, 1.1)) * duration)
         if child.poll() is None:
             os.kill(child.pid, signal.SIGKILL)
             tally.kills += 1
