@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import glob
 import json
 import os
 import re
@@ -33,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from irlx.demos import DemoSet
-from irlx.errors import IrlxError, ModelError, NotFoundError, StoreError
+from irlx.errors import FingerprintError, IrlxError, ModelError, NotFoundError, StoreError
 from irlx.library import DEFAULT_LIBRARY, LearnedStrategy, Library
 from irlx.model import MDP
 
@@ -225,7 +226,10 @@ class Store:
             )
         library = _read(path, lambda f: _read_library(f, path))
         if mdp is not None:
-            library.check_model(mdp)
+            try:
+                library.check_model(mdp)
+            except FingerprintError as exc:
+                raise FingerprintError(f"{path}: {exc}") from exc
         return library
 
     def load_or_empty_library(self, mdp_name: str, mdp: MDP, name: str = DEFAULT_LIBRARY) -> Library:
@@ -242,6 +246,7 @@ class Store:
         with open(lock_path, "a+b") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             try:
+                _remove_stale_temporaries(path)
                 yield path
             finally:
                 fcntl.flock(lock, fcntl.LOCK_UN)
@@ -314,14 +319,14 @@ def write_model_npz(path: str | Path, mdp: MDP) -> None:
 
 def _read_npz(path: Path) -> dict[str, Any]:
     try:
-        with np.load(path, allow_pickle=False) as data:
+        # our own handle: np.load leaks the one it opens when the file is not a zip
+        with open(path, "rb") as handle, np.load(handle, allow_pickle=False) as data:
             keys = set(data.files)
             out = {k: data[k] for k in keys}
     except Exception as exc:  # numpy raises many types for a damaged zip
         raise IrlxError(f"{path}: not a readable .npz file: {exc}") from exc
     if "P" not in out and {"P_data", "P_indices", "P_indptr", "P_shape"} <= keys:
-        shape = tuple(int(x) for x in np.asarray(out["P_shape"]).ravel())
-        out["P"] = _csr_from_parts(out["P_data"], out["P_indices"], out["P_indptr"], shape, path)
+        out["P"] = _csr_from_parts(out["P_data"], out["P_indices"], out["P_indptr"], out["P_shape"])
     return _require(out, path)
 
 
@@ -338,8 +343,8 @@ def _read_model_h5(path: Path) -> dict[str, Any]:
                 group = f["P"]
                 if "shape" not in group.attrs or not {"data", "indices", "indptr"} <= set(group):
                     raise IrlxError(f"{path}: group P needs data, indices, indptr datasets and a shape attribute")
-                shape = tuple(int(x) for x in group.attrs["shape"])
-                out["P"] = _csr_from_parts(group["data"][()], group["indices"][()], group["indptr"][()], shape, path)
+                out["P"] = _csr_from_parts(group["data"][()], group["indices"][()], group["indptr"][()],
+                                           group.attrs["shape"])
             else:
                 out["P"] = f["P"][()]
         return _require(out, path)
@@ -354,15 +359,24 @@ def _require(arrays: dict[str, Any], path: Path) -> dict[str, Any]:
     return arrays
 
 
-def _csr_from_parts(data: Any, indices: Any, indptr: Any, shape: tuple[int, ...], path: Path) -> sp.csr_matrix:
+def _csr_from_parts(data: Any, indices: Any, indptr: Any, shape_parts: Any) -> sp.csr_matrix:
+    """The stacked transitions from CSR parts; the caller's ModelError handler adds the file name."""
     try:
+        shape_array = np.asarray(shape_parts)
+        if shape_array.dtype.kind not in "iuf":
+            raise ValueError(f"shape must be two integers, got {shape_array.dtype} values")
+        shape = tuple(int(x) for x in shape_array.ravel())
         if len(shape) != 2:
             raise ValueError(f"shape must have two entries, got {shape}")
-        matrix = sp.csr_matrix((np.asarray(data, dtype=np.float64), np.asarray(indices), np.asarray(indptr)),
-                               shape=shape)
+        indices, indptr = np.asarray(indices), np.asarray(indptr)
+        if indices.dtype.kind not in "iu" or indptr.dtype.kind not in "iu":
+            raise ValueError(f"indices and indptr must be integer arrays, got {indices.dtype} and {indptr.dtype}")
+        if np.asarray(data).dtype.kind not in "biuf":
+            raise ValueError(f"data must be real numbers, got {np.asarray(data).dtype}")
+        matrix = sp.csr_matrix((np.asarray(data, dtype=np.float64), indices, indptr), shape=shape)
         matrix.check_format(full_check=True)
-    except (ValueError, TypeError, IndexError) as exc:
-        raise ModelError(f"{path}: transition CSR parts are inconsistent: {exc}") from exc
+    except (ValueError, TypeError, IndexError, OverflowError) as exc:
+        raise ModelError(f"transition CSR parts are inconsistent: {exc}") from exc
     return matrix
 
 
@@ -519,6 +533,17 @@ def _atomic_replace(path: Path, make: Callable[[Path], None]) -> None:
         os.fsync(directory)
     finally:
         os.close(directory)
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Delete temporary files of ``path`` left by a writer killed mid-write.
+
+    Called under the library's lock: every write of a library holds it, so no live
+    writer owns a temporary of that library at this moment.
+    """
+    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        with contextlib.suppress(OSError):
+            stale.unlink()
 
 
 def _names(folder: Path) -> list[str]:
