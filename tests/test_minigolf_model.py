@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from irlx.envs.minigolf import (
     build_minigolf,
     cell_centers,
     features,
+    field_of,
     hole_cells,
     load_field,
     parse_field,
@@ -52,7 +54,12 @@ def test_model_contract(mdp: MDP) -> None:
 
 
 def test_params_record_the_field(mdp: MDP, field: Field) -> None:
-    assert mdp.params == {"field": "paper.toml", "field_sha256": field.sha256, "gamma": 0.9, "seed": 0}
+    text = Path("experiments/fields/paper.toml").read_text(encoding="utf-8")
+    assert mdp.params == {"field": "paper.toml", "field_sha256": field.sha256, "gamma": 0.9, "seed": 0,
+                          "field_toml": text}
+    assert hashlib.sha256(text.encode()).hexdigest() == field.sha256
+    # the field is rebuilt from the model alone, identical to the file's
+    assert field_of(mdp) == field
 
 
 def test_alpha_is_uniform_on_the_tee(mdp: MDP, field: Field) -> None:
