@@ -37,7 +37,9 @@ def find_records(results: str | Path, experiment: str) -> list[dict[str, Any]]:
         records = [r for r in read_records(candidate) if r.get("experiment") == experiment]
         if records:
             return records
-    raise IrlxError(f"no {experiment} records under {results} (run `irlx experiment run experiments/{experiment}.toml`)")
+    raise IrlxError(
+        f"no {experiment} records under {results} (run `irlx experiment run experiments/{experiment}.toml`)"
+    )
 
 
 def _ordered(settings: set[str]) -> list[str]:

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irlx.envs.minigolf.field import Field
 from irlx.demos import DemoSet
+from irlx.envs.minigolf.field import Field
 from irlx.envs.minigolf.model import field_of, hole_cells
 from irlx.errors import IrlxError
 from irlx.model import MDP

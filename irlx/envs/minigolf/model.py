@@ -21,8 +21,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from irlx.envs.minigolf.field import Field, load_field, parse_field
-from irlx.errors import IrlxError
 from irlx.envs.minigolf.physics import ShotPath, shot_path, simulate_shots
+from irlx.errors import IrlxError
 from irlx.model import MDP
 
 DIRECTIONS = ("east", "north", "west", "south")
