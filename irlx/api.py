@@ -139,6 +139,7 @@ def learn(
     tol: float = DEFAULT_TOL,
     seed: int = 0,
     relearn: bool = False,
+    step: str = "segment",
     progress: Progress | None = None,
 ) -> LearnOutcome:
     """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent)."""
@@ -147,7 +148,7 @@ def learn(
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     result = learn_strategies(mdp, strategies, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
-                              tol=tol, seed=seed, relearn=relearn, progress=progress)
+                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
     added = result.library.tail(len(snapshot))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
 

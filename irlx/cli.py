@@ -382,16 +382,20 @@ def learn(
     tol: Annotated[float, typer.Option(help="Match tolerance ||mu_E - mu_bar||_2.")] = DEFAULT_TOL,
     seed: Annotated[int, typer.Option(help="Seed of the first random weight / policy.")] = 0,
     relearn: Annotated[bool, typer.Option("--relearn", help="Learn again strategies already learned.")] = False,
+    step: Annotated[str, typer.Option(help="segment: Algorithm 1's projection; hull: move to the closest library "
+                                           "point each iteration (far fewer solves).")] = "segment",
     store: StoreOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Learn strategies into a library, reusing what it holds (Algorithm 1)."""
+    if step not in ("segment", "hull"):
+        raise IrlxError(f"--step must be segment or hull, got {step!r}")
     target = _store(store)
     mus = [_vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
         outcome = api.learn(target, mdp, demos=demos, mus=mus, library=library, epsilon=epsilon,
                             transfer=not no_transfer, max_iter=max_iter, tol=tol, seed=seed, relearn=relearn,
-                            progress=progress)
+                            step=step, progress=progress)
     if as_json:
         _print_json(outcome.as_json())
         return

@@ -16,6 +16,7 @@ import json
 import os
 import time
 import tomllib
+import zlib
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from irlx.solvers import optimal_policy
 from irlx.transfer import learn_strategies
 
 NO_TRANSFER = "no-transfer"
+HULL_PREFIX = "hull:"
 RECORD_VERSION = 1
 
 
@@ -50,7 +52,20 @@ class Unit:
 
 
 def setting_name(setting: str | float) -> str:
-    return NO_TRANSFER if setting == NO_TRANSFER else f"eps-{float(setting):g}"
+    """``no-transfer``, ``eps-0.1`` (Algorithm 1) or ``eps-0.1-hull`` (written ``"hull:0.1"``: the hull step)."""
+    if setting == NO_TRANSFER:
+        return NO_TRANSFER
+    if isinstance(setting, str) and setting.startswith(HULL_PREFIX):
+        return f"eps-{float(setting.removeprefix(HULL_PREFIX)):g}-hull"
+    return f"eps-{float(setting):g}"
+
+
+def parse_setting(name: str) -> tuple[bool, float, str]:
+    """``(transfer, epsilon, step)`` of a setting name made by :func:`setting_name`."""
+    if name == NO_TRANSFER:
+        return False, float("nan"), "segment"
+    step = "hull" if name.endswith("-hull") else "segment"
+    return True, float(name.removeprefix("eps-").removesuffix("-hull")), step
 
 
 def run_id(setting: str, unit: Unit) -> str:
@@ -78,9 +93,23 @@ def load_experiment(path: str | Path, *, fast: bool = False) -> dict[str, Any]:
     if config["environment"] not in ("gridworld", "minigolf"):
         raise IrlxError(f"{path}: environment must be gridworld or minigolf, got {config['environment']!r}")
     for setting in config["settings"]:
-        if setting != NO_TRANSFER and not (isinstance(setting, (int, float)) and setting > 0):
-            raise IrlxError(f"{path}: a setting is {NO_TRANSFER!r} or a positive epsilon, got {setting!r}")
+        if not _valid_setting(setting):
+            raise IrlxError(
+                f"{path}: a setting is {NO_TRANSFER!r}, a positive epsilon, or {HULL_PREFIX!r} and an epsilon"
+                f" (the hull step), got {setting!r}"
+            )
     return config
+
+
+def _valid_setting(setting: Any) -> bool:
+    if setting == NO_TRANSFER:
+        return True
+    if isinstance(setting, str) and setting.startswith(HULL_PREFIX):
+        try:
+            return float(setting.removeprefix(HULL_PREFIX)) > 0
+        except ValueError:
+            return False
+    return isinstance(setting, (int, float)) and not isinstance(setting, bool) and setting > 0
 
 
 def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
@@ -208,17 +237,16 @@ def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[di
     tests = _test_mixtures(config, mdp, experts, unit, rng)
     records = []
     for setting in settings:
-        transfer = setting != NO_TRANSFER
-        epsilon = float(setting.removeprefix("eps-")) if transfer else float("nan")
+        transfer, epsilon, step = parse_setting(setting)
         began = time.perf_counter()
         result = learn_strategies(
             mdp, strategies, Library.empty("experiment", mdp), epsilon=epsilon if transfer else 1.0,
             transfer=transfer, max_iter=int(learn_cfg.get("max_iter", 50)), tol=float(learn_cfg.get("tol", 1e-3)),
-            seed=seed,
+            seed=seed, step=step,
         )
         wall = time.perf_counter() - began
         library = result.library
-        eval_rng = np.random.default_rng([seed, settings.index(setting)])
+        eval_rng = np.random.default_rng([seed, zlib.crc32(setting.encode())])  # the same whatever else runs
         rollouts = int(eval_cfg.get("rollouts", 100))
         rollout_length = int(eval_cfg.get("rollout_length", length))
         train = match_strategies(mdp, library, strategies, rollouts=rollouts, length=rollout_length, seed=seed)
@@ -232,6 +260,7 @@ def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[di
             "run_id": run_id(setting, unit),
             "setting": setting,
             "epsilon": None if not transfer else epsilon,
+            "step": step,
             "repetition": unit.repetition,
             "demos": unit.demos,
             "seed": seed,

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from irlx.errors import IrlxError
-from irlx.experiments import NO_TRANSFER, read_records
+from irlx.experiments import NO_TRANSFER, parse_setting, read_records
 
 #: Table I of the paper (its 2013 hardware): CPU s, stored policies, empirical error train / test (mean, std).
 PAPER_TABLE1 = {
@@ -43,8 +43,17 @@ def find_records(results: str | Path, experiment: str) -> list[dict[str, Any]]:
 
 
 def _ordered(settings: set[str]) -> list[str]:
+    """The paper's rows first, then the others (hull-step rows) by epsilon."""
     known = [s for s in SETTING_ORDER if s in settings]
-    return known + sorted(settings - set(known), key=lambda s: float(s.removeprefix("eps-")) if s != NO_TRANSFER else 0)
+    return known + sorted(settings - set(known), key=lambda s: parse_setting(s)[1] if s != NO_TRANSFER else 0)
+
+
+def setting_label(setting: str) -> str:
+    """``ε = 0.1``, ``ε = 0.1, hull step`` or ``no transfer``, for legends."""
+    if setting == NO_TRANSFER:
+        return "no transfer"
+    _, epsilon, step = parse_setting(setting)
+    return f"ε = {epsilon:g}" + (", hull step" if step == "hull" else "")
 
 
 def _stats(values: list[float | None]) -> tuple[float, float] | None:
@@ -120,7 +129,8 @@ def fig3(results: str | Path, out_dir: str | Path, experiment: str = "gridworld"
                 means.append(np.nan if stat is None else stat[0])
                 stds.append(np.nan if stat is None else stat[1])
             means_arr, stds_arr = np.array(means), np.array(stds)
-            line = axis.plot(counts, means_arr, marker="o", label=setting.replace("eps-", "ε = "))[0]
+            line = axis.plot(counts, means_arr, marker="o", label=setting_label(setting),
+                             linestyle="--" if setting.endswith("-hull") else "-")[0]
             axis.fill_between(counts, means_arr - stds_arr, means_arr + stds_arr, color=line.get_color(), alpha=0.15)
             axis.set_xscale("log")
             axis.set_xticks(counts, [str(m) for m in counts])
@@ -159,7 +169,7 @@ def fig5(results: str | Path, out_dir: str | Path, experiment: str = "minigolf",
     axis.set_xlabel("strategy (1-5: training, the rest: test mixtures); left bar expert, right (hatched) learner")
     axis.set_ylabel(f"sinks in {record['holes']['episodes']} episodes")
     axis.legend(ncol=n_holes, fontsize="small")
-    axis.set_title(f"Mini-golf, {setting.replace('eps-', 'ε = ')}, repetition {record['repetition']}")
+    axis.set_title(f"Mini-golf, {setting_label(setting)}, repetition {record['repetition']}")
     figure.tight_layout()
     return _save(figure, Path(out_dir) / "fig5.png")
 

@@ -154,7 +154,10 @@ def learn_strategies(
     """Learn each ``(name, mu_E)`` in turn into ``library`` (Algorithm 1, or the baseline).
 
     A strategy whose expert ``mu`` the library already records as learned is reused, not
-    relearned (no solve), unless ``relearn``. With ``transfer=False`` every strategy runs
+    relearned (no solve), unless ``relearn``. ``step="segment"`` projects as Algorithm 1
+    (line 18); ``step="hull"`` moves to the closest point of the grown library's hull
+    (eq. 2) after every iteration, so the strategy ends as soon as the tests find nothing
+    epsilon-better, instead of zigzagging between library points. With ``transfer=False`` every strategy runs
     the projection algorithm from scratch and every solved policy is stored. The random
     choices (the first weight, the baseline's ``pi_0``) come from ``seed``.
     """
@@ -163,6 +166,8 @@ def learn_strategies(
         raise IrlxError(f"epsilon must be positive, got {epsilon}")
     if max_iter < 1:
         raise IrlxError(f"max-iter must be at least 1, got {max_iter}")
+    if step not in ("segment", "hull"):
+        raise IrlxError(f"step must be 'segment' or 'hull', got {step!r}")
     if not tol >= 0:
         raise IrlxError(f"tol must be non-negative, got {tol}")
     checked = [(name, library.check_mu(mu, f"expert mu of {name!r}")) for name, mu in strategies]
@@ -236,7 +241,8 @@ def _learn_one(
     mu_bar = closest_point(work.mus(), mu_expert).mu
     w = mu_expert - mu_bar
     counters.status = "max_iter"
-    for iteration in range(1, max_iter + 1):
+    # the initial solve of an empty library is this strategy's first iteration, as in the baseline
+    for iteration in range(1, max_iter + 1 - counters.iterations):
         if np.linalg.norm(w) <= tol:
             counters.status = "matched"
             break
