@@ -82,7 +82,13 @@ class Store:
     def save_model(self, name: str, mdp: MDP, *, overwrite: bool = False) -> Path:
         path = self.model_path(name)
         if path.exists() and not overwrite:
-            raise IrlxError(f"model {name!r} already exists in {self.root} (remove it first)")
+            raise IrlxError(f"model {name!r} already exists in {self.root} (remove it first, or --force)")
+        libraries = self.library_names(name) if path.exists() else []
+        if libraries and self.model_info(name)["fingerprint"] != mdp.fingerprint:
+            raise IrlxError(
+                f"model {name!r} has libraries ({', '.join(libraries)}) learned on it; replacing it by a different"
+                " model would orphan them: save under another name"
+            )
 
         def write(f: h5py.File) -> None:
             _stamp(f, "mdp")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -248,8 +249,25 @@ def test_wrong_vector_lengths(store: Path) -> None:
 
 def test_library_refuses_a_model_with_another_fingerprint(store: Path) -> None:
     ok("learn", "g", "--mu", "1,1,1", "--max-iter", "3", store=store)
-    ok("mdp", "create", "gridworld", "g", "--size", "6", "--features", "3", "--seed", "9", "--force", store=store)
+    # a library file of another model brought under g's name (copied from another store, say)
+    ok("mdp", "create", "gridworld", "h", "--size", "6", "--features", "3", "--seed", "9", store=store)
+    ok("learn", "h", "--mu", "1,1,1", "--max-iter", "3", store=store)
+    shutil.copyfile(store / "libraries" / "h" / "default.h5", store / "libraries" / "g" / "default.h5")
     before = snapshot(store)
     assert_clean_error(invoke("match", "g", "--mu", "1,1,1", store=store), "belongs to model")
     assert_clean_error(invoke("learn", "g", "--mu", "1,1,2", store=store), "belongs to model")
     assert snapshot(store) == before
+
+
+def test_force_never_orphans_a_library(tmp_path: Path) -> None:
+    """Replacing a model by a different one under --force is refused while libraries were learned on it."""
+    store = ["--store", str(tmp_path)]
+    assert runner.invoke(app, ["mdp", "create", "gridworld", "g", "--size", "6", *store]).exit_code == 0
+    assert runner.invoke(app, ["learn", "g", "--mu", "1,2,3,4,5", "--max-iter", "3", *store]).exit_code == 0
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    refused = runner.invoke(app, ["mdp", "create", "gridworld", "g", "--size", "6", "--seed", "9", "--force", *store])
+    assert refused.exit_code == 2
+    assert "orphan" in refused.stderr
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    # the same model again (same fingerprint) is harmless
+    assert runner.invoke(app, ["mdp", "create", "gridworld", "g", "--size", "6", "--force", *store]).exit_code == 0
