@@ -128,6 +128,8 @@ def run_experiment(
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "runs.jsonl"
     settings = [setting_name(s) for s in config["settings"]]
+    if log.exists() and not log.read_bytes().endswith(b"\n") and log.stat().st_size:
+        _rewrite(log, read_records(log))  # drop a torn last line, or the next record would be glued onto it
     existing = {r["run_id"]: r for r in read_records(log) if r.get("preset") == config["preset"]}
     if force:
         kept = [r for r in read_records(log) if r.get("preset") != config["preset"]]
