@@ -67,20 +67,56 @@ def load_experiment(path: str | Path, *, fast: bool = False) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as exc:
         raise IrlxError(f"{path}: not valid TOML: {exc}") from None
     overrides = config.pop("fast", {})
+    for key in REQUIRED_KEYS:  # the full experiment is complete on its own; [fast] only overrides
+        if key not in config:
+            raise IrlxError(f"{path}: missing required key {key!r}")
+    if not isinstance(overrides, dict):
+        raise IrlxError(f"{path}: [fast] must be a table of overrides, got {overrides!r}")
     if fast:
         config = _merge(config, overrides)
+    _validate(config, path)
     config["preset"] = "fast" if fast else "full"
     config["source"] = str(path)
     config["base_dir"] = str(path.parent)
-    for key in ("name", "environment", "settings", "repetitions", "seed", "model", "demos"):
-        if key not in config:
-            raise IrlxError(f"{path}: missing required key {key!r}")
-    if config["environment"] not in ("gridworld", "minigolf"):
-        raise IrlxError(f"{path}: environment must be gridworld or minigolf, got {config['environment']!r}")
-    for setting in config["settings"]:
-        if setting != NO_TRANSFER and not (isinstance(setting, (int, float)) and setting > 0):
-            raise IrlxError(f"{path}: a setting is {NO_TRANSFER!r} or a positive epsilon, got {setting!r}")
     return config
+
+
+REQUIRED_KEYS = ("name", "environment", "settings", "repetitions", "seed", "model", "demos")
+
+
+def _validate(config: dict[str, Any], path: Path) -> None:
+    """One clear error for a value the runner could not use (before any run starts)."""
+
+    def fail(message: str) -> IrlxError:
+        return IrlxError(f"{path}: {message}")
+
+    def is_int(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool)
+
+    if config["environment"] not in ("gridworld", "minigolf"):
+        raise fail(f"environment must be gridworld or minigolf, got {config['environment']!r}")
+    settings = config["settings"]
+    if not isinstance(settings, list) or not settings:
+        raise fail(f"settings must be a non-empty list of {NO_TRANSFER!r} and epsilons, got {settings!r}")
+    for setting in settings:
+        number = isinstance(setting, (int, float)) and not isinstance(setting, bool)
+        if setting != NO_TRANSFER and not (number and setting > 0):
+            raise fail(f"a setting is {NO_TRANSFER!r} or a positive epsilon, got {setting!r}")
+    names = [setting_name(s) for s in settings]
+    if len(set(names)) != len(names):
+        raise fail(f"a setting appears more than once in {settings!r}")
+    if not is_int(config["seed"]):
+        raise fail(f"seed must be an integer, got {config['seed']!r}")
+    if not is_int(config["repetitions"]) or config["repetitions"] < 1:
+        raise fail(f"repetitions must be a positive integer, got {config['repetitions']!r}")
+    for table in ("model", "demos", "learning", "evaluation"):
+        if not isinstance(config.get(table, {}), dict):
+            raise fail(f"[{table}] must be a table, got {config[table]!r}")
+    counts = config["demos"].get("counts", [config["demos"].get("count", 100)])
+    if not isinstance(counts, list) or not counts or not all(is_int(m) and m > 0 for m in counts):
+        raise fail(f"demos.counts must be a non-empty list of positive integers, got {counts!r}")
+    if config["environment"] == "minigolf" and not isinstance(config["model"].get("field"), str):
+        raise fail("a minigolf experiment needs model.field, the field file (relative to the experiment file)")
 
 
 def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
