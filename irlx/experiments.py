@@ -335,7 +335,7 @@ def _experts(config: dict[str, Any], mdp: MDP, field: Any, unit: Unit, rng: np.r
         found = hole_experts(mdp, field, candidates=int(demo_cfg.get("candidates", 100)),
                              episodes=int(demo_cfg.get("selection_episodes", 100)),
                              length=int(demo_cfg.get("length", 50)), rng=rng)
-        return [{"name": f"hole-{e.hole}", "policy": e.policy, "mu": e.mu, "weights": e.weight} for e in found]
+        return [{"name": f"hole-{e.hole + 1}", "policy": e.policy, "mu": e.mu, "weights": e.weight} for e in found]
     weights = random_expert_weights(mdp, int(demo_cfg.get("experts", 10)), rng)
     solutions = [optimal_policy(mdp, w / np.abs(w).sum()) for w in weights]
     return [{"name": f"expert-{j}", "policy": s.policy, "mu": s.mu, "weights": w}
