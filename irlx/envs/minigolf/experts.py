@@ -68,9 +68,10 @@ def hole_experts(
     Weights are uniform in [-1, 1]^k, L1-normalised, drawn ``candidates`` at a time. Each
     hole takes the candidate sinking there most often over ``episodes`` episodes of
     ``length`` shots (ties: higher value), among candidates not already taken by an
-    earlier hole, so the experts are distinct. The paper draws 100 once; when a hole is
-    sunk by none of them (a rarely preferred hole), another ``candidates`` are drawn, up
-    to ``max_rounds`` rounds, so that every hole gets its strategy.
+    earlier hole, so the experts are distinct, and among those sinking there at least as
+    often as in any other hole, so that each expert plays its own hole. The paper draws 100
+    once; when no candidate qualifies for a hole (a rarely preferred hole), another
+    ``candidates`` are drawn, up to ``max_rounds`` rounds, so that every hole gets its strategy.
     """
     if candidates < 1 or episodes < 1 or length < 1:
         raise IrlxError(f"need at least one candidate, episode and shot, got {candidates}, {episodes}, {length}")
@@ -101,14 +102,18 @@ def hole_experts(
 
 
 def _choose(counts: np.ndarray, values: np.ndarray) -> list[int | None]:
-    """Per hole, the untaken candidate with most sinks there (ties: higher value); None if none sinks there."""
+    """Per hole, the untaken candidate with most sinks there (ties: higher value); None if none qualifies.
+
+    A candidate qualifies for a hole only if it sinks there, and there at least as often as
+    in any other hole: a policy playing hole 1 that once rolled into hole 3 is no hole-3 expert.
+    """
     taken: set[int] = set()
     chosen: list[int | None] = []
+    favourite = counts.max(axis=1)
     for hole in range(counts.shape[1]):
         order = np.lexsort((-values, -counts[:, hole]))  # most sinks first, then higher value
-        choice = next((int(i) for i in order if int(i) not in taken), None)
-        if choice is not None and counts[choice, hole] == 0:
-            choice = None
+        eligible = (int(i) for i in order if counts[i, hole] > 0 and counts[i, hole] == favourite[i])
+        choice = next((i for i in eligible if i not in taken), None)
         if choice is not None:
             taken.add(choice)
         chosen.append(choice)
