@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,3 +101,18 @@ def unit_l1(w: np.ndarray) -> np.ndarray:
 @pytest.fixture
 def tiny_mdp() -> MDP:
     return random_mdp(0)
+
+
+@pytest.fixture(scope="session")
+def fast_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The fast presets of ``minigolf``, ``gridworld`` and ``surface``, run once per session through the CLI.
+
+    Returns the scratch folder the runs were started in; the records are under
+    ``results/<experiment>/runs.jsonl`` there. Tests must not change these files (copy first).
+    """
+    from tests.helpers_experiments import run_fast
+
+    cwd = tmp_path_factory.mktemp("fast-runs")
+    for experiment in ("minigolf", "gridworld", "surface"):
+        run_fast(experiment, cwd / "results", cwd)
+    return cwd

@@ -1,0 +1,245 @@
+"""The experiment runner: fast presets end to end, what a record holds, reruns, --force, --jobs, bad files.
+
+The fast presets of ``experiments/*.toml`` run once per session through the CLI in a child
+process (the ``fast_results`` fixture of ``conftest.py``); tests that rerun or force copy
+the records first. ``--force`` and ``--jobs`` are checked on the grid world, whose fast
+preset takes seconds; the mini-golf ``--jobs`` check is marked slow.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from irlx.cli import app
+from irlx.experiments import NO_TRANSFER, load_experiment, read_records, run_id, setting_name, units
+from tests.helpers_experiments import EXPERIMENTS, by_run_id, irlx, run_fast, without_timing
+
+RECORD_KEYS = {
+    "version", "experiment", "preset", "run_id", "setting", "epsilon", "repetition", "demos", "seed", "states",
+    "actions", "features", "cpu_seconds", "wall_seconds", "stored_policies", "solves", "iterations",
+    "skipped_distance", "skipped_lp", "discarded", "train", "test", "strategies", "train_error_exact",
+    "train_error_empirical", "test_error_exact", "test_error_empirical",
+}
+MATCH_KEYS = {"name", "error_exact", "error_empirical", "error_fit", "policy_ids", "lambda"}
+
+
+def records_of(root: Path, experiment: str) -> list[dict]:
+    return read_records(root / "results" / experiment / "runs.jsonl")
+
+
+def expected_run_ids(experiment: str) -> set[str]:
+    config = load_experiment(EXPERIMENTS / f"{experiment}.toml", fast=True)
+    return {run_id(setting_name(s), u) for u in units(config) for s in config["settings"]}
+
+
+# ---- the files and their fast presets ----------------------------------------------------------
+def test_fast_preset_overrides_merge_into_the_full_settings() -> None:
+    full = load_experiment(EXPERIMENTS / "minigolf.toml")
+    fast = load_experiment(EXPERIMENTS / "minigolf.toml", fast=True)
+    assert (full["preset"], fast["preset"]) == ("full", "fast")
+    assert full["settings"] == [NO_TRANSFER, 0.1, 0.2, 0.5] and full["repetitions"] == 5
+    assert fast["settings"] == [NO_TRANSFER, 0.1, 0.5] and fast["repetitions"] == 2
+    # a nested [fast] table overrides its own keys and keeps the others
+    assert fast["demos"]["candidates"] == 50 and fast["demos"]["hole_experts"] is True
+    assert fast["model"] == full["model"]
+    assert full["evaluation"]["test_mixtures"] == 50 and fast["evaluation"]["test_mixtures"] == 4
+    assert "fast" not in full and "fast" not in fast
+
+
+def test_units_cover_every_repetition_and_demo_count() -> None:
+    grid = load_experiment(EXPERIMENTS / "gridworld.toml", fast=True)
+    assert [(u.repetition, u.demos) for u in units(grid)] == [(0, 2), (0, 20), (1, 2), (1, 20)]
+    full = load_experiment(EXPERIMENTS / "gridworld.toml")
+    assert len(units(full)) == 5 * 5
+    assert len(expected_run_ids("gridworld")) == 4 * 4
+    assert len(expected_run_ids("minigolf")) == 3 * 2
+
+
+# ---- end to end ---------------------------------------------------------------------------------
+def test_the_runner_writes_only_records(fast_results: Path) -> None:
+    made = {p.relative_to(fast_results).as_posix() for p in fast_results.rglob("*") if p.is_file()}
+    assert made == {f"results/{e}/runs.jsonl" for e in ("minigolf", "gridworld", "surface")}
+
+
+@pytest.mark.parametrize("experiment", ["minigolf", "gridworld", "surface"])
+def test_fast_preset_logs_one_record_per_run(fast_results: Path, experiment: str) -> None:
+    records = records_of(fast_results, experiment)
+    config = load_experiment(EXPERIMENTS / f"{experiment}.toml", fast=True)
+    assert set(by_run_id(records)) == expected_run_ids(experiment)
+    for record in records:
+        assert set(record) >= RECORD_KEYS
+        assert record["experiment"] == experiment and record["preset"] == "fast"
+        assert record["seed"] == config["seed"] + 1000 * record["repetition"]
+        assert record["epsilon"] is None if record["setting"] == NO_TRANSFER else record["epsilon"] > 0
+        assert record["cpu_seconds"] > 0 and record["wall_seconds"] > 0
+        assert record["stored_policies"] >= 1 and record["solves"] >= 1
+        assert record["stored_policies"] <= record["solves"]
+        for key in ("skipped_distance", "skipped_lp", "discarded"):
+            assert isinstance(record[key], int) and record[key] >= 0
+        assert len(record["train"]) == len(record["strategies"])
+        for match in record["train"] + record["test"]:
+            assert set(match) >= MATCH_KEYS
+            assert match["error_exact"] >= 0 and len(match["policy_ids"]) == len(match["lambda"])
+            assert all(0 <= i < record["stored_policies"] for i in match["policy_ids"])
+            assert sum(match["lambda"]) == pytest.approx(1.0)
+
+
+def test_no_transfer_keeps_every_solve(fast_results: Path) -> None:
+    for experiment in ("minigolf", "gridworld"):
+        for record in records_of(fast_results, experiment):
+            if record["setting"] == NO_TRANSFER:
+                assert record["stored_policies"] == record["solves"]
+                assert record["skipped_distance"] == record["skipped_lp"] == 0
+
+
+def test_minigolf_records_hold_training_testing_and_fig5_figures(fast_results: Path) -> None:
+    config = load_experiment(EXPERIMENTS / "minigolf.toml", fast=True)
+    evaluation = config["evaluation"]
+    for record in records_of(fast_results, "minigolf"):
+        assert (record["states"], record["actions"], record["features"]) == (4536, 24, 13)
+        assert record["strategies"] == [f"hole-{h}" for h in range(1, 6)]
+        assert [m["name"] for m in record["train"]] == record["strategies"]
+        assert len(record["test"]) == evaluation["test_mixtures"]
+        for test in record["test"]:
+            assert len(test["lambda_expert"]) == 5 and sum(test["lambda_expert"]) == pytest.approx(1.0)
+        for phase in ("train", "test"):
+            assert record[f"{phase}_error_empirical"] is not None and record[f"{phase}_error_exact"] is not None
+        holes = record["holes"]
+        assert (holes["episodes"], holes["length"]) == (evaluation["rollouts"], evaluation["rollout_length"])
+        assert len(holes["strategies"]) == evaluation["fig5_strategies"]
+        for row in holes["strategies"]:
+            assert len(row["expert"]) == len(row["learner"]) == 5
+            assert all(isinstance(c, int) and c >= 0 for c in row["expert"] + row["learner"])
+        # each hole expert, played as itself, sinks mostly in its own hole
+        for hole, row in enumerate(holes["strategies"][:5]):
+            assert row["name"] == f"hole-{hole + 1}"
+            assert row["expert"][hole] == max(row["expert"]) > 0
+
+
+def test_gridworld_records_sweep_the_demo_counts(fast_results: Path) -> None:
+    records = records_of(fast_results, "gridworld")
+    assert sorted({r["demos"] for r in records}) == [2, 20]
+    assert {(r["states"], r["actions"], r["features"]) for r in records} == {(144, 9, 5)}
+    assert all(r["test"] == [] and r["test_error_exact"] is None and "holes" not in r for r in records)
+    assert all(len(r["train"]) == 3 for r in records)
+
+
+def test_surface_record_keeps_its_library(fast_results: Path) -> None:
+    (record,) = records_of(fast_results, "surface")
+    library = record["library"]
+    assert len(library["weights"]) == len(library["mu"]) == record["stored_policies"]
+    assert all(len(w) == 2 for w in library["weights"])
+
+
+# ---- reruns, --force, --jobs ---------------------------------------------------------------------
+def test_a_finished_run_is_skipped_on_rerun(fast_results: Path, tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    shutil.copytree(fast_results / "results" / "minigolf", results / "minigolf")
+    log = results / "minigolf" / "runs.jsonl"
+    before = log.read_bytes()
+    outcome = run_fast("minigolf", results, tmp_path)
+    assert log.read_bytes() == before
+    assert "0 runs done" in outcome.stdout
+    # a fast preset costs ~10-20 s of learning; a skipped one only the start-up of the CLI
+    assert outcome.seconds < 8, outcome.seconds
+
+
+def test_force_reruns_without_duplicating(fast_results: Path, tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    shutil.copytree(fast_results / "results" / "gridworld", results / "gridworld")
+    log = results / "gridworld" / "runs.jsonl"
+    before = read_records(log)
+    outcome = run_fast("gridworld", results, tmp_path, "--force")
+    assert f"{len(before)} runs done" in outcome.stdout
+    after = read_records(log)
+    assert len(after) == len(before)
+    assert [r["wall_seconds"] for r in after] != [r["wall_seconds"] for r in before]  # rerun, not kept
+    assert by_run_id(after) == by_run_id(before)  # same seeds, same results
+
+
+def test_force_keeps_the_records_of_the_other_preset(tmp_path: Path) -> None:
+    log = tmp_path / "results" / "surface" / "runs.jsonl"
+    log.parent.mkdir(parents=True)
+    log.write_text('{"run_id": "eps-0.1-m100-r0", "preset": "full", "experiment": "surface"}\n')
+    run_fast("surface", tmp_path / "results", tmp_path, "--force")
+    records = read_records(log)
+    assert [r["preset"] for r in records] == ["full", "fast"]
+
+
+def test_a_partial_log_runs_only_the_missing_runs(fast_results: Path, tmp_path: Path) -> None:
+    log = tmp_path / "results" / "gridworld" / "runs.jsonl"
+    log.parent.mkdir(parents=True)
+    lines = (fast_results / "results" / "gridworld" / "runs.jsonl").read_text().splitlines(keepends=True)
+    log.write_text("".join(lines[:5]) + lines[5][:40])  # five records and a torn line (a killed runner)
+    outcome = run_fast("gridworld", tmp_path / "results", tmp_path)
+    assert f"{len(lines) - 5} runs done" in outcome.stdout
+    assert by_run_id(read_records(log)) == by_run_id(records_of(fast_results, "gridworld"))
+
+
+def test_jobs_2_gives_the_records_of_jobs_1(fast_results: Path, tmp_path: Path) -> None:
+    run_fast("gridworld", tmp_path / "results", tmp_path, "--jobs", "2")
+    parallel = read_records(tmp_path / "results" / "gridworld" / "runs.jsonl")
+    assert by_run_id(parallel) == by_run_id(records_of(fast_results, "gridworld"))
+
+
+@pytest.mark.slow
+def test_minigolf_jobs_2_gives_the_records_of_jobs_1(fast_results: Path, tmp_path: Path) -> None:
+    run_fast("minigolf", tmp_path / "results", tmp_path, "--jobs", "2")
+    parallel = read_records(tmp_path / "results" / "minigolf" / "runs.jsonl")
+    assert by_run_id(parallel) == by_run_id(records_of(fast_results, "minigolf"))
+
+
+def test_without_timing_drops_every_seconds_field() -> None:
+    record = {"cpu_seconds": 1.0, "wall_seconds": 2.0, "solves": 3, "train": [{"seconds": 4.0, "error": 5.0}]}
+    assert without_timing(record) == {"solves": 3, "train": [{"error": 5.0}]}
+
+
+# ---- malformed experiment files ---------------------------------------------------------------------
+GRID = (EXPERIMENTS / "gridworld.toml").read_text(encoding="utf-8")
+
+MALFORMED = [
+    pytest.param(GRID.replace('name = "gridworld"\n', ""), "missing required key 'name'", id="missing-name"),
+    pytest.param(GRID.replace("[demos]", "[demonstrations]"), "missing required key 'demos'", id="missing-table"),
+    pytest.param(GRID.replace('settings = ["no-transfer", 0.1, 0.2, 0.5]', 'settings = ["no-transfer", -0.1]'),
+                 "-0.1", id="negative-epsilon"),
+    pytest.param(GRID.replace('settings = ["no-transfer", 0.1, 0.2, 0.5]', 'settings = ["none", 0.1]'),
+                 "'none'", id="unknown-setting"),
+    pytest.param(GRID.replace('settings = ["no-transfer", 0.1, 0.2, 0.5]', "settings = 0.1"),
+                 "settings", id="settings-not-a-list"),
+    pytest.param(GRID.replace('settings = ["no-transfer", 0.1, 0.2, 0.5]', "settings = [true]"),
+                 "True", id="boolean-setting"),
+    pytest.param(GRID.replace('settings = ["no-transfer", 0.1, 0.2, 0.5]', "settings = [0.1, 0.1]"),
+                 "more than once", id="repeated-setting"),
+    pytest.param(GRID.replace("seed = 2013", 'seed = "x"'), "seed", id="seed-not-an-integer"),
+    pytest.param(GRID.replace("repetitions = 2", "repetitions = 0"), "repetitions", id="no-repetitions"),
+    pytest.param(GRID.replace("counts = [2, 20]", 'counts = ["a"]'), "counts", id="demo-count-not-an-integer"),
+    pytest.param(GRID.replace('environment = "gridworld"', 'environment = "chess"'), "'chess'",
+                 id="unknown-environment"),
+    pytest.param(GRID.replace("[model]", "[model"), "not valid TOML", id="toml-error"),
+    pytest.param(GRID.replace('environment = "gridworld"', 'environment = "minigolf"'),
+                 "field", id="minigolf-without-field"),
+]
+
+
+@pytest.mark.parametrize(("text", "fragment"), MALFORMED)
+def test_a_malformed_experiment_file_exits_2_with_one_line(tmp_path: Path, text: str, fragment: str) -> None:
+    path = tmp_path / "broken.toml"
+    path.write_text(text, encoding="utf-8")
+    result = CliRunner().invoke(app, ["experiment", "run", str(path), "--fast", "--results", str(tmp_path / "r")])
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("irlx: error: ") and "broken.toml" in lines[0] and fragment in lines[0], lines[0]
+    assert result.stdout == ""
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_missing_experiment_file_exits_2(tmp_path: Path) -> None:
+    outcome = irlx(["experiment", "run", tmp_path / "nowhere.toml"], tmp_path)
+    assert outcome.returncode == 2
+    assert outcome.stderr.strip().splitlines() == [outcome.stderr.strip()]
+    assert "nowhere.toml" in outcome.stderr and "Traceback" not in outcome.stderr

@@ -1,0 +1,172 @@
+"""The mini-golf hole experts (Sec. IV-B) and the per-hole success counts of Fig. 5.
+
+The paper's field model is built once for the module and the experts chosen once, at a
+modest cost (100 candidates played for 20 episodes each). Sink counts are checked against
+an independent count: hole cells found from the cell centres, visits counted by hand on
+trajectories sampled per component with ``sample_trajectories``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from irlx.envs.minigolf import Field, build_minigolf, cell_centers, field_of, load_field
+from irlx.envs.minigolf.experts import (
+    HoleExpert,
+    _choose,
+    generate_hole_demos,
+    hole_experts,
+    hole_success_counts,
+    sink_counts,
+)
+from irlx.errors import IrlxError, ModelError
+from irlx.model import MDP
+from irlx.sampling import sample_mixture, sample_trajectories
+from irlx.solvers import feature_expectations
+
+PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
+EPISODES, SHOTS = 100, 50
+
+
+@pytest.fixture(scope="module")
+def field() -> Field:
+    return load_field(PAPER)
+
+
+@pytest.fixture(scope="module")
+def mdp(field: Field) -> MDP:
+    return build_minigolf(field, gamma=0.9, seed=0)
+
+
+@pytest.fixture(scope="module")
+def experts(mdp: MDP, field: Field) -> list[HoleExpert]:
+    return hole_experts(mdp, field, candidates=100, episodes=20, length=SHOTS, rng=np.random.default_rng(2013))
+
+
+def hole_states(field: Field) -> np.ndarray:
+    """Each hole's cell: the cell whose centre is nearest the hole's centre (hole centres are cell centres)."""
+    centres = cell_centers(field)
+    return np.array([np.argmin(np.linalg.norm(centres - np.array(h.center), axis=1)) for h in field.holes])
+
+
+def count_by_hand(field: Field, trajectories: np.ndarray) -> np.ndarray:
+    cells = hole_states(field)
+    return np.array([int(np.count_nonzero(trajectories == cell)) for cell in cells])
+
+
+def test_five_distinct_experts_one_per_hole(experts: list[HoleExpert], field: Field) -> None:
+    assert [e.hole for e in experts] == list(range(len(field.holes))) == list(range(5))
+    policies = [e.policy for e in experts]
+    for i in range(5):
+        for j in range(i + 1, 5):
+            assert not np.array_equal(policies[i], policies[j]), (i, j)
+
+
+def test_each_expert_is_optimal_for_its_weight(experts: list[HoleExpert], mdp: MDP) -> None:
+    for expert in experts:
+        assert np.abs(expert.weight).sum() == pytest.approx(1.0)
+        assert np.all(np.abs(expert.weight) <= 1.0)
+        np.testing.assert_allclose(expert.mu, feature_expectations(mdp, expert.policy), atol=1e-8)
+        assert expert.value == pytest.approx(float(expert.weight @ expert.mu), abs=1e-8)
+        # its selection record: it sank in its own hole, and there at least as often as anywhere
+        assert expert.counts[expert.hole] == expert.counts.max() > 0
+
+
+def test_each_expert_sinks_in_its_own_hole_in_most_episodes(experts: list[HoleExpert], mdp: MDP,
+                                                              field: Field) -> None:
+    cells = hole_states(field)
+    rng = np.random.default_rng(7)
+    for expert in experts:
+        trajectories = sample_trajectories(mdp, expert.policy, EPISODES, SHOTS, rng)
+        sinking = int(np.count_nonzero((trajectories == cells[expert.hole]).any(axis=1)))
+        assert sinking > EPISODES // 2, (expert.hole + 1, sinking)
+
+
+def test_hole_cells_agree_with_an_independent_lookup(field: Field, mdp: MDP) -> None:
+    cells = hole_states(field)
+    assert len(set(cells.tolist())) == 5
+    # a sunk ball is reset: from a hole cell every action leads onto the tee (alpha's support)
+    tee = set(np.flatnonzero(mdp.alpha).tolist())
+    for cell in cells:
+        rows = mdp.transitions[np.arange(mdp.n_actions) * mdp.n_states + cell]
+        assert set(rows.indices.tolist()) <= tee
+
+
+def test_sink_counts_count_every_hole_cell_visit(field: Field, experts: list[HoleExpert], mdp: MDP) -> None:
+    trajectories = sample_trajectories(mdp, experts[2].policy, 30, SHOTS, np.random.default_rng(3))
+    np.testing.assert_array_equal(sink_counts(field, trajectories), count_by_hand(field, trajectories))
+    made_up = np.full((2, 4), -1)
+    made_up[0, :3] = hole_states(field)[[0, 0, 4]]
+    np.testing.assert_array_equal(sink_counts(field, made_up), [2, 0, 0, 0, 1])
+
+
+def test_success_counts_of_a_mixture_are_the_visits_of_its_episodes(field: Field, experts: list[HoleExpert],
+                                                                     mdp: MDP) -> None:
+    policies = np.array([e.policy for e in experts])
+    mixture = np.array([0.4, 0.3, 0.0, 0.2, 0.1])
+    counts = hole_success_counts(mdp, field, policies, mixture, 60, SHOTS, np.random.default_rng(11))
+    trajectories, components = sample_mixture(mdp, policies, mixture, 60, SHOTS, np.random.default_rng(11))
+    np.testing.assert_array_equal(counts, count_by_hand(field, trajectories))
+    assert not np.any(components == 2)
+
+
+def test_a_pure_mixture_plays_that_policy(field: Field, experts: list[HoleExpert], mdp: MDP) -> None:
+    policies = np.array([e.policy for e in experts])
+    for index in (0, 3):
+        pure = np.eye(5)[index]
+        mixed = hole_success_counts(mdp, field, policies, pure, 40, SHOTS, np.random.default_rng(5))
+        alone = hole_success_counts(mdp, field, policies[index], np.ones(1), 40, SHOTS, np.random.default_rng(5))
+        np.testing.assert_array_equal(mixed, alone)
+
+
+def test_success_counts_match_per_component_rates(field: Field, experts: list[HoleExpert], mdp: MDP) -> None:
+    """A mixture's sinks per episode are the mixture of its components' rates (sampled independently)."""
+    policies = np.array([e.policy for e in experts])
+    rng = np.random.default_rng(21)
+    rates = np.array([count_by_hand(field, sample_trajectories(mdp, p, 200, SHOTS, rng)) / 200 for p in policies])
+    mixture = np.array([0.1, 0.2, 0.3, 0.25, 0.15])
+    episodes = 400
+    counts = hole_success_counts(mdp, field, policies, mixture, episodes, SHOTS, rng)
+    expected = episodes * mixture @ rates
+    # per hole: a sum of `episodes` bounded counts, so a few standard errors of slack
+    np.testing.assert_allclose(counts, expected, rtol=0.2, atol=15)
+
+
+def test_success_counts_refuse_a_bad_mixture(field: Field, experts: list[HoleExpert], mdp: MDP) -> None:
+    policies = np.array([e.policy for e in experts])
+    with pytest.raises(ModelError):
+        hole_success_counts(mdp, field, policies, np.array([0.5, 0.5]), 5, 5, np.random.default_rng(0))
+
+
+def test_choose_breaks_ties_by_value_keeps_experts_distinct_and_skips_strays() -> None:
+    counts = np.array([
+        [9, 0, 0],  # plays hole 1
+        [9, 0, 0],  # plays hole 1 too, higher value: the hole-1 expert
+        [8, 1, 0],  # plays hole 1 and strays into hole 2 once: no hole-2 expert
+        [0, 3, 0],  # plays hole 2
+    ])
+    values = np.array([1.0, 2.0, 3.0, 0.0])
+    assert _choose(counts, values) == [1, 3, None]
+    assert _choose(np.array([[5, 5]]), np.zeros(1)) == [0, None]  # one candidate cannot serve two holes
+
+
+def test_hole_experts_refuse_nonsense_budgets(mdp: MDP, field: Field) -> None:
+    with pytest.raises(IrlxError, match="at least one"):
+        hole_experts(mdp, field, candidates=0, rng=np.random.default_rng(0))
+
+
+def test_hole_demos_label_the_five_strategies(mdp: MDP) -> None:
+    demo_set = generate_hole_demos(mdp, candidates=40, demos=6, length=30, selection_episodes=8, seed=3)
+    assert demo_set.labels == ("hole-1", "hole-2", "hole-3", "hole-4", "hole-5")
+    assert demo_set.trajectories.shape == (30, 30)
+    np.testing.assert_array_equal(demo_set.strategy, np.repeat(np.arange(5), 6))
+    assert demo_set.fingerprint == mdp.fingerprint
+    assert demo_set.expert_weights.shape == (5, 13)
+    # each strategy's demonstrations sink mostly in its own hole
+    cells = hole_states(field_of(mdp))
+    for index in range(5):
+        own = demo_set.trajectories[demo_set.strategy == index] == cells[index]
+        assert own.any(axis=1).sum() > 3, index
