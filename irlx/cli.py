@@ -560,6 +560,12 @@ def render_command(
     model = target.load_model(mdp)
     if library is not None and demos is not None:
         raise IrlxError("give --library or --demos, not both")
+    if policy is not None and library is None:
+        raise IrlxError("--policy is a policy id of a library: give --library too")
+    if strategy is not None and library is None and demos is None:
+        raise IrlxError("--strategy names a strategy of a library or a demo set: give --library or --demos")
+    if episodes < 1 or length < 1:
+        raise IrlxError(f"--episodes and --length must be at least 1, got {episodes} and {length}")
     rng = np.random.default_rng(seed)
     trajectories: list[np.ndarray] = []
     title = f"{mdp}"
