@@ -1,0 +1,128 @@
+"""Mini-golf through the CLI: ``mdp create minigolf``, ``demo generate --hole-experts``, ``learn``, ``render``.
+
+One store per module holds the paper's field model, a small hole-expert demo set and a
+library learned from it (``CliRunner``, in process); every bad option is refused with
+exit status 2, one line on stderr and no picture written.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from irlx.cli import app
+from tests.helpers_experiments import EXPERIMENTS, assert_picture
+
+PAPER = EXPERIMENTS / "fields" / "paper.toml"
+LABELS = [f"hole-{h}" for h in range(1, 6)]
+runner = CliRunner()
+
+
+def invoke(store: Path, *args: str | Path):
+    return runner.invoke(app, [*map(str, args), "--store", str(store)])
+
+
+def ok(store: Path, *args: str | Path) -> str:
+    result = invoke(store, *args)
+    assert result.exit_code == 0, (args, result.output, result.exception)
+    return result.stdout
+
+
+def refused(store: Path, *args: str | Path) -> str:
+    """The one error line of a refused command."""
+    result = invoke(store, *args)
+    assert result.exit_code == 2, (args, result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("irlx: error: "), result.stderr
+    assert "Traceback" not in result.output
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("golf") / "store"
+    created = ok(root, "mdp", "create", "minigolf", "golf", "--field", PAPER)
+    assert "4536 states, 24 actions, 13 features" in created
+    ok(root, "demo", "generate", "golf", "holes", "--hole-experts", "--candidates", "50", "--demos", "10",
+       "--length", "30", "--seed", "3")
+    ok(root, "learn", "golf", "holes", "--max-iter", "5")
+    return root
+
+
+def test_create_records_the_field(store: Path) -> None:
+    info = json.loads(ok(store, "mdp", "show", "golf", "--json"))
+    assert (info["kind"], info["states"], info["actions"], info["features"]) == ("minigolf", 4536, 24, 13)
+    assert info["params"]["field"] == "paper.toml"
+    assert info["params"]["field_toml"] == PAPER.read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize(("old", "new", "fragment"), [
+    ("center = [58.5, 28.5]", "center = [25.3, 28.5]", "wall"),  # hole 1 moved into the west barrier
+    ("[tee]", "[tee", "TOML"),
+])
+def test_a_malformed_field_exits_2_with_one_line(store: Path, tmp_path: Path, old: str, new: str,
+                                                 fragment: str) -> None:
+    text = PAPER.read_text(encoding="utf-8")
+    assert old in text
+    bad = tmp_path / "bad-field.toml"
+    bad.write_text(text.replace(old, new, 1), encoding="utf-8")
+    line = refused(store, "mdp", "create", "minigolf", "bad", "--field", bad)
+    assert "bad-field.toml" in line and fragment in line, line
+    assert "bad" not in [m["name"] for m in json.loads(ok(store, "mdp", "list", "--json"))]
+
+
+def test_a_missing_field_file_exits_2(store: Path, tmp_path: Path) -> None:
+    assert "nowhere.toml" in refused(store, "mdp", "create", "minigolf", "bad", "--field", tmp_path / "nowhere.toml")
+
+
+def test_hole_expert_demos_have_the_five_labels(store: Path) -> None:
+    shown = json.loads(ok(store, "demo", "show", "holes", "--json"))
+    assert shown["mdp"] == "golf"
+    assert [s["name"] for s in shown["strategies"]] == LABELS
+    assert all(s["trajectories"] == 10 and len(s["mu"]) == 13 and len(s["weights"]) == 13
+               for s in shown["strategies"])
+    assert shown["params"]["source"] == "hole-experts" and shown["params"]["candidates"] == 50
+
+
+def test_learn_on_hole_demos_learns_the_five_strategies(store: Path) -> None:
+    shown = json.loads(ok(store, "library", "show", "golf", "--json"))
+    assert [s["name"] for s in shown["strategies"]] == LABELS
+    assert len(shown["policies"]) >= 1
+    again = json.loads(ok(store, "learn", "golf", "holes", "--max-iter", "5", "--json"))
+    assert again["policies"] == len(shown["policies"])  # nothing new the second time
+
+
+@pytest.mark.parametrize("options", [
+    [],
+    ["--library", "default"],
+    ["--library", "default", "--strategy", "hole-3", "--episodes", "2", "--length", "5"],
+    ["--library", "default", "--policy", "0"],
+    ["--demos", "holes", "--strategy", "hole-2"],
+], ids=["field", "library", "library-strategy", "library-policy", "demos"])
+def test_render_writes_a_png(store: Path, tmp_path: Path, options: list[str]) -> None:
+    out = tmp_path / "golf.png"
+    assert f"wrote {out}" in ok(store, "render", "golf", out, *options)
+    assert_picture(out, min_bytes=15_000)
+
+
+@pytest.mark.parametrize(("options", "fragment"), [
+    (["--library", "default", "--demos", "holes"], "not both"),
+    (["--library", "default", "--strategy", "hole-9"], "'hole-9'"),
+    (["--demos", "holes", "--strategy", "hole-9"], "'hole-9'"),
+    (["--library", "default", "--policy", "999"], "999"),
+    (["--library", "default", "--policy", "-1"], "-1"),
+    (["--library", "nope"], "'nope'"),
+    (["--demos", "nope"], "nope"),
+    (["--policy", "0"], "--library"),
+    (["--strategy", "hole-1"], "--library"),
+    (["--library", "default", "--episodes", "0"], "--episodes"),
+], ids=["library-and-demos", "unknown-strategy", "unknown-label", "policy-too-big", "policy-negative",
+        "unknown-library", "unknown-demos", "policy-without-library", "strategy-without-source", "no-episodes"])
+def test_render_refuses_bad_options(store: Path, tmp_path: Path, options: list[str], fragment: str) -> None:
+    out = tmp_path / "golf.png"
+    line = refused(store, "render", "golf", out, *options)
+    assert fragment in line, line
+    assert not out.exists()
