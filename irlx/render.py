@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from irlx.errors import IrlxError
 from irlx.model import MDP
 
 
@@ -96,7 +97,8 @@ def _hole_cells(field: Any) -> set[int]:
 def _grid(plt: Any, mdp: MDP, trajectories: list[np.ndarray]) -> Any:
     size = int(mdp.params.get("size", round(np.sqrt(mdp.n_states))))
     if size * size != mdp.n_states:
-        raise ValueError("only grid worlds and mini-golf models can be drawn")
+        raise IrlxError(f"only grid worlds and mini-golf models can be drawn; this one is a {mdp.kind} model of "
+                        f"{mdp.n_states} states")
     figure, axis = plt.subplots(figsize=(8, 8))
     axis.imshow(mdp.features.sum(axis=1).reshape(size, size), cmap="Greens", origin="upper")
     colours = plt.get_cmap("tab10").colors
