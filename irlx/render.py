@@ -100,7 +100,8 @@ def _grid(plt: Any, mdp: MDP, trajectories: list[np.ndarray]) -> Any:
         raise IrlxError(f"only grid worlds and mini-golf models can be drawn; this one is a {mdp.kind} model of "
                         f"{mdp.n_states} states")
     figure, axis = plt.subplots(figsize=(8, 8))
-    axis.imshow(mdp.features.sum(axis=1).reshape(size, size), cmap="Greens", origin="upper")
+    image = axis.imshow(mdp.features.sum(axis=1).reshape(size, size), cmap="Greys", origin="upper", alpha=0.6)
+    figure.colorbar(image, ax=axis, shrink=0.8, label="sum of the features")
     colours = plt.get_cmap("tab10").colors
     for index, trajectory in enumerate(trajectories):
         rows, cols = np.divmod(trajectory[trajectory >= 0], size)

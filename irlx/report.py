@@ -128,6 +128,12 @@ def fig3(results: str | Path, out_dir: str | Path, experiment: str = "gridworld"
             axis.set_xlabel("demonstrations per expert")
             axis.set_ylabel(label)
     axes[2].set_yscale("log")
+    from matplotlib.ticker import LogLocator, ScalarFormatter
+
+    axes[2].yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    axes[2].yaxis.set_major_formatter(ScalarFormatter())  # 20, 50, not 2 x 10^1
+    axes[2].yaxis.set_minor_formatter(ScalarFormatter())
+    axes[2].yaxis.set_minor_locator(LogLocator(subs=()))
     axes[0].legend()
     repetitions = len({r["repetition"] for r in records})
     figure.suptitle(f"Grid world ({records[0]['states']} states): mean and std over {repetitions} repetitions")
@@ -155,10 +161,17 @@ def fig5(results: str | Path, out_dir: str | Path, experiment: str = "minigolf",
                 axis.bar(index + offset, count, width, bottom=bottom, color=colours[hole % 10], hatch=hatch,
                          edgecolor="white", label=f"hole {hole + 1}" if index == 0 and side == "expert" else None)
                 bottom += count
+    from matplotlib.patches import Patch
+
+    tallest = max(sum(s[side]) for s in strategies for side in ("expert", "learner"))
+    axis.set_ylim(0, 1.22 * max(tallest, 1))  # room for the legend above the bars
     axis.set_xticks(range(len(strategies)), [str(i + 1) for i in range(len(strategies))])
-    axis.set_xlabel("strategy (1-5: training, the rest: test mixtures); left bar expert, right (hatched) learner")
-    axis.set_ylabel(f"sinks in {record['holes']['episodes']} episodes")
-    axis.legend(ncol=n_holes, fontsize="small")
+    axis.set_xlabel("strategy (1-5: training, the rest: test mixtures)")
+    axis.set_ylabel(f"sinks in {record['holes']['episodes']} episodes of {record['holes']['length']} shots")
+    handles, _ = axis.get_legend_handles_labels()
+    handles += [Patch(facecolor="grey", edgecolor="white", label="expert (left)"),
+                Patch(facecolor="grey", edgecolor="white", hatch="//", label="learner (right)")]
+    axis.legend(handles=handles, ncol=n_holes + 2, fontsize="small", loc="upper center")
     axis.set_title(f"Mini-golf, {setting.replace('eps-', 'ε = ')}, repetition {record['repetition']}")
     figure.tight_layout()
     return _save(figure, Path(out_dir) / "fig5.png")
@@ -178,9 +191,10 @@ def surface(results: str | Path, out_dir: str | Path, experiment: str = "surface
     values = (np.stack([w1.ravel(), w2.ravel()], axis=1) @ mu.T).max(axis=1).reshape(w1.shape)
     figure = plt.figure(figsize=(8, 6))
     axis = figure.add_subplot(projection="3d")
-    axis.plot_surface(w1, w2, values, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
-    axis.scatter(weights[:, 0], weights[:, 1], np.einsum("ij,ij->i", weights, mu), color="red", s=25,
-                 label="stored weights w_i")
+    axis.computed_zorder = False  # draw the stored weights over the surface they lie on
+    axis.plot_surface(w1, w2, values, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9, zorder=1)
+    axis.scatter(weights[:, 0], weights[:, 1], np.einsum("ij,ij->i", weights, mu), color="red", s=30,
+                 edgecolor="black", depthshade=False, zorder=2, label="stored weights w_i")
     axis.set_xlabel("w1")
     axis.set_ylabel("w2")
     axis.set_zlabel("max_i w^T mu_i")
