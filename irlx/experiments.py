@@ -12,6 +12,7 @@ rendered from those records alone (:mod:`irlx.report`).
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import os
 import time
@@ -82,23 +83,56 @@ def load_experiment(path: str | Path, *, fast: bool = False) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as exc:
         raise IrlxError(f"{path}: not valid TOML: {exc}") from None
     overrides = config.pop("fast", {})
+    for key in REQUIRED_KEYS:  # the full experiment is complete on its own; [fast] only overrides
+        if key not in config:
+            raise IrlxError(f"{path}: missing required key {key!r}")
+    if not isinstance(overrides, dict):
+        raise IrlxError(f"{path}: [fast] must be a table of overrides, got {overrides!r}")
     if fast:
         config = _merge(config, overrides)
+    _validate(config, path)
     config["preset"] = "fast" if fast else "full"
     config["source"] = str(path)
     config["base_dir"] = str(path.parent)
-    for key in ("name", "environment", "settings", "repetitions", "seed", "model", "demos"):
-        if key not in config:
-            raise IrlxError(f"{path}: missing required key {key!r}")
-    if config["environment"] not in ("gridworld", "minigolf"):
-        raise IrlxError(f"{path}: environment must be gridworld or minigolf, got {config['environment']!r}")
-    for setting in config["settings"]:
-        if not _valid_setting(setting):
-            raise IrlxError(
-                f"{path}: a setting is {NO_TRANSFER!r}, a positive epsilon, or {HULL_PREFIX!r} and an epsilon"
-                f" (the hull step), got {setting!r}"
-            )
     return config
+
+
+REQUIRED_KEYS = ("name", "environment", "settings", "repetitions", "seed", "model", "demos")
+
+
+def _validate(config: dict[str, Any], path: Path) -> None:
+    """One clear error for a value the runner could not use (before any run starts)."""
+
+    def fail(message: str) -> IrlxError:
+        return IrlxError(f"{path}: {message}")
+
+    def is_int(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool)
+
+    if config["environment"] not in ("gridworld", "minigolf"):
+        raise fail(f"environment must be gridworld or minigolf, got {config['environment']!r}")
+    settings = config["settings"]
+    if not isinstance(settings, list) or not settings:
+        raise fail(f"settings must be a non-empty list of {NO_TRANSFER!r} and epsilons, got {settings!r}")
+    for setting in settings:
+        if not _valid_setting(setting):
+            raise fail(f"a setting is {NO_TRANSFER!r}, a positive epsilon, or {HULL_PREFIX!r} and an epsilon"
+                       f" (the hull step), got {setting!r}")
+    names = [setting_name(s) for s in settings]
+    if len(set(names)) != len(names):
+        raise fail(f"a setting appears more than once in {settings!r}")
+    if not is_int(config["seed"]):
+        raise fail(f"seed must be an integer, got {config['seed']!r}")
+    if not is_int(config["repetitions"]) or config["repetitions"] < 1:
+        raise fail(f"repetitions must be a positive integer, got {config['repetitions']!r}")
+    for table in ("model", "demos", "learning", "evaluation"):
+        if not isinstance(config.get(table, {}), dict):
+            raise fail(f"[{table}] must be a table, got {config[table]!r}")
+    counts = config["demos"].get("counts", [config["demos"].get("count", 100)])
+    if not isinstance(counts, list) or not counts or not all(is_int(m) and m > 0 for m in counts):
+        raise fail(f"demos.counts must be a non-empty list of positive integers, got {counts!r}")
+    if config["environment"] == "minigolf" and not isinstance(config["model"].get("field"), str):
+        raise fail("a minigolf experiment needs model.field, the field file (relative to the experiment file)")
 
 
 def _valid_setting(setting: Any) -> bool:
@@ -157,11 +191,16 @@ def run_experiment(
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "runs.jsonl"
     settings = [setting_name(s) for s in config["settings"]]
-    existing = {r["run_id"]: r for r in read_records(log) if r.get("preset") == config["preset"]}
-    if force:
-        kept = [r for r in read_records(log) if r.get("preset") != config["preset"]]
+    if log.exists() and not log.read_bytes().endswith(b"\n") and log.stat().st_size:
+        _rewrite(log, read_records(log))  # drop a torn last line, or the next record would be glued onto it
+    records = read_records(log)
+    current = config_hash(config)
+    # records of this preset made under other settings are stale: a rerun replaces them
+    kept = [r for r in records if r.get("preset") != config["preset"]
+            or (not force and r.get("config_hash") == current)]
+    if len(kept) != len(records):
         _rewrite(log, kept)
-        existing = {}
+    existing = {r["run_id"]: r for r in kept if r.get("preset") == config["preset"]}
     todo = [(u, [s for s in settings if run_id(s, u) not in existing]) for u in units(config)]
     todo = [(u, s) for u, s in todo if s]
     with open(log, "a", encoding="utf-8") as handle:
@@ -178,9 +217,25 @@ def pending(config: dict[str, Any], root: str | Path = "results", *, force: bool
     """How many records a run would produce (for a progress bar)."""
     if force:
         return len(units(config)) * len(config["settings"])
+    current = config_hash(config)
     done = {r["run_id"] for r in read_records(results_dir(config, root) / "runs.jsonl")
-            if r.get("preset") == config["preset"]}
+            if r.get("preset") == config["preset"] and r.get("config_hash") == current}
     return sum(run_id(setting_name(s), u) not in done for u in units(config) for s in config["settings"])
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    """A hash of what a run's record depends on: every setting but the lists of runs, and the field file.
+
+    Adding a setting, a repetition or a demonstration count leaves the records already
+    made valid; changing anything else (a seed, a size, max_iter, the field) makes them stale.
+    """
+    relevant = {k: v for k, v in config.items() if k not in ("settings", "repetitions", "source", "base_dir")}
+    relevant["demos"] = {k: v for k, v in config["demos"].items() if k not in ("counts", "count")}
+    field = config["model"].get("field")
+    if field is not None:
+        path = Path(config["base_dir"]) / field
+        relevant["field_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
+    return hashlib.sha256(json.dumps(relevant, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def _rewrite(log: Path, records: list[dict[str, Any]]) -> None:
@@ -257,6 +312,7 @@ def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[di
             "version": RECORD_VERSION,
             "experiment": config["name"],
             "preset": config["preset"],
+            "config_hash": config_hash(config),
             "run_id": run_id(setting, unit),
             "setting": setting,
             "epsilon": None if not transfer else epsilon,
@@ -326,7 +382,7 @@ def _experts(config: dict[str, Any], mdp: MDP, field: Any, unit: Unit, rng: np.r
         found = hole_experts(mdp, field, candidates=int(demo_cfg.get("candidates", 100)),
                              episodes=int(demo_cfg.get("selection_episodes", 100)),
                              length=int(demo_cfg.get("length", 50)), rng=rng)
-        return [{"name": f"hole-{e.hole}", "policy": e.policy, "mu": e.mu, "weights": e.weight} for e in found]
+        return [{"name": f"hole-{e.hole + 1}", "policy": e.policy, "mu": e.mu, "weights": e.weight} for e in found]
     weights = random_expert_weights(mdp, int(demo_cfg.get("experts", 10)), rng)
     solutions = [optimal_policy(mdp, w / np.abs(w).sum()) for w in weights]
     return [{"name": f"expert-{j}", "policy": s.policy, "mu": s.mu, "weights": w}

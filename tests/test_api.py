@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -97,7 +98,13 @@ def test_api_errors_are_irlx_errors(learned, tmp_path: Path) -> None:
         api.match(store, "g", mus=mus, rollouts=-1)
     with pytest.raises(IrlxError):
         api.learn(store, "g")
-    store.save_model("g", gridworld(8, seed=3), overwrite=True)
+    with pytest.raises(IrlxError, match="orphan"):
+        store.save_model("g", gridworld(8, seed=3), overwrite=True)
+    # a library file of another model under g's name (copied from another store) is refused
+    other = gridworld(8, seed=3)
+    store.save_model("h", other)
+    api.learn(store, "h", mus=mus)
+    shutil.copyfile(store.library_path("h", "default"), store.library_path("g", "default"))
     with pytest.raises(FingerprintError):
         api.match(store, "g", mus=mus)
     with pytest.raises(FingerprintError):
