@@ -1,9 +1,19 @@
-"""``python -m bench [--quick] [--size N]``: the solver benchmarks, printed and written to JSON.
+"""``python -m bench [--quick] [--size N]``: side-by-side benchmarks, printed and written to JSON.
 
-Targets (issue 2): irlx at least 100x faster than pymdptoolbox as a user calls it
-(constructor + run), at least 5x faster than its ``run`` alone, and a warm start from
-the optimum of a nearby weight at least 3x faster than a cold start. ``--quick`` skips
-the peer (whose constructor takes minutes on the 100 x 100 grid) for a smoke run.
+Targets (issue 6), each printed beside its measured median:
+
+- irlx ``optimal_policy`` >= 100x faster than pymdptoolbox ``ValueIteration`` as a user
+  calls it (constructor + run) and >= 5x faster than its ``run`` alone, on the 100 x 100
+  grid world and on mini-golf;
+- one full Bellman backup within 1.5x of streaming the transition arrays once;
+- a solve warm-started from the optimum of a nearby weight >= 3x faster than a cold one
+  (and, as an extra, the learner's warm Lemma 1 decision against a cold solve);
+- Table I on mini-golf (4 settings x 5 repetitions): learning in <= 60 s on 2 cores, and
+  no transfer / epsilon 0.5 at least the paper's 4.3x;
+- peak resident memory of ``irlx learn`` on mini-golf <= 500 MB, and time and memory per
+  stored transition on 100, 200, 300 grid worlds.
+
+``--quick`` runs only the grid-world solver figures without the peer: a smoke run.
 """
 
 from __future__ import annotations
@@ -20,15 +30,39 @@ from typing import Any
 
 import numpy as np
 
-from bench import solver
+from bench import hardware, solver
 from irlx.envs.gridworld import gridworld
+from irlx.model import MDP
 
-TARGETS = {"peer_as_called": 100.0, "peer_run": 5.0, "warm_vs_cold": 3.0}
+#: (kind, sense, target); a ratio named "<model>.<kind>" is held against its kind's target.
+TARGETS: dict[str, tuple[str, float]] = {
+    "peer_as_called": (">=", 100.0),
+    "peer_run": (">=", 5.0),
+    "sweep_vs_stream": ("<=", 1.5),
+    "warm_vs_cold": (">=", 3.0),
+    "warm_decision_vs_cold": (">=", 3.0),
+    "learning_seconds_on_2_cores": ("<=", 60.0),
+    "no_transfer_vs_eps_0.5": (">=", 4.3),
+    "learn_peak_rss_mb": ("<=", 500.0),
+    "grid_memory_per_transition_growth": ("<=", 1.5),
+}
+NAMES = {
+    "peer_as_called": "peer as called (constructor + run) / irlx",
+    "peer_run": "peer run() / irlx",
+    "sweep_vs_stream": "full backup / stream transition arrays",
+    "warm_vs_cold": "cold / warm (start = Evaluation)",
+    "warm_decision_vs_cold": "cold / warm Lemma 1 decision (discard)",
+    "learning_seconds_on_2_cores": "Table I learning CPU s / 2 cores",
+    "no_transfer_vs_eps_0.5": "learning CPU no transfer / eps 0.5",
+    "learn_peak_rss_mb": "irlx learn mini-golf peak RSS (MB)",
+    "grid_memory_per_transition_growth": "grid RSS per transition 300 / 100",
+}
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="skip the peer (pymdptoolbox): a fast smoke run")
+    parser.add_argument("--quick", action="store_true",
+                        help="grid-world solver figures only, without the peer, mini-golf, learner or memory")
     parser.add_argument("--size", type=int, default=100, help="grid world side (default 100: the paper's 10^4 states)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the grid world and the reward")
     parser.add_argument("--tol", type=float, default=1e-8, help="solver tolerance, also the peer's epsilon")
@@ -36,97 +70,198 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--peer-runs", type=int, default=9,
                         help="timed runs of the peer's run(), alternating with irlx solves")
     parser.add_argument("--noise", type=float, default=0.02, help="std of the noise making the nearby weight")
+    parser.add_argument("--epsilon", type=float, default=0.1, help="epsilon of the warm Lemma 1 decision")
+    parser.add_argument("--no-peer", action="store_true", help="skip pymdptoolbox (its constructor takes minutes)")
+    parser.add_argument("--no-golf", action="store_true", help="skip the mini-golf solver figures")
+    parser.add_argument("--no-learner", action="store_true", help="skip Table I")
+    parser.add_argument("--no-memory", action="store_true", help="skip the memory figures")
+    parser.add_argument("--repetitions", type=int, default=5, help="Table I repetitions")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes for Table I")
     parser.add_argument("--out", type=Path, default=Path("results") / "bench.json", help="where to write the JSON")
     return parser.parse_args(argv)
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    """All benchmarks of one invocation, as JSON-ready data (private ``_`` keys dropped)."""
+def _models(args: argparse.Namespace) -> list[tuple[str, Any]]:
+    models: list[tuple[str, Any]] = [("grid", lambda: gridworld(args.size, seed=args.seed))]
+    if not (args.quick or args.no_golf):
+        from irlx.envs.minigolf import build_minigolf, load_field
+
+        models.append(("golf", lambda: build_minigolf(load_field(Path("experiments") / "fields" / "paper.toml"))))
+    return models
+
+
+def solver_figures(mdp: MDP, args: argparse.Namespace, *, peer: bool) -> tuple[dict[str, Any], dict[str, float]]:
+    """Cold solves, the peer, the hardware bound, warm starts and a profile, on one model."""
     rng = np.random.default_rng(args.seed)
-    began = time.perf_counter()
-    mdp = gridworld(args.size, seed=args.seed)
-    build_seconds = time.perf_counter() - began
     w = solver.random_weight(rng, mdp.n_features)
-    result: dict[str, Any] = {
-        "model": {"kind": "gridworld", "size": args.size, "states": mdp.n_states, "actions": mdp.n_actions,
-                  "nnz": mdp.nnz, "gamma": mdp.gamma, "build_seconds": build_seconds},
-        "settings": {"tol": args.tol, "repeats": args.repeats, "peer_runs": args.peer_runs, "noise": args.noise,
-                     "seed": args.seed, "quick": args.quick},
-        "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
-                    "platform": platform.platform()},
-        "weight": w.tolist(),
-    }
+    out: dict[str, Any] = {"weight": w.tolist()}
     cold = solver.irlx_cold(mdp, w, tol=args.tol, repeats=args.repeats)
     solution = cold.pop("_solution")
-    result["irlx_cold"] = cold
-    ratios: dict[str, float | None] = {"peer_as_called": None, "peer_run": None}
-    if not args.quick:
+    out["irlx_cold"] = cold
+    ratios: dict[str, float] = {}
+    if peer:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the peer's own SparseEfficiencyWarning
-            peer = solver.peer_value_iteration(mdp, w, tol=args.tol, runs=args.peer_runs)
-        result["peer"] = {k: v for k, v in peer.items() if not k.startswith("_")}
-        result["peer"]["comparison"] = solver.compare_policies(mdp, w, solution, peer["_policy"])
-        irlx_seconds = peer["irlx_interleaved_median_seconds"]
-        ratios["peer_as_called"] = (peer["constructor_seconds"] + peer["run_median_seconds"]) / irlx_seconds
-        ratios["peer_run"] = peer["run_median_seconds"] / irlx_seconds
-    warm = solver.warm_against_cold(mdp, w, tol=args.tol, repeats=args.repeats, noise=args.noise, rng=rng)
-    result["warm_vs_cold"] = warm
-    ratios["warm_vs_cold"] = warm["ratio"]
+            result = solver.peer_value_iteration(mdp, w, tol=args.tol, runs=args.peer_runs)
+        out["peer"] = {k: v for k, v in result.items() if not k.startswith("_")}
+        out["peer"]["comparison"] = solver.compare_policies(mdp, w, solution, result["_policy"])
+        ours = result["irlx_interleaved_median_seconds"]
+        ratios["peer_as_called"] = (result["constructor_seconds"] + result["run_median_seconds"]) / ours
+        ratios["peer_run"] = result["run_median_seconds"] / ours
+    out["hardware"] = hardware.sweep_against_stream(mdp, w, repeats=args.repeats)
+    ratios["sweep_vs_stream"] = out["hardware"]["ratio"]
+    out["warm_vs_cold"] = solver.warm_against_cold(mdp, w, tol=args.tol, repeats=args.repeats, noise=args.noise,
+                                                   rng=rng)
+    ratios["warm_vs_cold"] = out["warm_vs_cold"]["ratio"]
+    out["warm_decision"] = solver.warm_decision_against_cold(mdp, w, tol=args.tol, repeats=args.repeats,
+                                                             noise=args.noise, epsilon=args.epsilon, rng=rng)
+    ratios["warm_decision_vs_cold"] = out["warm_decision"]["ratio"]
     near = solver.nearby_weight(w, rng, args.noise)
     start = solver.evaluate(mdp, solver.optimal_policy(mdp, near, tol=args.tol).policy)
-    result["profile"] = {
-        "cold": solver.profile_solve(mdp, w, tol=args.tol),
-        "warm": solver.profile_solve(mdp, w, tol=args.tol, start=start),
+    out["profile"] = {"cold": solver.profile_solve(mdp, w, tol=args.tol),
+                      "warm": solver.profile_solve(mdp, w, tol=args.tol, start=start)}
+    return out, ratios
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """All benchmarks of one invocation, as JSON-ready data (private ``_`` keys dropped)."""
+    result: dict[str, Any] = {
+        "settings": {"tol": args.tol, "repeats": args.repeats, "peer_runs": args.peer_runs, "noise": args.noise,
+                     "epsilon": args.epsilon, "seed": args.seed, "quick": args.quick},
+        "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
+                    "platform": platform.platform()},
+        "models": {},
     }
+    ratios: dict[str, float | None] = {}
+    for label, build in _models(args):
+        began = time.perf_counter()
+        mdp = build()
+        built = time.perf_counter() - began
+        figures, found = solver_figures(mdp, args, peer=not (args.quick or args.no_peer))
+        figures["model"] = {"states": mdp.n_states, "actions": mdp.n_actions, "nnz": mdp.nnz, "gamma": mdp.gamma,
+                            "build_seconds": built} | ({"size": args.size} if label == "grid" else {})
+        result["models"][label] = figures
+        for kind in ("peer_as_called", "peer_run", "sweep_vs_stream", "warm_vs_cold", "warm_decision_vs_cold"):
+            ratios[f"{label}.{kind}"] = found.get(kind)
+    if not (args.quick or args.no_learner):
+        from bench.learner import table_one
+
+        table = table_one(repetitions=args.repetitions, jobs=args.jobs)
+        result["learner"] = table
+        ratios["learning_seconds_on_2_cores"] = table["learning_cpu_seconds"] / 2.0
+        rows = table["rows"]
+        if "no-transfer" in rows and "eps-0.5" in rows:
+            ratios["no_transfer_vs_eps_0.5"] = rows["no-transfer"]["cpu_median_seconds"] / rows["eps-0.5"][
+                "cpu_median_seconds"]
+    if not (args.quick or args.no_memory):
+        from bench import memory
+
+        result["memory"] = {"learn": memory.learn_memory(), "grid": memory.grid_scaling()}
+        ratios["learn_peak_rss_mb"] = result["memory"]["learn"]["peak_rss_mb"]
+        ratios["grid_memory_per_transition_growth"] = result["memory"]["grid"]["memory_per_transition_growth"]
     result["ratios"] = ratios
-    result["targets"] = TARGETS
-    result["met"] = {k: (None if v is None else bool(v >= TARGETS[k])) for k, v in ratios.items()}
+    result["targets"] = {key: {"sense": TARGETS[_kind(key)][0], "target": TARGETS[_kind(key)][1]} for key in ratios}
+    result["met"] = {key: _met(key, value) for key, value in ratios.items()}
     return result
 
 
+def _kind(key: str) -> str:
+    return key.split(".", 1)[1] if key.split(".", 1)[0] in ("grid", "golf") else key
+
+
+def _met(key: str, value: float | None) -> bool | None:
+    if value is None:
+        return None
+    sense, target = TARGETS[_kind(key)]
+    return bool(value >= target) if sense == ">=" else bool(value <= target)
+
+
 def format_table(result: dict[str, Any]) -> str:
-    """A plain-text table of the ratios beside their targets, and the figures behind them."""
-    lines = [f"irlx bench: gridworld {result['model']['size']}x{result['model']['size']} "
-             f"({result['model']['states']} states, {result['model']['actions']} actions, "
-             f"tol {result['settings']['tol']:g}, medians of {result['settings']['repeats']})", ""]
-    cold = result["irlx_cold"]
-    lines.append(f"irlx optimal_policy cold: {cold['median_seconds'] * 1e3:9.1f} ms  "
-                 f"({cold['iterations']} improvements, {cold['sweeps']} sweeps; first call "
-                 f"{cold['first_call_seconds'] * 1e3:.1f} ms)")
-    if "peer" in result:
-        peer = result["peer"]
-        comparison = peer["comparison"]
+    """A plain-text table of every figure beside its target, and the figures behind them."""
+    lines = [f"irlx bench (tol {result['settings']['tol']:g}, medians of {result['settings']['repeats']})", ""]
+    for label, figures in result["models"].items():
+        lines += _model_lines(label, figures)
+    if "learner" in result:
+        lines += _learner_lines(result["learner"])
+    if "memory" in result:
+        lines += _memory_lines(result["memory"])
+    header = f"{'figure':<50}{'measured':>11}{'target':>10}  met"
+    lines += [header, "-" * len(header)]
+    for key, value in result["ratios"].items():
+        sense, target = TARGETS[_kind(key)]
+        unit = "" if key in ("learning_seconds_on_2_cores", "learn_peak_rss_mb") else "x"
+        measured = "skipped" if value is None else f"{value:.2f}{unit}"
+        met = result["met"][key]
+        name = (key.split(".")[0] + ": " if key != _kind(key) else "") + NAMES[_kind(key)]
+        lines.append(f"{name:<50}{measured:>11}{sense + ' ' + format(target, 'g') + unit:>10}  "
+                     f"{'-' if met is None else ('yes' if met else 'NO')}")
+    return "\n".join(lines)
+
+
+def _model_lines(label: str, figures: dict[str, Any]) -> list[str]:
+    model, cold = figures["model"], figures["irlx_cold"]
+    lines = [f"[{label}] {model['states']} states, {model['actions']} actions, {model['nnz']} transitions",
+             f"irlx optimal_policy cold: {cold['median_seconds'] * 1e3:9.1f} ms  ({cold['iterations']} improvements, "
+             f"{cold['sweeps']} sweeps; first call {cold['first_call_seconds'] * 1e3:.1f} ms)"]
+    if "peer" in figures:
+        peer, comparison = figures["peer"], figures["peer"]["comparison"]
         lines.append(f"pymdptoolbox constructor: {peer['constructor_seconds'] * 1e3:9.1f} ms  (once)")
-        lines.append(f"pymdptoolbox run():       {peer['run_median_seconds'] * 1e3:9.1f} ms  "
-                     f"({peer['iterations']} iterations, bound {peer['max_iter_bound']}); irlx alternating with it "
-                     f"{peer['irlx_interleaved_median_seconds'] * 1e3:.1f} ms")
+        lines.append(f"pymdptoolbox run():       {peer['run_median_seconds'] * 1e3:9.1f} ms  ({peer['iterations']} "
+                     f"iterations); irlx alternating with it {peer['irlx_interleaved_median_seconds'] * 1e3:.1f} ms")
         lines.append(f"same optimum: value gap {comparison['value_gap']:.2e}, worst state gap "
                      f"{comparison['max_state_gap']:.2e}, {comparison['differing_states']} states act differently")
-    warm = result["warm_vs_cold"]
+    hw = figures["hardware"]
+    lines.append(f"full backup {hw['sweep_median_seconds'] * 1e3:.2f} ms vs copying {hw['bytes'] / 2**20:.1f} MB "
+                 f"{hw['stream_median_seconds'] * 1e3:.2f} ms ({hw['copy_bandwidth_gb_s']:.1f} GB/s)")
+    warm = figures["warm_vs_cold"]
     lines.append(f"warm start (Evaluation):  {warm['warm_median_seconds'] * 1e3:9.1f} ms  vs cold "
                  f"{warm['cold_median_seconds'] * 1e3:.1f} ms; from a bare policy "
                  f"{warm['warm_from_policy_median_seconds'] * 1e3:.1f} ms; same optimum: {warm['same_optimum']}")
-    lines.append("")
-    header = f"{'ratio':<42}{'measured':>10}{'target':>10}  met"
-    lines += [header, "-" * len(header)]
-    names = {"peer_as_called": "peer as called (constructor + run) / irlx", "peer_run": "peer run() / irlx",
-             "warm_vs_cold": "cold / warm (start = Evaluation)"}
-    for key, name in names.items():
-        value = result["ratios"][key]
-        measured = "skipped" if value is None else f"{value:.1f}x"
-        met = "-" if value is None else ("yes" if result["met"][key] else "NO")
-        lines.append(f"{name:<42}{measured:>10}{'>= ' + format(TARGETS[key], 'g') + 'x':>10}  {met}")
-    lines.append("")
-    for label in ("cold", "warm"):
-        p = result["profile"][label]
-        lines.append(
-            f"profile {label}: {p['seconds'] * 1e3:.1f} ms = exact evaluations {p['exact_evaluations']['calls']} x "
-            f"= {p['exact_evaluations']['seconds'] * 1e3:.1f} ms, full backups {p['full_backups']['calls']} x = "
-            f"{p['full_backups']['seconds'] * 1e3:.1f} ms, row extraction {p['row_extraction']['seconds'] * 1e3:.1f}"
-            f" ms, greedy {p['greedy']['seconds'] * 1e3:.1f} ms, sweeps and rest "
-            f"{p['sweeps_and_rest_seconds'] * 1e3:.1f} ms ({p['sweeps']} sweeps)"
-        )
-    return "\n".join(lines)
+    decision = figures["warm_decision"]
+    lines.append(f"warm Lemma 1 decision:    {decision['decision_median_seconds'] * 1e3:9.1f} ms  vs cold "
+                 f"{decision['cold_median_seconds'] * 1e3:.1f} ms ({decision['discarded']}/{decision['repeats']} "
+                 f"discarded at epsilon {decision['epsilon']:g})")
+    for phase in ("cold", "warm"):
+        p = figures["profile"][phase]
+        lines.append(f"profile {phase}: {p['seconds'] * 1e3:.1f} ms = exact evaluations "
+                     f"{p['exact_evaluations']['calls']} x = {p['exact_evaluations']['seconds'] * 1e3:.1f} ms, full "
+                     f"backups {p['full_backups']['calls']} x = {p['full_backups']['seconds'] * 1e3:.1f} ms, row "
+                     f"extraction {p['row_extraction']['seconds'] * 1e3:.1f} ms, greedy "
+                     f"{p['greedy']['seconds'] * 1e3:.1f} ms, sweeps and rest {p['sweeps_and_rest_seconds'] * 1e3:.1f}"
+                     f" ms ({p['sweeps']} sweeps)")
+    return [*lines, ""]
+
+
+def _learner_lines(table: dict[str, Any]) -> list[str]:
+    lines = [f"[Table I] mini-golf, {table['repetitions']} repetitions over {table['jobs']} processes: learning CPU "
+             f"per repetition (median) against the paper's", f"{'setting':<14}{'irlx s':>9}{'paper s':>9}"
+             f"{'faster':>9}{'stored':>8}{'solves':>8}{'fit err':>9}"]
+    for setting, row in table["rows"].items():
+        paper = row["paper_cpu_seconds"]
+        lines.append(f"{setting:<14}{row['cpu_median_seconds']:>9.2f}{paper or float('nan'):>9.1f}"
+                     f"{(paper or float('nan')) / row['cpu_median_seconds']:>8.0f}x{row['stored_mean']:>8.1f}"
+                     f"{row['solves_mean']:>8.0f}{row['error_fit_mean']:>9.3f}")
+    runs = table["repetitions"] * len(table["rows"])
+    lines.append(f"all {runs} runs: learning CPU {table['learning_cpu_seconds']:.1f} s; apart: expert generation "
+                 f"{table['experts_cpu_seconds']:.1f} s, demos "
+                 f"{table['demos_cpu_seconds']:.1f} s, model build {table['build_cpu_seconds']:.1f} s per process; "
+                 f"wall {table['wall_seconds_all']:.1f} s")
+    return [*lines, ""]
+
+
+def _memory_lines(memory: dict[str, Any]) -> list[str]:
+    learn, grid = memory["learn"], memory["grid"]
+    lines = [f"[memory] irlx learn mini-golf peak RSS: eps 0.1 {learn['eps-0.1']['peak_rss_mb']:.0f} MB "
+             f"({learn['eps-0.1']['seconds']:.1f} s), no transfer {learn['no-transfer']['peak_rss_mb']:.0f} MB "
+             f"({learn['no-transfer']['seconds']:.1f} s); irlx --help {learn['cli_help_peak_rss_mb']:.0f} MB",
+             f"grid worlds (fresh interpreter {grid['baseline_peak_rss_mb']:.0f} MB): build + one solve + one evaluate"]
+    for row in grid["sizes"]:
+        lines.append(f"  {row['size']}x{row['size']}: {row['states']} states, {row['nnz']} transitions, build "
+                     f"{row['build_seconds'] * 1e3:.0f} ms, solve {row['solve_seconds'] * 1e3:.0f} ms, evaluate "
+                     f"{row['evaluate_seconds'] * 1e3:.0f} ms, RSS +{row['rss_above_baseline_mb']:.0f} MB "
+                     f"({row['bytes_per_transition']:.0f} B and {row['solve_ns_per_transition']:.0f} ns of solve per "
+                     f"transition)")
+    return [*lines, ""]
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

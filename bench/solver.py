@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from irlx.model import MDP
-from irlx.solvers import Evaluation, evaluate, optimal_policy
+from irlx.solvers import Evaluation, evaluate, optimal_policy, optimal_policy_above
 
 
 def random_weight(rng: np.random.Generator, k: int) -> np.ndarray:
@@ -187,3 +187,28 @@ def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | No
         "greedy": {"calls": calls["_greedy"], "seconds": parts["_greedy"]},
         "sweeps_and_rest_seconds": rest,
     }
+
+
+def warm_decision_against_cold(
+    mdp: MDP, w: np.ndarray, *, tol: float, repeats: int, noise: float, epsilon: float, rng: np.random.Generator
+) -> dict[str, Any]:
+    """The learner's warm decision against a cold solve: ``optimal_policy_above`` with Lemma 1's floor.
+
+    As in Algorithm 1, the start is the (exactly evaluated) optimum of a nearby weight and
+    the floor is its value under ``w`` plus ``epsilon``; the decision is "discard" (None)
+    when no policy is ``epsilon``-better, without an exact evaluation.
+    """
+    cold, decide, discarded = [], [], 0
+    for _ in range(repeats):
+        start = evaluate(mdp, optimal_policy(mdp, nearby_weight(w, rng, noise), tol=tol).policy)
+        floor = float(start.mu @ w) + epsilon
+        began = time.perf_counter()
+        optimal_policy(mdp, w, tol=tol)
+        cold.append(time.perf_counter() - began)
+        began = time.perf_counter()
+        answer = optimal_policy_above(mdp, w, floor, start=start, tol=tol)
+        decide.append(time.perf_counter() - began)
+        discarded += answer is None
+    cold_m, decide_m = statistics.median(cold), statistics.median(decide)
+    return {"epsilon": epsilon, "cold_median_seconds": cold_m, "decision_median_seconds": decide_m,
+            "discarded": discarded, "repeats": repeats, "ratio": cold_m / decide_m}

@@ -15,18 +15,20 @@ def test_quick_bench_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixtur
     result = main(["--quick", "--size", "5", "--repeats", "2", "--out", str(out)])
     written = json.loads(out.read_text())
     assert written["ratios"] == result["ratios"]
-    assert written["model"]["states"] == 25
-    assert written["ratios"]["peer_as_called"] is None and written["ratios"]["peer_run"] is None
-    assert written["ratios"]["warm_vs_cold"] > 0
-    assert written["warm_vs_cold"]["same_optimum"] is True
-    assert set(written["targets"]) == set(TARGETS)
+    assert written["models"]["grid"]["model"]["states"] == 25
+    assert "golf" not in written["models"]
+    assert written["ratios"]["grid.peer_as_called"] is None and written["ratios"]["grid.peer_run"] is None
+    assert written["ratios"]["grid.warm_vs_cold"] > 0 and written["ratios"]["grid.sweep_vs_stream"] > 0
+    assert written["models"]["grid"]["warm_vs_cold"]["same_optimum"] is True
+    assert {key.split(".")[-1] for key in written["targets"]} <= set(TARGETS)
     printed = capsys.readouterr().out
-    assert "cold / warm" in printed and "skipped" in printed
+    assert "cold / warm" in printed and "skipped" in printed and "stream" in printed
 
 
 def test_peer_comparison_on_a_tiny_grid(tmp_path: Path) -> None:
     pytest.importorskip("mdptoolbox")
-    result = main(["--size", "4", "--repeats", "1", "--peer-runs", "1", "--out", str(tmp_path / "b.json")])
-    comparison = result["peer"]["comparison"]
+    result = main(["--size", "4", "--repeats", "1", "--peer-runs", "1", "--no-golf", "--no-learner", "--no-memory",
+                   "--out", str(tmp_path / "b.json")])
+    comparison = result["models"]["grid"]["peer"]["comparison"]
     assert abs(comparison["value_gap"]) <= 1e-6
-    assert result["ratios"]["peer_run"] is not None
+    assert result["ratios"]["grid.peer_run"] is not None

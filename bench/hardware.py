@@ -1,0 +1,47 @@
+"""One Bellman sweep against the memory bound: streaming the transition arrays once.
+
+A full backup (every state and action) reads the stacked CSR's ``data`` (float64) and
+``indices`` (int32) once, plus the value vector and the output. The bound is the time to
+copy arrays of exactly those sizes, measured alternately with the sweep so both see the
+same machine load.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from irlx.model import MDP
+from irlx.solvers import bellman_operator
+
+
+def sweep_against_stream(mdp: MDP, w: np.ndarray, *, repeats: int) -> dict[str, Any]:
+    """Median seconds of one full backup and of one copy of equally large arrays; their ratio."""
+    op = bellman_operator(mdp)
+    base = op.reward_base(mdp.features @ w)
+    values = np.zeros(mdp.n_states)
+    data, indices = op.matrix.data, op.matrix.indices
+    data_copy, indices_copy = np.empty_like(data), np.empty_like(indices)
+    sweep_times, stream_times = [], []
+    op.backup(base, values)  # touch everything once
+    for _ in range(max(repeats, 1) * 3):
+        began = time.perf_counter()
+        op.backup(base, values)
+        sweep_times.append(time.perf_counter() - began)
+        began = time.perf_counter()
+        np.copyto(data_copy, data)
+        np.copyto(indices_copy, indices)
+        stream_times.append(time.perf_counter() - began)
+    sweep, stream = statistics.median(sweep_times), statistics.median(stream_times)
+    streamed = data.nbytes + indices.nbytes
+    return {
+        "nnz": int(op.matrix.nnz),
+        "bytes": int(streamed),
+        "sweep_median_seconds": sweep,
+        "stream_median_seconds": stream,
+        "copy_bandwidth_gb_s": 2 * streamed / stream / 1e9,
+        "ratio": sweep / stream,
+    }
