@@ -165,8 +165,8 @@ def _search(
     threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
     lookahead = mdp.gamma / (1.0 - mdp.gamma)
     n, m = mdp.n_states, mdp.n_actions
-    states = np.arange(n)
     iterations = sweeps = 0
+    previous: np.ndarray | None = None
     while iterations < max_iterations:
         q = op.backup(base, values).reshape(m, n)
         best = q.max(axis=0)
@@ -177,17 +177,20 @@ def _search(
         residual = float(np.max(np.abs(best - values)))
         if floor is not None and mdp.alpha @ best + lookahead * residual < floor:
             return None
-        if residual <= threshold:
+        # The exact test decides optimality, so it is worth its LU as soon as the greedy policy
+        # repeats: by then it is final in practice, long before the residual reaches the tolerance.
+        # Under a floor the LU waits until the lower bound clears it (the answer is then "keep").
+        settled = previous is not None and np.array_equal(policy, previous)
+        if settled and floor is not None:
+            settled = mdp.alpha @ best >= floor
+        if residual <= threshold or settled:
             exact = evaluate(mdp, policy)
             values = exact.state_mu @ w
+            previous = None
             continue
         exact = None
-        rows = policy * n + states
-        sub = op.rows(rows)
-        sub_base = base[rows]
-        values = best
-        for _ in range(EVALUATION_SWEEPS):
-            values = sub_base + sub @ values
+        previous = policy
+        values = op.evaluate_partially(policy, base, best, EVALUATION_SWEEPS)
         sweeps += EVALUATION_SWEEPS
     else:
         raise SolverError(f"optimal_policy did not converge in {max_iterations} improvements")
@@ -229,7 +232,32 @@ class BellmanOperator:
         return out
 
     def rows(self, rows: np.ndarray) -> sp.csr_matrix:
-        return self.matrix[rows]
+        """The stacked rows ``rows`` as a CSR matrix (scipy's gather kernel, without its checks when there)."""
+        kernel = _row_kernel()
+        A = self.matrix
+        if kernel is None:
+            return A[rows]
+        rows = rows.astype(A.indptr.dtype, copy=False)
+        indptr = np.empty(rows.shape[0] + 1, dtype=A.indptr.dtype)
+        indptr[0] = 0
+        np.cumsum(A.indptr[rows + 1] - A.indptr[rows], out=indptr[1:])
+        indices = np.empty(indptr[-1], dtype=A.indices.dtype)
+        data = np.empty(indptr[-1], dtype=A.data.dtype)
+        kernel(rows.shape[0], rows, A.indptr, A.indices, A.data, indices, data)
+        return sp.csr_matrix((data, indices, indptr), shape=(rows.shape[0], A.shape[1]))
+
+    def evaluate_partially(self, policy: np.ndarray, base: np.ndarray, values: np.ndarray, sweeps: int) -> np.ndarray:
+        """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
+        n = values.shape[0]
+        rows = policy * n + np.arange(n)
+        sub = self.rows(rows)
+        sub_base = base[rows]
+        current, spare = values.copy(), np.empty_like(values)
+        for _ in range(sweeps):
+            np.copyto(spare, sub_base)
+            _csr_matvec_add(sub, current, spare)
+            current, spare = spare, current
+        return current
 
 
 @cache
@@ -239,6 +267,15 @@ def _matvec_kernel():  # pragma: no cover - depends on the scipy build
     except ImportError:
         return None
     return csr_matvec
+
+
+@cache
+def _row_kernel():  # pragma: no cover - depends on the scipy build
+    try:
+        from scipy.sparse._sparsetools import csr_row_index
+    except ImportError:
+        return None
+    return csr_row_index
 
 
 def _csr_matvec_add(A: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
