@@ -314,58 +314,69 @@ def _build_operator(mdp: MDP) -> BellmanOperator:
 def _solve(mdp: MDP, policy: np.ndarray, rhs: np.ndarray, *, values: bool) -> np.ndarray:
     """Solve ``(I - gamma P_pi) X = rhs`` (``values``) or ``(I - gamma P_pi)^T X = rhs`` by one LU.
 
-    The matrix is permuted symmetrically by the model's fill order. The CSR arrays of
-    ``I - gamma P_pi`` read as CSC are its transpose, so no format conversion: SuperLU
-    factors the transpose, and ``trans="T"`` gives the value system. The matrix is
-    strictly diagonally dominant, so no pivoting is needed and one order serves every policy.
+    The matrix is permuted symmetrically by the fill order of :func:`_policy_order`. The
+    CSR arrays of ``I - gamma P_pi`` read as CSC are its transpose, so no format conversion:
+    SuperLU factors the transpose, and ``trans="T"`` gives the value system. The matrix is
+    strictly diagonally dominant, so no pivoting is needed and any symmetric order is stable.
     """
-    order = _fill_order(mdp)
-    lu = _factor(mdp, policy, order)
+    A = _policy_system(mdp, policy)
+    order = _policy_order(mdp, A)
+    lu = _factor(A, order)
     permuted = lu.solve(np.asfortranarray(rhs[order], dtype=np.float64), trans="T" if values else "N")
     out = np.empty_like(permuted)
     out[order] = permuted
     return out
 
 
-def _factor(mdp: MDP, policy: np.ndarray, order: np.ndarray) -> spla.SuperLU:
-    """SuperLU of ``(I - gamma P_pi)^T`` permuted symmetrically by ``order``, without pivoting."""
-    A = sp.identity(mdp.n_states, format="csr") - mdp.gamma * mdp.policy_matrix(policy)
+def _policy_system(mdp: MDP, policy: np.ndarray) -> sp.csr_matrix:
+    """``I - gamma P_pi`` in CSR."""
+    return sp.csr_matrix(sp.identity(mdp.n_states, format="csr") - mdp.gamma * mdp.policy_matrix(policy))
+
+
+def _factor(A: sp.csr_matrix, order: np.ndarray) -> spla.SuperLU:
+    """SuperLU of ``A^T`` permuted symmetrically by ``order``, without pivoting."""
     A = A[order][:, order]
     transposed = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape[::-1])
     return spla.splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                      options={"SymmetricMode": True, "Equil": False})
 
 
-def _fill_order(mdp: MDP) -> np.ndarray:
-    """A fill-reducing symmetric order for every policy's ``I - gamma P_pi``, chosen once per model.
+def _policy_order(mdp: MDP, A: sp.csr_matrix) -> np.ndarray:
+    """The symmetric fill order for one policy's system: the model's fixed order, or the policy's own RCM."""
+    fixed = _fill_order(mdp)
+    return reverse_cuthill_mckee(A, symmetric_mode=False) if fixed is None else fixed
 
-    Every policy's matrix has a sub-pattern of the union of all actions' patterns. Two
-    candidate orders of that union: reverse Cuthill-McKee (milliseconds, and the best
-    here when each state reaches many others, as in mini-golf) and, when the union is
-    sparse enough for it to be cheap, SuperLU's minimum degree (the best on local
-    stencils such as the grid world, where RCM's band fills in). The candidate giving the
-    smaller LU of the all-zeros policy wins; it depends on the model alone, so the same
-    model always factorises the same way.
+
+def _fill_order(mdp: MDP) -> np.ndarray | None:
+    """How every policy's ``I - gamma P_pi`` is ordered, chosen once per model: a fixed order, or None.
+
+    Two candidates. None stands for reverse Cuthill-McKee of each policy's own pattern
+    (a millisecond per policy, and the best when each state reaches many others, as in
+    mini-golf, where the policies learned use few of the 24 actions' destinations and an
+    order of their union fills in 2-3 times more). The fixed candidate, tried when the
+    union of all actions' patterns is sparse enough for it to be cheap, is SuperLU's
+    minimum degree of that union (the best on local stencils such as the grid world,
+    where every policy has the union's pattern and RCM's band fills in). The candidate
+    giving the smaller LU of the all-zeros policy wins; the choice depends on the model
+    alone and each order on the policy alone, so a policy always factorises the same way.
     """
-    cached = mdp.__dict__.get("_fill_order")
-    if cached is not None:
-        return cached
+    if "_fill_order" in mdp.__dict__:
+        return mdp.__dict__["_fill_order"]
     n = mdp.n_states
     P = mdp.transitions
     pattern = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
     union = sp.csr_matrix(sum(pattern[a * n : (a + 1) * n] for a in range(mdp.n_actions)) + sp.identity(n))
-    candidates = [reverse_cuthill_mckee(union, symmetric_mode=False)]
+    chosen: np.ndarray | None = None
     if union.nnz <= MMD_MAX_DENSITY * n:
         weighted = sp.csc_matrix(union + sp.identity(n) * (mdp.n_actions + 1.0))
         lu = spla.splu(weighted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-        candidates.append(np.argsort(lu.perm_c))
-    if len(candidates) == 1:
-        cached = candidates[0]
-    else:
-        probe = np.zeros(n, dtype=np.int64)
-        cached = min(candidates, key=lambda order: _lu_size(_factor(mdp, probe, order)))
-    object.__setattr__(mdp, "_fill_order", cached)
-    return cached
+        minimum_degree = np.argsort(lu.perm_c)
+        probe = _policy_system(mdp, np.zeros(n, dtype=np.int64))
+        own = reverse_cuthill_mckee(probe, symmetric_mode=False)
+        if _lu_size(_factor(probe, minimum_degree)) < _lu_size(_factor(probe, own)):
+            chosen = minimum_degree
+    object.__setattr__(mdp, "_fill_order", chosen)
+    return chosen
 
 
 def _lu_size(lu: spla.SuperLU) -> int:
