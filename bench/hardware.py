@@ -26,10 +26,10 @@ def sweep_against_stream(mdp: MDP, w: np.ndarray, *, repeats: int) -> dict[str, 
     data, indices = op.matrix.data, op.matrix.indices
     data_copy, indices_copy = np.empty_like(data), np.empty_like(indices)
     sweep_times, stream_times = [], []
-    op.backup(base, values)  # touch everything once
+    out = op.backup(base, values)  # touch everything once; then into that buffer, as a solve does
     for _ in range(max(repeats, 1) * 3):
         began = time.perf_counter()
-        op.backup(base, values)
+        op.backup(base, values, out=out)
         sweep_times.append(time.perf_counter() - began)
         began = time.perf_counter()
         np.copyto(data_copy, data)

@@ -26,6 +26,8 @@ from irlx.model import MDP, check_policy, check_weights
 
 #: Evaluation sweeps between two policy improvements (ALGORITHM.md section 8: about 20).
 EVALUATION_SWEEPS = 20
+#: The same under a floor (Lemma 1), where the policy, not the evaluation, limits how fast the bound closes.
+FLOOR_SWEEPS = 10
 #: Relative width within which actions count as tied; ties go to the lowest action index.
 TIE_TOL = 1e-12
 #: Minimum degree ordering is tried only when the union pattern has at most this many entries per state.
@@ -167,8 +169,9 @@ def _search(
     n, m = mdp.n_states, mdp.n_actions
     iterations = sweeps = 0
     previous: np.ndarray | None = None
+    q_buffer = np.empty_like(base)
     while iterations < max_iterations:
-        q = op.backup(base, values).reshape(m, n)
+        q = op.backup(base, values, out=q_buffer).reshape(m, n)
         best = q.max(axis=0)
         iterations += 1
         policy = _greedy(q, best)
@@ -190,8 +193,9 @@ def _search(
             continue
         exact = None
         previous = policy
-        values = op.evaluate_partially(policy, base, best, EVALUATION_SWEEPS)
-        sweeps += EVALUATION_SWEEPS
+        count = EVALUATION_SWEEPS if floor is None else FLOOR_SWEEPS
+        values = op.evaluate_partially(policy, base, best, count)
+        sweeps += count
     else:
         raise SolverError(f"optimal_policy did not converge in {max_iterations} improvements")
     return Solution(
@@ -226,8 +230,12 @@ class BellmanOperator:
         n = reward.shape[0]
         return self.scale * np.tile(reward, self.scale.shape[0] // n)
 
-    def backup(self, base: np.ndarray, values: np.ndarray) -> np.ndarray:
-        out = base.copy()
+    def backup(self, base: np.ndarray, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``Q`` over every stacked row, into ``out`` when given (a solve reuses one buffer: no page faults)."""
+        if out is None:
+            out = base.copy()
+        else:
+            np.copyto(out, base)
         _csr_matvec_add(self.matrix, values, out)
         return out
 
