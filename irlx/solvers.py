@@ -30,6 +30,11 @@ EVALUATION_SWEEPS = 20
 FLOOR_SWEEPS = 10
 #: Relative width within which actions count as tied; ties go to the lowest action index.
 TIE_TOL = 1e-12
+#: Actions within this of the best, relative to the value scale ``max |R| / (1 - gamma)``, are tied
+#: too: the rounding of an exact evaluation is relative to the largest values, and where values
+#: are tiny (a 200 x 200 grid far from every feature's centre) policy iteration otherwise cycles
+#: among actions whose gaps are rounding noise (up to 5e-11 there, against a scale of 3).
+NOISE_TOL = 1e-10
 #: Minimum degree ordering is tried only when the union pattern has at most this many entries per state.
 MMD_MAX_DENSITY = 40
 
@@ -109,7 +114,7 @@ def optimal_policy(
     ``tol (1 - gamma) / gamma``. The greedy policy is then evaluated exactly (one sparse
     LU) and accepted only if it is greedy for its own exact value (the policy-iteration
     optimality test); otherwise policy iteration goes on from there. The returned policy
-    is thus optimal up to the tie width ``TIE_TOL``, and its ``mu`` exact.
+    is thus optimal up to the tie width (``TIE_TOL``, ``NOISE_TOL``), and its ``mu`` exact.
 
     ``start`` is a policy (or its :class:`Evaluation`, which makes the warm start free)
     whose exact value under ``w`` initialises the search: the paper's "value iteration
@@ -168,13 +173,15 @@ def _search(
     lookahead = mdp.gamma / (1.0 - mdp.gamma)
     n, m = mdp.n_states, mdp.n_actions
     iterations = sweeps = 0
+    noise = NOISE_TOL * float(np.max(np.abs(reward))) / (1.0 - mdp.gamma)
     previous: np.ndarray | None = None
+    evaluated = None if exact is None else values  # the last exact value, to stop cycles on rounding noise
     q_buffer = np.empty_like(base)
     while iterations < max_iterations:
         q = op.backup(base, values, out=q_buffer).reshape(m, n)
         best = q.max(axis=0)
         iterations += 1
-        policy = _greedy(q, best)
+        policy = _greedy(q, best, noise)
         if exact is not None and np.array_equal(policy, exact.policy):
             break
         residual = float(np.max(np.abs(best - values)))
@@ -189,7 +196,9 @@ def _search(
         if residual <= threshold or settled:
             exact = evaluate(mdp, policy)
             values = exact.state_mu @ w
-            previous = None
+            if evaluated is not None and np.max(values - evaluated) <= noise:
+                break  # no state gained beyond rounding on the last exact value: optimal within the tie width
+            evaluated, previous = values, None
             continue
         exact = None
         previous = policy
@@ -209,9 +218,9 @@ def _search(
     )
 
 
-def _greedy(q: np.ndarray, best: np.ndarray) -> np.ndarray:
-    """Lowest action index whose value is within ``TIE_TOL`` (relative) of the best."""
-    slack = TIE_TOL * np.maximum(1.0, np.abs(best))
+def _greedy(q: np.ndarray, best: np.ndarray, noise: float = 0.0) -> np.ndarray:
+    """Lowest action index whose value is within ``TIE_TOL`` (relative) or ``noise`` (absolute) of the best."""
+    slack = np.maximum(TIE_TOL * np.maximum(1.0, np.abs(best)), noise)
     return np.argmax(q >= best - slack, axis=0).astype(np.int64)
 
 
