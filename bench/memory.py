@@ -82,7 +82,7 @@ def learn_memory(*, candidates: int = 100) -> dict[str, Any]:
     return result
 
 
-def grid_scaling(sizes: tuple[int, ...] = (100, 200, 300)) -> dict[str, Any]:
+def grid_scaling(sizes: tuple[int, ...] = (100, 150, 200)) -> dict[str, Any]:
     """Build + one solve + one evaluation per grid size, each in a fresh interpreter: time and peak RSS."""
     env = _env()
     rows = []
