@@ -11,7 +11,7 @@ Targets (issue 6), each printed beside its measured median:
 - Table I on mini-golf (4 settings x 5 repetitions): learning in <= 60 s on 2 cores, and
   no transfer / epsilon 0.5 at least the paper's 4.3x;
 - peak resident memory of ``irlx learn`` on mini-golf <= 500 MB, and time and memory per
-  stored transition on 100, 150, 200 grid worlds (300 x 300 does not converge yet: see the notes).
+  stored transition on 100, 150, 200 grid worlds (the solver does not yet converge on 300 x 300).
 
 ``--quick`` runs only the grid-world solver figures without the peer: a smoke run.
 """

@@ -17,6 +17,23 @@ import time
 from pathlib import Path
 from typing import Any
 
+#: Runs a module as ``python -m`` would and, at exit, prints the process's own peak RSS (Linux
+#: ``VmHWM``): ``ru_maxrss`` of a child starts from its parent's peak at the fork, and the bench
+#: process itself holds the peer's dense copies by then.
+RUN_MODULE = """
+import atexit, runpy, sys
+def report():
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                sys.stderr.write("\\nVmHWM " + line.split()[1] + "\\n")
+    except OSError:
+        pass
+atexit.register(report)
+sys.argv = sys.argv[1:]
+runpy.run_module(sys.argv[0], run_name="__main__", alter_sys=True)
+"""
+
 GRID_SCRIPT = """
 import json, sys, time
 import numpy as np
@@ -37,6 +54,9 @@ if size:
     out["evaluate_seconds"] = time.perf_counter() - began
     out.update(states=mdp.n_states, nnz=mdp.nnz, iterations=solution.iterations)
 print(json.dumps(out))
+for line in open("/proc/self/status"):
+    if line.startswith("VmHWM:"):
+        sys.stderr.write("\\nVmHWM " + line.split()[1] + "\\n")
 """
 
 
@@ -52,7 +72,8 @@ def _spawn(command: list[str], env: dict[str, str]) -> tuple[str, float, float]:
         stdout, stderr = out.read(), err.read()
     if child.returncode:
         raise RuntimeError(f"{' '.join(command[:5])} exited {child.returncode}: {stderr.strip()[-300:]}")
-    return stdout, time.perf_counter() - began, usage.ru_maxrss / 1024.0
+    peaks = [line.split()[1] for line in stderr.splitlines() if line.startswith("VmHWM ")]
+    return stdout, time.perf_counter() - began, (int(peaks[-1]) if peaks else usage.ru_maxrss) / 1024.0
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -65,7 +86,7 @@ def _env(**extra: str) -> dict[str, str]:
 
 def learn_memory(*, candidates: int = 100) -> dict[str, Any]:
     """Peak RSS of ``irlx learn`` on mini-golf, with transfer (epsilon 0.1) and without (250 policies)."""
-    irlx = [sys.executable, "-m", "irlx"]
+    irlx = [sys.executable, "-c", RUN_MODULE, "irlx"]
     with tempfile.TemporaryDirectory() as store:
         env = _env(IRLX_STORE=store)
         _spawn([*irlx, "mdp", "create", "minigolf", "golf"], env)
@@ -100,6 +121,7 @@ def grid_scaling(sizes: tuple[int, ...] = (100, 150, 200)) -> dict[str, Any]:
     return {
         "baseline_peak_rss_mb": baseline["peak_rss_mb"],
         "sizes": grown,
-        "memory_per_transition_growth": last["bytes_per_transition"] / first["bytes_per_transition"],
+        "memory_per_transition_growth": (last["bytes_per_transition"] / first["bytes_per_transition"]
+                                         if first["bytes_per_transition"] > 0 else None),
         "solve_time_per_transition_growth": last["solve_ns_per_transition"] / first["solve_ns_per_transition"],
     }
