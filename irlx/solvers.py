@@ -26,8 +26,15 @@ from irlx.model import MDP, check_policy, check_weights
 
 #: Evaluation sweeps between two policy improvements (ALGORITHM.md section 8: about 20).
 EVALUATION_SWEEPS = 20
+#: The same under a floor (Lemma 1), where the policy, not the evaluation, limits how fast the bound closes.
+FLOOR_SWEEPS = 10
 #: Relative width within which actions count as tied; ties go to the lowest action index.
 TIE_TOL = 1e-12
+#: Actions within this of the best, relative to the value scale ``max |R| / (1 - gamma)``, are tied
+#: too: the rounding of an exact evaluation is relative to the largest values, and where values
+#: are tiny (a 200 x 200 grid far from every feature's centre) policy iteration otherwise cycles
+#: among actions whose gaps are rounding noise (up to 5e-11 there, against a scale of 3).
+NOISE_TOL = 1e-10
 #: Minimum degree ordering is tried only when the union pattern has at most this many entries per state.
 MMD_MAX_DENSITY = 40
 
@@ -107,7 +114,7 @@ def optimal_policy(
     ``tol (1 - gamma) / gamma``. The greedy policy is then evaluated exactly (one sparse
     LU) and accepted only if it is greedy for its own exact value (the policy-iteration
     optimality test); otherwise policy iteration goes on from there. The returned policy
-    is thus optimal up to the tie width ``TIE_TOL``, and its ``mu`` exact.
+    is thus optimal up to the tie width (``TIE_TOL``, ``NOISE_TOL``), and its ``mu`` exact.
 
     ``start`` is a policy (or its :class:`Evaluation`, which makes the warm start free)
     whose exact value under ``w`` initialises the search: the paper's "value iteration
@@ -165,30 +172,39 @@ def _search(
     threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
     lookahead = mdp.gamma / (1.0 - mdp.gamma)
     n, m = mdp.n_states, mdp.n_actions
-    states = np.arange(n)
     iterations = sweeps = 0
+    noise = NOISE_TOL * float(np.max(np.abs(reward))) / (1.0 - mdp.gamma)
+    previous: np.ndarray | None = None
+    evaluated = None if exact is None else values  # the last exact value, to stop cycles on rounding noise
+    q_buffer = np.empty_like(base)
     while iterations < max_iterations:
-        q = op.backup(base, values).reshape(m, n)
+        q = op.backup(base, values, out=q_buffer).reshape(m, n)
         best = q.max(axis=0)
         iterations += 1
-        policy = _greedy(q, best)
+        policy = _greedy(q, best, noise)
         if exact is not None and np.array_equal(policy, exact.policy):
             break
         residual = float(np.max(np.abs(best - values)))
         if floor is not None and mdp.alpha @ best + lookahead * residual < floor:
             return None
-        if residual <= threshold:
+        # The exact test decides optimality, so it is worth its LU as soon as the greedy policy
+        # repeats: by then it is final in practice, long before the residual reaches the tolerance.
+        # Under a floor the LU waits until the lower bound clears it (the answer is then "keep").
+        settled = previous is not None and np.array_equal(policy, previous)
+        if settled and floor is not None:
+            settled = mdp.alpha @ best >= floor
+        if residual <= threshold or settled:
             exact = evaluate(mdp, policy)
             values = exact.state_mu @ w
+            if evaluated is not None and np.max(values - evaluated) <= noise:
+                break  # no state gained beyond rounding on the last exact value: optimal within the tie width
+            evaluated, previous = values, None
             continue
         exact = None
-        rows = policy * n + states
-        sub = op.rows(rows)
-        sub_base = base[rows]
-        values = best
-        for _ in range(EVALUATION_SWEEPS):
-            values = sub_base + sub @ values
-        sweeps += EVALUATION_SWEEPS
+        previous = policy
+        count = EVALUATION_SWEEPS if floor is None else FLOOR_SWEEPS
+        values = op.evaluate_partially(policy, base, best, count)
+        sweeps += count
     else:
         raise SolverError(f"optimal_policy did not converge in {max_iterations} improvements")
     return Solution(
@@ -202,9 +218,9 @@ def _search(
     )
 
 
-def _greedy(q: np.ndarray, best: np.ndarray) -> np.ndarray:
-    """Lowest action index whose value is within ``TIE_TOL`` (relative) of the best."""
-    slack = TIE_TOL * np.maximum(1.0, np.abs(best))
+def _greedy(q: np.ndarray, best: np.ndarray, noise: float = 0.0) -> np.ndarray:
+    """Lowest action index whose value is within ``TIE_TOL`` (relative) or ``noise`` (absolute) of the best."""
+    slack = np.maximum(TIE_TOL * np.maximum(1.0, np.abs(best)), noise)
     return np.argmax(q >= best - slack, axis=0).astype(np.int64)
 
 
@@ -223,13 +239,42 @@ class BellmanOperator:
         n = reward.shape[0]
         return self.scale * np.tile(reward, self.scale.shape[0] // n)
 
-    def backup(self, base: np.ndarray, values: np.ndarray) -> np.ndarray:
-        out = base.copy()
+    def backup(self, base: np.ndarray, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``Q`` over every stacked row, into ``out`` when given (a solve reuses one buffer: no page faults)."""
+        if out is None:
+            out = base.copy()
+        else:
+            np.copyto(out, base)
         _csr_matvec_add(self.matrix, values, out)
         return out
 
     def rows(self, rows: np.ndarray) -> sp.csr_matrix:
-        return self.matrix[rows]
+        """The stacked rows ``rows`` as a CSR matrix (scipy's gather kernel, without its checks when there)."""
+        kernel = _row_kernel()
+        A = self.matrix
+        if kernel is None:
+            return A[rows]
+        rows = rows.astype(A.indptr.dtype, copy=False)
+        indptr = np.empty(rows.shape[0] + 1, dtype=A.indptr.dtype)
+        indptr[0] = 0
+        np.cumsum(A.indptr[rows + 1] - A.indptr[rows], out=indptr[1:])
+        indices = np.empty(indptr[-1], dtype=A.indices.dtype)
+        data = np.empty(indptr[-1], dtype=A.data.dtype)
+        kernel(rows.shape[0], rows, A.indptr, A.indices, A.data, indices, data)
+        return sp.csr_matrix((data, indices, indptr), shape=(rows.shape[0], A.shape[1]))
+
+    def evaluate_partially(self, policy: np.ndarray, base: np.ndarray, values: np.ndarray, sweeps: int) -> np.ndarray:
+        """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
+        n = values.shape[0]
+        rows = policy * n + np.arange(n)
+        sub = self.rows(rows)
+        sub_base = base[rows]
+        current, spare = values.copy(), np.empty_like(values)
+        for _ in range(sweeps):
+            np.copyto(spare, sub_base)
+            _csr_matvec_add(sub, current, spare)
+            current, spare = spare, current
+        return current
 
 
 @cache
@@ -239,6 +284,15 @@ def _matvec_kernel():  # pragma: no cover - depends on the scipy build
     except ImportError:
         return None
     return csr_matvec
+
+
+@cache
+def _row_kernel():  # pragma: no cover - depends on the scipy build
+    try:
+        from scipy.sparse._sparsetools import csr_row_index
+    except ImportError:
+        return None
+    return csr_row_index
 
 
 def _csr_matvec_add(A: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
@@ -277,58 +331,69 @@ def _build_operator(mdp: MDP) -> BellmanOperator:
 def _solve(mdp: MDP, policy: np.ndarray, rhs: np.ndarray, *, values: bool) -> np.ndarray:
     """Solve ``(I - gamma P_pi) X = rhs`` (``values``) or ``(I - gamma P_pi)^T X = rhs`` by one LU.
 
-    The matrix is permuted symmetrically by the model's fill order. The CSR arrays of
-    ``I - gamma P_pi`` read as CSC are its transpose, so no format conversion: SuperLU
-    factors the transpose, and ``trans="T"`` gives the value system. The matrix is
-    strictly diagonally dominant, so no pivoting is needed and one order serves every policy.
+    The matrix is permuted symmetrically by the fill order of :func:`_policy_order`. The
+    CSR arrays of ``I - gamma P_pi`` read as CSC are its transpose, so no format conversion:
+    SuperLU factors the transpose, and ``trans="T"`` gives the value system. The matrix is
+    strictly diagonally dominant, so no pivoting is needed and any symmetric order is stable.
     """
-    order = _fill_order(mdp)
-    lu = _factor(mdp, policy, order)
+    A = _policy_system(mdp, policy)
+    order = _policy_order(mdp, A)
+    lu = _factor(A, order)
     permuted = lu.solve(np.asfortranarray(rhs[order], dtype=np.float64), trans="T" if values else "N")
     out = np.empty_like(permuted)
     out[order] = permuted
     return out
 
 
-def _factor(mdp: MDP, policy: np.ndarray, order: np.ndarray) -> spla.SuperLU:
-    """SuperLU of ``(I - gamma P_pi)^T`` permuted symmetrically by ``order``, without pivoting."""
-    A = sp.identity(mdp.n_states, format="csr") - mdp.gamma * mdp.policy_matrix(policy)
+def _policy_system(mdp: MDP, policy: np.ndarray) -> sp.csr_matrix:
+    """``I - gamma P_pi`` in CSR."""
+    return sp.csr_matrix(sp.identity(mdp.n_states, format="csr") - mdp.gamma * mdp.policy_matrix(policy))
+
+
+def _factor(A: sp.csr_matrix, order: np.ndarray) -> spla.SuperLU:
+    """SuperLU of ``A^T`` permuted symmetrically by ``order``, without pivoting."""
     A = A[order][:, order]
     transposed = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape[::-1])
     return spla.splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                      options={"SymmetricMode": True, "Equil": False})
 
 
-def _fill_order(mdp: MDP) -> np.ndarray:
-    """A fill-reducing symmetric order for every policy's ``I - gamma P_pi``, chosen once per model.
+def _policy_order(mdp: MDP, A: sp.csr_matrix) -> np.ndarray:
+    """The symmetric fill order for one policy's system: the model's fixed order, or the policy's own RCM."""
+    fixed = _fill_order(mdp)
+    return reverse_cuthill_mckee(A, symmetric_mode=False) if fixed is None else fixed
 
-    Every policy's matrix has a sub-pattern of the union of all actions' patterns. Two
-    candidate orders of that union: reverse Cuthill-McKee (milliseconds, and the best
-    here when each state reaches many others, as in mini-golf) and, when the union is
-    sparse enough for it to be cheap, SuperLU's minimum degree (the best on local
-    stencils such as the grid world, where RCM's band fills in). The candidate giving the
-    smaller LU of the all-zeros policy wins; it depends on the model alone, so the same
-    model always factorises the same way.
+
+def _fill_order(mdp: MDP) -> np.ndarray | None:
+    """How every policy's ``I - gamma P_pi`` is ordered, chosen once per model: a fixed order, or None.
+
+    Two candidates. None stands for reverse Cuthill-McKee of each policy's own pattern
+    (a millisecond per policy, and the best when each state reaches many others, as in
+    mini-golf, where the policies learned use few of the 24 actions' destinations and an
+    order of their union fills in 2-3 times more). The fixed candidate, tried when the
+    union of all actions' patterns is sparse enough for it to be cheap, is SuperLU's
+    minimum degree of that union (the best on local stencils such as the grid world,
+    where every policy has the union's pattern and RCM's band fills in). The candidate
+    giving the smaller LU of the all-zeros policy wins; the choice depends on the model
+    alone and each order on the policy alone, so a policy always factorises the same way.
     """
-    cached = mdp.__dict__.get("_fill_order")
-    if cached is not None:
-        return cached
+    if "_fill_order" in mdp.__dict__:
+        return mdp.__dict__["_fill_order"]
     n = mdp.n_states
     P = mdp.transitions
     pattern = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
     union = sp.csr_matrix(sum(pattern[a * n : (a + 1) * n] for a in range(mdp.n_actions)) + sp.identity(n))
-    candidates = [reverse_cuthill_mckee(union, symmetric_mode=False)]
+    chosen: np.ndarray | None = None
     if union.nnz <= MMD_MAX_DENSITY * n:
         weighted = sp.csc_matrix(union + sp.identity(n) * (mdp.n_actions + 1.0))
         lu = spla.splu(weighted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-        candidates.append(np.argsort(lu.perm_c))
-    if len(candidates) == 1:
-        cached = candidates[0]
-    else:
-        probe = np.zeros(n, dtype=np.int64)
-        cached = min(candidates, key=lambda order: _lu_size(_factor(mdp, probe, order)))
-    object.__setattr__(mdp, "_fill_order", cached)
-    return cached
+        minimum_degree = np.argsort(lu.perm_c)
+        probe = _policy_system(mdp, np.zeros(n, dtype=np.int64))
+        own = reverse_cuthill_mckee(probe, symmetric_mode=False)
+        if _lu_size(_factor(probe, minimum_degree)) < _lu_size(_factor(probe, own)):
+            chosen = minimum_degree
+    object.__setattr__(mdp, "_fill_order", chosen)
+    return chosen
 
 
 def _lu_size(lu: spla.SuperLU) -> int:
