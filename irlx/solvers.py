@@ -175,15 +175,30 @@ def _search(
     iterations = sweeps = 0
     noise = NOISE_TOL * float(np.max(np.abs(reward))) / (1.0 - mdp.gamma)
     previous: np.ndarray | None = None
-    evaluated = None if exact is None else values  # the last exact value, to stop cycles on rounding noise
+    states = np.arange(n)
+    polishing = False  # True once the search has switched to exact policy-iteration steps
     q_buffer = np.empty_like(base)
     while iterations < max_iterations:
         q = op.backup(base, values, out=q_buffer).reshape(m, n)
         best = q.max(axis=0)
         iterations += 1
-        policy = _greedy(q, best, noise)
-        if exact is not None and np.array_equal(policy, exact.policy):
-            break
+        if exact is not None:
+            # policy iteration's test on an exact value: a state changes its action only for a gain beyond
+            # the noise width, so every change is a real improvement and no cycle on rounding can start
+            improvable = best > q[exact.policy, states] + noise
+            if not improvable.any():
+                # optimal within the tie width; ties then go to the lowest action index, whatever the
+                # start, at the price of one more LU when that changes the policy
+                canonical = _greedy(q, best, noise)
+                if not np.array_equal(canonical, exact.policy):
+                    exact = evaluate(mdp, canonical)
+                break
+            policy = exact.policy.copy()
+            policy[improvable] = _greedy(q[:, improvable], best[improvable], noise)
+        else:
+            # a plain argmax while sweeping: an action merely tied within the noise width could lower
+            # values by that width and break the monotone rise, stalling the residual above the tolerance
+            policy = q.argmax(axis=0)
         residual = float(np.max(np.abs(best - values)))
         if floor is not None and mdp.alpha @ best + lookahead * residual < floor:
             return None
@@ -193,15 +208,12 @@ def _search(
         settled = previous is not None and np.array_equal(policy, previous)
         if settled and floor is not None:
             settled = mdp.alpha @ best >= floor
-        if residual <= threshold or settled:
+        if residual <= threshold or settled or polishing:
             exact = evaluate(mdp, policy)
             values = exact.state_mu @ w
-            if evaluated is not None and np.max(values - evaluated) <= noise:
-                break  # no state gained beyond rounding on the last exact value: optimal within the tie width
-            evaluated, previous = values, None
+            previous, polishing = None, True
             continue
-        exact = None
-        previous = policy
+        exact, previous = None, policy
         count = EVALUATION_SWEEPS if floor is None else FLOOR_SWEEPS
         values = op.evaluate_partially(policy, base, best, count)
         sweeps += count
