@@ -82,7 +82,7 @@ def table1(results: str | Path, out_dir: str | Path, experiment: str = "minigolf
         for key in ("cpu_seconds", "stored_policies", "solves", "skipped_distance", "skipped_lp", "discarded",
                     "train_error_empirical", "train_error_exact", "test_error_empirical", "test_error_exact"):
             row[key] = _stats([r.get(key) for r in group])
-        row["paper"] = PAPER_TABLE1.get(setting)
+        row["paper"] = PAPER_TABLE1.get(setting) if experiment == "minigolf" else None
         rows.append(row)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -97,9 +97,14 @@ def table1_markdown(rows: list[dict[str, Any]], experiment: str) -> str:
     def pm(stat: tuple[float, float] | None, digits: int = 3) -> str:
         return "-" if stat is None else f"{stat[0]:.{digits}f} ± {stat[1]:.{digits}f}"
 
+    runs = rows[0]["runs"] if rows else 0
+    if experiment == "minigolf":
+        title = (f"Table I (minigolf, {runs} repetitions, mean ± std; the paper's figures in brackets, from its 2013"
+                 " hardware)")
+    else:
+        title = f"{experiment} ({runs} repetitions at {rows[0]['demos'] if rows else 0} demonstrations, mean ± std)"
     lines = [
-        f"Table I ({experiment}, {rows[0]['runs'] if rows else 0} repetitions, mean ± std; paper's figures in"
-        " brackets, its 2013 hardware)",
+        title,
         "",
         "| setting | CPU s | stored policies | solves | error train (empirical) | error train (exact) "
         "| error test (empirical) | error test (exact) |",

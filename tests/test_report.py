@@ -109,7 +109,7 @@ def test_report_all_writes_a_readme_linking_everything(bare: Path, tmp_path: Pat
     for figure in ("fig3", "fig5", "surface"):
         assert f"![{figure}]({figure}.png)" in readme
         assert_picture(tmp_path / f"{figure}.png")
-    assert "| eps-0.1 |" in readme and "Table I (minigolf" in readme and "Table I (gridworld" in readme
+    assert "| eps-0.1 |" in readme and "Table I (minigolf" in readme and "gridworld (2 repetitions at 20 demonstrations" in readme
     assert "Not rendered" not in readme
     grid = json.loads((tmp_path / "table-gridworld.json").read_text())
     assert [row["setting"] for row in grid["rows"]] == [NO_TRANSFER, "eps-0.1", "eps-0.2", "eps-0.5",
@@ -141,3 +141,12 @@ def test_a_report_without_its_records_exits_2_with_one_line(tmp_path: Path, args
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("irlx: error: ") and fragment in lines[0], result.stderr
     assert list(empty.iterdir()) == []
+
+
+def test_the_grid_world_table_carries_no_paper_figures(bare: Path, tmp_path: Path) -> None:
+    """The paper's Table I is mini-golf's; the grid-world table must not print it beside other numbers."""
+    outcome = irlx(["report", "all", bare / "results", "--out", tmp_path], tmp_path)
+    assert outcome.returncode == 0, outcome.stderr
+    grid = json.loads((tmp_path / "table-gridworld.json").read_text())
+    assert all(row["paper"] is None for row in grid["rows"])
+    assert "[" not in (tmp_path / "table-gridworld.md").read_text().split("\n", 3)[3]
