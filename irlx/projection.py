@@ -113,18 +113,37 @@ def learn_from_scratch(
         kept.append(NewPolicy(solution.policy, w_hat, solution.mu, name, iteration, float("nan")))
         counters.policies_added += 1
         moved = project(mu_bar, solution.mu, mu_expert)
-        if moved is None:
-            counters.status = "stalled"
+        w_new = next_weight(moved, w, mu_expert, counters, name, iteration, progress)
+        if w_new is None:
             break
-        mu_bar = moved
-        w_new = mu_expert - mu_bar
-        if progress is not None:
-            progress(name, iteration, float(np.linalg.norm(w_new)))
-        if np.linalg.norm(w_new - w) <= STALL_TOL:
-            counters.status = "stalled"
-            break
-        w = w_new
+        mu_bar, w = moved, w_new
     else:
         if np.linalg.norm(w) <= tol:
             counters.status = "matched"
     return kept, counters
+
+
+def next_weight(
+    mu_bar: np.ndarray | None,
+    w: np.ndarray,
+    mu_expert: np.ndarray,
+    counters: StrategyCounters,
+    name: str,
+    iteration: int,
+    progress: Progress | None,
+) -> np.ndarray | None:
+    """Step 5 after a projection to ``mu_bar``: the new ``w = mu_E - mu_bar``, or None when stalled.
+
+    Stalled means no projection direction (``mu_bar`` is None) or a weight that no longer
+    changes; ``counters.status`` says so.
+    """
+    if mu_bar is None:
+        counters.status = "stalled"
+        return None
+    w_new = mu_expert - mu_bar
+    if progress is not None:
+        progress(name, iteration, float(np.linalg.norm(w_new)))
+    if np.linalg.norm(w_new - w) <= STALL_TOL:
+        counters.status = "stalled"
+        return None
+    return w_new

@@ -21,11 +21,11 @@ from irlx.hull import HullPoint, closest_point, epsilon_better_possible
 from irlx.library import LearnedStrategy, Library
 from irlx.model import MDP
 from irlx.projection import (
-    STALL_TOL,
     NewPolicy,
     Progress,
     StrategyCounters,
     learn_from_scratch,
+    next_weight,
     normalise,
     project,
 )
@@ -273,17 +273,10 @@ def _learn_one(
             moved = closest_point(work.mus(), mu_expert).mu
         else:
             moved = project(mu_bar, mu_new, mu_expert)
-        if moved is None:
-            counters.status = "stalled"
+        w_new = next_weight(moved, w, mu_expert, counters, name, iteration, progress)
+        if w_new is None:
             break
-        mu_bar = moved
-        w_new = mu_expert - mu_bar
-        if progress is not None:
-            progress(name, iteration, float(np.linalg.norm(w_new)))
-        if np.linalg.norm(w_new - w) <= STALL_TOL:
-            counters.status = "stalled"
-            break
-        w = w_new
+        mu_bar, w = moved, w_new
     else:
         if np.linalg.norm(w) <= tol:
             counters.status = "matched"
