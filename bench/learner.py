@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from irlx.experiments import NO_TRANSFER, Unit, build_model, load_experiment, setting_name, unit_seed
+from irlx.experiments import Unit, build_model, load_experiment, parse_setting, setting_name, unit_seed
 from irlx.library import Library
 from irlx.sampling import empirical_feature_expectations, sample_trajectories
 from irlx.transfer import learn_strategies
@@ -58,14 +58,15 @@ def run_repetition(path: str, repetition: int) -> dict[str, Any]:
     strategies = [(f"hole-{e.hole}", empirical_feature_expectations(
         mdp, sample_trajectories(mdp, e.policy, count, length, rng))) for e in experts]
     demos_cpu = time.process_time() - began
-    settings = [setting_name(s) for s in config["settings"]]
+    # Table I's four rows: the baseline and Algorithm 1 at each epsilon (not irlx's hull-step rows)
+    settings = [name for name in map(setting_name, config["settings"]) if parse_setting(name)[2] == "segment"]
     shift = repetition % len(settings)
     rows: dict[str, Any] = {}
     for setting in settings[shift:] + settings[:shift]:
-        transfer = setting != NO_TRANSFER
+        transfer, epsilon, _ = parse_setting(setting)
         result = learn_strategies(
             mdp, strategies, Library.empty("bench", mdp),
-            epsilon=float(setting.removeprefix("eps-")) if transfer else 1.0, transfer=transfer,
+            epsilon=epsilon if transfer else 1.0, transfer=transfer,
             max_iter=int(learn_cfg.get("max_iter", 50)), tol=float(learn_cfg.get("tol", 1e-3)), seed=seed,
         )
         counters = [r.counters for r in result.strategies]
