@@ -165,10 +165,6 @@ def test_full_grid_world_transfer_stores_fewer_policies(full_grid_runs: dict[str
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured 498 solves with transfer against 477 without at epsilon 0.1: the distance and LP tests almost never "
-    "skip on this model and most solves are discarded by Lemma 1, while the projection keeps iterating over library "
-    "vertices"))
 def test_full_grid_world_transfer_runs_fewer_solves(full_grid_runs: dict[str, LearnResult]) -> None:
     solves = {k: sum(r.counters.solves for r in run.strategies) for k, run in full_grid_runs.items()}
     assert solves["transfer"] < solves["baseline"]
