@@ -109,7 +109,8 @@ def test_report_all_writes_a_readme_linking_everything(bare: Path, tmp_path: Pat
     for figure in ("fig3", "fig5", "surface"):
         assert f"![{figure}]({figure}.png)" in readme
         assert_picture(tmp_path / f"{figure}.png")
-    assert "| eps-0.1 |" in readme and "Table I (minigolf" in readme and "gridworld (2 repetitions at 20 demonstrations" in readme
+    assert "| eps-0.1 |" in readme and "Table I (minigolf" in readme
+    assert "gridworld (2 repetitions at 20 demonstrations" in readme
     assert "Not rendered" not in readme
     grid = json.loads((tmp_path / "table-gridworld.json").read_text())
     assert [row["setting"] for row in grid["rows"]] == [NO_TRANSFER, "eps-0.1", "eps-0.2", "eps-0.5",
