@@ -55,7 +55,8 @@ def test_units_cover_every_repetition_and_demo_count() -> None:
     grid = load_experiment(EXPERIMENTS / "gridworld.toml", fast=True)
     assert [(u.repetition, u.demos) for u in units(grid)] == [(0, 2), (0, 20), (1, 2), (1, 20)]
     full = load_experiment(EXPERIMENTS / "gridworld.toml")
-    assert len(units(full)) == 5 * 5
+    counts = full["demos"]["counts"]
+    assert [(u.repetition, u.demos) for u in units(full)] == [(r, m) for r in range(5) for m in counts]
     assert len(expected_run_ids("gridworld")) == 7 * 4  # 7 settings (4 of the paper, 3 hull-step) x 4 units
     assert len(expected_run_ids("minigolf")) == 3 * 2
 
