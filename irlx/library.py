@@ -139,23 +139,6 @@ class Library:
             strategies=(),
         )
 
-    def append(
-        self, policy: np.ndarray, weight: np.ndarray, mu: np.ndarray, *, epsilon: float, origin: str, iteration: int,
-        added_at: float,
-    ) -> Library:
-        """This library with one more policy (returns a new object)."""
-        return replace(
-            self,
-            policies=np.vstack([self.policies, policy[None, :].astype(self.policies.dtype)]),
-            weights=np.vstack([self.weights, weight[None, :]]),
-            mu=np.vstack([self.mu, mu[None, :]]),
-            values=np.append(self.values, float(weight @ mu)),
-            epsilon=np.append(self.epsilon, epsilon),
-            origin=(*self.origin, origin),
-            iteration=np.append(self.iteration, iteration),
-            added_at=np.append(self.added_at, added_at),
-        )
-
     def value_surface(self, w: np.ndarray) -> np.ndarray:
         """``max_i w^T mu_i`` for each row of ``w`` (the paper's Fig. 2 value surface)."""
         return (np.atleast_2d(w) @ self.mu.T).max(axis=1)
