@@ -262,7 +262,7 @@ class BellmanOperator:
 
     def rows(self, rows: np.ndarray) -> sp.csr_matrix:
         """The stacked rows ``rows`` as a CSR matrix (scipy's gather kernel, without its checks when there)."""
-        kernel = _row_kernel()
+        kernel = _scipy_kernel("csr_row_index")
         A = self.matrix
         if kernel is None:
             return A[rows]
@@ -290,26 +290,18 @@ class BellmanOperator:
 
 
 @cache
-def _matvec_kernel():  # pragma: no cover - depends on the scipy build
+def _scipy_kernel(name: str):  # pragma: no cover - depends on the scipy build
+    """One of scipy's private CSR kernels (``csr_matvec``, ``csr_row_index``), or None if this build lacks it."""
     try:
-        from scipy.sparse._sparsetools import csr_matvec
+        from scipy.sparse import _sparsetools
     except ImportError:
         return None
-    return csr_matvec
-
-
-@cache
-def _row_kernel():  # pragma: no cover - depends on the scipy build
-    try:
-        from scipy.sparse._sparsetools import csr_row_index
-    except ImportError:
-        return None
-    return csr_row_index
+    return getattr(_sparsetools, name, None)
 
 
 def _csr_matvec_add(A: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
     """``out += A @ x`` without a temporary, through scipy's own kernel when it is there."""
-    kernel = _matvec_kernel()
+    kernel = _scipy_kernel("csr_matvec")
     if kernel is None:
         out += A @ x
     else:
