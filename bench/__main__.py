@@ -211,7 +211,11 @@ def _model_lines(label: str, figures: dict[str, Any]) -> list[str]:
         lines.append(f"same optimum: value gap {comparison['value_gap']:.2e}, worst state gap "
                      f"{comparison['max_state_gap']:.2e}, {comparison['differing_states']} states act differently")
     hw = figures["hardware"]
-    lines.append(f"full backup {hw['sweep_median_seconds'] * 1e3:.2f} ms vs copying {hw['bytes'] / 2**20:.1f} MB "
+    lines.append(f"full backup {hw['sweep_median_seconds'] * 1e3:.2f} ms"
+                 + (f" (factored, {hw['factored_nnz']:,} of {hw['nnz']:,} entries; plain stacked CSR "
+                    f"{hw['plain_sweep_median_seconds'] * 1e3:.2f} ms, {hw['plain_ratio']:.2f}x the bound)"
+                    if hw["factored"] else "")
+                 + f" vs copying {hw['bytes'] / 2**20:.1f} MB "
                  f"{hw['stream_median_seconds'] * 1e3:.2f} ms ({hw['copy_bandwidth_gb_s']:.1f} GB/s)")
     warm = figures["warm_vs_cold"]
     lines.append(f"warm start (Evaluation):  {warm['warm_median_seconds'] * 1e3:9.1f} ms  vs cold "

@@ -13,7 +13,7 @@ value of a given policy (the paper's "value iteration starting from pi_init").
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 
 import numpy as np
@@ -59,7 +59,9 @@ class Solution:
     """The optimal policy for one reward, with its exact feature expectation.
 
     ``iterations`` counts policy improvements (full Bellman backups over all actions),
-    ``sweeps`` the partial-evaluation sweeps between them.
+    ``sweeps`` the partial-evaluation sweeps between them. ``state_mu`` (``Psi``, ``N x k``)
+    is solved from the policy's factorisation the first time it is read, since a solve
+    itself needs only one value and one occupancy right-hand side.
     """
 
     policy: np.ndarray
@@ -68,18 +70,32 @@ class Solution:
     iterations: int
     sweeps: int
     seconds: float
-    state_mu: np.ndarray
+    _state_mu: np.ndarray | None = field(default=None, repr=False)
+    _factor: _Factor | None = field(default=None, repr=False)
+
+    @property
+    def state_mu(self) -> np.ndarray:
+        """``Psi = (I - gamma P_pi)^{-1} Phi``; ``V_pi = Psi @ w`` for any reward weight ``w``."""
+        if self._state_mu is None:
+            assert self._factor is not None
+            object.__setattr__(self, "_state_mu", self._factor.solve(self._factor.mdp.features, values=True))
+            object.__setattr__(self, "_factor", None)  # the LU is no longer needed once Psi is known
+        return self._state_mu
+
+    def evaluation(self) -> Evaluation:
+        """The solution as the exact :class:`Evaluation` of its policy (a free warm start)."""
+        return Evaluation(policy=self.policy, state_mu=self.state_mu, mu=self.mu)
 
 
 def occupancy(mdp: MDP, policy: np.ndarray) -> np.ndarray:
     """Discounted state occupancy ``d_pi = (I - gamma P_pi^T)^{-1} alpha`` (length N), one sparse solve."""
-    return _solve(mdp, check_policy(mdp, policy), mdp.alpha, values=False)
+    return _Factor(mdp, check_policy(mdp, policy)).solve(mdp.alpha, values=False)
 
 
 def evaluate(mdp: MDP, policy: np.ndarray) -> Evaluation:
     """Exact ``Psi`` and ``mu`` of a deterministic policy by one sparse LU."""
     policy = check_policy(mdp, policy)
-    state_mu = _solve(mdp, policy, mdp.features, values=True)
+    state_mu = _Factor(mdp, policy).solve(mdp.features, values=True)
     mu = mdp.alpha @ state_mu
     return Evaluation(policy=policy, state_mu=state_mu, mu=mu)
 
@@ -162,13 +178,13 @@ def _search(
     op = bellman_operator(mdp)
     reward = mdp.features @ w
     base = op.reward_base(reward)
-    exact: Evaluation | None = None
+    exact: _Exact | None = None
     if start is None:
         # min R / (1 - gamma) lies below every value, so the iterates rise monotonically
         values = np.full(mdp.n_states, reward.min() / (1.0 - mdp.gamma))
     else:
-        exact = start if isinstance(start, Evaluation) else evaluate(mdp, start)
-        values = exact.state_mu @ w
+        exact = _Exact.of(mdp, start, reward, w)
+        values = exact.values
     threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
     lookahead = mdp.gamma / (1.0 - mdp.gamma)
     n, m = mdp.n_states, mdp.n_actions
@@ -191,14 +207,14 @@ def _search(
                 # start, at the price of one more LU when that changes the policy
                 canonical = _greedy(q, best, noise)
                 if not np.array_equal(canonical, exact.policy):
-                    exact = evaluate(mdp, canonical)
+                    exact = _Exact.of(mdp, canonical, reward, w)
                 break
             policy = exact.policy.copy()
             policy[improvable] = _greedy(q[:, improvable], best[improvable], noise)
         else:
             # a plain argmax while sweeping: an action merely tied within the noise width could lower
             # values by that width and break the monotone rise, stalling the residual above the tolerance
-            policy = q.argmax(axis=0)
+            policy = _first_max(q, best)
         residual = float(np.max(np.abs(best - values)))
         if floor is not None and mdp.alpha @ best + lookahead * residual < floor:
             return None
@@ -209,8 +225,8 @@ def _search(
         if settled and floor is not None:
             settled = mdp.alpha @ best >= floor
         if residual <= threshold or settled or polishing:
-            exact = evaluate(mdp, policy)
-            values = exact.state_mu @ w
+            exact = _Exact.of(mdp, policy, reward, w)
+            values = exact.values
             previous, polishing = None, True
             continue
         exact, previous = None, policy
@@ -219,15 +235,51 @@ def _search(
         sweeps += count
     else:
         raise SolverError(f"optimal_policy did not converge in {max_iterations} improvements")
+    mu = exact.mu()
     return Solution(
         policy=exact.policy,
-        mu=exact.mu,
-        value=float(exact.mu @ w),
+        mu=mu,
+        value=float(mu @ w),
         iterations=iterations,
         sweeps=sweeps,
         seconds=time.perf_counter() - began,
-        state_mu=exact.state_mu,
+        _state_mu=None if exact.evaluation is None else exact.evaluation.state_mu,
+        _factor=exact.factor,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class _Exact:
+    """A policy with its exact value under the search's reward: from a given :class:`Evaluation`, or one LU."""
+
+    policy: np.ndarray
+    values: np.ndarray
+    evaluation: Evaluation | None = None
+    factor: _Factor | None = None
+
+    @classmethod
+    def of(cls, mdp: MDP, policy: np.ndarray | Evaluation, reward: np.ndarray, w: np.ndarray) -> _Exact:
+        if isinstance(policy, Evaluation):
+            return cls(policy=policy.policy, values=policy.state_mu @ w, evaluation=policy)
+        factor = _Factor(mdp, policy)
+        return cls(policy=policy, values=factor.solve(reward, values=True), factor=factor)
+
+    def mu(self) -> np.ndarray:
+        """``mu = Phi^T d`` from one occupancy solve (eq. 6), or the given evaluation's."""
+        if self.evaluation is not None:
+            return self.evaluation.mu
+        assert self.factor is not None
+        return self.factor.mdp.features.T @ self.factor.solve(self.factor.mdp.alpha, values=False)
+
+
+def _first_max(q: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """``q.argmax(axis=0)`` given ``best = q.max(axis=0)``: one contiguous pass per action, not a strided scan."""
+    policy = np.empty(q.shape[1], dtype=np.int64)
+    hit = np.empty(q.shape[1], dtype=bool)
+    for a in range(q.shape[0] - 1, -1, -1):  # downwards, so the lowest maximising action is written last
+        np.equal(q[a], best, out=hit)
+        np.copyto(policy, a, where=hit)
+    return policy
 
 
 def _greedy(q: np.ndarray, best: np.ndarray, noise: float = 0.0) -> np.ndarray:
@@ -242,10 +294,19 @@ class BellmanOperator:
 
     ``G`` is ``gamma P`` with the diagonal ``P(s|s,a)`` removed and row ``(s, a)`` divided
     by ``1 - gamma P(s|s,a)``; ``scale`` is that divisor's inverse.
+
+    Where the actions of a state share most of their successors (a move that slips to
+    the neighbours with the same probabilities whatever the action), ``P_a = C + E_a``
+    with ``C`` the entrywise minimum over actions, and a full backup computes ``C V``
+    once per state: ``Q = scale * (R + gamma C V) + G_E V``, with ``common = gamma C``
+    and ``specific = G_E`` the rows of ``G`` less their common part. ``matrix`` stays
+    whole, for the rows of one policy.
     """
 
     matrix: sp.csr_matrix
     scale: np.ndarray
+    common: sp.csr_matrix | None = None
+    specific: sp.csr_matrix | None = None
 
     def reward_base(self, reward: np.ndarray) -> np.ndarray:
         n = reward.shape[0]
@@ -254,10 +315,17 @@ class BellmanOperator:
     def backup(self, base: np.ndarray, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``Q`` over every stacked row, into ``out`` when given (a solve reuses one buffer: no page faults)."""
         if out is None:
-            out = base.copy()
-        else:
+            out = np.empty_like(base)
+        if self.common is None or self.specific is None:
             np.copyto(out, base)
-        _csr_matvec_add(self.matrix, values, out)
+            _csr_matvec_add(self.matrix, values, out)
+            return out
+        shared = np.zeros_like(values)
+        _csr_matvec_add(self.common, values, shared)
+        n = values.shape[0]
+        np.multiply(self.scale.reshape(-1, n), shared, out=out.reshape(-1, n))
+        out += base
+        _csr_matvec_add(self.specific, values, out)
         return out
 
     def rows(self, rows: np.ndarray) -> sp.csr_matrix:
@@ -317,7 +385,12 @@ def bellman_operator(mdp: MDP) -> BellmanOperator:
     return cached
 
 
-def _build_operator(mdp: MDP) -> BellmanOperator:
+#: A full backup is factored into common and specific parts only when that reads at most this fraction of the entries.
+FACTOR_MAX_FRACTION = 0.6
+
+
+def _build_operator(mdp: MDP, *, factor: bool | None = None) -> BellmanOperator:
+    """The operator of ``mdp``; ``factor`` forces the common-successor factoring on or off (None: when it pays)."""
     P = mdp.transitions
     n = mdp.n_states
     row_of = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
@@ -325,28 +398,66 @@ def _build_operator(mdp: MDP) -> BellmanOperator:
     self_loop = np.zeros(P.shape[0])
     self_loop[row_of[on_diag]] = P.data[on_diag]
     scale = 1.0 / (1.0 - mdp.gamma * self_loop)
-    keep = ~on_diag
-    data = (mdp.gamma * P.data * scale[row_of])[keep]
+    matrix = _scaled_off_diagonal(P, mdp.gamma * scale, row_of, ~on_diag)
+    operator = BellmanOperator(matrix=matrix, scale=scale)
+    if factor is False or mdp.n_actions < 2:
+        return operator
+    common = _common_successors(P, n, mdp.n_actions, required=None if factor else FACTOR_MAX_FRACTION)
+    if common is None:
+        return operator
+    # each action's rows less the common part; entries the common part used up entirely are dropped
+    rest = P - sp.vstack([common] * mdp.n_actions, format="csr")
+    rest.eliminate_zeros()
+    rest_rows = np.repeat(np.arange(rest.shape[0]), np.diff(rest.indptr))
+    specific = _scaled_off_diagonal(rest, mdp.gamma * scale, rest_rows, rest.indices != (rest_rows % n))
+    if factor is None and common.nnz + specific.nnz + 2 * P.shape[0] > FACTOR_MAX_FRACTION * matrix.nnz:
+        return operator
+    return BellmanOperator(matrix=matrix, scale=scale, common=sp.csr_matrix(mdp.gamma * common), specific=specific)
+
+
+def _scaled_off_diagonal(
+    P: sp.csr_matrix, row_scale: np.ndarray, row_of: np.ndarray, keep: np.ndarray
+) -> sp.csr_matrix:
+    """The entries ``keep`` of the stacked ``P``, row ``r`` multiplied by ``row_scale[r]``."""
+    data = (P.data * row_scale[row_of])[keep]
     indptr = np.concatenate([[0], np.cumsum(np.bincount(row_of[keep], minlength=P.shape[0]))])
-    matrix = sp.csr_matrix((data, P.indices[keep], indptr), shape=P.shape)
-    return BellmanOperator(matrix=matrix, scale=scale)
+    return sp.csr_matrix((data, P.indices[keep], indptr), shape=P.shape)
 
 
-def _solve(mdp: MDP, policy: np.ndarray, rhs: np.ndarray, *, values: bool) -> np.ndarray:
-    """Solve ``(I - gamma P_pi) X = rhs`` (``values``) or ``(I - gamma P_pi)^T X = rhs`` by one LU.
+def _common_successors(P: sp.csr_matrix, n: int, m: int, *, required: float | None) -> sp.csr_matrix | None:
+    """``C = min_a P_a`` off the diagonal (``N x N``), or None once it is too small to pay (``required`` set)."""
+    common = P[:n]
+    for a in range(1, m):
+        common = common.minimum(P[a * n : (a + 1) * n])
+        if required is not None and (m - 1) * common.nnz < (1.0 - required) * P.nnz:
+            return None  # factoring would save less than the fraction asked for
+    common = sp.csr_matrix(common)
+    common.setdiag(0.0)
+    common.eliminate_zeros()
+    return common
+
+
+class _Factor:
+    """One sparse LU of a policy's ``I - gamma P_pi``, for value systems and their transposes.
 
     The matrix is permuted symmetrically by the fill order of :func:`_policy_order`. The
     CSR arrays of ``I - gamma P_pi`` read as CSC are its transpose, so no format conversion:
     SuperLU factors the transpose, and ``trans="T"`` gives the value system. The matrix is
     strictly diagonally dominant, so no pivoting is needed and any symmetric order is stable.
     """
-    A = _policy_system(mdp, policy)
-    order = _policy_order(mdp, A)
-    lu = _factor(A, order)
-    permuted = lu.solve(np.asfortranarray(rhs[order], dtype=np.float64), trans="T" if values else "N")
-    out = np.empty_like(permuted)
-    out[order] = permuted
-    return out
+
+    def __init__(self, mdp: MDP, policy: np.ndarray) -> None:
+        A = _policy_system(mdp, policy)
+        self.mdp = mdp
+        self.order = _policy_order(mdp, A)
+        self.lu = _factor(A, self.order)
+
+    def solve(self, rhs: np.ndarray, *, values: bool) -> np.ndarray:
+        """``(I - gamma P_pi) X = rhs`` (``values``) or ``(I - gamma P_pi)^T X = rhs``; ``rhs`` (N,) or (N, j)."""
+        permuted = self.lu.solve(np.asfortranarray(rhs[self.order], dtype=np.float64), trans="T" if values else "N")
+        out = np.empty_like(permuted)
+        out[self.order] = permuted
+        return out
 
 
 def _policy_system(mdp: MDP, policy: np.ndarray) -> sp.csr_matrix:

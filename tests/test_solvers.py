@@ -168,3 +168,67 @@ def test_value_optimality_hypothesis(
     brute = brute_force(mdp, w)
     assert sol.value >= brute.best_value - 1e-9
     np.testing.assert_allclose(sol.state_mu @ w, brute.best_state_values, atol=1e-9)
+
+
+def _slippery_mdp(seed: int, *, n_states: int = 6, n_actions: int = 3, slip: float = 0.4) -> MDP:
+    """Each action reaches its own target with ``1 - slip``; the slip goes to the same states whatever the action."""
+    rng = np.random.default_rng(seed)
+    noise = rng.random((n_states, n_states)) * (rng.random((n_states, n_states)) < 0.6)
+    noise[np.arange(n_states), rng.integers(n_states, size=n_states)] += 0.1
+    noise /= noise.sum(axis=1, keepdims=True)
+    P = np.repeat(slip * noise[None], n_actions, axis=0)
+    targets = rng.integers(n_states, size=(n_actions, n_states))
+    a_idx, s_idx = np.meshgrid(np.arange(n_actions), np.arange(n_states), indexing="ij")
+    P[a_idx, s_idx, targets] += 1.0 - slip
+    alpha = rng.random(n_states) + 0.05
+    return MDP.from_arrays(P, rng.random((n_states, 3)), alpha / alpha.sum(), [0.5, 0.9, 0.95][seed % 3])
+
+
+def _dense_q(mdp: MDP, reward: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``Q = R + gamma P V`` (M x N) densely, then self-loop-eliminated: ``(Q - gamma p_ss V) / (1 - gamma p_ss)``."""
+    P = dense_transitions(mdp)
+    self_loop = P[:, np.arange(mdp.n_states), np.arange(mdp.n_states)]
+    q = reward + mdp.gamma * P @ values
+    return (q - mdp.gamma * self_loop * values) / (1.0 - mdp.gamma * self_loop)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_factored_backup_is_the_dense_backup(seed: int) -> None:
+    # the common-successor factoring (forced on, and chosen by itself where slips are shared) and the plain
+    # stacked backup give the same Q as a dense computation, on models with and without common successors
+    from irlx.solvers import _build_operator, bellman_operator
+
+    for mdp in (_slippery_mdp(seed), random_mdp(seed, n_states=6, n_actions=4, sparsity=0.2)):
+        rng = np.random.default_rng(seed)
+        reward, values = mdp.features @ _weights(seed, mdp.n_features), rng.uniform(-3.0, 3.0, mdp.n_states)
+        expected = _dense_q(mdp, reward, values)
+        for op in (_build_operator(mdp, factor=True), _build_operator(mdp, factor=False), bellman_operator(mdp)):
+            q = op.backup(op.reward_base(reward), values).reshape(mdp.n_actions, mdp.n_states)
+            np.testing.assert_allclose(q, expected, rtol=1e-13, atol=1e-13)
+        assert _build_operator(mdp, factor=True).common is not None
+    # where slips are shared by many actions the factoring pays, and is chosen by itself
+    assert bellman_operator(_slippery_mdp(seed, n_states=40, n_actions=8)).common is not None
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_slippery_models_attain_the_brute_force_optimum(seed: int) -> None:
+    from irlx.solvers import _build_operator
+
+    mdp = _slippery_mdp(seed)
+    object.__setattr__(mdp, "_bellman_operator", _build_operator(mdp, factor=True))  # the factored backup
+    w = _weights(seed, mdp.n_features)
+    brute = brute_force(mdp, w)
+    sol = optimal_policy(mdp, w)
+    np.testing.assert_allclose(sol.state_mu @ w, brute.best_state_values, atol=1e-9)
+    np.testing.assert_allclose(sol.mu, mdp.features.T @ dense_occupancy(mdp, sol.policy), atol=1e-12)
+
+
+def test_state_mu_is_solved_on_demand_and_exact(tiny_mdp: MDP) -> None:
+    sol = optimal_policy(tiny_mdp, _weights(1, tiny_mdp.n_features))
+    for j in range(tiny_mdp.n_features):
+        np.testing.assert_allclose(sol.state_mu[:, j], dense_state_values(tiny_mdp, sol.policy, np.eye(3)[j]),
+                                   atol=1e-12)
+    assert sol.state_mu is sol.state_mu  # solved once
+    ev = sol.evaluation()
+    np.testing.assert_array_equal(ev.mu, sol.mu)
+    np.testing.assert_allclose(tiny_mdp.alpha @ ev.state_mu, sol.mu, atol=1e-12)
