@@ -24,8 +24,10 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 from irlx.errors import SolverError
 from irlx.model import MDP, check_policy, check_weights
 
-#: Evaluation sweeps between two policy improvements (ALGORITHM.md section 8: about 20).
-EVALUATION_SWEEPS = 20
+#: Evaluation sweeps between two policy improvements. ALGORITHM.md section 8 measured about 20 as best; with
+#: the factored backups and the contiguous greedy pass an improvement costs fewer sweeps, and 12-15 won side
+#: by side on both paper models (grid 48 -> 39-42 ms, golf level).
+EVALUATION_SWEEPS = 12
 #: The same under a floor (Lemma 1), where the policy, not the evaluation, limits how fast the bound closes.
 FLOOR_SWEEPS = 10
 #: Relative width within which actions count as tied; ties go to the lowest action index.
@@ -35,6 +37,9 @@ TIE_TOL = 1e-12
 #: are tiny (a 200 x 200 grid far from every feature's centre) policy iteration otherwise cycles
 #: among actions whose gaps are rounding noise (up to 5e-11 there, against a scale of 3).
 NOISE_TOL = 1e-10
+#: SuperLU's panel size and supernode relaxation: smaller than its defaults (10 and 1) factor the grid world's
+#: policies 4-15% faster side by side, and mini-golf's no slower.
+SUPERLU_BLOCKING = {"panel_size": 4, "relax": 4}
 #: Minimum degree ordering is tried only when the union pattern has at most this many entries per state.
 MMD_MAX_DENSITY = 40
 
@@ -470,7 +475,7 @@ def _factor(A: sp.csr_matrix, order: np.ndarray) -> spla.SuperLU:
     A = A[order][:, order]
     transposed = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape[::-1])
     return spla.splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                     options={"SymmetricMode": True, "Equil": False})
+                     options={"SymmetricMode": True, "Equil": False}, **SUPERLU_BLOCKING)
 
 
 def _policy_order(mdp: MDP, A: sp.csr_matrix) -> np.ndarray:
