@@ -334,19 +334,8 @@ class BellmanOperator:
         return out
 
     def rows(self, rows: np.ndarray) -> sp.csr_matrix:
-        """The stacked rows ``rows`` as a CSR matrix (scipy's gather kernel, without its checks when there)."""
-        kernel = _scipy_kernel("csr_row_index")
-        A = self.matrix
-        if kernel is None:
-            return A[rows]
-        rows = rows.astype(A.indptr.dtype, copy=False)
-        indptr = np.empty(rows.shape[0] + 1, dtype=A.indptr.dtype)
-        indptr[0] = 0
-        np.cumsum(A.indptr[rows + 1] - A.indptr[rows], out=indptr[1:])
-        indices = np.empty(indptr[-1], dtype=A.indices.dtype)
-        data = np.empty(indptr[-1], dtype=A.data.dtype)
-        kernel(rows.shape[0], rows, A.indptr, A.indices, A.data, indices, data)
-        return sp.csr_matrix((data, indices, indptr), shape=(rows.shape[0], A.shape[1]))
+        """The stacked rows ``rows`` as a CSR matrix."""
+        return _gather_rows(self.matrix, rows)
 
     def evaluate_partially(self, policy: np.ndarray, base: np.ndarray, values: np.ndarray, sweeps: int) -> np.ndarray:
         """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
@@ -445,17 +434,25 @@ def _common_successors(P: sp.csr_matrix, n: int, m: int, *, required: float | No
 class _Factor:
     """One sparse LU of a policy's ``I - gamma P_pi``, for value systems and their transposes.
 
-    The matrix is permuted symmetrically by the fill order of :func:`_policy_order`. The
+    The matrix is permuted symmetrically by the model's fixed fill order (:func:`_fill_order`)
+    or, where it has none, by the policy's own reverse Cuthill-McKee order. The
     CSR arrays of ``I - gamma P_pi`` read as CSC are its transpose, so no format conversion:
     SuperLU factors the transpose, and ``trans="T"`` gives the value system. The matrix is
     strictly diagonally dominant, so no pivoting is needed and any symmetric order is stable.
     """
 
     def __init__(self, mdp: MDP, policy: np.ndarray) -> None:
-        A = _policy_system(mdp, policy)
         self.mdp = mdp
-        self.order = _policy_order(mdp, A)
-        self.lu = _factor(A, self.order)
+        fixed = _fill_order(mdp)
+        if fixed is None:
+            A = _policy_system(mdp, policy)
+            self.order = reverse_cuthill_mckee(A, symmetric_mode=False)
+            self.lu = _factor(A, self.order)
+        else:
+            # the rows of the system, already ordered, gathered from every action's: no arithmetic, no permuting
+            self.order = fixed
+            systems = _ordered_systems(mdp, fixed)
+            self.lu = _factor_ordered(_gather_rows(systems, policy[fixed] * mdp.n_states + np.arange(mdp.n_states)))
 
     def solve(self, rhs: np.ndarray, *, values: bool) -> np.ndarray:
         """``(I - gamma P_pi) X = rhs`` (``values``) or ``(I - gamma P_pi)^T X = rhs``; ``rhs`` (N,) or (N, j)."""
@@ -472,16 +469,52 @@ def _policy_system(mdp: MDP, policy: np.ndarray) -> sp.csr_matrix:
 
 def _factor(A: sp.csr_matrix, order: np.ndarray) -> spla.SuperLU:
     """SuperLU of ``A^T`` permuted symmetrically by ``order``, without pivoting."""
-    A = A[order][:, order]
+    return _factor_ordered(A[order][:, order])
+
+
+def _factor_ordered(A: sp.csr_matrix) -> spla.SuperLU:
+    """SuperLU of ``A^T`` as it stands (its CSR arrays read as CSC), without pivoting."""
     transposed = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape[::-1])
     return spla.splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                      options={"SymmetricMode": True, "Equil": False}, **SUPERLU_BLOCKING)
 
 
-def _policy_order(mdp: MDP, A: sp.csr_matrix) -> np.ndarray:
-    """The symmetric fill order for one policy's system: the model's fixed order, or the policy's own RCM."""
-    fixed = _fill_order(mdp)
-    return reverse_cuthill_mckee(A, symmetric_mode=False) if fixed is None else fixed
+def _ordered_systems(mdp: MDP, order: np.ndarray) -> sp.csr_matrix:
+    """Every stacked row of ``I - gamma P`` in the fixed order, built once per model and cached on it.
+
+    Row ``a N + i`` is state ``order[i]`` under action ``a``, its columns renumbered by the
+    order and sorted, the diagonal always stored: a policy's permuted system is then a
+    gather of ``N`` of these rows, the same numbers ``_factor`` would permute into place.
+    """
+    cached = mdp.__dict__.get("_ordered_systems")
+    if cached is not None:
+        return cached
+    n, m = mdp.n_states, mdp.n_actions
+    position = np.empty(n, dtype=np.int64)
+    position[order] = np.arange(n)
+    stacked = _gather_rows(mdp.transitions, (np.arange(m)[:, None] * n + order[None, :]).ravel())
+    row_of = np.repeat(np.arange(m * n), np.diff(stacked.indptr))
+    rows = np.concatenate([row_of, np.arange(m * n)])
+    columns = np.concatenate([position[stacked.indices], np.tile(np.arange(n), m)])
+    data = np.concatenate([-mdp.gamma * stacked.data, np.ones(m * n)])
+    systems = sp.coo_matrix((data, (rows, columns)), shape=(m * n, n)).tocsr()  # sums onto the diagonal, sorts
+    object.__setattr__(mdp, "_ordered_systems", systems)
+    return systems
+
+
+def _gather_rows(A: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix:
+    """``A[rows]`` through scipy's gather kernel, without its checks, when the build has it."""
+    kernel = _scipy_kernel("csr_row_index")
+    if kernel is None:
+        return A[rows]
+    rows = rows.astype(A.indptr.dtype, copy=False)
+    indptr = np.empty(rows.shape[0] + 1, dtype=A.indptr.dtype)
+    indptr[0] = 0
+    np.cumsum(A.indptr[rows + 1] - A.indptr[rows], out=indptr[1:])
+    indices = np.empty(indptr[-1], dtype=A.indices.dtype)
+    data = np.empty(indptr[-1], dtype=A.data.dtype)
+    kernel(rows.shape[0], rows, A.indptr, A.indices, A.data, indices, data)
+    return sp.csr_matrix((data, indices, indptr), shape=(rows.shape[0], A.shape[1]))
 
 
 def _fill_order(mdp: MDP) -> np.ndarray | None:
