@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from irlx.model import MDP
-from irlx.solvers import Evaluation, evaluate, optimal_policy, optimal_policy_above
+from irlx.solvers import Evaluation, _Factor, evaluate, optimal_policy, optimal_policy_above
 
 
 def random_weight(rng: np.random.Generator, k: int) -> np.ndarray:
@@ -126,9 +126,11 @@ def warm_against_cold(
     Each repetition draws a fresh nearby weight; its optimal policy and exact evaluation
     are prepared untimed (the learner has them from its library). Timed: a cold solve,
     a warm solve from the :class:`Evaluation` (a free start) and one from the bare policy
-    (which pays one exact evaluation first).
+    (which pays one exact evaluation first). Also timed: the exact evaluation of the optimum
+    alone (its LU, value and occupancy solves), which every solve ends with whatever its start;
+    ``cold / exact`` is therefore the most any warm start can gain while ``mu`` stays exact.
     """
-    cold, warm, warm_policy, checks = [], [], [], []
+    cold, warm, warm_policy, exact, checks = [], [], [], [], []
     iterations: dict[str, list[int]] = {"cold": [], "warm": []}
     for _ in range(repeats):
         start = evaluate(mdp, optimal_policy(mdp, nearby_weight(w, rng, noise), tol=tol).policy)
@@ -141,13 +143,21 @@ def warm_against_cold(
         began = time.perf_counter()
         p = optimal_policy(mdp, w, tol=tol, start=start.policy)
         warm_policy.append(time.perf_counter() - began)
+        began = time.perf_counter()
+        factor = _Factor(mdp, c.policy)
+        factor.solve(mdp.features @ w, values=True)
+        factor.solve(mdp.alpha, values=False)
+        exact.append(time.perf_counter() - began)
         iterations["cold"].append(c.iterations)
         iterations["warm"].append(h.iterations)
         checks.append(bool(np.array_equal(c.policy, h.policy) and np.array_equal(c.policy, p.policy)))
         checks[-1] &= abs(c.value - h.value) <= 1e-9
     cold_m, warm_m, warm_p = statistics.median(cold), statistics.median(warm), statistics.median(warm_policy)
+    exact_m = statistics.median(exact)
     return {
         "noise": noise,
+        "exact_evaluation_median_seconds": exact_m,
+        "bound_cold_vs_exact_evaluation": cold_m / exact_m,
         "cold_median_seconds": cold_m,
         "warm_median_seconds": warm_m,
         "warm_from_policy_median_seconds": warm_p,
