@@ -23,6 +23,10 @@ class NotFoundError(IrlxError):
     """An unknown model, demo set or library name."""
 
 
+class AmbiguousNameError(IrlxError):
+    """A strategy name that several learned strategies share (learned from different sources)."""
+
+
 class StoreError(IrlxError):
     """A store file that is corrupt, foreign, of an unknown format version, or locked."""
 

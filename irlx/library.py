@@ -8,19 +8,28 @@ one model fingerprint. The store persists it; the learners return new libraries.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from irlx.errors import FingerprintError, ModelError
+from irlx.errors import AmbiguousNameError, FingerprintError, ModelError
 from irlx.model import MDP
 
 DEFAULT_LIBRARY = "default"
+#: The source of a strategy given as ``--mu`` (not a valid demo set name, so never one).
+MU_SOURCE = "--mu"
 
 
 @dataclass(frozen=True, eq=False)
 class LearnedStrategy:
-    """One expert strategy matched from the library: eq. (2)'s mixture and its exact error."""
+    """One expert strategy matched from the library: eq. (2)'s mixture and its exact error.
+
+    ``source`` says where the expert came from: the name of the stored demo set whose label
+    is ``name``, :data:`MU_SOURCE` for a ``--mu`` (named by a hash of its values), the
+    absolute path of a demo CSV, or ``None`` for a record written before irlx kept sources.
+    A strategy is ``(source, name)``: demo sets that share labels give different strategies.
+    """
 
     name: str
     expert_mu: np.ndarray
@@ -29,6 +38,35 @@ class LearnedStrategy:
     error: float
     epsilon: float
     learned_at: float
+    source: str | None = None
+
+    @property
+    def qualified_name(self) -> str:
+        """``SOURCE/NAME``, the name no other strategy of a library shares (``/NAME`` without a source)."""
+        return f"{self.source or ''}/{self.name}"
+
+    def is_relearned_by(self, source: str | None, name: str, expert_mu: np.ndarray) -> bool:
+        """Whether learning ``name`` from ``source`` replaces this record: the same name from the same source.
+
+        Where either side has no source (an older file, or a caller that gave none), the
+        expert ``mu`` must be bit-identical too, so another expert's record is never replaced.
+        """
+        if name != self.name:
+            return False
+        if source is not None and self.source is not None:
+            return source == self.source
+        return source == self.source or np.array_equal(expert_mu, self.expert_mu)
+
+
+def describe_source(source: str | None) -> str:
+    """A source as the user knows it, for messages."""
+    if source is None:
+        return "no recorded source"
+    if source == MU_SOURCE:
+        return "--mu"
+    if source.startswith("/"):
+        return f"file {source}"
+    return f"demo set {source!r}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,7 +82,7 @@ class Library:
         origin: ``(T,)`` strategy name that added each policy.
         iteration: ``(T,)`` projection iteration that added it (0: the initial random weight).
         added_at: ``(T,)`` Unix time it was added.
-        strategies: the strategies learned into the library, by name, last learning wins.
+        strategies: the strategies learned into the library; one per ``(source, name)``, last learning wins.
     """
 
     name: str
@@ -96,10 +134,31 @@ class Library:
         return arr
 
     def strategy(self, name: str) -> LearnedStrategy | None:
-        for learned in self.strategies:
-            if learned.name == name:
-                return learned
-        return None
+        """The learned strategy that ``name`` names: a bare ``NAME`` or ``SOURCE/NAME``; None if none does.
+
+        Raises:
+            AmbiguousNameError: several strategies answer to ``name`` (demo sets sharing a
+                label); the message lists their ``SOURCE/NAME`` forms.
+        """
+        found = [s for s in self.strategies if name in (s.name, s.qualified_name)]
+        if len(found) > 1:
+            sources = ", ".join(describe_source(s.source) for s in found)
+            forms = ", ".join(s.qualified_name for s in found)
+            raise AmbiguousNameError(
+                f"library {self.name!r} has {len(found)} strategies named {name!r} (from {sources});"
+                f" name one as SOURCE/NAME: {forms}"
+            )
+        return found[0] if found else None
+
+    def with_only_strategies_of(self, experts: Sequence[tuple[str | None, str, np.ndarray]]) -> Library:
+        """This library recording only the strategies that learning ``(source, name, mu)`` experts would replace.
+
+        What a learner is given: its reuse test looks a strategy up by name, and must find
+        the record of the same source, never another demo set's strategy of the same label.
+        """
+        return replace(self, strategies=tuple(
+            s for s in self.strategies if any(s.is_relearned_by(*expert) for expert in experts)
+        ))
 
     def with_policies(self, added: Library) -> Library:
         """This library followed by the policies of ``added`` (same model), ids renumbered after ours."""
@@ -118,10 +177,19 @@ class Library:
         )
 
     def with_strategies(self, learned: tuple[LearnedStrategy, ...]) -> Library:
-        """Record learned strategies; a name learned again replaces its earlier entry."""
-        names = {s.name for s in learned}
-        kept = tuple(s for s in self.strategies if s.name not in names)
-        return replace(self, strategies=kept + tuple(learned))
+        """Record learned strategies; one learned again from the same source replaces its earlier entry.
+
+        The same name from another source is another strategy: both records are kept. A
+        record given without a source keeps the source of the one it replaces.
+        """
+        recorded = list(self.strategies)
+        for new in learned:
+            replaced = [s for s in recorded if s.is_relearned_by(new.source, new.name, new.expert_mu)]
+            known = next((s.source for s in replaced if s.source is not None), None)
+            if new.source is None and known is not None:
+                new = replace(new, source=known)
+            recorded = [s for s in recorded if all(s is not r for r in replaced)] + [new]
+        return replace(self, strategies=tuple(recorded))
 
     def tail(self, start: int) -> Library:
         """The policies with ids ``start..T-1``, as a library of their own (what a run added)."""
