@@ -9,10 +9,12 @@ else ``--store`` or ``IRLX_STORE``)::
 
 Every file's root group carries ``irlx_type`` and ``irlx_format`` attributes; sparse
 matrices are groups with ``data``/``indices``/``indptr`` datasets and a ``shape``
-attribute. Writes are atomic: a new file in the same folder, flushed and fsynced, then
-renamed over the old one, so a crash leaves the old file or the new one. A library's
-read-modify-write holds an exclusive ``flock`` on a side lock file, so concurrent
-learners lose nothing.
+attribute. A library's learned strategies are groups ``strategies/NNNNN`` with a ``name``
+and a ``source`` attribute (files written before sources were kept have none: the record
+loads with an unknown source; format 1 either way). Writes are atomic: a new file in the
+same folder, flushed and fsynced, then renamed over the old one, so a crash leaves the old
+file or the new one. A library's read-modify-write holds an exclusive ``flock`` on a side
+lock file, so concurrent learners lose nothing.
 """
 
 from __future__ import annotations
@@ -414,6 +416,8 @@ def _write_library(f: h5py.File, library: Library) -> None:
         group.attrs["error"] = learned.error
         group.attrs["epsilon"] = learned.epsilon
         group.attrs["learned_at"] = learned.learned_at
+        if learned.source is not None:
+            group.attrs["source"] = learned.source
         group.create_dataset("expert_mu", data=learned.expert_mu)
         group.create_dataset("policy_ids", data=learned.policy_ids.astype(np.int64))
         group.create_dataset("mixture", data=learned.mixture)
@@ -433,6 +437,7 @@ def _read_library(f: h5py.File, path: Path) -> Library:
             error=float(s.attrs["error"]),
             epsilon=float(s.attrs["epsilon"]),
             learned_at=float(s.attrs["learned_at"]),
+            source=str(s.attrs["source"]) if "source" in s.attrs else None,  # absent in files before sources
         ))
     library = Library(
         name=str(f.attrs["name"]),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import h5py
@@ -14,6 +15,7 @@ from hypothesis import strategies as st
 import irlx.store as store_module
 from irlx.demos import DemoSet
 from irlx.errors import IrlxError, ModelError, NotFoundError, StoreError
+from irlx.library import MU_SOURCE, LearnedStrategy, Library
 from irlx.model import MDP
 from irlx.store import Store, read_model_file, write_model_npz
 from tests.conftest import dense_transitions, random_mdp
@@ -107,6 +109,43 @@ def test_demo_set_round_trip(demos: DemoSet) -> None:
             np.testing.assert_array_equal(loaded.expert_weights, demos.expert_weights)
         np.testing.assert_array_equal(loaded.lengths(), demos.lengths())
         assert store.demo_names() == ["d"]
+
+
+sources = st.none() | st.just(MU_SOURCE) | st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,20}", fullmatch=True) | st.text(
+    st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), min_size=1, max_size=30)
+
+
+@settings(max_examples=25, deadline=None)
+@given(picked=st.lists(st.tuples(sources, st.sampled_from(["expert-0", "expert-1", "mu-0123456789"])), max_size=6,
+                       unique=True))
+def test_learned_strategies_round_trip_with_their_sources(picked: list[tuple[str | None, str]]) -> None:
+    mdp = random_mdp(4)
+    rng = np.random.default_rng(len(picked))
+    strategies = tuple(
+        LearnedStrategy(name, rng.random(mdp.n_features), np.array([0]), np.array([1.0]), float(rng.random()), 0.1,
+                        float(i), source)
+        for i, (source, name) in enumerate(picked)
+    )
+    library = replace(Library.empty("lib", mdp), strategies=strategies)
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Store.open(tmp)
+        store.save_library("m", library)
+        loaded = store.load_library("m", "lib", mdp=mdp)
+    assert [(s.source, s.name) for s in loaded.strategies] == picked
+    for before, after in zip(strategies, loaded.strategies, strict=True):
+        np.testing.assert_array_equal(after.expert_mu, before.expert_mu)
+        assert (after.error, after.learned_at, after.qualified_name) == (before.error, before.learned_at,
+                                                                          before.qualified_name)
+
+
+def test_a_strategy_without_source_attribute_loads_with_none(store: Store) -> None:
+    mdp = random_mdp(4)
+    learned = LearnedStrategy("e", np.zeros(mdp.n_features), np.array([0]), np.array([1.0]), 0.0, 0.1, 0.0, "a")
+    path = store.save_library("m", replace(Library.empty("lib", mdp), strategies=(learned,)))
+    with h5py.File(path, "r+") as f:
+        assert f["strategies/00000"].attrs["source"] == "a"
+        del f["strategies/00000"].attrs["source"]
+    assert [(s.source, s.name) for s in store.load_library("m", "lib").strategies] == [(None, "e")]
 
 
 def test_names_listing_and_removal(store: Store) -> None:
