@@ -18,13 +18,14 @@ import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from irlx.demos import DemoSet, read_demo_csv
 from irlx.errors import IrlxError
 from irlx.hull import closest_point
-from irlx.library import DEFAULT_LIBRARY, Library
+from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Library
 from irlx.model import MDP
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
@@ -50,8 +51,10 @@ class LearnOutcome:
     strategies: list[StrategyReport]
     seconds: float
     cpu_seconds: float
+    sources: tuple[str, ...] = ()
 
     def as_json(self) -> dict[str, object]:
+        sources = self.sources or (None,) * len(self.strategies)
         return {
             "mdp": self.mdp_name,
             "library": self.library.name,
@@ -60,7 +63,8 @@ class LearnOutcome:
             "added_ids": self.added_ids,
             "seconds": self.seconds,
             "cpu_seconds": self.cpu_seconds,
-            "strategies": [s.as_json() for s in self.strategies],
+            "strategies": [{**s.as_json(), "source": source}
+                           for s, source in zip(self.strategies, sources, strict=True)],
         }
 
 
@@ -75,10 +79,12 @@ class MatchResult:
     error: float
     empirical_error: float | None
     empirical_mu: np.ndarray | None = None
+    source: str | None = None
 
     def as_json(self) -> dict[str, object]:
         return {
             "name": self.name,
+            "source": self.source,
             "policy_ids": self.policy_ids.tolist(),
             "lambda": self.mixture.tolist(),
             "mu": self.mu.tolist(),
@@ -87,10 +93,27 @@ class MatchResult:
         }
 
 
+class Expert(NamedTuple):
+    """One expert strategy to learn or match: its name, expert ``mu`` and source (see ``LearnedStrategy``)."""
+
+    name: str
+    mu: np.ndarray
+    source: str
+
+
+def _is_demo_file(store: Store, demos: str) -> bool:
+    return demos.lower().endswith(".csv") or (Path(demos).is_file() and demos not in store.demo_names())
+
+
+def demos_source(store: Store, demos: str) -> str:
+    """The source recorded for the strategies of ``demos``: the stored set's name, or the CSV's absolute path."""
+    return str(Path(demos).resolve()) if _is_demo_file(store, demos) else demos
+
+
 def load_demos(store: Store, mdp_name: str, mdp: MDP, demos: str) -> DemoSet:
     """A stored demo set by name, or a demo CSV by path, checked against the model."""
     path = Path(demos)
-    if demos.lower().endswith(".csv") or (path.is_file() and demos not in store.demo_names()):
+    if _is_demo_file(store, demos):
         return read_demo_csv(path, mdp)
     demo_set, recorded_on = store.load_demos(demos)
     demo_set.check_model(mdp, where=f"demo set {demos!r} (recorded on model {recorded_on!r})")
@@ -100,9 +123,9 @@ def load_demos(store: Store, mdp_name: str, mdp: MDP, demos: str) -> DemoSet:
 def mu_strategy_name(mu: np.ndarray) -> str:
     """The name of a strategy given as ``--mu``: from its values, so the same ``mu`` always gets the same name.
 
-    A library records strategies by name, and a name learned again replaces its entry; a
-    positional name (``mu-0`` for the first ``--mu`` of every run) made a later run, or a
-    concurrent one, overwrite the record of a different strategy.
+    A library records strategies by source and name, and a name learned again from the same
+    source replaces its entry; a positional name (``mu-0`` for the first ``--mu`` of every
+    run) made a later run, or a concurrent one, overwrite the record of a different strategy.
     """
     digest = hashlib.sha256(np.ascontiguousarray(mu, dtype=np.float64).tobytes()).hexdigest()
     return f"mu-{digest[:10]}"
@@ -110,19 +133,24 @@ def mu_strategy_name(mu: np.ndarray) -> str:
 
 def strategies_from(
     store: Store, mdp_name: str, mdp: MDP, *, demos: str | None = None, mus: Sequence[Sequence[float]] = ()
-) -> list[tuple[str, np.ndarray]]:
+) -> list[Expert]:
     """The expert strategies to learn or match: one per demo label (its empirical mu), one per ``--mu``."""
-    strategies: list[tuple[str, np.ndarray]] = []
+    strategies: list[Expert] = []
     if demos is not None:
         demo_set = load_demos(store, mdp_name, mdp, demos)
-        strategies += list(demo_set.feature_expectations(mdp).items())
+        source = demos_source(store, demos)
+        strategies += [Expert(label, mu, source) for label, mu in demo_set.feature_expectations(mdp).items()]
     for mu in mus:
         arr = np.asarray(mu, dtype=np.float64)
         if arr.shape != (mdp.n_features,) or not np.all(np.isfinite(arr)):
             raise IrlxError(f"--mu must have {mdp.n_features} finite numbers (one per feature), got {arr.size}")
-        strategies.append((mu_strategy_name(arr), arr))
+        strategies.append(Expert(mu_strategy_name(arr), arr, MU_SOURCE))
     if not strategies:
         raise IrlxError("give a demo set (name or .csv path) or at least one --mu")
+    labels = {s.name for s in strategies if s.source != MU_SOURCE}
+    clash = next((s.name for s in strategies if s.source == MU_SOURCE and s.name in labels), None)
+    if clash is not None:
+        raise IrlxError(f"demo label {clash!r} of {demos!r} is also the name of a --mu strategy; rename the label")
     return strategies
 
 
@@ -144,11 +172,14 @@ def learn(
 ) -> LearnOutcome:
     """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent)."""
     mdp = store.load_model(mdp_name)
-    strategies = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
+    experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
-    result = learn_strategies(mdp, strategies, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
-                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
+    # the learner reuses a strategy by name: show it only the records of these sources, never
+    # another demo set's strategy of the same label
+    own = snapshot.with_only_strategies_of([(e.source, e.name, e.mu) for e in experts])
+    result = learn_strategies(mdp, [(e.name, e.mu) for e in experts], own, epsilon=epsilon, transfer=transfer,
+                              max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
     added = result.library.tail(len(snapshot))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
 
@@ -169,7 +200,8 @@ def learn(
         nonlocal first, reports
         merged = current.with_policies(added)
         first, reports = len(current), rematch(current, merged)
-        return record_strategies(merged, reports, epsilon if transfer else float("nan"))
+        return record_strategies(merged, reports, epsilon if transfer else float("nan"),
+                                 sources=[e.source for e in experts])
 
     if len(added) or any(r.counters.status != "reused" for r in result.strategies):
         final = store.update_library(mdp_name, mdp, library, merge)
@@ -181,6 +213,7 @@ def learn(
         strategies=reports,
         seconds=result.seconds,
         cpu_seconds=result.cpu_seconds,
+        sources=tuple(e.source for e in experts),
     )
 
 
@@ -197,11 +230,13 @@ def match(
 ) -> tuple[Library, list[MatchResult]]:
     """Match each strategy from the stored library; with ``rollouts`` also execute the mixture."""
     mdp = store.load_model(mdp_name)
-    strategies = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
+    experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
     lib = store.load_library(mdp_name, library, mdp=mdp)
     if not len(lib):
         raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
-    return lib, match_strategies(mdp, lib, strategies, rollouts=rollouts, length=length, seed=seed)
+    results = match_strategies(mdp, lib, [(e.name, e.mu) for e in experts], rollouts=rollouts, length=length,
+                               seed=seed)
+    return lib, [replace(r, source=e.source) for r, e in zip(results, experts, strict=True)]
 
 
 def match_strategies(

@@ -201,12 +201,18 @@ def learn_strategies(
     return LearnResult(grown, len(work.new), reports, time.perf_counter() - began, time.process_time() - cpu_began)
 
 
-def record_strategies(library: Library, reports: Sequence[StrategyReport], epsilon: float) -> Library:
-    """``library`` with the strategies just learned (not those reused) recorded in it."""
+def record_strategies(library: Library, reports: Sequence[StrategyReport], epsilon: float, *,
+                      sources: Sequence[str | None] | None = None) -> Library:
+    """``library`` with the strategies just learned (not those reused) recorded in it.
+
+    ``sources``, one per report, says where each expert came from (see ``LearnedStrategy``).
+    """
     learned_at = time.time()
+    sources = [None] * len(reports) if sources is None else sources
     return library.with_strategies(tuple(
-        LearnedStrategy(r.name, r.expert_mu, r.match.policy_ids, r.match.mixture, r.match.error, epsilon, learned_at)
-        for r in reports if r.counters.status != "reused"
+        LearnedStrategy(r.name, r.expert_mu, r.match.policy_ids, r.match.mixture, r.match.error, epsilon, learned_at,
+                        source)
+        for r, source in zip(reports, sources, strict=True) if r.counters.status != "reused"
     ))
 
 

@@ -59,6 +59,7 @@ def test_format_1_store_loads_with_its_content() -> None:
     assert [s.name for s in library.strategies][:2] == ["expert-0", "expert-1"]
     assert len(library.strategies) == 3
     np.testing.assert_allclose([s.mixture.sum() for s in library.strategies], 1.0)
+    assert [s.source for s in library.strategies] == [None] * 3  # written before strategies kept a source
 
 
 def test_format_1_store_works_through_the_cli(store_copy: Store) -> None:
@@ -69,6 +70,27 @@ def test_format_1_store_works_through_the_cli(store_copy: Store) -> None:
     learned = run_cli(["learn", "grid", "experts", "--json"], store_copy.root)
     assert learned.exit_code == 0, learned.stderr
     assert '"added_ids": []' in learned.stdout  # learned before: reused from the v1 library
+
+
+def test_format_1_strategies_survive_another_demo_set_with_the_same_labels(store_copy: Store) -> None:
+    before = store_copy.load_library("grid")
+    generated = run_cli(["demo", "generate", "grid", "others", "--experts", "2", "--demos", "3", "--length", "6",
+                         "--seed", "7"], store_copy.root)
+    assert generated.exit_code == 0, generated.stderr
+    learned = run_cli(["learn", "grid", "others", "--max-iter", "3"], store_copy.root)
+    assert learned.exit_code == 0, learned.stderr
+    after = store_copy.load_library("grid")
+    assert [(s.source, s.name) for s in after.strategies] == [(None, s.name) for s in before.strategies] + [
+        ("others", "expert-0"), ("others", "expert-1")]
+    for old, kept in zip(before.strategies, after.strategies, strict=False):
+        np.testing.assert_array_equal(kept.expert_mu, old.expert_mu)
+    assert after.strategy("/expert-0") is after.strategies[0]
+    assert after.strategy("others/expert-0") is after.strategies[3]
+    ambiguous = run_cli(["render", "grid", store_copy.root / "x.png", "--library", "default", "--strategy",
+                         "expert-0"], store_copy.root)
+    assert ambiguous.exit_code == 2 and "no recorded source" in ambiguous.stderr and "/expert-0" in ambiguous.stderr
+    again = run_cli(["learn", "grid", "experts", "--json"], store_copy.root)
+    assert again.exit_code == 0 and '"added_ids": []' in again.stdout  # the v1 records are still reused
 
 
 @pytest.mark.parametrize("kind", sorted(FILES))
