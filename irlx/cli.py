@@ -387,7 +387,10 @@ def learn(
     store: StoreOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Learn strategies into a library, reusing what it holds (Algorithm 1)."""
+    """Learn strategies into a library, reusing what it holds (Algorithm 1).
+
+    A strategy is its source (demo set or --mu) and name (label): relearning replaces only its own record.
+    """
     if step not in ("segment", "hull"):
         raise IrlxError(f"--step must be segment or hull, got {step!r}")
     target = _store(store)
@@ -491,7 +494,10 @@ def library_list(mdp: Annotated[str, typer.Argument(help="Model name.")], store:
 @handled
 def library_show(mdp: Annotated[str, typer.Argument(help="Model name.")], library: LibraryOpt = DEFAULT_LIBRARY,
                  store: StoreOpt = None, as_json: JsonOpt = False) -> None:
-    """A library's policies (weight, mu, value, provenance) and the strategies learned into it."""
+    """A library's policies (weight, mu, value, provenance) and the strategies learned into it.
+
+    Demo sets sharing a label keep a strategy record each, shown with its source; SOURCE/NAME names one.
+    """
     lib = _store(store).load_library(mdp, library)
     policies = [
         {"id": i, "weight": lib.weights[i].tolist(), "mu": lib.mu[i].tolist(), "value": float(lib.values[i]),
@@ -500,8 +506,9 @@ def library_show(mdp: Annotated[str, typer.Argument(help="Model name.")], librar
         for i in range(len(lib))
     ]
     strategies = [
-        {"name": s.name, "error": s.error, "policy_ids": s.policy_ids.tolist(), "lambda": s.mixture.tolist(),
-         "expert_mu": s.expert_mu.tolist(), "epsilon": None if np.isnan(s.epsilon) else s.epsilon}
+        {"name": s.name, "source": s.source, "qualified_name": s.qualified_name, "error": s.error,
+         "policy_ids": s.policy_ids.tolist(), "lambda": s.mixture.tolist(), "expert_mu": s.expert_mu.tolist(),
+         "epsilon": None if np.isnan(s.epsilon) else s.epsilon}
         for s in lib.strategies
     ]
     if as_json:
@@ -513,9 +520,9 @@ def library_show(mdp: Annotated[str, typer.Argument(help="Model name.")], librar
         table.add_row(str(p["id"]), f"{p['value']:.4g}", "-" if p["epsilon"] is None else f"{p['epsilon']:g}",
                       p["strategy"], str(p["iteration"]), _fmt(np.array(p["weight"]), 3))
     out.print(table)
-    learned = Table("strategy", "error", "policies", "lambda", title="strategies learned")
+    learned = Table("strategy", "source", "error", "policies", "lambda", title="strategies learned")
     for s in strategies:
-        learned.add_row(s["name"], f"{s['error']:.4g}", ",".join(map(str, s["policy_ids"])),
+        learned.add_row(s["name"], s["source"] or "-", f"{s['error']:.4g}", ",".join(map(str, s["policy_ids"])),
                         _fmt(np.array(s["lambda"]), 3))
     out.print(learned)
 
@@ -549,7 +556,9 @@ def render_command(
     out_file: Annotated[Path, typer.Argument(help="Output picture (.png).")],
     library: Annotated[str | None, typer.Option(help="Play a library's learned strategy or policy.")] = None,
     demos: Annotated[str | None, typer.Option(help="Draw trajectories of a demo set.")] = None,
-    strategy: Annotated[str | None, typer.Option(help="The strategy (library) or label (demo set) to draw.")] = None,
+    strategy: Annotated[str | None, typer.Option(
+        help="The strategy (library) or label (demo set) to draw; SOURCE/NAME (e.g. experts/expert-0) names a "
+             "library's strategy whose label several demo sets share.")] = None,
     policy: Annotated[int | None, typer.Option(help="With --library: play this policy id instead.")] = None,
     episodes: Annotated[int, typer.Option(help="Episodes to draw.")] = 3,
     length: Annotated[int, typer.Option(help="Steps (shots) per drawn episode.")] = 8,
