@@ -53,6 +53,11 @@ class DemoSet:
             raise DemoError("strategy labels must be distinct and non-empty")
         if any("\x00" in label for label in self.labels):
             raise DemoError("strategy labels must not contain NUL characters (the store cannot hold them)")
+        for label in self.labels:
+            try:
+                label.encode("utf-8")
+            except UnicodeEncodeError:
+                raise DemoError(f"strategy label {label!r} is not valid Unicode text (a lone surrogate)") from None
         if strat.min() < 0 or strat.max() >= len(self.labels) or np.unique(strat).size != len(self.labels):
             raise DemoError("every strategy label must have at least one trajectory")
         if np.any(traj[:, 0] < 0):

@@ -58,6 +58,8 @@ def test_demo_set_checks_its_model(grid: MDP) -> None:
         demos.check_model(gridworld(6, seed=2))
     with pytest.raises(DemoError, match="NUL"):
         DemoSet(np.zeros((1, 2), dtype=np.int64), np.zeros(1, dtype=np.int64), ("a\x00b",), "")
+    with pytest.raises(DemoError, match="lone surrogate"):  # h5py cannot encode it: refused before the store
+        DemoSet(np.zeros((1, 2), dtype=np.int64), np.zeros(1, dtype=np.int64), ("a\ud800",), "")
     with pytest.raises(DemoError, match="every strategy label"):
         DemoSet(np.zeros((2, 2), dtype=np.int64), np.zeros(2, dtype=np.int64), ("a", "b"), "")
 

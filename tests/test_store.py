@@ -83,8 +83,8 @@ def demo_sets(draw: st.DrawFn) -> DemoSet:
     traj = rng.integers(0, 50, size=(m, length))
     ends = rng.integers(1, length + 1, size=m)
     traj[np.arange(length)[None, :] >= ends[:, None]] = -1
-    labels = tuple(draw(st.lists(st.text(st.characters(exclude_characters="\x00"), min_size=1, max_size=6),
-                                 min_size=n_labels, max_size=n_labels, unique=True)))
+    label = st.text(st.characters(exclude_characters="\x00", exclude_categories=("Cs",)), min_size=1, max_size=6)
+    labels = tuple(draw(st.lists(label, min_size=n_labels, max_size=n_labels, unique=True)))
     weights = rng.uniform(-1, 1, size=(n_labels, 3)) if draw(st.booleans()) else None
     return DemoSet(traj, np.arange(m) % n_labels, labels, "abc123", expert_weights=weights,
                    params={"source": "hypothesis", "seed": seed})
