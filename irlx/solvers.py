@@ -529,6 +529,12 @@ def _fill_order(mdp: MDP) -> np.ndarray | None:
     where every policy has the union's pattern and RCM's band fills in). The candidate
     giving the smaller LU of the all-zeros policy wins; the choice depends on the model
     alone and each order on the policy alone, so a policy always factorises the same way.
+
+    RCM's LU is sized by its envelope (:func:`_envelope_size`) where that settles the
+    comparison, not by factorising it: on a grid world the band holds ``N^1.5`` entries
+    and takes ``N^2`` time (21 s and 1.7 GB on the 300 x 300 grid, against 0.9 s for the
+    minimum degree LU). There the envelope is RCM's exact structural fill, which counts
+    the few far band entries that underflow to zero and SuperLU's ``L`` and ``U`` omit.
     """
     if "_fill_order" in mdp.__dict__:
         return mdp.__dict__["_fill_order"]
@@ -536,14 +542,22 @@ def _fill_order(mdp: MDP) -> np.ndarray | None:
     P = mdp.transitions
     pattern = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
     union = sp.csr_matrix(sum(pattern[a * n : (a + 1) * n] for a in range(mdp.n_actions)) + sp.identity(n))
+    del pattern
     chosen: np.ndarray | None = None
     if union.nnz <= MMD_MAX_DENSITY * n:
         weighted = sp.csc_matrix(union + sp.identity(n) * (mdp.n_actions + 1.0))
+        del union
         lu = spla.splu(weighted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         minimum_degree = np.argsort(lu.perm_c)
+        del lu, weighted
         probe = _policy_system(mdp, np.zeros(n, dtype=np.int64))
         own = reverse_cuthill_mckee(probe, symmetric_mode=False)
-        if _lu_size(_factor(probe, minimum_degree)) < _lu_size(_factor(probe, own)):
+        md_size = _lu_size(_factor(probe, minimum_degree))
+        # RCM's LU lies within its envelope; when that is its exact fill, or already no larger than
+        # minimum degree's LU, it decides without factorising the band (N^1.5 entries, N^2 time on a grid)
+        envelope, exact = _envelope_size(probe, own)
+        own_size = envelope if exact or envelope <= md_size else _lu_size(_factor(probe, own))
+        if md_size < own_size:
             chosen = minimum_degree
     object.__setattr__(mdp, "_fill_order", chosen)
     return chosen
@@ -551,3 +565,27 @@ def _fill_order(mdp: MDP) -> np.ndarray | None:
 
 def _lu_size(lu: spla.SuperLU) -> int:
     return int(lu.L.nnz + lu.U.nnz)
+
+
+def _envelope_size(A: sp.csr_matrix, order: np.ndarray) -> tuple[int, bool]:
+    """``L.nnz + U.nnz`` bound of the LU without pivoting of ``A`` ordered by ``order``, and whether it is exact.
+
+    Row ``i`` of ``L`` (column ``i`` of ``U``) fills at most from the first column ``f_i`` of
+    row ``i`` of the symmetrised pattern up to the diagonal, so ``2 sum_i (i - f_i) + 2 N``
+    (the unit diagonal of ``L`` counted, as SuperLU's ``L`` holds it) bounds the structural
+    LU, hence the stored one, which only drops entries that come out zero. For a
+    structurally symmetric pattern whose every leading set ``{0..j}`` is connected (each row
+    after the first reaches back to an earlier one) the fill is exactly that envelope, by the
+    fill-path theorem: a path from ``i`` through ``f_i`` to ``j`` exists within ``{0..j}``.
+    """
+    n = A.shape[0]
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n)
+    pattern = sp.csr_matrix((np.ones(A.nnz), A.indices, A.indptr), shape=A.shape)
+    symmetric = (pattern != pattern.T).nnz == 0
+    pattern = (pattern + pattern.T).tocsr() + sp.identity(n, format="csr")
+    first = np.empty(n, dtype=np.int64)
+    first[rank] = np.minimum.reduceat(rank[pattern.indices], pattern.indptr[:-1])
+    position = np.arange(n)
+    connected = bool(np.all(first[1:] < position[1:]))
+    return 2 * int((position - first).sum()) + 2 * n, symmetric and connected

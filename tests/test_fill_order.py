@@ -1,0 +1,68 @@
+"""The fill order of the policy systems: RCM's envelope in place of its LU, and the choice it makes."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse import linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+from irlx.envs.gridworld import gridworld
+from irlx.model import MDP
+from irlx.solvers import _envelope_size, _factor, _fill_order, _lu_size, _policy_system
+from tests.conftest import random_mdp
+
+
+def _minimum_degree(mdp: MDP) -> np.ndarray:
+    """SuperLU's minimum degree of the union of the actions' patterns, as :func:`_fill_order` computes it."""
+    n, P = mdp.n_states, mdp.transitions
+    pattern = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
+    union = sp.csr_matrix(sum(pattern[a * n : (a + 1) * n] for a in range(mdp.n_actions)) + sp.identity(n))
+    weighted = sp.csc_matrix(union + sp.identity(n) * (mdp.n_actions + 1.0))
+    lu = spla.splu(weighted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    return np.argsort(lu.perm_c)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_the_envelope_bounds_the_stored_lu(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    mdp = random_mdp(seed, n_states=int(rng.integers(2, 40)), n_actions=2, sparsity=float(rng.uniform(0.3, 0.95)))
+    policy = rng.integers(mdp.n_actions, size=mdp.n_states)
+    A = _policy_system(mdp, policy)
+    for order in (reverse_cuthill_mckee(A, symmetric_mode=False), rng.permutation(mdp.n_states)):
+        envelope, exact = _envelope_size(A, order)
+        stored = _lu_size(_factor(A, order))
+        assert stored <= envelope
+        if exact:
+            assert stored == envelope
+
+
+@pytest.mark.parametrize("size", [3, 10, 40])
+def test_the_envelope_is_the_grid_worlds_rcm_fill(size: int) -> None:
+    mdp = gridworld(size, seed=0)
+    probe = _policy_system(mdp, np.zeros(mdp.n_states, dtype=np.int64))
+    own = reverse_cuthill_mckee(probe, symmetric_mode=False)
+    envelope, exact = _envelope_size(probe, own)
+    assert exact and envelope == _lu_size(_factor(probe, own))
+
+
+@pytest.mark.parametrize("build", [lambda: gridworld(30, seed=0), lambda: gridworld(9, seed=1, success=1.0),
+                                   *(lambda seed=seed: random_mdp(seed, n_states=30, sparsity=0.9)
+                                     for seed in range(6))])
+def test_the_choice_is_the_one_both_factorisations_make(build: Callable[[], MDP]) -> None:
+    mdp = build()
+    probe = _policy_system(mdp, np.zeros(mdp.n_states, dtype=np.int64))
+    minimum_degree = _minimum_degree(mdp)
+    own = reverse_cuthill_mckee(probe, symmetric_mode=False)
+    factorised = _lu_size(_factor(probe, minimum_degree)) < _lu_size(_factor(probe, own))
+    chosen = _fill_order(mdp)
+    assert (chosen is not None) == factorised
+    if chosen is not None:
+        assert np.array_equal(chosen, minimum_degree)
+
+
+def test_the_grid_world_takes_minimum_degree() -> None:
+    assert _fill_order(gridworld(50, seed=0)) is not None
