@@ -540,9 +540,11 @@ def _fill_order(mdp: MDP) -> np.ndarray | None:
         return mdp.__dict__["_fill_order"]
     n = mdp.n_states
     P = mdp.transitions
-    pattern = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
-    union = sp.csr_matrix(sum(pattern[a * n : (a + 1) * n] for a in range(mdp.n_actions)) + sp.identity(n))
-    del pattern
+    union = sp.identity(n, format="csr")
+    for a in range(mdp.n_actions):  # action by action: no copy of all transitions' pattern
+        begin, end = P.indptr[a * n], P.indptr[(a + 1) * n]
+        union = union + sp.csr_matrix((np.ones(end - begin), P.indices[begin:end], P.indptr[a * n : (a + 1) * n + 1]
+                                       - begin), shape=(n, n))
     chosen: np.ndarray | None = None
     if union.nnz <= MMD_MAX_DENSITY * n:
         weighted = sp.csc_matrix(union + sp.identity(n) * (mdp.n_actions + 1.0))
