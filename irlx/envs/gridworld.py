@@ -28,7 +28,7 @@ def gridworld(
     seed: int = 0,
     width_range: tuple[float, float] = (1.0, 20.0),
 ) -> MDP:
-    """Build the grid world, vectorised: one COO assembly of all (state, action, move) triples."""
+    """Build the grid world, vectorised: one CSR assembly of all (state, action, move) triples."""
     if size < 1:
         raise ModelError(f"grid size must be at least 1, got {size}")
     if n_features < 1:
@@ -47,12 +47,15 @@ def gridworld(
 
     # P(move m | action a) = success * [a == m] + (1 - success) / 9
     move_prob = np.full((n_moves, n_moves), (1.0 - success) / n_moves) + success * np.eye(n_moves)
-    action_rows = np.arange(n_moves)[:, None, None] * n_states + np.arange(n_states)
-    coo_rows = np.broadcast_to(action_rows, (n_moves, n_moves, n_states))
-    coo_cols = np.broadcast_to(dest[None, :, :], coo_rows.shape)
-    coo_data = np.broadcast_to(move_prob[:, :, None], coo_rows.shape)
+    # row a * N + s lists the 9 moves' destinations in move order, as a COO assembly of the
+    # (a, m, s) triples would, and the duplicates (moves off the grid) are summed in place:
+    # no row, column and value arrays of 81 N entries each besides the matrix's own
     shape = (n_moves * n_states, n_states)
-    P = sp.csr_matrix((coo_data.ravel(), (coo_rows.ravel(), coo_cols.ravel())), shape=shape)
+    indices = np.tile(dest.T.ravel(), n_moves)
+    data = np.repeat(move_prob, n_states, axis=0).ravel()
+    P = sp.csr_matrix((data, indices, np.arange(0, n_moves * shape[0] + 1, n_moves)), shape=shape)
+    del indices, data
+    P.sum_duplicates()
 
     centres = rng.choice(n_states, size=n_features, replace=n_features > n_states)
     widths = rng.uniform(*width_range, size=n_features)
