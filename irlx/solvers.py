@@ -534,7 +534,9 @@ def _fill_order(mdp: MDP) -> np.ndarray | None:
     comparison, not by factorising it: on a grid world the band holds ``N^1.5`` entries
     and takes ``N^2`` time (21 s and 1.7 GB on the 300 x 300 grid, against 0.9 s for the
     minimum degree LU). There the envelope is RCM's exact structural fill, which counts
-    the few far band entries that underflow to zero and SuperLU's ``L`` and ``U`` omit.
+    the few far band entries that underflow to zero and SuperLU's ``L`` and ``U`` omit,
+    and the union's own LU, which bounds minimum degree's, already falls below it: the
+    probe is then not factorised at all.
     """
     if "_fill_order" in mdp.__dict__:
         return mdp.__dict__["_fill_order"]
@@ -551,16 +553,22 @@ def _fill_order(mdp: MDP) -> np.ndarray | None:
         del union
         lu = spla.splu(weighted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         minimum_degree = np.argsort(lu.perm_c)
+        # without a pivot off the diagonal the union's stored LU holds the structural fill of any
+        # policy's LU in that order (each policy's pattern lies within the union), so it bounds them
+        md_bound = lu.nnz + n if np.array_equal(lu.perm_r, lu.perm_c) else None
         del lu, weighted
         probe = _policy_system(mdp, np.zeros(n, dtype=np.int64))
         own = reverse_cuthill_mckee(probe, symmetric_mode=False)
-        md_size = _lu_size(_factor(probe, minimum_degree))
         # RCM's LU lies within its envelope; when that is its exact fill, or already no larger than
         # minimum degree's LU, it decides without factorising the band (N^1.5 entries, N^2 time on a grid)
         envelope, exact = _envelope_size(probe, own)
-        own_size = envelope if exact or envelope <= md_size else _lu_size(_factor(probe, own))
-        if md_size < own_size:
+        if exact and md_bound is not None and md_bound < envelope:
             chosen = minimum_degree
+        else:
+            md_size = _lu_size(_factor(probe, minimum_degree))
+            own_size = envelope if exact or envelope <= md_size else _lu_size(_factor(probe, own))
+            if md_size < own_size:
+                chosen = minimum_degree
     object.__setattr__(mdp, "_fill_order", chosen)
     return chosen
 

@@ -1,4 +1,4 @@
-"""The fill order of the policy systems: RCM's envelope in place of its LU, and the choice it makes."""
+"""The fill-order choice: the bounds that stand in for factorising its candidates, and the choice they make."""
 
 from __future__ import annotations
 
@@ -18,12 +18,15 @@ from tests.conftest import random_mdp
 
 def _minimum_degree(mdp: MDP) -> np.ndarray:
     """SuperLU's minimum degree of the union of the actions' patterns, as :func:`_fill_order` computes it."""
+    return np.argsort(_union_lu(mdp).perm_c)
+
+
+def _union_lu(mdp: MDP) -> spla.SuperLU:
     n, P = mdp.n_states, mdp.transitions
     pattern = sp.csr_matrix((np.ones(P.nnz), P.indices, P.indptr), shape=P.shape)
     union = sp.csr_matrix(sum(pattern[a * n : (a + 1) * n] for a in range(mdp.n_actions)) + sp.identity(n))
     weighted = sp.csc_matrix(union + sp.identity(n) * (mdp.n_actions + 1.0))
-    lu = spla.splu(weighted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    return np.argsort(lu.perm_c)
+    return spla.splu(weighted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -62,6 +65,19 @@ def test_the_choice_is_the_one_both_factorisations_make(build: Callable[[], MDP]
     assert (chosen is not None) == factorised
     if chosen is not None:
         assert np.array_equal(chosen, minimum_degree)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_unions_lu_bounds_every_policys_lu_in_its_order(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    mdp = (gridworld(int(rng.integers(2, 25)), seed=seed, success=float(rng.uniform())) if seed % 2 else
+           random_mdp(seed, n_states=int(rng.integers(2, 40)), n_actions=3, sparsity=float(rng.uniform(0.5, 0.97))))
+    lu = _union_lu(mdp)
+    assert np.array_equal(lu.perm_r, lu.perm_c)  # no pivot left the diagonal
+    order = np.argsort(lu.perm_c)
+    for _ in range(3):
+        system = _policy_system(mdp, rng.integers(mdp.n_actions, size=mdp.n_states))
+        assert _lu_size(_factor(system, order)) <= lu.nnz + mdp.n_states
 
 
 def test_the_grid_world_takes_minimum_degree() -> None:
