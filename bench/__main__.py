@@ -11,7 +11,9 @@ Targets (issue 6), each printed beside its measured median:
 - Table I on mini-golf (4 settings x 5 repetitions): learning in <= 60 s on 2 cores, and
   no transfer / epsilon 0.5 at least the paper's 4.3x;
 - peak resident memory of ``irlx learn`` on mini-golf <= 500 MB, and time and memory per
-  stored transition on 100, 150, 200 grid worlds (the solver does not yet converge on 300 x 300).
+  stored transition on 100 x 100, 200 x 200 and 300 x 300 grid worlds, by stage (build,
+  operator, fill order, solve, evaluate), the growth from the smallest to the largest
+  held against 1.5x (1.0 is linear).
 
 ``--quick`` runs only the grid-world solver figures without the peer: a smoke run.
 """
@@ -31,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from bench import hardware, solver
+from bench.memory import GRID_STAGES
 from irlx.envs.gridworld import gridworld
 from irlx.model import MDP
 
@@ -45,6 +48,7 @@ TARGETS: dict[str, tuple[str, float]] = {
     "no_transfer_vs_eps_0.5": (">=", 4.3),
     "learn_peak_rss_mb": ("<=", 500.0),
     "grid_memory_per_transition_growth": ("<=", 1.5),
+    "grid_time_per_transition_growth": ("<=", 1.5),
 }
 NAMES = {
     "peer_as_called": "peer as called (constructor + run) / irlx",
@@ -55,7 +59,8 @@ NAMES = {
     "learning_seconds_on_2_cores": "Table I learning CPU s / 2 cores",
     "no_transfer_vs_eps_0.5": "learning CPU no transfer / eps 0.5",
     "learn_peak_rss_mb": "irlx learn mini-golf peak RSS (MB)",
-    "grid_memory_per_transition_growth": "grid RSS per transition 200 / 100",
+    "grid_memory_per_transition_growth": "grid RSS per transition 300 / 100",
+    "grid_time_per_transition_growth": "grid first-solve time per transition 300 / 100",
 }
 
 
@@ -159,6 +164,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         result["memory"] = {"learn": memory.learn_memory(), "grid": memory.grid_scaling()}
         ratios["learn_peak_rss_mb"] = result["memory"]["learn"]["peak_rss_mb"]
         ratios["grid_memory_per_transition_growth"] = result["memory"]["grid"]["memory_per_transition_growth"]
+        ratios["grid_time_per_transition_growth"] = result["memory"]["grid"]["solve_time_per_transition_growth"]
     result["ratios"] = ratios
     result["targets"] = {key: {"sense": TARGETS[_kind(key)][0], "target": TARGETS[_kind(key)][1]} for key in ratios}
     result["met"] = {key: _met(key, value) for key, value in ratios.items()}
@@ -267,7 +273,30 @@ def _memory_lines(memory: dict[str, Any]) -> list[str]:
                      f"{row['build_seconds'] * 1e3:.0f} ms, solve {row['solve_seconds'] * 1e3:.0f} ms, evaluate "
                      f"{row['evaluate_seconds'] * 1e3:.0f} ms, RSS +{row['rss_above_baseline_mb']:.0f} MB "
                      f"({row['bytes_per_transition']:.0f} B and {row['solve_ns_per_transition']:.0f} ns of solve per "
-                     f"transition)")
+                     f"transition; L+U {row['lu_nnz_per_state']:.1f} per state)")
+    lines.append("  by stage, seconds / peak RSS above the fresh interpreter (MB) / LU factorisations in it:")
+    lines.append("  " + f"{'side':>6}" + "".join(f"{name:>22}" for name in GRID_STAGES))
+    for row in grid["sizes"]:
+        cells = []
+        for name in GRID_STAGES:
+            stage = row["stages"][name]
+            peak = stage.get("peak_above_baseline_mb")
+            cells.append(f"{stage['seconds']:.2f} s / {'-' if peak is None else format(peak, '.0f')}"
+                         f" / {stage['lu_factorisations']} LU")
+        lines.append("  " + f"{row['size']:>6}" + "".join(f"{cell:>22}" for cell in cells))
+    first, last = grid["sizes"][0]["size"], grid["sizes"][-1]["size"]
+    growth = grid["stage_time_per_transition_growth"]
+    memory_growth = grid["memory_per_transition_growth"]
+    memory_text = "-" if memory_growth is None else f"{memory_growth:.2f}x"
+    lines.append(f"  {last} / {first} per transition: RSS {memory_text}, solve time "
+                 f"{grid['solve_time_per_transition_growth']:.2f}x ("
+                 + ", ".join(f"{name} {growth[name]:.2f}x" for name in GRID_STAGES)
+                 + f"); L+U per state {grid['lu_nnz_per_state_growth']:.2f}x")
+    lines.append("  the search without its LU factorisations, per transition read: "
+                 + ", ".join(f"{row['search_ns_per_transition_pass']:.2f}" for row in grid["sizes"])
+                 + f" ns ({grid['search_time_per_transition_pass_growth']:.2f}x); one LU per state: "
+                 + ", ".join(f"{row['lu_us_per_state']:.1f}" for row in grid["sizes"])
+                 + f" us ({grid['lu_time_per_state_growth']:.2f}x)")
     return [*lines, ""]
 
 

@@ -3,7 +3,7 @@
 ``irlx learn`` on mini-golf is run as a user runs it (model and demos made by the CLI
 first, only the learn measured), and grid worlds of growing size are built, solved once
 and evaluated once in fresh interpreters, against an interpreter that imports the same
-modules and builds nothing.
+modules and builds nothing, with each stage's time and peak on its own.
 """
 
 from __future__ import annotations
@@ -34,29 +34,80 @@ sys.argv = sys.argv[1:]
 runpy.run_module(sys.argv[0], run_name="__main__", alter_sys=True)
 """
 
+#: Builds a grid world, solves it once and evaluates the policy once, stage by stage: each stage's
+#: seconds and its own peak RSS (``VmHWM`` is reset through ``clear_refs`` before each stage where
+#: the kernel allows it), then the process's peak, the largest of them. The sparse LU
+#: factorisations in each stage (SuperLU's ``splu``, the fill order's of the union included)
+#: are counted and timed.
 GRID_SCRIPT = """
 import json, sys, time
 import numpy as np
+from scipy.sparse import linalg as spla
+from irlx import solvers
 from irlx.envs.gridworld import gridworld
-from irlx.solvers import evaluate, optimal_policy
+
+def status(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
+
+def reset_peak():
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+factorisations = [0, 0.0]
+splu = spla.splu
+def counted(*args, **kwargs):
+    began = time.perf_counter()
+    try:
+        return splu(*args, **kwargs)
+    finally:
+        factorisations[0] += 1
+        factorisations[1] += time.perf_counter() - began
+spla.splu = counted
+
+peaks = [status("VmHWM")]
+stages = {}
+def stage(name, run):
+    resettable = reset_peak()
+    start = status("VmRSS")
+    factorisations[:] = [0, 0.0]
+    began = time.perf_counter()
+    result = run()
+    seconds = time.perf_counter() - began
+    peak = status("VmHWM")
+    peaks.append(peak)
+    stages[name] = {"seconds": seconds, "start_rss_mb": start, "end_rss_mb": status("VmRSS"),
+                    "peak_rss_mb": peak if resettable else None, "lu_factorisations": factorisations[0],
+                    "lu_seconds": factorisations[1]}
+    return result
+
 size = int(sys.argv[1])
 out = {"size": size}
 if size:
-    began = time.perf_counter()
-    mdp = gridworld(size, seed=0)
-    out["build_seconds"] = time.perf_counter() - began
+    mdp = stage("build", lambda: gridworld(size, seed=0))
     w = np.random.default_rng(0).uniform(-1, 1, mdp.n_features)
-    began = time.perf_counter()
-    solution = optimal_policy(mdp, w / np.abs(w).sum())
-    out["solve_seconds"] = time.perf_counter() - began
-    began = time.perf_counter()
-    evaluate(mdp, solution.policy)
-    out["evaluate_seconds"] = time.perf_counter() - began
-    out.update(states=mdp.n_states, nnz=mdp.nnz, iterations=solution.iterations)
+    w = w / np.abs(w).sum()
+    stage("operator", lambda: solvers.bellman_operator(mdp))
+    order = stage("fill_order", lambda: solvers._fill_order(mdp))
+    solution = stage("solve", lambda: solvers.optimal_policy(mdp, w))
+    stage("evaluate", lambda: solvers.evaluate(mdp, solution.policy))
+    out.update(states=mdp.n_states, actions=mdp.n_actions, nnz=mdp.nnz, iterations=solution.iterations,
+               sweeps=solution.sweeps,
+               stages=stages, build_seconds=stages["build"]["seconds"],
+               solve_seconds=sum(stages[k]["seconds"] for k in ("operator", "fill_order", "solve")),
+               evaluate_seconds=stages["evaluate"]["seconds"])
+sys.stderr.write("\\nVmHWM " + str(int(max(peaks) * 1024)) + "\\n")
+if size:
+    # after the peak is read: the size of the optimal policy's LU (its L and U as CSC copies)
+    lu = solvers._Factor(mdp, solution.policy).lu
+    out["lu_nnz_per_state"] = (lu.L.nnz + lu.U.nnz) / mdp.n_states
 print(json.dumps(out))
-for line in open("/proc/self/status"):
-    if line.startswith("VmHWM:"):
-        sys.stderr.write("\\nVmHWM " + line.split()[1] + "\\n")
 """
 
 
@@ -103,8 +154,17 @@ def learn_memory(*, candidates: int = 100) -> dict[str, Any]:
     return result
 
 
-def grid_scaling(sizes: tuple[int, ...] = (100, 150, 200)) -> dict[str, Any]:
-    """Build + one solve + one evaluation per grid size, each in a fresh interpreter: time and peak RSS."""
+#: The stages of GRID_SCRIPT, in order; "solve" is the search itself, with the operator and fill order cached.
+GRID_STAGES = ("build", "operator", "fill_order", "solve", "evaluate")
+
+
+def grid_scaling(sizes: tuple[int, ...] = (100, 200, 300)) -> dict[str, Any]:
+    """Build + one solve + one evaluation per grid size, each in a fresh interpreter: time and peak RSS, by stage.
+
+    ``solve_seconds`` is the first solve as a user meets it: the operator, the fill order and
+    the search. Memory is the peak RSS above an interpreter that imports the same modules; the
+    growth figures compare the last size with the first, per stored transition (1.0 is linear).
+    """
     env = _env()
     rows = []
     for size in (0, *sizes):
@@ -117,6 +177,17 @@ def grid_scaling(sizes: tuple[int, ...] = (100, 150, 200)) -> dict[str, Any]:
         row["rss_above_baseline_mb"] = row["peak_rss_mb"] - baseline["peak_rss_mb"]
         row["bytes_per_transition"] = row["rss_above_baseline_mb"] * 2**20 / row["nnz"]
         row["solve_ns_per_transition"] = row["solve_seconds"] / row["nnz"] * 1e9
+        # the search apart from its LU factorisations: a full backup reads every transition, a sweep one action's
+        search = row["stages"]["solve"]
+        passes = row["iterations"] + row["sweeps"] / row["actions"]
+        row["search_ns_per_transition_pass"] = (search["seconds"] - search["lu_seconds"]) / (row["nnz"] * passes) * 1e9
+        timed = [row["stages"][name] for name in ("solve", "evaluate")]
+        lu_seconds, lus = sum(v["lu_seconds"] for v in timed), sum(v["lu_factorisations"] for v in timed)
+        row["lu_us_per_state"] = lu_seconds / max(lus, 1) / row["states"] * 1e6
+        for values in row["stages"].values():
+            values["ns_per_transition"] = values["seconds"] / row["nnz"] * 1e9
+            if values["peak_rss_mb"] is not None:
+                values["peak_above_baseline_mb"] = values["peak_rss_mb"] - baseline["peak_rss_mb"]
     first, last = grown[0], grown[-1]
     return {
         "baseline_peak_rss_mb": baseline["peak_rss_mb"],
@@ -124,4 +195,11 @@ def grid_scaling(sizes: tuple[int, ...] = (100, 150, 200)) -> dict[str, Any]:
         "memory_per_transition_growth": (last["bytes_per_transition"] / first["bytes_per_transition"]
                                          if first["bytes_per_transition"] > 0 else None),
         "solve_time_per_transition_growth": last["solve_ns_per_transition"] / first["solve_ns_per_transition"],
+        "stage_time_per_transition_growth": {
+            name: last["stages"][name]["ns_per_transition"] / first["stages"][name]["ns_per_transition"]
+            for name in GRID_STAGES},
+        "lu_nnz_per_state_growth": last["lu_nnz_per_state"] / first["lu_nnz_per_state"],
+        "search_time_per_transition_pass_growth": (last["search_ns_per_transition_pass"]
+                                                   / first["search_ns_per_transition_pass"]),
+        "lu_time_per_state_growth": last["lu_us_per_state"] / first["lu_us_per_state"],
     }
