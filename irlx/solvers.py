@@ -13,6 +13,7 @@ value of a given policy (the paper's "value iteration starting from pi_init").
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
 
@@ -384,38 +385,59 @@ FACTOR_MAX_FRACTION = 0.6
 
 
 def _build_operator(mdp: MDP, *, factor: bool | None = None) -> BellmanOperator:
-    """The operator of ``mdp``; ``factor`` forces the common-successor factoring on or off (None: when it pays)."""
+    """The operator of ``mdp``; ``factor`` forces the common-successor factoring on or off (None: when it pays).
+
+    Built one action block at a time into preallocated arrays, so that no temporary grows
+    with all the transitions at once (the stacked matrix is the largest thing the model has).
+    """
     P = mdp.transitions
-    n = mdp.n_states
-    row_of = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-    on_diag = P.indices == (row_of % n)
-    self_loop = np.zeros(P.shape[0])
-    self_loop[row_of[on_diag]] = P.data[on_diag]
-    scale = 1.0 / (1.0 - mdp.gamma * self_loop)
-    matrix = _scaled_off_diagonal(P, mdp.gamma * scale, row_of, ~on_diag)
+    n, m = mdp.n_states, mdp.n_actions
+    scale = np.concatenate([1.0 / (1.0 - mdp.gamma * _block(P, a, n).diagonal()) for a in range(m)])
+    matrix = _stack_off_diagonal((_block(P, a, n) for a in range(m)), mdp.gamma * scale, P)
     operator = BellmanOperator(matrix=matrix, scale=scale)
-    if factor is False or mdp.n_actions < 2:
+    if factor is False or m < 2:
         return operator
-    common = _common_successors(P, n, mdp.n_actions, required=None if factor else FACTOR_MAX_FRACTION)
+    common = _common_successors(P, n, m, required=None if factor else FACTOR_MAX_FRACTION)
     if common is None:
         return operator
-    # each action's rows less the common part; entries the common part used up entirely are dropped
-    rest = P - sp.vstack([common] * mdp.n_actions, format="csr")
-    rest.eliminate_zeros()
-    rest_rows = np.repeat(np.arange(rest.shape[0]), np.diff(rest.indptr))
-    specific = _scaled_off_diagonal(rest, mdp.gamma * scale, rest_rows, rest.indices != (rest_rows % n))
+
+    def rest(a: int) -> sp.csr_matrix:
+        """Action ``a``'s rows less the common part; entries it used up entirely are dropped."""
+        block = _block(P, a, n) - common
+        block.eliminate_zeros()
+        return block
+
+    specific = _stack_off_diagonal((rest(a) for a in range(m)), mdp.gamma * scale, P)
     if factor is None and common.nnz + specific.nnz + 2 * P.shape[0] > FACTOR_MAX_FRACTION * matrix.nnz:
         return operator
     return BellmanOperator(matrix=matrix, scale=scale, common=sp.csr_matrix(mdp.gamma * common), specific=specific)
 
 
-def _scaled_off_diagonal(
-    P: sp.csr_matrix, row_scale: np.ndarray, row_of: np.ndarray, keep: np.ndarray
-) -> sp.csr_matrix:
-    """The entries ``keep`` of the stacked ``P``, row ``r`` multiplied by ``row_scale[r]``."""
-    data = (P.data * row_scale[row_of])[keep]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(row_of[keep], minlength=P.shape[0]))])
-    return sp.csr_matrix((data, P.indices[keep], indptr), shape=P.shape)
+def _block(P: sp.csr_matrix, a: int, n: int) -> sp.csr_matrix:
+    """Action ``a``'s ``N x N`` rows of the stacked ``P``."""
+    return P[a * n : (a + 1) * n]
+
+
+def _stack_off_diagonal(blocks: Iterable[sp.csr_matrix], row_scale: np.ndarray, like: sp.csr_matrix) -> sp.csr_matrix:
+    """The blocks stacked without their diagonals, stacked row ``r`` multiplied by ``row_scale[r]``.
+
+    The arrays are allocated for ``like.nnz`` entries and filled block by block; pages never
+    written (the dropped diagonal) cost no memory.
+    """
+    n = like.shape[1]
+    data = np.empty(like.nnz)
+    indices = np.empty(like.nnz, dtype=like.indices.dtype)
+    indptr = np.zeros(like.shape[0] + 1, dtype=like.indptr.dtype)
+    filled = 0
+    for a, block in enumerate(blocks):
+        rows = np.repeat(np.arange(n), np.diff(block.indptr))
+        keep = block.indices != rows
+        count = int(np.count_nonzero(keep))
+        data[filled : filled + count] = (block.data * row_scale[a * n + rows])[keep]
+        indices[filled : filled + count] = block.indices[keep]
+        indptr[a * n + 1 : (a + 1) * n + 1] = filled + np.cumsum(np.bincount(rows[keep], minlength=n))
+        filled += count
+    return sp.csr_matrix((data[:filled], indices[:filled], indptr), shape=like.shape, copy=False)
 
 
 def _common_successors(P: sp.csr_matrix, n: int, m: int, *, required: float | None) -> sp.csr_matrix | None:
@@ -492,12 +514,23 @@ def _ordered_systems(mdp: MDP, order: np.ndarray) -> sp.csr_matrix:
     n, m = mdp.n_states, mdp.n_actions
     position = np.empty(n, dtype=np.int64)
     position[order] = np.arange(n)
-    stacked = _gather_rows(mdp.transitions, (np.arange(m)[:, None] * n + order[None, :]).ravel())
-    row_of = np.repeat(np.arange(m * n), np.diff(stacked.indptr))
-    rows = np.concatenate([row_of, np.arange(m * n)])
-    columns = np.concatenate([position[stacked.indices], np.tile(np.arange(n), m)])
-    data = np.concatenate([-mdp.gamma * stacked.data, np.ones(m * n)])
-    systems = sp.coo_matrix((data, (rows, columns)), shape=(m * n, n)).tocsr()  # sums onto the diagonal, sorts
+    P = mdp.transitions
+    identity = sp.identity(n, format="csr")
+    capacity = P.nnz + m * n
+    data = np.empty(capacity)
+    indices = np.empty(capacity, dtype=P.indices.dtype)
+    indptr = np.zeros(m * n + 1, dtype=P.indptr.dtype)
+    filled = 0
+    for a in range(m):  # one action block at a time: no temporary of every transition
+        rows = _gather_rows(P, a * n + order)
+        block = sp.csr_matrix((-mdp.gamma * rows.data, position[rows.indices], rows.indptr), shape=(n, n))
+        block.sort_indices()
+        block = sp.csr_matrix(block + identity)  # the diagonal summed in, indices sorted
+        data[filled : filled + block.nnz] = block.data
+        indices[filled : filled + block.nnz] = block.indices
+        indptr[a * n + 1 : (a + 1) * n + 1] = filled + block.indptr[1:]
+        filled += block.nnz
+    systems = sp.csr_matrix((data[:filled], indices[:filled], indptr), shape=(m * n, n), copy=False)
     object.__setattr__(mdp, "_ordered_systems", systems)
     return systems
 
