@@ -60,11 +60,8 @@ def closest_point(mus: np.ndarray, target: np.ndarray) -> HullPoint:
 def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
     n_points, k = mus.shape
     n_vars = n_points + k
-    P = sp.block_diag([sp.csc_matrix((n_points, n_points)), 2.0 * sp.identity(k)], format="csc")
+    P, A = _lifted_matrices(mus)
     q = np.zeros(n_vars)
-    A = sp.bmat(
-        [[sp.csc_matrix(mus.T), -sp.identity(k)], [sp.csc_matrix(np.ones((1, n_points))), None]], format="csc"
-    )
     b = np.concatenate([target, [1.0]])
     lb = np.concatenate([np.zeros(n_points), np.full(k, -np.inf)])
     problem = qpsolvers.Problem(P, q, A=A, b=b, lb=lb)
@@ -72,6 +69,28 @@ def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
     if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
         raise SolverError(f"hull QP (eq. 2) failed in PIQP: {solution.extras.get('info', 'no solution found')}")
     return np.clip(solution.x[:n_points], 0.0, None)
+
+
+def _lifted_matrices(mus: np.ndarray) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+    """The lifted QP's ``P = diag(0_T, 2 I_k)`` and ``A = [[M, -I_k], [1^T, 0]]`` (``M = mus^T``), in CSC.
+
+    The arrays are those ``sp.block_diag`` and ``sp.bmat`` build (``M``'s zeros dropped,
+    sorted indices, int32), assembled directly: scipy's block assembly cost more than PIQP's
+    solve at the library sizes of a learning run.
+    """
+    n_points, k = mus.shape
+    n_vars = n_points + k
+    lifted = np.arange(n_points, n_vars, dtype=np.int32)
+    P_indptr = np.concatenate([np.zeros(n_points), np.arange(k + 1)]).astype(np.int32)
+    P = sp.csc_matrix((np.full(k, 2.0), lifted, P_indptr), shape=(n_vars, n_vars))
+    points, features = np.nonzero(mus)  # the nonzero entries of M, by column
+    rows = np.concatenate([features, np.full(n_points, k), np.arange(k)])
+    columns = np.concatenate([points, np.arange(n_points), lifted])
+    values = np.concatenate([mus[points, features], np.ones(n_points), np.full(k, -1.0)])
+    order = np.lexsort((rows, columns))
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(columns, minlength=n_vars))]).astype(np.int32)
+    A = sp.csc_matrix((values[order], rows[order].astype(np.int32), indptr), shape=(k + 1, n_vars))
+    return P, A
 
 
 def _polish(mus: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
