@@ -134,3 +134,30 @@ def test_lp_rejects_when_stored_optima_surround_the_weight() -> None:
     # with the optimum for w_hat itself stored no positive epsilon is possible at all
     own_w, own_mu = _library_of_optima(mdp, np.array([w_hat]))
     assert not epsilon_better_possible(w_hat, own_mu[0], own_w, own_mu, 1e-6, upper)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n_stored=st.integers(1, 25), k=st.integers(2, 13), seed=st.integers(0, 2**32 - 1),
+       margin=st.sampled_from([-1e-3, -1e-7, -1e-10, 0.0, 1e-10, 1e-7, 1e-3]))
+def test_lp_direct_highs_decides_as_linprog(n_stored: int, k: int, seed: int, margin: float) -> None:
+    """The LP test hands HiGHS linprog's model itself: the same answer as linprog, at the boundary too."""
+    from scipy.optimize import linprog
+
+    from irlx.hull import _highs_feasible
+
+    rng = np.random.default_rng(seed)
+    weights = rng.uniform(-1.0, 1.0, size=(n_stored, k))
+    weights /= np.abs(weights).sum(axis=1, keepdims=True)
+    mus = rng.uniform(0.0, 10.0, size=(n_stored, k))
+    w_hat = normalise(rng.uniform(-1.0, 1.0, size=k))
+    mu_init = mus[int(np.argmax(mus @ w_hat))]
+    offsets = np.einsum("ij,ij->i", weights, mus)
+    best = linprog(-w_hat, A_ub=weights, b_ub=offsets, bounds=[(0.0, 10.0)] * k, method="highs")
+    # at the largest feasible epsilon, give or take the margin (random mus may leave no feasible mu at all)
+    epsilon = (-best.fun - w_hat @ mu_init if best.status == 0 else 0.1) + margin
+    A_ub = np.vstack([-w_hat[None, :], weights])
+    b_ub = np.concatenate([[-(epsilon + w_hat @ mu_init)], offsets])
+    expected = linprog(np.zeros(k), A_ub=A_ub, b_ub=b_ub, bounds=[(0.0, 10.0)] * k, method="highs").status
+    direct = _highs_feasible(A_ub, b_ub, 10.0)
+    assert (expected, direct) in ((0, True), (2, False))
+    assert epsilon_better_possible(w_hat, mu_init, weights, mus, epsilon, 10.0) is direct
