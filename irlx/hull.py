@@ -10,6 +10,7 @@ The LP is a feasibility problem for scipy's HiGHS. Every solve's status is check
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import qpsolvers
@@ -59,11 +60,8 @@ def closest_point(mus: np.ndarray, target: np.ndarray) -> HullPoint:
 def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
     n_points, k = mus.shape
     n_vars = n_points + k
-    P = sp.block_diag([sp.csc_matrix((n_points, n_points)), 2.0 * sp.identity(k)], format="csc")
+    P, A = _lifted_matrices(mus)
     q = np.zeros(n_vars)
-    A = sp.bmat(
-        [[sp.csc_matrix(mus.T), -sp.identity(k)], [sp.csc_matrix(np.ones((1, n_points))), None]], format="csc"
-    )
     b = np.concatenate([target, [1.0]])
     lb = np.concatenate([np.zeros(n_points), np.full(k, -np.inf)])
     problem = qpsolvers.Problem(P, q, A=A, b=b, lb=lb)
@@ -71,6 +69,28 @@ def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
     if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
         raise SolverError(f"hull QP (eq. 2) failed in PIQP: {solution.extras.get('info', 'no solution found')}")
     return np.clip(solution.x[:n_points], 0.0, None)
+
+
+def _lifted_matrices(mus: np.ndarray) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+    """The lifted QP's ``P = diag(0_T, 2 I_k)`` and ``A = [[M, -I_k], [1^T, 0]]`` (``M = mus^T``), in CSC.
+
+    The arrays are those ``sp.block_diag`` and ``sp.bmat`` build (``M``'s zeros dropped,
+    sorted indices, int32), assembled directly: scipy's block assembly cost more than PIQP's
+    solve at the library sizes of a learning run.
+    """
+    n_points, k = mus.shape
+    n_vars = n_points + k
+    lifted = np.arange(n_points, n_vars, dtype=np.int32)
+    P_indptr = np.concatenate([np.zeros(n_points), np.arange(k + 1)]).astype(np.int32)
+    P = sp.csc_matrix((np.full(k, 2.0), lifted, P_indptr), shape=(n_vars, n_vars))
+    points, features = np.nonzero(mus)  # the nonzero entries of M, by column
+    rows = np.concatenate([features, np.full(n_points, k), np.arange(k)])
+    columns = np.concatenate([points, np.arange(n_points), lifted])
+    values = np.concatenate([mus[points, features], np.ones(n_points), np.full(k, -1.0)])
+    order = np.lexsort((rows, columns))
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(columns, minlength=n_vars))]).astype(np.int32)
+    A = sp.csc_matrix((values[order], rows[order].astype(np.int32), indptr), shape=(k + 1, n_vars))
+    return P, A
 
 
 def _polish(mus: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -130,9 +150,80 @@ def epsilon_better_possible(
     k = w_hat.shape[0]
     A_ub = np.vstack([-w_hat[None, :], weights])
     b_ub = np.concatenate([[-(epsilon + w_hat @ mu_init)], np.einsum("ij,ij->i", weights, mus)])
+    feasible = _highs_feasible(A_ub, b_ub, upper)
+    if feasible is not None:
+        return feasible
     result = linprog(np.zeros(k), A_ub=A_ub, b_ub=b_ub, bounds=[(0.0, upper)] * k, method="highs")
     if result.status == 0:
         return True
     if result.status == 2:
         return False
     raise SolverError(f"LP test (eq. 11) failed in HiGHS: status {result.status}, {result.message}")
+
+
+#: How ``linprog`` checks a solution HiGHS calls optimal (its ``_check_result`` at the default ``tol = 1e-9``).
+_LINPROG_CHECK_TOL = np.sqrt(1e-9) * 10
+
+
+@cache
+def _highs():  # pragma: no cover - depends on the scipy build
+    """scipy's private HiGHS binding and the options ``linprog(method="highs")`` gives it, or None if absent."""
+    try:
+        from scipy.optimize._highspy import _core
+    except ImportError:
+        return None
+    try:
+        options = _core.HighsOptions()
+        options.presolve = "on"
+        options.highs_debug_level = _core.HighsDebugLevel.kHighsDebugLevelNone
+        options.log_to_console = False
+        options.output_flag = False
+        options.simplex_strategy = _core.simplex_constants.SimplexStrategy.kSimplexStrategyDual
+    except AttributeError:
+        return None
+    return _core, options
+
+
+def _highs_feasible(A_ub: np.ndarray, b_ub: np.ndarray, upper: float) -> bool | None:
+    """Feasibility of ``A_ub mu <= b_ub``, ``0 <= mu <= upper`` as ``linprog`` decides it, minus its set-up.
+
+    The same model and options go to HiGHS, and an optimum is checked as ``linprog`` checks
+    it, so the answer is ``linprog``'s; a millisecond of scipy's Python layer per call, most
+    of the LP test's time, is skipped. None (``linprog`` then solves it and reports) when the
+    binding is missing or the outcome is anything but a checked optimum or infeasibility.
+    """
+    found = _highs()
+    if found is None:
+        return None
+    core, options = found
+    n_rows, n_cols = A_ub.shape
+    columns, rows = np.nonzero(A_ub.T)  # column-major with sorted rows: the CSC arrays linprog builds
+    model = core.HighsLp()
+    model.num_col_ = model.a_matrix_.num_col_ = n_cols
+    model.num_row_ = model.a_matrix_.num_row_ = n_rows
+    model.a_matrix_.format_ = core.MatrixFormat.kColwise
+    model.a_matrix_.start_ = np.concatenate([[0], np.cumsum(np.bincount(columns, minlength=n_cols))])
+    model.a_matrix_.index_ = rows
+    model.a_matrix_.value_ = A_ub[rows, columns]
+    model.col_cost_ = np.zeros(n_cols)
+    model.col_lower_ = np.zeros(n_cols)
+    model.col_upper_ = np.full(n_cols, float(upper))
+    model.row_lower_ = np.full(n_rows, -core.kHighsInf)
+    model.row_upper_ = b_ub
+    highs = core._Highs()
+    if (highs.passOptions(options) == core.HighsStatus.kError or highs.passModel(model) == core.HighsStatus.kError
+            or highs.run() == core.HighsStatus.kError):
+        return None
+    status = highs.getModelStatus()
+    if status == core.HighsModelStatus.kInfeasible:
+        return False
+    if status != core.HighsModelStatus.kOptimal:
+        return None
+    solution = highs.getSolution()
+    x = np.asarray(solution.col_value)
+    slack = b_ub - np.asarray(solution.row_value)
+    tol = _LINPROG_CHECK_TOL
+    if (np.isnan(x).any() or np.isnan(slack).any() or np.isnan(highs.getInfo().objective_function_value)
+            or np.any(x < -tol) or np.any(x > upper + tol) or np.any(slack < -tol)):
+        return None
+    return True
