@@ -342,7 +342,7 @@ class BellmanOperator:
         """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
         n = values.shape[0]
         rows = policy * n + np.arange(n)
-        sub = self.rows(rows)
+        sub = _gather_rows(self.matrix, rows, checked=False)
         sub_base = base[rows]
         current, spare = values.copy(), np.empty_like(values)
         for _ in range(sweeps):
@@ -362,10 +362,12 @@ def _scipy_kernel(name: str):  # pragma: no cover - depends on the scipy build
     return getattr(_sparsetools, name, None)
 
 
-def _csr_matvec_add(A: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
+def _csr_matvec_add(A: sp.csr_matrix | _Rows, x: np.ndarray, out: np.ndarray) -> None:
     """``out += A @ x`` without a temporary, through scipy's own kernel when it is there."""
     kernel = _scipy_kernel("csr_matvec")
     if kernel is None:
+        if isinstance(A, _Rows):
+            A = sp.csr_matrix((A.data, A.indices, A.indptr), shape=A.shape)
         out += A @ x
     else:
         kernel(A.shape[0], A.shape[1], A.indptr, A.indices, A.data, x, out)
@@ -474,7 +476,8 @@ class _Factor:
             # the rows of the system, already ordered, gathered from every action's: no arithmetic, no permuting
             self.order = fixed
             systems = _ordered_systems(mdp, fixed)
-            self.lu = _factor_ordered(_gather_rows(systems, policy[fixed] * mdp.n_states + np.arange(mdp.n_states)))
+            rows = policy[fixed] * mdp.n_states + np.arange(mdp.n_states)
+            self.lu = _factor_ordered(_gather_rows(systems, rows, checked=False))
 
     def solve(self, rhs: np.ndarray, *, values: bool) -> np.ndarray:
         """``(I - gamma P_pi) X = rhs`` (``values``) or ``(I - gamma P_pi)^T X = rhs``; ``rhs`` (N,) or (N, j)."""
@@ -494,7 +497,7 @@ def _factor(A: sp.csr_matrix, order: np.ndarray) -> spla.SuperLU:
     return _factor_ordered(A[order][:, order])
 
 
-def _factor_ordered(A: sp.csr_matrix) -> spla.SuperLU:
+def _factor_ordered(A: sp.csr_matrix | _Rows) -> spla.SuperLU:
     """SuperLU of ``A^T`` as it stands (its CSR arrays read as CSC), without pivoting."""
     transposed = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape[::-1])
     return spla.splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0,
@@ -535,8 +538,23 @@ def _ordered_systems(mdp: MDP, order: np.ndarray) -> sp.csr_matrix:
     return systems
 
 
-def _gather_rows(A: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix:
-    """``A[rows]`` through scipy's gather kernel, without its checks, when the build has it."""
+@dataclass(frozen=True)
+class _Rows:
+    """Gathered CSR rows as bare arrays: what the kernels read, without a matrix's construction checks."""
+
+    data: np.ndarray
+    indices: np.ndarray
+    indptr: np.ndarray
+    shape: tuple[int, int]
+
+
+def _gather_rows(A: sp.csr_matrix, rows: np.ndarray, *, checked: bool = True) -> sp.csr_matrix | _Rows:
+    """``A[rows]`` through scipy's gather kernel, without its checks, when the build has it.
+
+    ``checked=False`` returns the bare arrays: a matrix's constructor scans every index for
+    its dtype choice, which costs a fifth of the gather on mini-golf, and a solve gathers
+    once per improvement.
+    """
     kernel = _scipy_kernel("csr_row_index")
     if kernel is None:
         return A[rows]
@@ -547,7 +565,10 @@ def _gather_rows(A: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix:
     indices = np.empty(indptr[-1], dtype=A.indices.dtype)
     data = np.empty(indptr[-1], dtype=A.data.dtype)
     kernel(rows.shape[0], rows, A.indptr, A.indices, A.data, indices, data)
-    return sp.csr_matrix((data, indices, indptr), shape=(rows.shape[0], A.shape[1]))
+    shape = (rows.shape[0], A.shape[1])
+    if not checked:
+        return _Rows(data=data, indices=indices, indptr=indptr, shape=shape)
+    return sp.csr_matrix((data, indices, indptr), shape=shape)
 
 
 def _fill_order(mdp: MDP) -> np.ndarray | None:
