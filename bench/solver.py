@@ -179,7 +179,7 @@ def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | No
     solution = optimal_policy(mdp, w, tol=tol, start=start)
     profiler.disable()
     stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
-    parts = {"__init__": 0.0, "solve": 0.0, "backup": 0.0, "rows": 0.0, "_greedy": 0.0, "_first_max": 0.0}
+    parts = {"__init__": 0.0, "solve": 0.0, "backup": 0.0, "_policy_rows": 0.0, "_greedy": 0.0, "_first_max": 0.0}
     calls = dict.fromkeys(parts, 0)
     for (filename, _line, name), (_cc, n_calls, _tt, cumulative, _callers) in stats.items():
         if filename.endswith("solvers.py") and name in parts:
@@ -193,7 +193,7 @@ def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | No
         "sweeps": solution.sweeps,
         "exact_evaluations": {"calls": calls["__init__"], "seconds": parts["__init__"] + parts["solve"]},
         "full_backups": {"calls": calls["backup"], "seconds": parts["backup"]},
-        "row_extraction": {"calls": calls["rows"], "seconds": parts["rows"]},
+        "row_extraction": {"calls": calls["_policy_rows"], "seconds": parts["_policy_rows"]},
         "greedy": {"calls": calls["_greedy"] + calls["_first_max"], "seconds": parts["_greedy"] + parts["_first_max"]},
         "sweeps_and_rest_seconds": rest,
     }

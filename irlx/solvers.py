@@ -338,11 +338,15 @@ class BellmanOperator:
         """The stacked rows ``rows`` as a CSR matrix."""
         return _gather_rows(self.matrix, rows)
 
+    def _policy_rows(self, rows: np.ndarray) -> sp.csr_matrix | _Rows:
+        """A policy's rows as bare arrays, for the sweeps (a method of its own, for the bench's profile)."""
+        return _gather_rows(self.matrix, rows, checked=False)
+
     def evaluate_partially(self, policy: np.ndarray, base: np.ndarray, values: np.ndarray, sweeps: int) -> np.ndarray:
         """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
         n = values.shape[0]
         rows = policy * n + np.arange(n)
-        sub = _gather_rows(self.matrix, rows, checked=False)
+        sub = self._policy_rows(rows)
         sub_base = base[rows]
         current, spare = values.copy(), np.empty_like(values)
         for _ in range(sweeps):
