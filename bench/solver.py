@@ -127,8 +127,9 @@ def warm_against_cold(
     are prepared untimed (the learner has them from its library). Timed: a cold solve,
     a warm solve from the :class:`Evaluation` (a free start) and one from the bare policy
     (which pays one exact evaluation first). Also timed: the exact evaluation of the optimum
-    alone (its LU, value and occupancy solves), which every solve ends with whatever its start;
-    ``cold / exact`` is therefore the most any warm start can gain while ``mu`` stays exact.
+    alone (its LU, value and occupancy solves), which every solve ends with unless its start is
+    already the optimum; ``cold / exact`` is therefore the most a start that is not the optimum
+    can gain while ``mu`` stays exact.
     """
     cold, warm, warm_policy, exact, checks = [], [], [], [], []
     iterations: dict[str, list[int]] = {"cold": [], "warm": []}
