@@ -181,6 +181,8 @@ def learn(
     result = learn_strategies(mdp, [(e.name, e.mu) for e in experts], own, epsilon=epsilon, transfer=transfer,
                               max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
     added = result.library.tail(len(snapshot))
+    source_of = {e.name: e.source for e in experts}  # names are unique within a run
+    added = replace(added, origin_source=tuple(source_of.get(name, "") for name in added.origin))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
 
     def rematch(current: Library, merged: Library) -> list[StrategyReport]:

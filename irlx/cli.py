@@ -502,7 +502,7 @@ def library_show(mdp: Annotated[str, typer.Argument(help="Model name.")], librar
     policies = [
         {"id": i, "weight": lib.weights[i].tolist(), "mu": lib.mu[i].tolist(), "value": float(lib.values[i]),
          "epsilon": None if np.isnan(lib.epsilon[i]) else float(lib.epsilon[i]), "strategy": lib.origin[i],
-         "iteration": int(lib.iteration[i]), "added_at": float(lib.added_at[i])}
+         "source": lib.sources()[i] or None, "iteration": int(lib.iteration[i]), "added_at": float(lib.added_at[i])}
         for i in range(len(lib))
     ]
     strategies = [
@@ -518,7 +518,7 @@ def library_show(mdp: Annotated[str, typer.Argument(help="Model name.")], librar
     table = Table("id", "value", "epsilon", "from", "iter", "weight", title=f"library {library} of {mdp}")
     for p in policies:
         table.add_row(str(p["id"]), f"{p['value']:.4g}", "-" if p["epsilon"] is None else f"{p['epsilon']:g}",
-                      p["strategy"], str(p["iteration"]), _fmt(np.array(p["weight"]), 3))
+                      lib.origin_name(p["id"]), str(p["iteration"]), _fmt(np.array(p["weight"]), 3))
     out.print(table)
     learned = Table("strategy", "source", "error", "policies", "lambda", title="strategies learned")
     for s in strategies:

@@ -83,6 +83,9 @@ class Library:
         iteration: ``(T,)`` projection iteration that added it (0: the initial random weight).
         added_at: ``(T,)`` Unix time it was added.
         strategies: the strategies learned into the library; one per ``(source, name)``, last learning wins.
+        origin_source: ``(T,)`` where the strategy that added each policy came from (a demo set, a CSV
+            path, ``--mu``; see ``LearnedStrategy``), ``""`` where unknown (libraries written before
+            sources were kept); empty stands for unknown throughout.
     """
 
     name: str
@@ -98,6 +101,7 @@ class Library:
     iteration: np.ndarray
     added_at: np.ndarray
     strategies: tuple[LearnedStrategy, ...] = field(default=())
+    origin_source: tuple[str, ...] = field(default=())
 
     @classmethod
     def empty(cls, name: str, mdp: MDP) -> Library:
@@ -119,6 +123,15 @@ class Library:
 
     def __len__(self) -> int:
         return int(self.policies.shape[0])
+
+    def sources(self) -> tuple[str, ...]:
+        """``origin_source`` with one entry per policy (``""``: unknown)."""
+        return self.origin_source if len(self.origin_source) == len(self) else ("",) * len(self)
+
+    def origin_name(self, index: int) -> str:
+        """Who added policy ``index``: ``SOURCE/NAME`` where its source is known, else the strategy name."""
+        source = self.sources()[index]
+        return f"{source}/{self.origin[index]}" if source else self.origin[index]
 
     def check_model(self, mdp: MDP) -> None:
         """A library belongs to one model fingerprint and refuses any other."""
@@ -174,6 +187,7 @@ class Library:
             origin=self.origin + added.origin,
             iteration=np.concatenate([self.iteration, added.iteration]),
             added_at=np.concatenate([self.added_at, added.added_at]),
+            origin_source=self.sources() + added.sources(),
         )
 
     def with_strategies(self, learned: tuple[LearnedStrategy, ...]) -> Library:
@@ -205,6 +219,7 @@ class Library:
             iteration=self.iteration[sl],
             added_at=self.added_at[sl],
             strategies=(),
+            origin_source=self.sources()[sl],
         )
 
     def value_surface(self, w: np.ndarray) -> np.ndarray:

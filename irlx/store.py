@@ -406,6 +406,8 @@ def _write_library(f: h5py.File, library: Library) -> None:
     policies.create_dataset("values", data=library.values)
     policies.create_dataset("epsilon", data=library.epsilon)
     policies.create_dataset("origin", data=np.array(library.origin, dtype=object), dtype=h5py.string_dtype())
+    policies.create_dataset("origin_source", data=np.array(library.sources(), dtype=object),
+                            dtype=h5py.string_dtype(), shape=(len(library),))
     policies.create_dataset("iteration", data=library.iteration)
     policies.create_dataset("added_at", data=library.added_at)
     strategies = f.create_group("strategies")
@@ -449,19 +451,28 @@ def _read_library(f: h5py.File, path: Path) -> Library:
         mu=np.asarray(group["mu"][()], dtype=np.float64),
         values=np.asarray(group["values"][()], dtype=np.float64),
         epsilon=np.asarray(group["epsilon"][()], dtype=np.float64),
-        origin=tuple(x.decode() if isinstance(x, bytes) else str(x) for x in group["origin"][()]),
+        origin=_strings(group["origin"][()]),
         iteration=np.asarray(group["iteration"][()], dtype=np.int64),
         added_at=np.asarray(group["added_at"][()], dtype=np.float64),
         strategies=tuple(strategies),
+        # absent in files written before per-policy sources: unknown
+        origin_source=_strings(group["origin_source"][()]) if "origin_source" in group else (),
     )
     counts = {a.shape[0] for a in (library.policies, library.weights, library.mu, library.values, library.epsilon,
                                    library.iteration, library.added_at)} | {len(library.origin)}
+    if library.origin_source:
+        counts |= {len(library.origin_source)}
     if len(counts) != 1:
         raise StoreError(f"{path}: library arrays disagree in length (file damaged)")
     return library
 
 
 # ---- HDF5 plumbing ---------------------------------------------------------------------
+def _strings(values: np.ndarray) -> tuple[str, ...]:
+    """An HDF5 string dataset as Python strings (h5py gives bytes)."""
+    return tuple(x.decode() if isinstance(x, bytes) else str(x) for x in values)
+
+
 def _stamp(f: h5py.File, kind: str) -> None:
     f.attrs["irlx_type"] = kind
     f.attrs["irlx_format"] = FORMAT_VERSION

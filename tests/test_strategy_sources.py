@@ -155,3 +155,40 @@ def test_the_learner_sees_only_the_records_of_its_own_sources(empty: Library) ->
     assert [s.source for s in seen.strategies] == ["b"] and seen.strategy("e") is lib.strategies[1]
     legacy = lib.with_only_strategies_of([("c", "e", np.array([0.0, 0.0, 1.0]))])
     assert [s.source for s in legacy.strategies] == [None]
+
+
+def test_each_policy_records_the_source_that_added_it(tmp_path: Path) -> None:
+    # two demo sets share their labels; the baseline keeps every policy it computes, so each set adds
+    # policies under the same strategy names, and each policy keeps the demo set it was learned from
+    root = tmp_path / "store"
+    ok(root, "mdp", "create", "gridworld", "g", "--size", "5", "--features", "3")
+    for demos, seed in (("a", "0"), ("b", "1")):
+        ok(root, "demo", "generate", "g", demos, "--experts", "2", "--demos", "5", "--length", "10", "--seed", seed)
+        ok(root, "learn", "g", demos, "--max-iter", "3", "--no-transfer")
+    shown = json.loads(ok(root, "library", "show", "g", "--json"))
+    pairs = [(p["source"], p["strategy"]) for p in shown["policies"]]
+    assert pairs == [("a", "expert-0")] * 3 + [("a", "expert-1")] * 3 + [("b", "expert-0")] * 3 + [
+        ("b", "expert-1")] * 3
+    table = ok(root, "library", "show", "g")
+    assert "a/expert-0" in table and "b/expert-1" in table
+
+
+def test_a_library_without_policy_sources_loads_and_grows(tmp_path: Path) -> None:
+    # files written before per-policy sources have no origin_source dataset: unknown, shown by name alone
+    import h5py  # only to age a file as an older irlx wrote it
+
+    root = tmp_path / "store"
+    ok(root, "mdp", "create", "gridworld", "g", "--size", "5", "--features", "3")
+    ok(root, "demo", "generate", "g", "a", "--experts", "2", "--demos", "5", "--length", "10")
+    ok(root, "learn", "g", "a", "--max-iter", "3")
+    from irlx.store import Store
+
+    with h5py.File(Store.open(root).library_path("g", "default"), "r+") as f:
+        del f["policies"]["origin_source"]
+    before = json.loads(ok(root, "library", "show", "g", "--json"))["policies"]
+    assert before and all(p["source"] is None for p in before)
+    ok(root, "demo", "generate", "g", "b", "--experts", "2", "--demos", "5", "--length", "10", "--seed", "3")
+    ok(root, "learn", "g", "b", "--max-iter", "3", "--no-transfer")  # the baseline keeps what it computes
+    after = json.loads(ok(root, "library", "show", "g", "--json"))["policies"]
+    assert [p["source"] for p in after[: len(before)]] == [None] * len(before)
+    assert len(after) > len(before) and all(p["source"] == "b" for p in after[len(before):])
