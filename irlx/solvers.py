@@ -218,12 +218,14 @@ def _search(
             policy = exact.policy.copy()
             policy[improvable] = _greedy(q[:, improvable], best[improvable], noise)
         else:
-            # a plain argmax while sweeping: an action merely tied within the noise width could lower
-            # values by that width and break the monotone rise, stalling the residual above the tolerance
-            policy = _first_max(q, best)
+            policy = None  # chosen below, unless the floor ends the search first
         residual = float(np.max(np.abs(best - values)))
         if floor is not None and mdp.alpha @ best + lookahead * residual < floor:
             return None
+        if policy is None:
+            # a plain argmax while sweeping: an action merely tied within the noise width could lower
+            # values by that width and break the monotone rise, stalling the residual above the tolerance
+            policy = _first_max(q, best)
         # The exact test decides optimality, so it is worth its LU as soon as the greedy policy
         # repeats: by then it is final in practice, long before the residual reaches the tolerance.
         # Under a floor the LU waits until the lower bound clears it (the answer is then "keep").
