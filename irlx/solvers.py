@@ -336,13 +336,9 @@ class BellmanOperator:
         _csr_matvec_add(self.specific, values, out)
         return out
 
-    def rows(self, rows: np.ndarray) -> sp.csr_matrix:
-        """The stacked rows ``rows`` as a CSR matrix."""
-        return _gather_rows(self.matrix, rows)
-
     def _policy_rows(self, rows: np.ndarray) -> sp.csr_matrix | _Rows:
         """A policy's rows as bare arrays, for the sweeps (a method of its own, for the bench's profile)."""
-        return _gather_rows(self.matrix, rows, checked=False)
+        return _gather_rows(self.matrix, rows)
 
     def evaluate_partially(self, policy: np.ndarray, base: np.ndarray, values: np.ndarray, sweeps: int) -> np.ndarray:
         """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
@@ -483,7 +479,7 @@ class _Factor:
             self.order = fixed
             systems = _ordered_systems(mdp, fixed)
             rows = policy[fixed] * mdp.n_states + np.arange(mdp.n_states)
-            self.lu = _factor_ordered(_gather_rows(systems, rows, checked=False))
+            self.lu = _factor_ordered(_gather_rows(systems, rows))
 
     def solve(self, rhs: np.ndarray, *, values: bool) -> np.ndarray:
         """``(I - gamma P_pi) X = rhs`` (``values``) or ``(I - gamma P_pi)^T X = rhs``; ``rhs`` (N,) or (N, j)."""
@@ -554,12 +550,11 @@ class _Rows:
     shape: tuple[int, int]
 
 
-def _gather_rows(A: sp.csr_matrix, rows: np.ndarray, *, checked: bool = True) -> sp.csr_matrix | _Rows:
-    """``A[rows]`` through scipy's gather kernel, without its checks, when the build has it.
+def _gather_rows(A: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix | _Rows:
+    """``A[rows]`` through scipy's gather kernel, as bare arrays, when the build has the kernel.
 
-    ``checked=False`` returns the bare arrays: a matrix's constructor scans every index for
-    its dtype choice, which costs a fifth of the gather on mini-golf, and a solve gathers
-    once per improvement.
+    No matrix is made: its constructor scans every index for its dtype choice, which costs
+    a fifth of the gather on mini-golf, and a solve gathers once per improvement.
     """
     kernel = _scipy_kernel("csr_row_index")
     if kernel is None:
@@ -571,10 +566,7 @@ def _gather_rows(A: sp.csr_matrix, rows: np.ndarray, *, checked: bool = True) ->
     indices = np.empty(indptr[-1], dtype=A.indices.dtype)
     data = np.empty(indptr[-1], dtype=A.data.dtype)
     kernel(rows.shape[0], rows, A.indptr, A.indices, A.data, indices, data)
-    shape = (rows.shape[0], A.shape[1])
-    if not checked:
-        return _Rows(data=data, indices=indices, indptr=indptr, shape=shape)
-    return sp.csr_matrix((data, indices, indptr), shape=shape)
+    return _Rows(data=data, indices=indices, indptr=indptr, shape=(rows.shape[0], A.shape[1]))
 
 
 def _fill_order(mdp: MDP) -> np.ndarray | None:

@@ -29,7 +29,7 @@ from irlx.projection import (
     normalise,
     project,
 )
-from irlx.solvers import Evaluation, Solution, evaluate, optimal_policy, optimal_policy_above
+from irlx.solvers import Evaluation, evaluate, optimal_policy, optimal_policy_above
 
 DEFAULT_EPSILON = 0.1
 DEFAULT_MAX_ITER = 50
@@ -240,7 +240,7 @@ def _learn_one(
         w0 = normalise(rng.uniform(-1.0, 1.0, size=k))
         assert w0 is not None
         solution = optimal_policy(mdp, w0, tol=solver_tol)
-        work.add(NewPolicy(solution.policy, w0, solution.mu, name, 0, epsilon), _as_evaluation(solution))
+        work.add(NewPolicy(solution.policy, w0, solution.mu, name, 0, epsilon), solution.evaluation())
         counters.iterations += 1
         counters.solves += 1
         counters.policies_added += 1
@@ -270,7 +270,7 @@ def _learn_one(
             counters.solves += 1
             if solution is not None and w_hat @ (solution.mu - mus[init]) >= epsilon:
                 work.add(NewPolicy(solution.policy, w_hat, solution.mu, name, iteration, epsilon),
-                         _as_evaluation(solution))
+                         solution.evaluation())
                 counters.policies_added += 1
                 mu_new = solution.mu
             else:
@@ -288,6 +288,3 @@ def _learn_one(
             counters.status = "matched"
     return counters
 
-
-def _as_evaluation(solution: Solution) -> Evaluation:
-    return Evaluation(policy=solution.policy, state_mu=solution.state_mu, mu=solution.mu)
