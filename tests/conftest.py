@@ -14,7 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from irlx.envs.minigolf import Field, build_minigolf, load_field
 from irlx.model import MDP
+
+#: The paper's mini-golf field, as the experiments use it.
+PAPER_FIELD = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
 
 
 def random_mdp(
@@ -101,6 +105,17 @@ def unit_l1(w: np.ndarray) -> np.ndarray:
 @pytest.fixture
 def tiny_mdp() -> MDP:
     return random_mdp(0)
+
+
+@pytest.fixture(scope="session")
+def paper_field() -> Field:
+    return load_field(PAPER_FIELD)
+
+
+@pytest.fixture(scope="session")
+def paper_golf(paper_field: Field) -> MDP:
+    """The paper field's model as the experiments build it (about 4 s, so once per session)."""
+    return build_minigolf(paper_field, gamma=0.9, seed=0)
 
 
 @pytest.fixture(scope="session")

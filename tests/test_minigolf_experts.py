@@ -8,12 +8,10 @@ trajectories sampled per component with ``sample_trajectories``.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from irlx.envs.minigolf import Field, build_minigolf, cell_centers, field_of, load_field
+from irlx.envs.minigolf import Field, cell_centers, field_of
 from irlx.envs.minigolf.experts import (
     HoleExpert,
     _choose,
@@ -27,18 +25,17 @@ from irlx.model import MDP
 from irlx.sampling import sample_mixture, sample_trajectories
 from irlx.solvers import feature_expectations
 
-PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
 EPISODES, SHOTS = 100, 50
 
 
 @pytest.fixture(scope="module")
-def field() -> Field:
-    return load_field(PAPER)
+def field(paper_field: Field) -> Field:
+    return paper_field
 
 
 @pytest.fixture(scope="module")
-def mdp(field: Field) -> MDP:
-    return build_minigolf(field, gamma=0.9, seed=0)
+def mdp(paper_golf: MDP) -> MDP:
+    return paper_golf
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,25 +17,23 @@ from irlx.envs.minigolf import (
     features,
     field_of,
     hole_cells,
-    load_field,
     parse_field,
     snap_to_cells,
     tee_cells,
     transition_matrix,
 )
 from irlx.model import MDP
-
-PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
-
-
-@pytest.fixture(scope="module")
-def field() -> Field:
-    return load_field(PAPER)
+from tests.conftest import PAPER_FIELD
 
 
 @pytest.fixture(scope="module")
-def mdp(field: Field) -> MDP:
-    return build_minigolf(field, gamma=0.9, seed=0)
+def field(paper_field: Field) -> Field:
+    return paper_field
+
+
+@pytest.fixture(scope="module")
+def mdp(paper_golf: MDP) -> MDP:
+    return paper_golf
 
 
 def _noise_free(field: Field) -> Field:
@@ -54,7 +51,7 @@ def test_model_contract(mdp: MDP) -> None:
 
 
 def test_params_record_the_field(mdp: MDP, field: Field) -> None:
-    text = Path("experiments/fields/paper.toml").read_text(encoding="utf-8")
+    text = PAPER_FIELD.read_text(encoding="utf-8")
     assert mdp.params == {"field": "paper.toml", "field_sha256": field.sha256, "gamma": 0.9, "seed": 0,
                           "field_toml": text}
     assert hashlib.sha256(text.encode()).hexdigest() == field.sha256
@@ -116,7 +113,7 @@ def test_noise_free_rows_land_where_a_hand_computation_says(field: Field) -> Non
 
 def test_blocked_cells_self_loop() -> None:
     shifted = "start = [30.5, 12.5]\nend = [60.5, 12.5]"
-    text = PAPER.read_text().replace("start = [30.0, 12.0]\nend = [60.0, 12.0]", shifted)
+    text = PAPER_FIELD.read_text().replace("start = [30.0, 12.0]\nend = [60.0, 12.0]", shifted)
     assert shifted in text
     field = _noise_free(parse_field(text, source="through-centres.toml"))
     P = transition_matrix(field)
