@@ -446,9 +446,9 @@ def _stack_off_diagonal(blocks: Iterable[sp.csr_matrix], row_scale: np.ndarray, 
 
 def _common_successors(P: sp.csr_matrix, n: int, m: int, *, required: float | None) -> sp.csr_matrix | None:
     """``C = min_a P_a`` off the diagonal (``N x N``), or None once it is too small to pay (``required`` set)."""
-    common = P[:n]
+    common = _block(P, 0, n)
     for a in range(1, m):
-        common = common.minimum(P[a * n : (a + 1) * n])
+        common = common.minimum(_block(P, a, n))
         if required is not None and (m - 1) * common.nnz < (1.0 - required) * P.nnz:
             return None  # factoring would save less than the fraction asked for
     common = sp.csr_matrix(common)
