@@ -3,7 +3,8 @@
 These are what the CLI calls, one function per command, for notebook users as well::
 
     from irlx.api import learn, match
-    from irlx.store import Store
+    from irlx.solvers import Solution, optimal_policy
+from irlx.store import Store, read_model_file, write_model_npz, write_output
     store = Store.open("store")
     outcome = learn(store, "grid", demos="experts", epsilon=0.1)
 
@@ -15,21 +16,23 @@ processes learning into one library at once both keep every policy they add.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from irlx.demos import DemoSet, read_demo_csv
-from irlx.errors import IrlxError
+from irlx.demos import DemoSet, generate_demos, read_demo_csv
+from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Library
 from irlx.model import MDP
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
-from irlx.store import Store
+from irlx.solvers import Solution, optimal_policy
+from irlx.store import Store, read_model_file, write_model_npz, write_output
 from irlx.transfer import (
     DEFAULT_EPSILON,
     DEFAULT_MAX_ITER,
@@ -253,7 +256,7 @@ def match_strategies(
     """Eq. (2) for each strategy; the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes."""
     library.check_model(mdp)
     if rollouts < 0 or length < 1:
-        raise IrlxError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
+        raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
     rng = np.random.default_rng(seed)
     results = []
     for name, mu_expert in strategies:
@@ -268,3 +271,271 @@ def match_strategies(
         results.append(MatchResult(name, point.policy_ids, point.mixture, point.mu, point.error, empirical_error,
                                    empirical_mu))
     return results
+
+
+# ---- models ------------------------------------------------------------------------------
+def _quiet(message: str) -> AbstractContextManager[object]:
+    return nullcontext()
+
+
+#: What a long step is announced through: called with a sentence, used as a context manager
+#: around the step (the CLI shows a spinner on stderr).
+Announce = Callable[[str], AbstractContextManager[object]]
+
+
+def create_gridworld(store: Store, name: str, *, size: int = 100, features: int = 5, success: float = 0.7,
+                     gamma: float = 0.9, seed: int = 0, force: bool = False) -> tuple[MDP, Path]:
+    """Build the paper's grid world (Sec. IV-A) into the store as ``name``; returns it and its file."""
+    from irlx.envs.gridworld import gridworld
+
+    store.model_path(name)
+    mdp = gridworld(size, n_features=features, success=success, gamma=gamma, seed=seed)
+    return mdp, store.save_model(name, mdp, overwrite=force)
+
+
+def create_minigolf(store: Store, name: str, *, field: str | Path, gamma: float = 0.9, seed: int = 0,
+                    force: bool = False, announce: Announce = _quiet) -> tuple[MDP, Path]:
+    """Build the mini-golf model (Sec. IV-B) of a field file into the store as ``name``."""
+    from irlx.envs.minigolf import build_minigolf, load_field
+
+    store.model_path(name)
+    loaded = load_field(field)
+    with announce(f"simulating every shot on {loaded.width} x {loaded.height} cells"):
+        mdp = build_minigolf(loaded, gamma=gamma, seed=seed)
+    return mdp, store.save_model(name, mdp, overwrite=force)
+
+
+def import_model(store: Store, name: str, file: str | Path, *, force: bool = False) -> MDP:
+    """Import a user's ``.npz`` / ``.h5`` model file (see :func:`irlx.store.read_model_file`) as ``name``."""
+    store.model_path(name)
+    mdp = read_model_file(file)
+    store.save_model(name, mdp, overwrite=force)
+    return mdp
+
+
+def export_model(store: Store, name: str, file: str | Path) -> MDP:
+    """Write a stored model's arrays to an ``.npz`` that :func:`import_model` reads back exactly."""
+    mdp = store.load_model(name)
+    write_model_npz(file, mdp)
+    return mdp
+
+
+def list_models(store: Store) -> list[dict[str, Any]]:
+    """Each stored model's summary (as ``mdp show`` prints it)."""
+    return [store.model_info(name) for name in store.model_names()]
+
+
+def show_model(store: Store, name: str) -> dict[str, Any]:
+    """A model's summary (size, discount, fingerprint, parameters) and the names of its libraries."""
+    info = store.model_info(name)
+    return {**info, "libraries": store.library_names(name)}
+
+
+def remove_model(store: Store, name: str) -> None:
+    """Remove a model; refused while it still has libraries."""
+    store.remove_model(name)
+
+
+# ---- demonstrations ----------------------------------------------------------------------
+def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int = 10, demos: int = 100,
+                      length: int | None = None, hole_experts: bool = False, candidates: int = 100, seed: int = 0,
+                      force: bool = False, announce: Announce = _quiet) -> DemoSet:
+    """Random experts' demonstrations (or mini-golf's hole experts) stored as ``name``.
+
+    ``length`` defaults to 125 steps (50 with ``hole_experts``), as in the paper's experiments.
+    """
+    store.demos_path(name)
+    model = store.load_model(mdp_name)
+    if hole_experts:
+        from irlx.envs.minigolf.experts import generate_hole_demos
+
+        length = 50 if length is None else length
+        with announce(f"solving {candidates} candidate experts and playing {candidates * demos} episodes"):
+            demo_set = generate_hole_demos(model, candidates=candidates, demos=demos, length=length, seed=seed)
+    else:
+        length = 125 if length is None else length
+        with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):
+            demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed)
+    store.save_demos(name, demo_set, mdp_name=mdp_name, overwrite=force)
+    return demo_set
+
+
+def import_demo_set(store: Store, mdp_name: str, name: str, file: str | Path, *, force: bool = False) -> DemoSet:
+    """Import a ``strategy,episode,t,state`` CSV of demonstrations on model ``mdp_name`` as ``name``."""
+    store.demos_path(name)
+    model = store.load_model(mdp_name)
+    demo_set = read_demo_csv(file, model)
+    store.save_demos(name, demo_set, mdp_name=mdp_name, overwrite=force)
+    return demo_set
+
+
+def list_demo_sets(store: Store) -> list[dict[str, Any]]:
+    """Each stored demo set: its model, strategies, trajectories and padded length."""
+    rows = []
+    for name in store.demo_names():
+        demo_set, mdp = store.load_demos(name)
+        rows.append({"name": name, "mdp": mdp, "strategies": len(demo_set.labels),
+                     "trajectories": demo_set.n_trajectories, "length": int(demo_set.trajectories.shape[1])})
+    return rows
+
+
+def show_demo_set(store: Store, name: str) -> dict[str, Any]:
+    """A demo set per strategy: trajectories, mean length, empirical ``mu`` (and the expert's weights)."""
+    demo_set, mdp_name = store.load_demos(name)
+    model = store.load_model(mdp_name)
+    mus = demo_set.feature_expectations(model)
+    lengths = demo_set.lengths()
+    rows = []
+    for index, label in enumerate(demo_set.labels):
+        mask = demo_set.strategy == index
+        row: dict[str, Any] = {"name": label, "trajectories": int(mask.sum()),
+                               "mean_length": float(lengths[mask].mean()), "mu": mus[label].tolist()}
+        if demo_set.expert_weights is not None:
+            row["weights"] = demo_set.expert_weights[index].tolist()
+        rows.append(row)
+    return {"name": name, "mdp": mdp_name, "params": demo_set.params, "strategies": rows}
+
+
+def remove_demo_set(store: Store, name: str) -> None:
+    store.remove_demos(name)
+
+
+# ---- one reward --------------------------------------------------------------------------
+def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str | Path | None = None,
+          out: str | Path | None = None, tol: float = 1e-8) -> Solution:
+    """The optimal policy for ``R = Phi w``, warm-started from a saved policy; ``out`` saves the policy (.npy)."""
+    model = store.load_model(mdp_name)
+    start_policy = None
+    if start is not None:
+        try:
+            start_policy = np.load(start, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise IrlxError(f"{start}: cannot read a policy (.npy of actions): {exc}") from None
+    if not tol > 0:
+        raise UsageError(f"--tol must be positive, got {tol}")
+    solution = optimal_policy(model, np.asarray(weights, dtype=np.float64), start=start_policy, tol=tol)
+    if out is not None:
+        write_output(out, lambda tmp: _save_npy(tmp, solution.policy))
+    return solution
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    with open(path, "wb") as handle:  # a handle: np.save given a name would append ".npy" to it
+        np.save(handle, array)
+
+
+# ---- libraries ---------------------------------------------------------------------------
+def list_libraries(store: Store, mdp_name: str) -> list[dict[str, Any]]:
+    """The libraries of a model: policies and strategies each holds."""
+    store.model_info(mdp_name)
+    rows = []
+    for name in store.library_names(mdp_name):
+        lib = store.load_library(mdp_name, name)
+        rows.append({"name": name, "policies": len(lib), "strategies": len(lib.strategies)})
+    return rows
+
+
+def show_library(store: Store, mdp_name: str, library: str = DEFAULT_LIBRARY) -> dict[str, Any]:
+    """A library's policies and learned strategies, as ``library show --json`` prints them."""
+    return {"mdp": mdp_name, **store.load_library(mdp_name, library).as_json()}
+
+
+def export_library(store: Store, mdp_name: str, file: str | Path, library: str = DEFAULT_LIBRARY) -> Library:
+    """Write a library's ``policies`` (T x N), ``weights``, ``mu`` (T x k) and ``values`` to an ``.npz``."""
+    lib = store.load_library(mdp_name, library)
+
+    def make(tmp: Path) -> None:
+        with open(tmp, "wb") as handle:
+            np.savez(handle, policies=lib.policies, weights=lib.weights, mu=lib.mu, values=lib.values)
+
+    write_output(file, make)
+    return lib
+
+
+def remove_library(store: Store, mdp_name: str, name: str) -> None:
+    store.remove_library(mdp_name, name)
+
+
+# ---- pictures ----------------------------------------------------------------------------
+def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | None = None,
+                demos: str | None = None, strategy: str | None = None, policy: int | None = None,
+                episodes: int = 3, length: int = 8, seed: int = 0) -> Path:
+    """Draw a model and plays on it to ``out``: a demo set's trajectories or a library strategy's sampled episodes.
+
+    ``strategy`` is a demo label (with ``demos``) or a learned strategy's ``NAME`` or
+    ``SOURCE/NAME`` (with ``library``); ``policy`` plays one library policy instead.
+    """
+    from irlx.render import render
+
+    model = store.load_model(mdp_name)
+    if library is not None and demos is not None:
+        raise UsageError("give --library or --demos, not both")
+    if policy is not None and library is None:
+        raise UsageError("--policy is a policy id of a library: give --library too")
+    if strategy is not None and library is None and demos is None:
+        raise UsageError("--strategy names a strategy of a library or a demo set: give --library or --demos")
+    if episodes < 1 or length < 1:
+        raise UsageError(f"--episodes and --length must be at least 1, got {episodes} and {length}")
+    trajectories: list[np.ndarray] = []
+    title = mdp_name
+    if demos is not None:
+        demo_set = load_demos(store, mdp_name, model, demos)
+        label = strategy or demo_set.labels[0]
+        if label not in demo_set.labels:
+            raise NotFoundError(f"demo set {demos!r} has no strategy {label!r} (it has {', '.join(demo_set.labels)})")
+        trajectories = [t[:length + 1] for t in demo_set.strategy_trajectories(label)[:episodes]]
+        title += f": demonstrations of {label}"
+    elif library is not None:
+        lib = store.load_library(mdp_name, library, mdp=model)
+        if policy is not None:
+            if not 0 <= policy < len(lib):
+                raise NotFoundError(f"library {library!r} has policies 0..{len(lib) - 1}, not {policy}")
+            ids, mixture, title = np.array([policy]), np.ones(1), title + f": policy {policy} of {library}"
+        else:
+            learned = lib.strategy(strategy) if strategy else (lib.strategies[0] if lib.strategies else None)
+            if learned is None:
+                wanted = f" {strategy!r}" if strategy else ""
+                raise NotFoundError(f"library {library!r} has no learned strategy{wanted}")
+            ids, mixture, title = learned.policy_ids, learned.mixture, title + f": {learned.name} from {library}"
+        rng = np.random.default_rng(seed)
+        trajectories = list(sample_mixture(model, lib.policies[ids], mixture, episodes, length + 1, rng)[0])
+    return render(model, out, trajectories, title=title)
+
+
+# ---- experiments and reports -------------------------------------------------------------
+@dataclass(frozen=True)
+class ExperimentRun:
+    """What ``experiment run`` did: the experiment's name, the runs it computed, every record and the log."""
+
+    name: str
+    computed: int
+    records: list[dict[str, Any]]
+    log: Path
+
+
+def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force: bool = False,
+                   results: str | Path = "results", on_start: Callable[[str, int], None] | None = None,
+                   on_record: Callable[[dict[str, Any]], None] | None = None) -> ExperimentRun:
+    """Run every (setting, repetition) of an experiment file not yet logged under ``results``.
+
+    ``on_start(description, total)`` is called once the runs to do are counted, ``on_record``
+    after each run (for a progress bar).
+    """
+    from irlx.experiments import load_experiment, pending, results_dir
+    from irlx.experiments import run_experiment as run
+
+    config = load_experiment(file, fast=fast)
+    if jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {jobs}")
+    total = pending(config, results, force=force)
+    if on_start is not None:
+        on_start(f"{config['name']} ({config['preset']})", total)
+    records = run(config, root=results, jobs=jobs, force=force, on_record=on_record)
+    return ExperimentRun(config["name"], total, records, results_dir(config, results) / "runs.jsonl")
+
+
+def report(which: str, results: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """Render a report (``table1``, ``fig3``, ``fig5``, ``surface`` or ``all``) from logged records alone."""
+    from irlx.report import render
+
+    return render(which, results, out_dir)

@@ -11,6 +11,10 @@ class IrlxError(Exception):
     """Base class: bad input, a missing name, a file irlx cannot use."""
 
 
+class UsageError(IrlxError):
+    """Options that do not go together or a value out of its range (``--episodes 0``, ``--jobs 0``)."""
+
+
 class ModelError(IrlxError):
     """An MDP that violates the model contract (shapes, stochastic rows, feature range, ...)."""
 

@@ -222,6 +222,34 @@ class Library:
             origin_source=self.sources()[sl],
         )
 
+    def as_json(self) -> dict[str, object]:
+        """The library as ``library show --json`` prints it: every policy and every learned strategy.
+
+        A policy's ``strategy`` and ``source`` name the strategy that added it (``source``
+        ``None`` where unknown); ``added_by`` is the two as one ``SOURCE/NAME`` label.
+        """
+        sources = self.sources()
+        policies = [
+            {"id": i, "weight": self.weights[i].tolist(), "mu": self.mu[i].tolist(), "value": float(self.values[i]),
+             "epsilon": _number_or_none(self.epsilon[i]), "strategy": self.origin[i], "source": sources[i] or None,
+             "added_by": self.origin_name(i), "iteration": int(self.iteration[i]),
+             "added_at": float(self.added_at[i])}
+            for i in range(len(self))
+        ]
+        strategies = [
+            {"name": s.name, "source": s.source, "qualified_name": s.qualified_name, "error": s.error,
+             "policy_ids": s.policy_ids.tolist(), "lambda": s.mixture.tolist(), "expert_mu": s.expert_mu.tolist(),
+             "epsilon": _number_or_none(s.epsilon)}
+            for s in self.strategies
+        ]
+        return {"library": self.name, "fingerprint": self.fingerprint, "policies": policies,
+                "strategies": strategies}
+
     def value_surface(self, w: np.ndarray) -> np.ndarray:
         """``max_i w^T mu_i`` for each row of ``w`` (the paper's Fig. 2 value surface)."""
         return (np.atleast_2d(w) @ self.mu.T).max(axis=1)
+
+
+def _number_or_none(value: float) -> float | None:
+    """NaN (no epsilon: the no-transfer baseline) as JSON's null."""
+    return None if np.isnan(value) else float(value)

@@ -16,6 +16,7 @@ import numpy as np
 
 from irlx.errors import IrlxError
 from irlx.model import MDP
+from irlx.store import write_output
 
 
 def likely_actions(mdp: MDP, trajectory: np.ndarray) -> np.ndarray:
@@ -43,9 +44,12 @@ def render(mdp: MDP, out: str | Path, trajectories: list[np.ndarray], *, title: 
     if title:
         figure.axes[0].set_title(title)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=120, bbox_inches="tight")
-    plt.close(figure)
+    picture_format = out.suffix[1:].lower() or "png"
+    try:
+        # written beside ``out`` and renamed over it: the temporary's name has no picture extension
+        write_output(out, lambda tmp: figure.savefig(tmp, format=picture_format, dpi=120, bbox_inches="tight"))
+    finally:
+        plt.close(figure)
     return out
 
 

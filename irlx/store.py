@@ -315,14 +315,24 @@ def read_model_file(path: str | Path, *, kind: str = "imported") -> MDP:
 def write_model_npz(path: str | Path, mdp: MDP) -> None:
     """The arrays :func:`read_model_file` reads, CSR parts of the stacked transitions (round-trips exactly)."""
     P = mdp.transitions
-    target = Path(path)
 
     def make(tmp: Path) -> None:
         with open(tmp, "wb") as handle:
             np.savez(handle, P_data=P.data, P_indices=P.indices, P_indptr=P.indptr, P_shape=np.array(P.shape),
                      phi=mdp.features, alpha=mdp.alpha, gamma=np.float64(mdp.gamma))
 
+    write_output(path, make)
+
+
+def write_output(path: str | Path, make: Callable[[Path], None]) -> Path:
+    """Write a user's output file (an export, a policy, a picture) atomically, exactly at ``path``.
+
+    ``make`` writes the content into the temporary path it is given (beside ``path``, so
+    the final rename stays on one file system); a failure leaves ``path`` as it was.
+    """
+    target = Path(path)
     _atomic_replace(target, make)
+    return target
 
 
 def _read_npz(path: Path) -> dict[str, Any]:

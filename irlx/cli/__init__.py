@@ -1,0 +1,39 @@
+"""The ``irlx`` command line: each command parses, makes one call into :mod:`irlx.api`, prints.
+
+One module per command group: :mod:`~irlx.cli.mdp`, :mod:`~irlx.cli.demo`,
+:mod:`~irlx.cli.library`, :mod:`~irlx.cli.learning` (``solve``, ``learn``, ``match``),
+:mod:`~irlx.cli.render` and :mod:`~irlx.cli.experiment` (``experiment run``, ``report``);
+:mod:`~irlx.cli.common` holds the shared options, the error handler and JSON printing.
+Only this package imports typer and prints. docs/cli.md is the reference.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from irlx.cli import demo, experiment, learning, library, mdp, render
+
+app = typer.Typer(
+    name="irlx",
+    help="Learn many expert strategies by inverse RL, with transfer through an epsilon-better policy library.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.add_typer(mdp.app, name="mdp")
+app.add_typer(demo.app, name="demo")
+app.add_typer(library.app, name="library")
+app.add_typer(experiment.app, name="experiment")
+app.command()(learning.solve)
+app.command()(learning.learn)
+app.command()(learning.match)
+app.command("render")(render.render)
+app.command()(experiment.report)
+
+
+def main() -> None:
+    """Console entry point."""
+    app()
+
+
+__all__ = ["app", "main"]

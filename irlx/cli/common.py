@@ -1,0 +1,98 @@
+"""What every command shares: the consoles, the store option, the error handler and JSON printing.
+
+Only the ``irlx.cli`` package imports typer and prints. Every :class:`IrlxError` becomes one
+line on stderr and exit status 2; ``--json`` prints one JSON document on stdout instead of
+the tables; progress bars and spinners go to stderr so that stdout stays clean for scripts.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from irlx.errors import IrlxError, UsageError
+from irlx.store import Store
+
+out = Console(soft_wrap=True)
+err = Console(stderr=True)
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+StoreOpt = Annotated[
+    Path | None,
+    typer.Option("--store", envvar="IRLX_STORE", help="Store folder (default ./store).", show_default=False),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON document instead of tables.")]
+LibraryOpt = Annotated[str, typer.Option("--library", "-l", help="Library name.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Replace an existing one of that name.")]
+
+
+def handled(command: F) -> F:
+    """Turn library errors into one clear line on stderr and exit status 2."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return command(*args, **kwargs)
+        except IrlxError as exc:
+            err.print(f"irlx: error: {exc}", markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            err.print("irlx: interrupted; the store is unchanged by the unfinished command", markup=False)
+            raise typer.Exit(130) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def open_store(store: Path | None) -> Store:
+    return Store.open(store)
+
+
+def vector(text: str, what: str) -> list[float]:
+    """A comma-separated option value as finite floats (``--mu 0.1,0.2``)."""
+    try:
+        values = [float(x) for x in text.replace(" ", "").split(",") if x != ""]
+    except ValueError:
+        raise UsageError(f"{what} must be comma-separated numbers, got {text!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise UsageError(f"{what} must be finite comma-separated numbers, got {text!r}")
+    return values
+
+
+def print_json(document: Any) -> None:
+    sys.stdout.write(json.dumps(document, default=_json_default) + "\n")
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def fmt(vector: Any, digits: int = 4) -> str:
+    """A vector in a table cell: ``[0.1, 0.25]``."""
+    return "[" + ", ".join(f"{x:.{digits}g}" for x in np.asarray(vector)) + "]"
+
+
+def print_rows(rows: Sequence[dict[str, Any]], *, as_json: bool, columns: Sequence[str],
+               cells: Callable[[dict[str, Any]], Sequence[str]], empty: str, title: str | None = None) -> None:
+    """A listing: the rows as one JSON array, or a table of ``columns`` (``empty`` when there are none)."""
+    if as_json:
+        print_json(list(rows))
+        return
+    table = Table(*columns, title=title)
+    for row in rows:
+        table.add_row(*cells(row))
+    out.print(table if rows else empty)

@@ -1,0 +1,89 @@
+"""``irlx demo``: generate, import, inspect and remove demonstration sets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from irlx import api
+from irlx.cli.common import JsonOpt, StoreOpt, err, fmt, handled, open_store, out, print_json, print_rows
+
+app = typer.Typer(help="Generate, import and inspect demonstration sets.", no_args_is_help=True)
+
+ModelArg = Annotated[str, typer.Argument(help="Model name.")]
+NewNameArg = Annotated[str, typer.Argument(help="Name of the new demo set.")]
+NameArg = Annotated[str, typer.Argument(help="Demo set name.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Replace a demo set of that name.")]
+
+
+@app.command("generate")
+@handled
+def demo_generate(
+    mdp: ModelArg,
+    name: NewNameArg,
+    experts: Annotated[int, typer.Option(help="Number of random experts (weights uniform in [-1, 1]^k).")] = 10,
+    demos: Annotated[int, typer.Option(help="Trajectories per expert.")] = 100,
+    length: Annotated[int | None, typer.Option(help="Steps per trajectory [125; 50 with --hole-experts].",
+                                               show_default=False)] = None,
+    hole_experts: Annotated[bool, typer.Option("--hole-experts", help="Mini-golf: the best policy per hole.")] = False,
+    candidates: Annotated[int, typer.Option(help="With --hole-experts: random weights to choose from.")] = 100,
+    seed: Annotated[int, typer.Option(help="Seed of the weights and the sampling.")] = 0,
+    force: ForceOpt = False,
+    store: StoreOpt = None,
+) -> None:
+    """Random experts, each demonstrating trajectories from its optimal policy (or mini-golf's hole experts)."""
+    demo_set = api.generate_demo_set(open_store(store), mdp, name, experts=experts, demos=demos, length=length,
+                                     hole_experts=hole_experts, candidates=candidates, seed=seed, force=force,
+                                     announce=err.status)
+    out.print(f"generated demo set [bold]{name}[/]: {len(demo_set.labels)} strategies x {demos} trajectories "
+              f"of {demo_set.trajectories.shape[1]} steps on model {mdp}")
+
+
+@app.command("import")
+@handled
+def demo_import(
+    mdp: ModelArg,
+    name: NewNameArg,
+    file: Annotated[Path, typer.Argument(help="CSV with columns strategy,episode,t,state.")],
+    force: ForceOpt = False,
+    store: StoreOpt = None,
+) -> None:
+    """Import demonstrations from CSV (one row per visited state)."""
+    demo_set = api.import_demo_set(open_store(store), mdp, name, file, force=force)
+    out.print(f"imported demo set [bold]{name}[/]: {len(demo_set.labels)} strategies, "
+              f"{demo_set.n_trajectories} trajectories on model {mdp}")
+
+
+@app.command("list")
+@handled
+def demo_list(store: StoreOpt = None, as_json: JsonOpt = False) -> None:
+    """The demo sets in the store."""
+    target = open_store(store)
+    columns = ("name", "mdp", "strategies", "trajectories", "length")
+    print_rows(api.list_demo_sets(target), as_json=as_json, columns=columns, empty=f"no demo sets in {target.root}",
+               cells=lambda row: [str(row[k]) for k in columns])
+
+
+@app.command("show")
+@handled
+def demo_show(name: NameArg, store: StoreOpt = None, as_json: JsonOpt = False) -> None:
+    """Per strategy: trajectories, length and empirical feature expectation."""
+    shown = api.show_demo_set(open_store(store), name)
+    if as_json:
+        print_json(shown)
+        return
+    table = Table("strategy", "trajectories", "length", "empirical mu", title=f"{name} (model {shown['mdp']})")
+    for row in shown["strategies"]:
+        table.add_row(row["name"], str(row["trajectories"]), f"{row['mean_length']:g}", fmt(row["mu"]))
+    out.print(table)
+
+
+@app.command("remove")
+@handled
+def demo_remove(name: NameArg, store: StoreOpt = None) -> None:
+    """Remove a demo set."""
+    api.remove_demo_set(open_store(store), name)
+    out.print(f"removed demo set {name}")

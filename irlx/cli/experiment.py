@@ -1,0 +1,52 @@
+"""``irlx experiment run`` and ``irlx report``: the paper's experiments and the tables and figures of their records."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+
+from irlx import api
+from irlx.cli.common import err, handled, out
+
+app = typer.Typer(help="Run the paper's experiments declared in experiments/*.toml.", no_args_is_help=True)
+
+
+@app.command("run")
+@handled
+def experiment_run(
+    file: Annotated[Path, typer.Argument(help="Experiment file, e.g. experiments/minigolf.toml.")],
+    fast: Annotated[bool, typer.Option("--fast", help="Use the file's small [fast] preset.")] = False,
+    jobs: Annotated[int, typer.Option(help="Parallel processes.")] = 1,
+    force: Annotated[bool, typer.Option("--force", help="Rerun runs already logged.")] = False,
+    results: Annotated[Path, typer.Option(help="Results folder; records go to RESULTS/<name>/runs.jsonl.")] = Path(
+        "results"),
+) -> None:
+    """Run every (setting, repetition) of an experiment not yet logged, one JSON record per run."""
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
+                   TimeElapsedColumn(), console=err, disable=not err.is_terminal)
+    task: list[TaskID] = []
+
+    def start(description: str, total: int) -> None:
+        task.append(bar.add_task(description, total=total))
+
+    def advance(record: dict[str, Any]) -> None:
+        bar.advance(task[0])
+
+    with bar:
+        run = api.run_experiment(file, fast=fast, jobs=jobs, force=force, results=results, on_start=start,
+                                 on_record=advance)
+    out.print(f"{run.name}: {run.computed} runs done, {len(run.records)} records in {run.log}")
+
+
+@handled
+def report(
+    which: Annotated[str, typer.Argument(help="table1, fig3, fig5, surface or all.")],
+    results: Annotated[Path, typer.Argument(help="Results folder holding <experiment>/runs.jsonl.")],
+    out_dir: Annotated[Path | None, typer.Option("--out", help="Where to write (default: RESULTS).")] = None,
+) -> None:
+    """Render tables and figures from logged records alone, never recomputing."""
+    for path in api.report(which, results, out_dir):
+        out.print(f"wrote {path}")

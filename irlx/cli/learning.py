@@ -1,0 +1,136 @@
+"""``irlx solve``, ``irlx learn`` and ``irlx match``: one reward, many strategies, and matching from a library."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from irlx import api
+from irlx.cli.common import JsonOpt, LibraryOpt, StoreOpt, err, fmt, handled, open_store, out, print_json, vector
+from irlx.errors import UsageError
+from irlx.library import DEFAULT_LIBRARY
+from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
+
+ModelArg = Annotated[str, typer.Argument(help="Model name.")]
+MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
+
+
+@handled
+def solve(
+    mdp: ModelArg,
+    weights: Annotated[str, typer.Option("--weights", "-w", help="Reward weights w1,...,wk (R = Phi w).")],
+    start: Annotated[Path | None, typer.Option(help="Warm start from this policy (.npy of actions).")] = None,
+    out_file: Annotated[Path | None, typer.Option("--out", help="Save the optimal policy (.npy).")] = None,
+    tol: Annotated[float, typer.Option(help="Value tolerance before the exact optimality test.")] = 1e-8,
+    store: StoreOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """The optimal policy for one reward, with its exact value and feature expectation."""
+    solution = api.solve(open_store(store), mdp, vector(weights, "--weights"), start=start, out=out_file, tol=tol)
+    if as_json:
+        print_json({"policy": solution.policy.tolist(), "value": solution.value, "mu": solution.mu.tolist(),
+                    "iterations": solution.iterations, "sweeps": solution.sweeps, "seconds": solution.seconds})
+        return
+    out.print(f"value {solution.value:.10g}  mu {fmt(solution.mu, 6)}")
+    out.print(f"{solution.iterations} improvements, {solution.sweeps} evaluation sweeps, {solution.seconds:.3f} s"
+              + (f"; policy saved to {out_file}" if out_file else ""))
+
+
+@handled
+def learn(
+    mdp: ModelArg,
+    demos: Annotated[str | None, typer.Argument(help="Demo set name or .csv path (one strategy per label).")] = None,
+    mu: MuOpt = None,
+    epsilon: Annotated[float, typer.Option(help="Store a policy only if epsilon-better.")] = DEFAULT_EPSILON,
+    no_transfer: Annotated[bool, typer.Option("--no-transfer", help="The baseline: from scratch, keep all.")] = False,
+    library: LibraryOpt = DEFAULT_LIBRARY,
+    max_iter: Annotated[int, typer.Option(help="Projection iterations per strategy.")] = DEFAULT_MAX_ITER,
+    tol: Annotated[float, typer.Option(help="Match tolerance ||mu_E - mu_bar||_2.")] = DEFAULT_TOL,
+    seed: Annotated[int, typer.Option(help="Seed of the first random weight / policy.")] = 0,
+    relearn: Annotated[bool, typer.Option("--relearn", help="Learn again strategies already learned.")] = False,
+    step: Annotated[str, typer.Option(help="segment: Algorithm 1's projection; hull: move to the closest library "
+                                           "point each iteration (far fewer solves).")] = "segment",
+    store: StoreOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Learn strategies into a library, reusing what it holds (Algorithm 1).
+
+    A strategy is its source (demo set or --mu) and name (label): relearning replaces only its own record.
+    """
+    if step not in ("segment", "hull"):
+        raise UsageError(f"--step must be segment or hull, got {step!r}")
+    mus = [vector(v, "--mu") for v in mu or []]
+    with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
+        outcome = api.learn(open_store(store), mdp, demos=demos, mus=mus, library=library, epsilon=epsilon,
+                            transfer=not no_transfer, max_iter=max_iter, tol=tol, seed=seed, relearn=relearn,
+                            step=step, progress=progress)
+    if as_json:
+        print_json(outcome.as_json())
+        return
+    table = Table("strategy", "status", "error", "iters", "solves", "skip dist", "skip LP", "discarded", "added",
+                  "seconds", title=f"library {library} of {mdp}: {len(outcome.library)} policies")
+    for report in outcome.strategies:
+        c = report.counters
+        table.add_row(report.name, c.status, f"{report.match.error:.4g}", str(c.iterations), str(c.solves),
+                      str(c.skipped_distance), str(c.skipped_lp), str(c.discarded), str(c.policies_added),
+                      f"{c.seconds:.2f}")
+    out.print(table)
+    out.print(f"added {len(outcome.added_ids)} policies in {outcome.seconds:.2f} s "
+              f"({outcome.cpu_seconds:.2f} CPU s)")
+
+
+class _LearnProgress:
+    """A rich progress bar per strategy, on stderr; a no-op for ``--json``."""
+
+    def __init__(self, *, enabled: bool, max_iter: int) -> None:
+        self.enabled = enabled and err.is_terminal
+        self.max_iter = max_iter
+        self.tasks: dict[str, Any] = {}
+        self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[error]}"),
+                            TimeElapsedColumn(), console=err, transient=False)
+
+    def __enter__(self) -> _LearnProgress | None:
+        if not self.enabled:
+            return None
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.enabled:
+            self.bar.stop()
+
+    def __call__(self, name: str, iteration: int, error: float) -> None:
+        if name not in self.tasks:
+            self.tasks[name] = self.bar.add_task(name, total=self.max_iter, error="")
+        self.bar.update(self.tasks[name], completed=iteration, error=f"error {error:.4g}")
+
+
+@handled
+def match(
+    mdp: ModelArg,
+    demos: Annotated[str | None, typer.Argument(help="Demo set name or .csv path.")] = None,
+    mu: MuOpt = None,
+    library: LibraryOpt = DEFAULT_LIBRARY,
+    rollouts: Annotated[int, typer.Option(help="Episodes to execute the mixture for the empirical error.")] = 0,
+    length: Annotated[int, typer.Option(help="Steps per rollout episode.")] = 50,
+    seed: Annotated[int, typer.Option(help="Seed of the rollouts.")] = 0,
+    store: StoreOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """The library mixture closest to each strategy (eq. 2), its exact and empirical error."""
+    mus = [vector(v, "--mu") for v in mu or []]
+    lib, results = api.match(open_store(store), mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
+                             length=length, seed=seed)
+    if as_json:
+        print_json({"mdp": mdp, "library": library, "strategies": [r.as_json() for r in results]})
+        return
+    table = Table("strategy", "policies", "lambda", "error", "empirical error",
+                  title=f"library {library} of {mdp}: {len(lib)} policies")
+    for r in results:
+        table.add_row(r.name, ",".join(map(str, r.policy_ids.tolist())), fmt(r.mixture, 3), f"{r.error:.4g}",
+                      "-" if r.empirical_error is None else f"{r.empirical_error:.4g}")
+    out.print(table)

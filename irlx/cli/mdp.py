@@ -1,0 +1,124 @@
+"""``irlx mdp``: create, import, export, inspect and remove models."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from irlx import api
+from irlx.cli.common import JsonOpt, StoreOpt, err, handled, open_store, out, print_json, print_rows
+from irlx.model import MDP
+
+app = typer.Typer(help="Create, import, inspect and remove models.", no_args_is_help=True)
+create_app = typer.Typer(help="Build a built-in environment into the store.", no_args_is_help=True)
+app.add_typer(create_app, name="create")
+
+NameArg = Annotated[str, typer.Argument(help="Model name.")]
+NewNameArg = Annotated[str, typer.Argument(help="Name of the new model.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Replace a model of that name.")]
+GammaOpt = Annotated[float, typer.Option(help="Discount factor.")]
+
+
+def _summary(mdp: MDP, *, transitions: bool = False) -> str:
+    counted = f", {mdp.nnz} transitions" if transitions else ""
+    return (f"{mdp.n_states} states, {mdp.n_actions} actions, {mdp.n_features} features{counted}, "
+            f"fingerprint {mdp.fingerprint}")
+
+
+@create_app.command("gridworld")
+@handled
+def create_gridworld(
+    name: NewNameArg,
+    size: Annotated[int, typer.Option(help="Cells per side.")] = 100,
+    features: Annotated[int, typer.Option(help="Number of RBF features.")] = 5,
+    success: Annotated[float, typer.Option(help="Probability of the intended move.")] = 0.7,
+    gamma: GammaOpt = 0.9,
+    seed: Annotated[int, typer.Option(help="Seed of the feature centres and widths.")] = 0,
+    force: ForceOpt = False,
+    store: StoreOpt = None,
+) -> None:
+    """The paper's grid world (Sec. IV-A): SIZE x SIZE cells, 9 actions, RBF features."""
+    mdp, path = api.create_gridworld(open_store(store), name, size=size, features=features, success=success,
+                                     gamma=gamma, seed=seed, force=force)
+    out.print(f"created model [bold]{name}[/]: {_summary(mdp)} ({path})")
+
+
+@create_app.command("minigolf")
+@handled
+def create_minigolf(
+    name: NewNameArg,
+    field: Annotated[Path, typer.Option(help="Field file (TOML).")] = Path("experiments/fields/paper.toml"),
+    gamma: GammaOpt = 0.9,
+    seed: Annotated[int, typer.Option(help="Seed of the shot-noise draws.")] = 0,
+    force: ForceOpt = False,
+    store: StoreOpt = None,
+) -> None:
+    """The mini-golf field (Sec. IV-B): ball cells as states, 4 directions x 6 speeds, 13 distance features."""
+    mdp, path = api.create_minigolf(open_store(store), name, field=field, gamma=gamma, seed=seed, force=force,
+                                    announce=err.status)
+    out.print(f"created model [bold]{name}[/]: {_summary(mdp, transitions=True)} ({path})")
+
+
+@app.command("import")
+@handled
+def mdp_import(
+    name: NewNameArg,
+    file: Annotated[Path, typer.Argument(help=".npz or .h5 with P, phi, alpha, gamma.")],
+    force: ForceOpt = False,
+    store: StoreOpt = None,
+) -> None:
+    """Import a model: P dense (A, S, S) or CSR parts of the stacked (A*S, S) matrix, phi, alpha, gamma."""
+    mdp = api.import_model(open_store(store), name, file, force=force)
+    out.print(f"imported model [bold]{name}[/]: {_summary(mdp)}")
+
+
+@app.command("export")
+@handled
+def mdp_export(
+    name: NameArg,
+    file: Annotated[Path, typer.Argument(help="Output .npz (the arrays `mdp import` reads).")],
+    store: StoreOpt = None,
+) -> None:
+    """Export a model's arrays to .npz; importing the file gives the same fingerprint."""
+    api.export_model(open_store(store), name, file)
+    out.print(f"exported model [bold]{name}[/] to {file}")
+
+
+@app.command("list")
+@handled
+def mdp_list(store: StoreOpt = None, as_json: JsonOpt = False) -> None:
+    """The models in the store."""
+    target = open_store(store)
+    print_rows(api.list_models(target), as_json=as_json, empty=f"no models in {target.root}",
+               columns=("name", "kind", "states", "actions", "features", "gamma", "nnz", "fingerprint"),
+               cells=lambda m: (m["name"], m["kind"], str(m["states"]), str(m["actions"]), str(m["features"]),
+                                f"{m['gamma']:g}", str(m["nnz"]), m["fingerprint"]))
+
+
+@app.command("show")
+@handled
+def mdp_show(name: NameArg, store: StoreOpt = None, as_json: JsonOpt = False) -> None:
+    """A model's size, discount, fingerprint, parameters and libraries."""
+    info = api.show_model(open_store(store), name)
+    if as_json:
+        print_json(info)
+        return
+    table = Table(show_header=False)
+    for key, value in info.items():
+        if key == "libraries":
+            table.add_row(key, ", ".join(value) or "-")
+        else:
+            table.add_row(key, json.dumps(value) if key == "params" else str(value))
+    out.print(table)
+
+
+@app.command("remove")
+@handled
+def mdp_remove(name: NameArg, store: StoreOpt = None) -> None:
+    """Remove a model (refused while it still has libraries)."""
+    api.remove_model(open_store(store), name)
+    out.print(f"removed model {name}")
