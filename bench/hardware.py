@@ -17,13 +17,13 @@ from typing import Any
 import numpy as np
 
 from irlx.model import MDP
-from irlx.solvers import _build_operator, bellman_operator
+from irlx.planning import bellman_operator, build_operator
 
 
 def sweep_against_stream(mdp: MDP, w: np.ndarray, *, repeats: int) -> dict[str, Any]:
     """Median seconds of one full backup and of one copy of equally large arrays; their ratio."""
     op = bellman_operator(mdp)
-    plain = op if op.common is None else _build_operator(mdp, factor=False)
+    plain = op if op.common is None else build_operator(mdp, factor=False)
     base = op.reward_base(mdp.features @ w)
     values = np.zeros(mdp.n_states)
     data, indices = plain.matrix.data, plain.matrix.indices

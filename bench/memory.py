@@ -43,7 +43,7 @@ GRID_SCRIPT = """
 import json, sys, time
 import numpy as np
 from scipy.sparse import linalg as spla
-from irlx import solvers
+from irlx import planning
 from irlx.envs.gridworld import gridworld
 
 def status(key):
@@ -93,10 +93,10 @@ if size:
     mdp = stage("build", lambda: gridworld(size, seed=0))
     w = np.random.default_rng(0).uniform(-1, 1, mdp.n_features)
     w = w / np.abs(w).sum()
-    stage("operator", lambda: solvers.bellman_operator(mdp))
-    order = stage("fill_order", lambda: solvers._fill_order(mdp))
-    solution = stage("solve", lambda: solvers.optimal_policy(mdp, w))
-    stage("evaluate", lambda: solvers.evaluate(mdp, solution.policy))
+    stage("operator", lambda: planning.bellman_operator(mdp))
+    order = stage("fill_order", lambda: planning.fill_order(mdp))
+    solution = stage("solve", lambda: planning.optimal_policy(mdp, w))
+    stage("evaluate", lambda: planning.evaluate(mdp, solution.policy))
     out.update(states=mdp.n_states, actions=mdp.n_actions, nnz=mdp.nnz, iterations=solution.iterations,
                sweeps=solution.sweeps,
                stages=stages, build_seconds=stages["build"]["seconds"],
@@ -105,7 +105,7 @@ if size:
 sys.stderr.write("\\nVmHWM " + str(int(max(peaks) * 1024)) + "\\n")
 if size:
     # after the peak is read: the size of the optimal policy's LU (its L and U as CSC copies)
-    lu = solvers._Factor(mdp, solution.policy).lu
+    lu = planning.PolicyFactor(mdp, solution.policy).lu
     out["lu_nnz_per_state"] = (lu.L.nnz + lu.U.nnz) / mdp.n_states
 print(json.dumps(out))
 """

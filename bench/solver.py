@@ -21,7 +21,15 @@ import numpy as np
 import scipy.sparse as sp
 
 from irlx.model import MDP
-from irlx.solvers import Evaluation, _Factor, evaluate, optimal_policy, optimal_policy_above
+from irlx.planning import (
+    BellmanOperator,
+    Evaluation,
+    PolicyFactor,
+    evaluate,
+    optimal_policy,
+    optimal_policy_above,
+    policy_iteration,
+)
 
 
 def random_weight(rng: np.random.Generator, k: int) -> np.ndarray:
@@ -145,7 +153,7 @@ def warm_against_cold(
         p = optimal_policy(mdp, w, tol=tol, start=start.policy)
         warm_policy.append(time.perf_counter() - began)
         began = time.perf_counter()
-        factor = _Factor(mdp, c.policy)
+        factor = PolicyFactor(mdp, c.policy)
         factor.solve(mdp.features @ w, values=True)
         factor.solve(mdp.alpha, values=False)
         exact.append(time.perf_counter() - began)
@@ -170,6 +178,23 @@ def warm_against_cold(
     }
 
 
+#: The functions a solve's profile is split by, found in cProfile's table by their code objects.
+PROFILED: dict[str, Callable[..., Any]] = {
+    "factor": PolicyFactor.__init__,
+    "factor_solve": PolicyFactor.solve,
+    "backup": BellmanOperator.backup,
+    "policy_rows": BellmanOperator.policy_rows,
+    "greedy": policy_iteration.greedy,
+    "first_max": policy_iteration.first_max,
+}
+
+
+def _code_key(function: Callable[..., Any]) -> tuple[str, int, str]:
+    """cProfile's key of a Python function: its file, first line and name."""
+    code = function.__code__
+    return code.co_filename, code.co_firstlineno, code.co_name
+
+
 def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | None = None) -> dict[str, Any]:
     """Where one solve's time goes: exact evaluations (LU and solves), full backups, row extraction, the rest.
 
@@ -180,10 +205,12 @@ def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | No
     solution = optimal_policy(mdp, w, tol=tol, start=start)
     profiler.disable()
     stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
-    parts = {"__init__": 0.0, "solve": 0.0, "backup": 0.0, "_policy_rows": 0.0, "_greedy": 0.0, "_first_max": 0.0}
+    parts = {name: 0.0 for name in PROFILED}
     calls = dict.fromkeys(parts, 0)
-    for (filename, _line, name), (_cc, n_calls, _tt, cumulative, _callers) in stats.items():
-        if filename.endswith("solvers.py") and name in parts:
+    where = {_code_key(function): name for name, function in PROFILED.items()}
+    for key, (_cc, n_calls, _tt, cumulative, _callers) in stats.items():
+        name = where.get(key)
+        if name is not None:
             parts[name] += cumulative
             calls[name] += n_calls
     total = solution.seconds
@@ -192,10 +219,10 @@ def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | No
         "seconds": total,
         "iterations": solution.iterations,
         "sweeps": solution.sweeps,
-        "exact_evaluations": {"calls": calls["__init__"], "seconds": parts["__init__"] + parts["solve"]},
+        "exact_evaluations": {"calls": calls["factor"], "seconds": parts["factor"] + parts["factor_solve"]},
         "full_backups": {"calls": calls["backup"], "seconds": parts["backup"]},
-        "row_extraction": {"calls": calls["_policy_rows"], "seconds": parts["_policy_rows"]},
-        "greedy": {"calls": calls["_greedy"] + calls["_first_max"], "seconds": parts["_greedy"] + parts["_first_max"]},
+        "row_extraction": {"calls": calls["policy_rows"], "seconds": parts["policy_rows"]},
+        "greedy": {"calls": calls["greedy"] + calls["first_max"], "seconds": parts["greedy"] + parts["first_max"]},
         "sweeps_and_rest_seconds": rest,
     }
 

@@ -3,7 +3,7 @@
 These are what the CLI calls, one function per command, for notebook users as well::
 
     from irlx.api import learn, match
-    from irlx.solvers import Solution, optimal_policy
+    from irlx.planning import Solution, optimal_policy
 from irlx.store import Store, read_model_file, write_model_npz, write_output
     store = Store.open("store")
     outcome = learn(store, "grid", demos="experts", epsilon=0.1)
@@ -29,9 +29,9 @@ from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Library
 from irlx.model import MDP
+from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
-from irlx.solvers import Solution, optimal_policy
 from irlx.store import Store, read_model_file, write_model_npz, write_output
 from irlx.transfer import (
     DEFAULT_EPSILON,

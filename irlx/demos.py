@@ -17,8 +17,8 @@ import numpy as np
 
 from irlx.errors import DemoError, FingerprintError
 from irlx.model import MDP
+from irlx.planning import optimal_policy
 from irlx.sampling import empirical_feature_expectations, sample_trajectories
-from irlx.solvers import optimal_policy
 
 CSV_COLUMNS = ("strategy", "episode", "t", "state")
 

@@ -31,8 +31,8 @@ from irlx.demos import random_expert_weights
 from irlx.errors import IrlxError
 from irlx.library import Library
 from irlx.model import MDP
+from irlx.planning import optimal_policy
 from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_trajectories
-from irlx.solvers import optimal_policy
 from irlx.transfer import learn_strategies
 
 NO_TRANSFER = "no-transfer"

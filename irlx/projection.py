@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irlx.model import MDP
-from irlx.solvers import optimal_policy
+from irlx.planning import optimal_policy
 
 #: ``||w_new - w||_2`` at or below which the weight counts as unchanged (stalled).
 STALL_TOL = 1e-12

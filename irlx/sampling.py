@@ -12,6 +12,7 @@ import numpy as np
 
 from irlx.errors import ModelError
 from irlx.model import MDP, check_policy
+from irlx.planning.cache import planning_cache
 
 
 def sample_trajectories(
@@ -93,9 +94,5 @@ def _rollout(
 
 
 def _row_cumsum(mdp: MDP) -> np.ndarray:
-    """The global running sum of the CSR data, cached: a row's entries cut it into its CDF."""
-    cached = mdp.__dict__.get("_row_cumsum")
-    if cached is None:
-        cached = np.cumsum(mdp.transitions.data)
-        object.__setattr__(mdp, "_row_cumsum", cached)
-    return cached
+    """The global running sum of the CSR data, kept in the model's cache: a row's entries cut it into its CDF."""
+    return planning_cache(mdp).get("row_cumsum", lambda: np.cumsum(mdp.transitions.data))

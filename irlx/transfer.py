@@ -20,6 +20,7 @@ from irlx.errors import IrlxError
 from irlx.hull import HullPoint, closest_point, epsilon_better_possible
 from irlx.library import LearnedStrategy, Library
 from irlx.model import MDP
+from irlx.planning import Evaluation, evaluate, optimal_policy, optimal_policy_above
 from irlx.projection import (
     NewPolicy,
     Progress,
@@ -29,7 +30,6 @@ from irlx.projection import (
     normalise,
     project,
 )
-from irlx.solvers import Evaluation, evaluate, optimal_policy, optimal_policy_above
 
 DEFAULT_EPSILON = 0.1
 DEFAULT_MAX_ITER = 50

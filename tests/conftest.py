@@ -2,7 +2,7 @@
 
 The brute force is the independent answer the solver tests compare against: it forms the
 dense ``(M, N, N)`` array (fine at 5 states) and solves each policy's linear system with
-``np.linalg.solve``, sharing no code with ``irlx.solvers``.
+``np.linalg.solve``, sharing no code with ``irlx.planning``.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 from irlx.cli import app
 from irlx.library import Library
 from irlx.model import MDP
-from irlx.solvers import feature_expectations
+from irlx.planning import feature_expectations
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 

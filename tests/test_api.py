@@ -14,8 +14,8 @@ from irlx.envs.gridworld import gridworld
 from irlx.errors import FingerprintError, IrlxError, NotFoundError
 from irlx.hull import closest_point
 from irlx.library import Library
+from irlx.planning import optimal_policy
 from irlx.sampling import discounts, sample_mixture
-from irlx.solvers import optimal_policy
 from irlx.store import Store
 from tests.helpers_learn import mu_arg, run_cli
 

@@ -11,7 +11,7 @@ import pytest
 
 from irlx import api
 from irlx.envs.gridworld import gridworld
-from irlx.solvers import optimal_policy
+from irlx.planning import optimal_policy
 from irlx.store import Store
 from tests.helpers_learn import cli_command, cli_env, mu_arg
 

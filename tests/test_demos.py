@@ -11,7 +11,7 @@ from irlx.demos import DemoSet, generate_demos, parse_demo_csv, read_demo_csv
 from irlx.envs.gridworld import gridworld
 from irlx.errors import DemoError, FingerprintError
 from irlx.model import MDP
-from irlx.solvers import optimal_policy
+from irlx.planning import optimal_policy
 from tests.conftest import random_mdp
 
 

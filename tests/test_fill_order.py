@@ -12,12 +12,13 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from irlx.envs.gridworld import gridworld
 from irlx.model import MDP
-from irlx.solvers import _envelope_size, _factor, _fill_order, _lu_size, _policy_system
+from irlx.planning.fill_order import envelope_size, fill_order
+from irlx.planning.lu import factor_permuted, lu_size, policy_system
 from tests.conftest import random_mdp
 
 
 def _minimum_degree(mdp: MDP) -> np.ndarray:
-    """SuperLU's minimum degree of the union of the actions' patterns, as :func:`_fill_order` computes it."""
+    """SuperLU's minimum degree of the union of the actions' patterns, as :func:`fill_order` computes it."""
     return np.argsort(_union_lu(mdp).perm_c)
 
 
@@ -34,10 +35,10 @@ def test_the_envelope_bounds_the_stored_lu(seed: int) -> None:
     rng = np.random.default_rng(seed)
     mdp = random_mdp(seed, n_states=int(rng.integers(2, 40)), n_actions=2, sparsity=float(rng.uniform(0.3, 0.95)))
     policy = rng.integers(mdp.n_actions, size=mdp.n_states)
-    A = _policy_system(mdp, policy)
+    A = policy_system(mdp, policy)
     for order in (reverse_cuthill_mckee(A, symmetric_mode=False), rng.permutation(mdp.n_states)):
-        envelope, exact = _envelope_size(A, order)
-        stored = _lu_size(_factor(A, order))
+        envelope, exact = envelope_size(A, order)
+        stored = lu_size(factor_permuted(A, order))
         assert stored <= envelope
         if exact:
             assert stored == envelope
@@ -46,10 +47,10 @@ def test_the_envelope_bounds_the_stored_lu(seed: int) -> None:
 @pytest.mark.parametrize("size", [3, 10, 40])
 def test_the_envelope_is_the_grid_worlds_rcm_fill(size: int) -> None:
     mdp = gridworld(size, seed=0)
-    probe = _policy_system(mdp, np.zeros(mdp.n_states, dtype=np.int64))
+    probe = policy_system(mdp, np.zeros(mdp.n_states, dtype=np.int64))
     own = reverse_cuthill_mckee(probe, symmetric_mode=False)
-    envelope, exact = _envelope_size(probe, own)
-    assert exact and envelope == _lu_size(_factor(probe, own))
+    envelope, exact = envelope_size(probe, own)
+    assert exact and envelope == lu_size(factor_permuted(probe, own))
 
 
 @pytest.mark.parametrize("build", [lambda: gridworld(30, seed=0), lambda: gridworld(9, seed=1, success=1.0),
@@ -57,11 +58,11 @@ def test_the_envelope_is_the_grid_worlds_rcm_fill(size: int) -> None:
                                      for seed in range(6))])
 def test_the_choice_is_the_one_both_factorisations_make(build: Callable[[], MDP]) -> None:
     mdp = build()
-    probe = _policy_system(mdp, np.zeros(mdp.n_states, dtype=np.int64))
+    probe = policy_system(mdp, np.zeros(mdp.n_states, dtype=np.int64))
     minimum_degree = _minimum_degree(mdp)
     own = reverse_cuthill_mckee(probe, symmetric_mode=False)
-    factorised = _lu_size(_factor(probe, minimum_degree)) < _lu_size(_factor(probe, own))
-    chosen = _fill_order(mdp)
+    factorised = lu_size(factor_permuted(probe, minimum_degree)) < lu_size(factor_permuted(probe, own))
+    chosen = fill_order(mdp)
     assert (chosen is not None) == factorised
     if chosen is not None:
         assert np.array_equal(chosen, minimum_degree)
@@ -76,9 +77,9 @@ def test_the_unions_lu_bounds_every_policys_lu_in_its_order(seed: int) -> None:
     assert np.array_equal(lu.perm_r, lu.perm_c)  # no pivot left the diagonal
     order = np.argsort(lu.perm_c)
     for _ in range(3):
-        system = _policy_system(mdp, rng.integers(mdp.n_actions, size=mdp.n_states))
-        assert _lu_size(_factor(system, order)) <= lu.nnz + mdp.n_states
+        system = policy_system(mdp, rng.integers(mdp.n_actions, size=mdp.n_states))
+        assert lu_size(factor_permuted(system, order)) <= lu.nnz + mdp.n_states
 
 
 def test_the_grid_world_takes_minimum_degree() -> None:
-    assert _fill_order(gridworld(50, seed=0)) is not None
+    assert fill_order(gridworld(50, seed=0)) is not None

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from irlx.errors import StoreError
-from irlx.solvers import feature_expectations
+from irlx.planning import feature_expectations
 from irlx.store import FORMAT_VERSION, Store
 from tests.helpers_reliability import check_library, run_cli
 

@@ -22,8 +22,8 @@ from irlx.envs.minigolf.experts import (
 )
 from irlx.errors import IrlxError, ModelError
 from irlx.model import MDP
+from irlx.planning import feature_expectations
 from irlx.sampling import sample_mixture, sample_trajectories
-from irlx.solvers import feature_expectations
 
 EPISODES, SHOTS = 100, 50
 

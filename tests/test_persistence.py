@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from irlx.envs.gridworld import gridworld
-from irlx.solvers import optimal_policy
+from irlx.planning import optimal_policy
 from irlx.store import Store
 from tests.helpers_learn import mu_arg, run_cli
 

@@ -17,9 +17,9 @@ from irlx.cli import app
 from irlx.envs.gridworld import gridworld
 from irlx.errors import IrlxError
 from irlx.model import MDP
+from irlx.planning import optimal_policy
 from irlx.render import likely_actions, render
 from irlx.sampling import sample_trajectories
-from irlx.solvers import optimal_policy
 from tests.conftest import random_mdp
 from tests.helpers_experiments import assert_picture
 

@@ -8,8 +8,8 @@ import pytest
 from irlx.envs.gridworld import gridworld
 from irlx.errors import ModelError
 from irlx.model import MDP
+from irlx.planning import feature_expectations, mixture_feature_expectations, optimal_policy
 from irlx.sampling import discounts, empirical_feature_expectations, sample_mixture, sample_trajectories
-from irlx.solvers import feature_expectations, mixture_feature_expectations, optimal_policy
 from tests.conftest import dense_transitions, random_mdp, unit_l1
 
 #: gamma = 0.9: 0.9^400 ~ 5e-19, far below the Monte-Carlo error, so truncation is negligible

@@ -8,12 +8,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from irlx.model import MDP
-from irlx.solvers import (
+from irlx.planning import (
+    bellman_operator,
+    build_operator,
     evaluate,
     feature_expectations,
     mixture_feature_expectations,
     occupancy,
     optimal_policy,
+    planning_cache,
     policy_value,
 )
 from tests.conftest import (
@@ -196,26 +199,22 @@ def _dense_q(mdp: MDP, reward: np.ndarray, values: np.ndarray) -> np.ndarray:
 def test_factored_backup_is_the_dense_backup(seed: int) -> None:
     # the common-successor factoring (forced on, and chosen by itself where slips are shared) and the plain
     # stacked backup give the same Q as a dense computation, on models with and without common successors
-    from irlx.solvers import _build_operator, bellman_operator
-
     for mdp in (_slippery_mdp(seed), random_mdp(seed, n_states=6, n_actions=4, sparsity=0.2)):
         rng = np.random.default_rng(seed)
         reward, values = mdp.features @ _weights(seed, mdp.n_features), rng.uniform(-3.0, 3.0, mdp.n_states)
         expected = _dense_q(mdp, reward, values)
-        for op in (_build_operator(mdp, factor=True), _build_operator(mdp, factor=False), bellman_operator(mdp)):
+        for op in (build_operator(mdp, factor=True), build_operator(mdp, factor=False), bellman_operator(mdp)):
             q = op.backup(op.reward_base(reward), values).reshape(mdp.n_actions, mdp.n_states)
             np.testing.assert_allclose(q, expected, rtol=1e-13, atol=1e-13)
-        assert _build_operator(mdp, factor=True).common is not None
+        assert build_operator(mdp, factor=True).common is not None
     # where slips are shared by many actions the factoring pays, and is chosen by itself
     assert bellman_operator(_slippery_mdp(seed, n_states=40, n_actions=8)).common is not None
 
 
 @pytest.mark.parametrize("seed", range(12))
 def test_slippery_models_attain_the_brute_force_optimum(seed: int) -> None:
-    from irlx.solvers import _build_operator
-
     mdp = _slippery_mdp(seed)
-    object.__setattr__(mdp, "_bellman_operator", _build_operator(mdp, factor=True))  # the factored backup
+    planning_cache(mdp).put("operator", build_operator(mdp, factor=True))  # the factored backup
     w = _weights(seed, mdp.n_features)
     brute = brute_force(mdp, w)
     sol = optimal_policy(mdp, w)

@@ -17,8 +17,8 @@ from irlx.envs.minigolf.field import Field
 from irlx.envs.minigolf.model import field_of, hole_cells
 from irlx.errors import IrlxError
 from irlx.model import MDP
+from irlx.planning import optimal_policy
 from irlx.sampling import sample_mixture, sample_trajectories
-from irlx.solvers import optimal_policy
 
 
 @dataclass(frozen=True, eq=False)

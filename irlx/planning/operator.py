@@ -1,0 +1,155 @@
+"""The self-loop-eliminated Bellman operator over the stacked transitions (docs/planning.md).
+
+Each row ``(s, a)`` is divided by ``1 - gamma P(s|s,a)`` once, which keeps the fixed point
+and the optimal actions and cuts sweeps; a full backup is one sparse matvec into a buffer
+preloaded with the reward, reshaped to ``(M, N)`` so the max over actions is contiguous.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from irlx.model import MDP
+from irlx.planning.cache import planning_cache
+from irlx.scipy_private import Rows, csr_matvec_add, gather_rows
+
+#: A full backup is factored into common and specific parts only when that reads at most this fraction of the
+#: entries (docs/planning.md, "Factored backups").
+FACTOR_MAX_FRACTION = 0.6
+
+
+@dataclass(frozen=True, eq=False)
+class BellmanOperator:
+    """The self-loop-eliminated backup ``Q = scale * R + G V`` over the stacked rows.
+
+    ``G`` is ``gamma P`` with the diagonal ``P(s|s,a)`` removed and row ``(s, a)`` divided
+    by ``1 - gamma P(s|s,a)``; ``scale`` is that divisor's inverse.
+
+    Where the actions of a state share most of their successors (a move that slips to
+    the neighbours with the same probabilities whatever the action), ``P_a = C + E_a``
+    with ``C`` the entrywise minimum over actions, and a full backup computes ``C V``
+    once per state: ``Q = scale * (R + gamma C V) + G_E V``, with ``common = gamma C``
+    and ``specific = G_E`` the rows of ``G`` less their common part. ``matrix`` stays
+    whole, for the rows of one policy.
+    """
+
+    matrix: sp.csr_matrix
+    scale: np.ndarray
+    common: sp.csr_matrix | None = None
+    specific: sp.csr_matrix | None = None
+
+    def reward_base(self, reward: np.ndarray) -> np.ndarray:
+        """``scale * R`` over every stacked row."""
+        n = reward.shape[0]
+        return self.scale * np.tile(reward, self.scale.shape[0] // n)
+
+    def backup(self, base: np.ndarray, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``Q`` over every stacked row, into ``out`` when given (a solve reuses one buffer: no page faults)."""
+        if out is None:
+            out = np.empty_like(base)
+        if self.common is None or self.specific is None:
+            np.copyto(out, base)
+            csr_matvec_add(self.matrix, values, out)
+            return out
+        shared = np.zeros_like(values)
+        csr_matvec_add(self.common, values, shared)
+        n = values.shape[0]
+        np.multiply(self.scale.reshape(-1, n), shared, out=out.reshape(-1, n))
+        out += base
+        csr_matvec_add(self.specific, values, out)
+        return out
+
+    def policy_rows(self, rows: np.ndarray) -> sp.csr_matrix | Rows:
+        """The stacked rows ``rows`` (one per state: a policy's) as bare arrays, for its sweeps."""
+        return gather_rows(self.matrix, rows)
+
+    def evaluate_partially(self, policy: np.ndarray, base: np.ndarray, values: np.ndarray, sweeps: int) -> np.ndarray:
+        """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
+        n = values.shape[0]
+        rows = policy * n + np.arange(n)
+        sub = self.policy_rows(rows)
+        sub_base = base[rows]
+        current, spare = values.copy(), np.empty_like(values)
+        for _ in range(sweeps):
+            np.copyto(spare, sub_base)
+            csr_matvec_add(sub, current, spare)
+            current, spare = spare, current
+        return current
+
+
+def bellman_operator(mdp: MDP) -> BellmanOperator:
+    """The model's backup operator, built once per model (kept in its :class:`PlanningCache`)."""
+    return planning_cache(mdp).get("operator", lambda: build_operator(mdp))
+
+
+def build_operator(mdp: MDP, *, factor: bool | None = None) -> BellmanOperator:
+    """The operator of ``mdp``; ``factor`` forces the common-successor factoring on or off (None: when it pays).
+
+    Built one action block at a time into preallocated arrays, so that no temporary grows
+    with all the transitions at once (the stacked matrix is the largest thing the model has).
+    """
+    P = mdp.transitions
+    n, m = mdp.n_states, mdp.n_actions
+    scale = np.concatenate([1.0 / (1.0 - mdp.gamma * action_block(P, a, n).diagonal()) for a in range(m)])
+    matrix = _stack_off_diagonal((action_block(P, a, n) for a in range(m)), mdp.gamma * scale, P)
+    operator = BellmanOperator(matrix=matrix, scale=scale)
+    if factor is False or m < 2:
+        return operator
+    common = _common_successors(P, n, m, required=None if factor else FACTOR_MAX_FRACTION)
+    if common is None:
+        return operator
+
+    def rest(a: int) -> sp.csr_matrix:
+        """Action ``a``'s rows less the common part; entries it used up entirely are dropped."""
+        block = action_block(P, a, n) - common
+        block.eliminate_zeros()
+        return block
+
+    specific = _stack_off_diagonal((rest(a) for a in range(m)), mdp.gamma * scale, P)
+    if factor is None and common.nnz + specific.nnz + 2 * P.shape[0] > FACTOR_MAX_FRACTION * matrix.nnz:
+        return operator
+    return BellmanOperator(matrix=matrix, scale=scale, common=sp.csr_matrix(mdp.gamma * common), specific=specific)
+
+
+def action_block(P: sp.csr_matrix, a: int, n: int) -> sp.csr_matrix:
+    """Action ``a``'s ``N x N`` rows of the stacked ``P``."""
+    return P[a * n : (a + 1) * n]
+
+
+def _stack_off_diagonal(blocks: Iterable[sp.csr_matrix], row_scale: np.ndarray, like: sp.csr_matrix) -> sp.csr_matrix:
+    """The blocks stacked without their diagonals, stacked row ``r`` multiplied by ``row_scale[r]``.
+
+    The arrays are allocated for ``like.nnz`` entries and filled block by block; pages never
+    written (the dropped diagonal) cost no memory.
+    """
+    n = like.shape[1]
+    data = np.empty(like.nnz)
+    indices = np.empty(like.nnz, dtype=like.indices.dtype)
+    indptr = np.zeros(like.shape[0] + 1, dtype=like.indptr.dtype)
+    filled = 0
+    for a, block in enumerate(blocks):
+        rows = np.repeat(np.arange(n), np.diff(block.indptr))
+        keep = block.indices != rows
+        count = int(np.count_nonzero(keep))
+        data[filled : filled + count] = (block.data * row_scale[a * n + rows])[keep]
+        indices[filled : filled + count] = block.indices[keep]
+        indptr[a * n + 1 : (a + 1) * n + 1] = filled + np.cumsum(np.bincount(rows[keep], minlength=n))
+        filled += count
+    return sp.csr_matrix((data[:filled], indices[:filled], indptr), shape=like.shape, copy=False)
+
+
+def _common_successors(P: sp.csr_matrix, n: int, m: int, *, required: float | None) -> sp.csr_matrix | None:
+    """``C = min_a P_a`` off the diagonal (``N x N``), or None once it is too small to pay (``required`` set)."""
+    common = action_block(P, 0, n)
+    for a in range(1, m):
+        common = common.minimum(action_block(P, a, n))
+        if required is not None and (m - 1) * common.nnz < (1.0 - required) * P.nnz:
+            return None  # factoring would save less than the fraction asked for
+    common = sp.csr_matrix(common)
+    common.setdiag(0.0)
+    common.eliminate_zeros()
+    return common

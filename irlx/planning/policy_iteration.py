@@ -1,0 +1,270 @@
+"""The inner optimal-policy solver: modified policy iteration with an exact finish (docs/planning.md).
+
+Modified policy iteration on the self-loop-eliminated Bellman operator
+(:mod:`irlx.planning.operator`): a full backup, then a few sweeps of the greedy policy's own
+backup, until the greedy policy settles; then exact policy-iteration steps until the policy
+is greedy for its own exact value. A warm start begins from the exact value of a given
+policy (the paper's "value iteration starting from pi_init").
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from irlx.errors import SolverError
+from irlx.model import MDP, check_weights
+from irlx.planning.evaluation import Evaluation
+from irlx.planning.factor import PolicyFactor
+from irlx.planning.operator import bellman_operator
+
+#: Evaluation sweeps between two policy improvements (docs/planning.md, "Sweeps").
+EVALUATION_SWEEPS = 12
+#: The same under a floor (Lemma 1), where the policy, not the evaluation, limits how fast the bound closes.
+FLOOR_SWEEPS = 10
+#: Relative width within which actions count as tied; ties go to the lowest action index.
+TIE_TOL = 1e-12
+#: Actions within this of the best, relative to the value scale ``max |R| / (1 - gamma)``, are tied too: the
+#: rounding of an exact evaluation is relative to the largest values (docs/planning.md, "Ties").
+NOISE_TOL = 1e-10
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """The optimal policy for one reward, with its exact feature expectation.
+
+    ``iterations`` counts policy improvements (full Bellman backups over all actions),
+    ``sweeps`` the partial-evaluation sweeps between them. ``state_mu`` (``Psi``, ``N x k``)
+    is solved from the policy's factorisation the first time it is read, since a solve
+    itself needs only one value and one occupancy right-hand side.
+    """
+
+    policy: np.ndarray
+    mu: np.ndarray
+    value: float
+    iterations: int
+    sweeps: int
+    seconds: float
+    _state_mu: np.ndarray | None = field(default=None, repr=False)
+    _factor: PolicyFactor | None = field(default=None, repr=False)
+
+    @property
+    def state_mu(self) -> np.ndarray:
+        """``Psi = (I - gamma P_pi)^{-1} Phi``; ``V_pi = Psi @ w`` for any reward weight ``w``."""
+        if self._state_mu is None:
+            assert self._factor is not None
+            object.__setattr__(self, "_state_mu", self._factor.solve(self._factor.mdp.features, values=True))
+            object.__setattr__(self, "_factor", None)  # the LU is no longer needed once Psi is known
+        return self._state_mu
+
+    def evaluation(self) -> Evaluation:
+        """The solution as the exact :class:`Evaluation` of its policy (a free warm start)."""
+        return Evaluation(policy=self.policy, state_mu=self.state_mu, mu=self.mu)
+
+
+def optimal_policy(
+    mdp: MDP,
+    w: np.ndarray,
+    *,
+    start: np.ndarray | Evaluation | None = None,
+    tol: float = 1e-8,
+    max_iterations: int = 10_000,
+) -> Solution:
+    """The optimal deterministic policy for ``R = Phi w``, verified exactly.
+
+    Modified policy iteration: a full backup, then ``EVALUATION_SWEEPS`` sweeps of the
+    greedy policy's own backup, until a full backup changes no state value by more than
+    ``tol (1 - gamma) / gamma``. The greedy policy is then evaluated exactly (one sparse
+    LU) and accepted only if it is greedy for its own exact value (the policy-iteration
+    optimality test); otherwise policy iteration goes on from there. The returned policy
+    is thus optimal up to the tie width (``TIE_TOL``, ``NOISE_TOL``), and its ``mu`` exact.
+
+    ``start`` is a policy (or its :class:`Evaluation`, which makes the warm start free)
+    whose exact value under ``w`` initialises the search: the paper's "value iteration
+    starting from pi_init". Ties break towards the lowest action index.
+    """
+    solution = _Search(mdp, w, start=start, tol=tol, floor=None).run(max_iterations)
+    assert solution is not None  # no floor: the search always ends with a solution
+    return solution
+
+
+def optimal_policy_above(
+    mdp: MDP,
+    w: np.ndarray,
+    floor: float,
+    *,
+    start: np.ndarray | Evaluation | None = None,
+    tol: float = 1e-8,
+    max_iterations: int = 10_000,
+) -> Solution | None:
+    """:func:`optimal_policy`, or None as soon as the optimal value is certified below ``floor``.
+
+    The iterates rise monotonically towards ``V*`` (they start below it: at ``min R /
+    (1 - gamma)`` or at the exact value of ``start``), and a backup bounds it from above,
+    ``V* <= T V + gamma / (1 - gamma) max(T V - V)``. Once ``alpha^T`` of that bound falls
+    below ``floor`` no policy can reach it, so the search stops without the exact
+    evaluation. This decides Lemma 1 (eq. 4) for ``floor = V_init + epsilon`` exactly, at
+    the cost of a few sweeps, when the answer is "discard".
+    """
+    return _Search(mdp, w, start=start, tol=tol, floor=float(floor)).run(max_iterations)
+
+
+@dataclass(frozen=True, eq=False)
+class _Exact:
+    """A policy with its exact value under the search's reward: from a given :class:`Evaluation`, or one LU."""
+
+    policy: np.ndarray
+    values: np.ndarray
+    evaluation: Evaluation | None = None
+    factor: PolicyFactor | None = None
+
+    @classmethod
+    def of(cls, mdp: MDP, policy: np.ndarray | Evaluation, reward: np.ndarray, w: np.ndarray) -> _Exact:
+        if isinstance(policy, Evaluation):
+            return cls(policy=policy.policy, values=policy.state_mu @ w, evaluation=policy)
+        factor = PolicyFactor(mdp, policy)
+        return cls(policy=policy, values=factor.solve(reward, values=True), factor=factor)
+
+    def mu(self) -> np.ndarray:
+        """``mu = Phi^T d`` from one occupancy solve (eq. 6), or the given evaluation's."""
+        if self.evaluation is not None:
+            return self.evaluation.mu
+        assert self.factor is not None
+        return self.factor.mdp.features.T @ self.factor.solve(self.factor.mdp.alpha, values=False)
+
+
+class _Search:
+    """One solve's state, advanced by :meth:`run` through its named steps."""
+
+    def __init__(self, mdp: MDP, w: np.ndarray, *, start: np.ndarray | Evaluation | None, tol: float,
+                 floor: float | None) -> None:
+        self.began = time.perf_counter()
+        self.w = check_weights(mdp, w)
+        if not tol > 0:
+            raise ValueError(f"tol must be positive, got {tol}")
+        self.mdp, self.floor = mdp, floor
+        self.op = bellman_operator(mdp)
+        self.reward = mdp.features @ self.w
+        self.base = self.op.reward_base(self.reward)
+        self.exact: _Exact | None = None
+        if start is None:
+            # min R / (1 - gamma) lies below every value, so the iterates rise monotonically
+            self.values = np.full(mdp.n_states, self.reward.min() / (1.0 - mdp.gamma))
+        else:
+            self.exact = _Exact.of(mdp, start, self.reward, self.w)
+            self.values = self.exact.values
+        self.threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
+        self.lookahead = mdp.gamma / (1.0 - mdp.gamma)
+        self.noise = NOISE_TOL * float(np.max(np.abs(self.reward))) / (1.0 - mdp.gamma)
+        self.iterations = self.sweeps = 0
+        self.previous: np.ndarray | None = None  # the last swept greedy policy
+        self.polishing = False  # True once the search has switched to exact policy-iteration steps
+        self.states = np.arange(mdp.n_states)
+        self.q_buffer = np.empty_like(self.base)
+
+    def run(self, max_iterations: int) -> Solution | None:
+        """Improve until optimal (a :class:`Solution`) or, under a floor, certified below it (None)."""
+        while self.iterations < max_iterations:
+            q, best = self.full_backup()
+            policy = None  # while sweeping, chosen below unless the floor ends the search first
+            if self.exact is not None:
+                improvable = self.improvable(q, best)
+                if not improvable.any():
+                    self.canonicalise(q, best)
+                    return self.solution()
+                policy = self.exact.policy.copy()
+                policy[improvable] = greedy(q[:, improvable], best[improvable], self.noise)
+            residual = float(np.max(np.abs(best - self.values)))
+            if self.below_floor(best, residual):
+                return None
+            if policy is None:
+                # a plain argmax while sweeping: an action merely tied within the noise width could lower
+                # values by that width and break the monotone rise, stalling the residual above the tolerance
+                policy = first_max(q, best)
+            if residual <= self.threshold or self.settled(policy, best) or self.polishing:
+                self.evaluate_exactly(policy)
+            else:
+                self.sweep(policy, best)
+        raise SolverError(f"optimal_policy did not converge in {max_iterations} improvements")
+
+    def full_backup(self) -> tuple[np.ndarray, np.ndarray]:
+        """``Q`` over every action, ``(M, N)``, and its max over actions."""
+        q = self.op.backup(self.base, self.values, out=self.q_buffer).reshape(self.mdp.n_actions, self.mdp.n_states)
+        self.iterations += 1
+        return q, q.max(axis=0)
+
+    def improvable(self, q: np.ndarray, best: np.ndarray) -> np.ndarray:
+        """Policy iteration's test on an exact value: the states whose action gains beyond the noise width.
+
+        Every change is then a real improvement, so no cycle on rounding can start.
+        """
+        assert self.exact is not None
+        return best > q[self.exact.policy, self.states] + self.noise
+
+    def canonicalise(self, q: np.ndarray, best: np.ndarray) -> None:
+        """Optimal within the tie width: ties go to the lowest action index whatever the start (one more LU)."""
+        assert self.exact is not None
+        canonical = greedy(q, best, self.noise)
+        if not np.array_equal(canonical, self.exact.policy):
+            self.exact = _Exact.of(self.mdp, canonical, self.reward, self.w)
+
+    def below_floor(self, best: np.ndarray, residual: float) -> bool:
+        """Whether the upper bound ``alpha^T (T V) + gamma / (1 - gamma) residual`` is below the floor."""
+        return self.floor is not None and self.mdp.alpha @ best + self.lookahead * residual < self.floor
+
+    def settled(self, policy: np.ndarray, best: np.ndarray) -> bool:
+        """Whether the greedy policy repeats, so that the exact test is worth its LU.
+
+        By then the policy is final in practice, long before the residual reaches the tolerance.
+        Under a floor the LU waits until the lower bound clears it (the answer is then "keep").
+        """
+        settled = self.previous is not None and np.array_equal(policy, self.previous)
+        if settled and self.floor is not None:
+            settled = self.mdp.alpha @ best >= self.floor
+        return settled
+
+    def evaluate_exactly(self, policy: np.ndarray) -> None:
+        """Switch to exact policy-iteration steps: the policy's exact value becomes the iterate."""
+        self.exact = _Exact.of(self.mdp, policy, self.reward, self.w)
+        self.values = self.exact.values
+        self.previous, self.polishing = None, True
+
+    def sweep(self, policy: np.ndarray, best: np.ndarray) -> None:
+        """Partial evaluation: a few sweeps of the greedy policy's own backup from the backed-up values."""
+        self.exact, self.previous = None, policy
+        count = EVALUATION_SWEEPS if self.floor is None else FLOOR_SWEEPS
+        self.values = self.op.evaluate_partially(policy, self.base, best, count)
+        self.sweeps += count
+
+    def solution(self) -> Solution:
+        exact = self.exact
+        assert exact is not None
+        mu = exact.mu()
+        return Solution(
+            policy=exact.policy,
+            mu=mu,
+            value=float(mu @ self.w),
+            iterations=self.iterations,
+            sweeps=self.sweeps,
+            seconds=time.perf_counter() - self.began,
+            _state_mu=None if exact.evaluation is None else exact.evaluation.state_mu,
+            _factor=exact.factor,
+        )
+
+
+def first_max(q: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """``q.argmax(axis=0)`` given ``best = q.max(axis=0)``: one contiguous pass per action, not a strided scan."""
+    policy = np.empty(q.shape[1], dtype=np.int64)
+    hit = np.empty(q.shape[1], dtype=bool)
+    for a in range(q.shape[0] - 1, -1, -1):  # downwards, so the lowest maximising action is written last
+        np.equal(q[a], best, out=hit)
+        np.copyto(policy, a, where=hit)
+    return policy
+
+
+def greedy(q: np.ndarray, best: np.ndarray, noise: float = 0.0) -> np.ndarray:
+    """Lowest action index whose value is within ``TIE_TOL`` (relative) or ``noise`` (absolute) of the best."""
+    slack = np.maximum(TIE_TOL * np.maximum(1.0, np.abs(best)), noise)
+    return np.argmax(q >= best - slack, axis=0).astype(np.int64)
