@@ -10,7 +10,6 @@ The LP is a feasibility problem for scipy's HiGHS. Every solve's status is check
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 import qpsolvers
@@ -18,6 +17,7 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from irlx.errors import SolverError
+from irlx.scipy_private import highs_feasible
 
 #: Mixture weights below this are dropped and the rest renormalised (ALGORITHM.md section 6).
 LAMBDA_FLOOR = 1e-9
@@ -150,7 +150,7 @@ def epsilon_better_possible(
     k = w_hat.shape[0]
     A_ub = np.vstack([-w_hat[None, :], weights])
     b_ub = np.concatenate([[-(epsilon + w_hat @ mu_init)], np.einsum("ij,ij->i", weights, mus)])
-    feasible = _highs_feasible(A_ub, b_ub, upper)
+    feasible = highs_feasible(A_ub, b_ub, upper)  # the fast path; None: ask linprog
     if feasible is not None:
         return feasible
     result = linprog(np.zeros(k), A_ub=A_ub, b_ub=b_ub, bounds=[(0.0, upper)] * k, method="highs")
@@ -159,71 +159,3 @@ def epsilon_better_possible(
     if result.status == 2:
         return False
     raise SolverError(f"LP test (eq. 11) failed in HiGHS: status {result.status}, {result.message}")
-
-
-#: How ``linprog`` checks a solution HiGHS calls optimal (its ``_check_result`` at the default ``tol = 1e-9``).
-_LINPROG_CHECK_TOL = np.sqrt(1e-9) * 10
-
-
-@cache
-def _highs():  # pragma: no cover - depends on the scipy build
-    """scipy's private HiGHS binding and the options ``linprog(method="highs")`` gives it, or None if absent."""
-    try:
-        from scipy.optimize._highspy import _core
-    except ImportError:
-        return None
-    try:
-        options = _core.HighsOptions()
-        options.presolve = "on"
-        options.highs_debug_level = _core.HighsDebugLevel.kHighsDebugLevelNone
-        options.log_to_console = False
-        options.output_flag = False
-        options.simplex_strategy = _core.simplex_constants.SimplexStrategy.kSimplexStrategyDual
-    except AttributeError:
-        return None
-    return _core, options
-
-
-def _highs_feasible(A_ub: np.ndarray, b_ub: np.ndarray, upper: float) -> bool | None:
-    """Feasibility of ``A_ub mu <= b_ub``, ``0 <= mu <= upper`` as ``linprog`` decides it, minus its set-up.
-
-    The same model and options go to HiGHS, and an optimum is checked as ``linprog`` checks
-    it, so the answer is ``linprog``'s; a millisecond of scipy's Python layer per call, most
-    of the LP test's time, is skipped. None (``linprog`` then solves it and reports) when the
-    binding is missing or the outcome is anything but a checked optimum or infeasibility.
-    """
-    found = _highs()
-    if found is None:
-        return None
-    core, options = found
-    n_rows, n_cols = A_ub.shape
-    columns, rows = np.nonzero(A_ub.T)  # column-major with sorted rows: the CSC arrays linprog builds
-    model = core.HighsLp()
-    model.num_col_ = model.a_matrix_.num_col_ = n_cols
-    model.num_row_ = model.a_matrix_.num_row_ = n_rows
-    model.a_matrix_.format_ = core.MatrixFormat.kColwise
-    model.a_matrix_.start_ = np.concatenate([[0], np.cumsum(np.bincount(columns, minlength=n_cols))])
-    model.a_matrix_.index_ = rows
-    model.a_matrix_.value_ = A_ub[rows, columns]
-    model.col_cost_ = np.zeros(n_cols)
-    model.col_lower_ = np.zeros(n_cols)
-    model.col_upper_ = np.full(n_cols, float(upper))
-    model.row_lower_ = np.full(n_rows, -core.kHighsInf)
-    model.row_upper_ = b_ub
-    highs = core._Highs()
-    if (highs.passOptions(options) == core.HighsStatus.kError or highs.passModel(model) == core.HighsStatus.kError
-            or highs.run() == core.HighsStatus.kError):
-        return None
-    status = highs.getModelStatus()
-    if status == core.HighsModelStatus.kInfeasible:
-        return False
-    if status != core.HighsModelStatus.kOptimal:
-        return None
-    solution = highs.getSolution()
-    x = np.asarray(solution.col_value)
-    slack = b_ub - np.asarray(solution.row_value)
-    tol = _LINPROG_CHECK_TOL
-    if (np.isnan(x).any() or np.isnan(slack).any() or np.isnan(highs.getInfo().objective_function_value)
-            or np.any(x < -tol) or np.any(x > upper + tol) or np.any(slack < -tol)):
-        return None
-    return True

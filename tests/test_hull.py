@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy.optimize import nnls
 
 from irlx.hull import closest_point, epsilon_better_possible
+from irlx.planning import optimal_policy
 from irlx.projection import normalise
-from irlx.solvers import optimal_policy
 from tests.helpers_learn import brute_force, tiny_mdp
 
 RHO = 1e5  # weight of the sum-to-one row: its violation is O(residual / RHO^2), far below the 1e-6 compared
@@ -143,7 +143,7 @@ def test_lp_direct_highs_decides_as_linprog(n_stored: int, k: int, seed: int, ma
     """The LP test hands HiGHS linprog's model itself: the same answer as linprog, at the boundary too."""
     from scipy.optimize import linprog
 
-    from irlx.hull import _highs_feasible
+    from irlx.scipy_private import highs_feasible
 
     rng = np.random.default_rng(seed)
     weights = rng.uniform(-1.0, 1.0, size=(n_stored, k))
@@ -158,6 +158,6 @@ def test_lp_direct_highs_decides_as_linprog(n_stored: int, k: int, seed: int, ma
     A_ub = np.vstack([-w_hat[None, :], weights])
     b_ub = np.concatenate([[-(epsilon + w_hat @ mu_init)], offsets])
     expected = linprog(np.zeros(k), A_ub=A_ub, b_ub=b_ub, bounds=[(0.0, 10.0)] * k, method="highs").status
-    direct = _highs_feasible(A_ub, b_ub, 10.0)
+    direct = highs_feasible(A_ub, b_ub, 10.0)
     assert (expected, direct) in ((0, True), (2, False))
     assert epsilon_better_possible(w_hat, mu_init, weights, mus, epsilon, 10.0) is direct
