@@ -3,8 +3,8 @@
 These are what the CLI calls, one function per command, for notebook users as well::
 
     from irlx.api import learn, match
-    from irlx.planning import Solution, optimal_policy
-from irlx.store import Store, read_model_file, write_model_npz, write_output
+    from irlx.store import Store
+
     store = Store.open("store")
     outcome = learn(store, "grid", demos="experts", epsilon=0.1)
 
