@@ -20,8 +20,16 @@ from typing import Any
 
 import numpy as np
 
-from irlx.experiments import Unit, build_model, load_experiment, parse_setting, setting_name, unit_seed
-from irlx.library import Library
+from irlx.experiments import (
+    EXPERIMENT_SOURCE,
+    Unit,
+    build_model,
+    load_experiment,
+    parse_setting,
+    setting_name,
+    unit_seed,
+)
+from irlx.library import Expert, Library, StrategyKey
 from irlx.sampling import empirical_feature_expectations, sample_trajectories
 from irlx.transfer import learn_strategies
 
@@ -55,7 +63,7 @@ def run_repetition(path: str, repetition: int) -> dict[str, Any]:
                            episodes=int(demo_cfg.get("selection_episodes", 100)), length=length, rng=rng)
     experts_cpu = time.process_time() - began
     began = time.process_time()
-    strategies = [(f"hole-{e.hole}", empirical_feature_expectations(
+    strategies = [Expert(StrategyKey(EXPERIMENT_SOURCE, f"hole-{e.hole}"), empirical_feature_expectations(
         mdp, sample_trajectories(mdp, e.policy, count, length, rng))) for e in experts]
     demos_cpu = time.process_time() - began
     # Table I's four rows: the baseline and Algorithm 1 at each epsilon (not irlx's hull-step rows)
@@ -76,7 +84,7 @@ def run_repetition(path: str, repetition: int) -> dict[str, Any]:
             "stored": len(result.library),
             "solves": sum(c.solves for c in counters),
             "discarded": sum(c.discarded for c in counters),
-            "error_fit": float(np.mean([r.match.error for r in result.strategies])),
+            "error_fit": float(np.mean([r.point.error for r in result.strategies])),
         }
     return {"repetition": repetition, "build_cpu_seconds": config["_build_cpu_seconds"],
             "experts_cpu_seconds": experts_cpu, "demos_cpu_seconds": demos_cpu, "settings": rows}

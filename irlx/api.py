@@ -20,14 +20,14 @@ from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from irlx.demos import DemoSet, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import closest_point
-from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Library
+from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
@@ -37,71 +37,11 @@ from irlx.transfer import (
     DEFAULT_EPSILON,
     DEFAULT_MAX_ITER,
     DEFAULT_TOL,
-    StrategyReport,
+    LearnOutcome,
+    StrategyResult,
     learn_strategies,
     record_strategies,
 )
-
-
-@dataclass(frozen=True, eq=False)
-class LearnOutcome:
-    """What ``irlx learn`` reports: the stored library and, per strategy, its match and counters."""
-
-    mdp_name: str
-    library: Library
-    epsilon: float | None
-    added_ids: list[int]
-    strategies: list[StrategyReport]
-    seconds: float
-    cpu_seconds: float
-    sources: tuple[str, ...] = ()
-
-    def as_json(self) -> dict[str, object]:
-        sources = self.sources or (None,) * len(self.strategies)
-        return {
-            "mdp": self.mdp_name,
-            "library": self.library.name,
-            "epsilon": self.epsilon,
-            "policies": len(self.library),
-            "added_ids": self.added_ids,
-            "seconds": self.seconds,
-            "cpu_seconds": self.cpu_seconds,
-            "strategies": [{**s.as_json(), "source": source}
-                           for s, source in zip(self.strategies, sources, strict=True)],
-        }
-
-
-@dataclass(frozen=True, eq=False)
-class MatchResult:
-    """One strategy matched from a library (eq. 2), with the empirical error of executing it."""
-
-    name: str
-    policy_ids: np.ndarray
-    mixture: np.ndarray
-    mu: np.ndarray
-    error: float
-    empirical_error: float | None
-    empirical_mu: np.ndarray | None = None
-    source: str | None = None
-
-    def as_json(self) -> dict[str, object]:
-        return {
-            "name": self.name,
-            "source": self.source,
-            "policy_ids": self.policy_ids.tolist(),
-            "lambda": self.mixture.tolist(),
-            "mu": self.mu.tolist(),
-            "error": self.error,
-            "empirical_error": self.empirical_error,
-        }
-
-
-class Expert(NamedTuple):
-    """One expert strategy to learn or match: its name, expert ``mu`` and source (see ``LearnedStrategy``)."""
-
-    name: str
-    mu: np.ndarray
-    source: str
 
 
 def _is_demo_file(store: Store, demos: str) -> bool:
@@ -142,16 +82,17 @@ def strategies_from(
     if demos is not None:
         demo_set = load_demos(store, mdp_name, mdp, demos)
         source = demos_source(store, demos)
-        strategies += [Expert(label, mu, source) for label, mu in demo_set.feature_expectations(mdp).items()]
+        strategies += [Expert(StrategyKey(source, label), mu)
+                       for label, mu in demo_set.feature_expectations(mdp).items()]
     for mu in mus:
         arr = np.asarray(mu, dtype=np.float64)
         if arr.shape != (mdp.n_features,) or not np.all(np.isfinite(arr)):
             raise IrlxError(f"--mu must have {mdp.n_features} finite numbers (one per feature), got {arr.size}")
-        strategies.append(Expert(mu_strategy_name(arr), arr, MU_SOURCE))
+        strategies.append(Expert(StrategyKey(MU_SOURCE, mu_strategy_name(arr)), arr))
     if not strategies:
         raise IrlxError("give a demo set (name or .csv path) or at least one --mu")
-    labels = {s.name for s in strategies if s.source != MU_SOURCE}
-    clash = next((s.name for s in strategies if s.source == MU_SOURCE and s.name in labels), None)
+    labels = {s.key.name for s in strategies if s.key.source != MU_SOURCE}
+    clash = next((s.key.name for s in strategies if s.key.source == MU_SOURCE and s.key.name in labels), None)
     if clash is not None:
         raise IrlxError(f"demo label {clash!r} of {demos!r} is also the name of a --mu strategy; rename the label")
     return strategies
@@ -178,48 +119,35 @@ def learn(
     experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
-    # the learner reuses a strategy by name: show it only the records of these sources, never
-    # another demo set's strategy of the same label
-    own = snapshot.with_only_strategies_of([(e.source, e.name, e.mu) for e in experts])
-    result = learn_strategies(mdp, [(e.name, e.mu) for e in experts], own, epsilon=epsilon, transfer=transfer,
-                              max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
+    result = learn_strategies(mdp, experts, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
+                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
     added = result.library.tail(len(snapshot))
-    source_of = {e.name: e.source for e in experts}  # names are unique within a run
-    added = replace(added, origin_source=tuple(source_of.get(name, "") for name in added.origin))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
 
-    def rematch(current: Library, merged: Library) -> list[StrategyReport]:
+    def rematch(current: Library, merged: Library) -> list[StrategyResult]:
         """Each strategy's mixture over the library as stored (others may have added policies meanwhile)."""
         offset = len(current) - len(snapshot)
         out = []
         for report in result.strategies:
+            assert report.counters is not None
             if not transfer and report.counters.status != "reused":
                 # the baseline's mixture stays over the policies it computed itself
-                point = replace(report.match, policy_ids=report.match.policy_ids + offset)
+                point = replace(report.point, policy_ids=report.point.policy_ids + offset)
             else:
                 point = closest_point(merged.mu, report.expert_mu)
-            out.append(replace(report, match=point))
+            out.append(replace(report, point=point))
         return out
 
     def merge(current: Library) -> Library:
         nonlocal first, reports
         merged = current.with_policies(added)
         first, reports = len(current), rematch(current, merged)
-        return record_strategies(merged, reports, epsilon if transfer else float("nan"),
-                                 sources=[e.source for e in experts])
+        return record_strategies(merged, reports, epsilon if transfer else float("nan"))
 
-    if len(added) or any(r.counters.status != "reused" for r in result.strategies):
+    if len(added) or any(r.counters is not None and r.counters.status != "reused" for r in result.strategies):
         final = store.update_library(mdp_name, mdp, library, merge)
-    return LearnOutcome(
-        mdp_name=mdp_name,
-        library=final,
-        epsilon=epsilon if transfer else None,
-        added_ids=list(range(first, first + len(added))),
-        strategies=reports,
-        seconds=result.seconds,
-        cpu_seconds=result.cpu_seconds,
-        sources=tuple(e.source for e in experts),
-    )
+    return replace(result, library=final, added_ids=list(range(first, first + len(added))), strategies=reports,
+                   mdp_name=mdp_name)
 
 
 def match(
@@ -232,35 +160,33 @@ def match(
     rollouts: int = 0,
     length: int = 50,
     seed: int = 0,
-) -> tuple[Library, list[MatchResult]]:
+) -> tuple[Library, list[StrategyResult]]:
     """Match each strategy from the stored library; with ``rollouts`` also execute the mixture."""
     mdp = store.load_model(mdp_name)
     experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
     lib = store.load_library(mdp_name, library, mdp=mdp)
     if not len(lib):
         raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
-    results = match_strategies(mdp, lib, [(e.name, e.mu) for e in experts], rollouts=rollouts, length=length,
-                               seed=seed)
-    return lib, [replace(r, source=e.source) for r, e in zip(results, experts, strict=True)]
+    return lib, match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed)
 
 
 def match_strategies(
     mdp: MDP,
     library: Library,
-    strategies: Sequence[tuple[str, np.ndarray]],
+    experts: Sequence[Expert],
     *,
     rollouts: int = 0,
     length: int = 50,
     seed: int = 0,
-) -> list[MatchResult]:
+) -> list[StrategyResult]:
     """Eq. (2) for each strategy; the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes."""
     library.check_model(mdp)
     if rollouts < 0 or length < 1:
         raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
     rng = np.random.default_rng(seed)
     results = []
-    for name, mu_expert in strategies:
-        mu_expert = library.check_mu(mu_expert, f"expert mu of {name!r}")
+    for key, mu_expert in experts:
+        mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
         point = closest_point(library.mu, mu_expert)
         empirical_error = empirical_mu = None
         if rollouts:
@@ -268,8 +194,8 @@ def match_strategies(
                                              length, rng)
             empirical_mu = empirical_feature_expectations(mdp, trajectories)
             empirical_error = float(np.linalg.norm(mu_expert - empirical_mu))
-        results.append(MatchResult(name, point.policy_ids, point.mixture, point.mu, point.error, empirical_error,
-                                   empirical_mu))
+        results.append(StrategyResult(key, mu_expert, point, empirical_mu=empirical_mu,
+                                      empirical_error=empirical_error))
     return results
 
 
@@ -496,7 +422,7 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
             if learned is None:
                 wanted = f" {strategy!r}" if strategy else ""
                 raise NotFoundError(f"library {library!r} has no learned strategy{wanted}")
-            ids, mixture, title = learned.policy_ids, learned.mixture, title + f": {learned.name} from {library}"
+            ids, mixture, title = learned.policy_ids, learned.mixture, title + f": {learned.key.name} from {library}"
         rng = np.random.default_rng(seed)
         trajectories = list(sample_mixture(model, lib.policies[ids], mixture, episodes, length + 1, rng)[0])
     return render(model, out, trajectories, title=title)

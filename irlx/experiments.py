@@ -29,7 +29,7 @@ import numpy as np
 from irlx.api import match_strategies
 from irlx.demos import random_expert_weights
 from irlx.errors import IrlxError
-from irlx.library import Library
+from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.planning import optimal_policy
 from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_trajectories
@@ -38,6 +38,8 @@ from irlx.transfer import learn_strategies
 NO_TRANSFER = "no-transfer"
 HULL_PREFIX = "hull:"
 RECORD_VERSION = 1
+#: The source of an experiment's in-memory strategies (they come from no stored demo set).
+EXPERIMENT_SOURCE = "experiment"
 
 
 @dataclass(frozen=True)
@@ -288,7 +290,8 @@ def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[di
     strategies = []
     for expert in experts:
         demos = sample_trajectories(mdp, expert["policy"], unit.demos, length, rng)
-        strategies.append((expert["name"], empirical_feature_expectations(mdp, demos)))
+        strategies.append(Expert(StrategyKey(EXPERIMENT_SOURCE, expert["name"]),
+                                 empirical_feature_expectations(mdp, demos)))
     tests = _test_mixtures(config, mdp, experts, unit, rng)
     records = []
     for setting in settings:
@@ -305,7 +308,8 @@ def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[di
         rollouts = int(eval_cfg.get("rollouts", 100))
         rollout_length = int(eval_cfg.get("rollout_length", length))
         train = match_strategies(mdp, library, strategies, rollouts=rollouts, length=rollout_length, seed=seed)
-        test = match_strategies(mdp, library, [(t["name"], t["empirical_mu"]) for t in tests], rollouts=rollouts,
+        test = match_strategies(mdp, library, [Expert(StrategyKey(EXPERIMENT_SOURCE, t["name"]), t["empirical_mu"])
+                                               for t in tests], rollouts=rollouts,
                                 length=rollout_length, seed=seed + 1)
         counters = [r.counters for r in result.strategies]
         record: dict[str, Any] = {
@@ -354,12 +358,12 @@ def _match_record(match: Any, exact_expert_mu: np.ndarray) -> dict[str, Any]:
     what the learner minimised, ``||mu_hat_E - mu_A||``.
     """
     return {
-        "name": match.name,
-        "error_exact": float(np.linalg.norm(match.mu - exact_expert_mu)),
+        "name": match.key.name,
+        "error_exact": float(np.linalg.norm(match.point.mu - exact_expert_mu)),
         "error_empirical": match.empirical_error,
-        "error_fit": match.error,
-        "policy_ids": match.policy_ids.tolist(),
-        "lambda": match.mixture.tolist(),
+        "error_fit": match.point.error,
+        "policy_ids": match.point.policy_ids.tolist(),
+        "lambda": match.point.mixture.tolist(),
     }
 
 
@@ -422,8 +426,8 @@ def _hole_counts(config: dict[str, Any], mdp: MDP, field: Any, library: Library,
         if index >= limit:
             break
         expert_counts = hole_success_counts(mdp, field, policies, expert_mixture, episodes, length, rng)
-        learner_counts = hole_success_counts(mdp, field, library.policies[match.policy_ids], match.mixture, episodes,
-                                             length, rng)
-        rows.append({"name": match.name, "expert": expert_counts.tolist(), "learner": learner_counts.tolist()})
+        learner_counts = hole_success_counts(mdp, field, library.policies[match.point.policy_ids],
+                                             match.point.mixture, episodes, length, rng)
+        rows.append({"name": match.key.name, "expert": expert_counts.tolist(), "learner": learner_counts.tolist()})
     return {"episodes": episodes, "length": length, "strategies": rows}
 

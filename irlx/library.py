@@ -8,8 +8,8 @@ one model fingerprint. The store persists it; the learners return new libraries.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -21,41 +21,58 @@ DEFAULT_LIBRARY = "default"
 MU_SOURCE = "--mu"
 
 
-@dataclass(frozen=True, eq=False)
-class LearnedStrategy:
-    """One expert strategy matched from the library: eq. (2)'s mixture and its exact error.
+class StrategyKey(NamedTuple):
+    """What names a strategy: its ``source`` and its ``name`` there.
 
-    ``source`` says where the expert came from: the name of the stored demo set whose label
-    is ``name``, :data:`MU_SOURCE` for a ``--mu`` (named by a hash of its values), the
-    absolute path of a demo CSV, or ``None`` for a record written before irlx kept sources.
-    A strategy is ``(source, name)``: demo sets that share labels give different strategies.
+    ``source`` is the name of the stored demo set whose label is ``name``,
+    :data:`MU_SOURCE` for a ``--mu`` (named by a hash of its values), the absolute path of a
+    demo CSV, or ``None`` where unknown (records written before irlx kept sources). Demo
+    sets that share labels give different strategies.
     """
 
+    source: str | None
     name: str
-    expert_mu: np.ndarray
-    policy_ids: np.ndarray
-    mixture: np.ndarray
-    error: float
-    epsilon: float
-    learned_at: float
-    source: str | None = None
 
     @property
     def qualified_name(self) -> str:
         """``SOURCE/NAME``, the name no other strategy of a library shares (``/NAME`` without a source)."""
         return f"{self.source or ''}/{self.name}"
 
-    def is_relearned_by(self, source: str | None, name: str, expert_mu: np.ndarray) -> bool:
-        """Whether learning ``name`` from ``source`` replaces this record: the same name from the same source.
+    def label(self) -> str:
+        """``SOURCE/NAME`` where the source is known, else the bare name (tables, the policies' provenance)."""
+        return self.qualified_name if self.source else self.name
+
+
+class Expert(NamedTuple):
+    """One expert strategy to learn or match: its key and its (empirical) feature expectation ``mu_E``."""
+
+    key: StrategyKey
+    mu: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class LearnedStrategy:
+    """A strategy as its library records it: eq. (2)'s mixture over the library and its exact error."""
+
+    key: StrategyKey
+    expert_mu: np.ndarray
+    policy_ids: np.ndarray
+    mixture: np.ndarray
+    error: float
+    epsilon: float
+    learned_at: float
+
+    def is_relearned_by(self, key: StrategyKey, expert_mu: np.ndarray) -> bool:
+        """Whether learning the expert ``(key, expert_mu)`` replaces this record: the same name from the same source.
 
         Where either side has no source (an older file, or a caller that gave none), the
         expert ``mu`` must be bit-identical too, so another expert's record is never replaced.
         """
-        if name != self.name:
+        if key.name != self.key.name:
             return False
-        if source is not None and self.source is not None:
-            return source == self.source
-        return source == self.source or np.array_equal(expert_mu, self.expert_mu)
+        if key.source is not None and self.key.source is not None:
+            return key.source == self.key.source
+        return key.source == self.key.source or np.array_equal(expert_mu, self.expert_mu)
 
 
 def describe_source(source: str | None) -> str:
@@ -79,13 +96,11 @@ class Library:
         mu: ``(T, k)`` exact feature expectations.
         values: ``(T,)`` ``w_hat_i^T mu_i``.
         epsilon: ``(T,)`` the epsilon under which each policy was admitted (NaN: no transfer).
-        origin: ``(T,)`` strategy name that added each policy.
+        added_by: ``(T,)`` the key of the strategy that added each policy (its source ``None``
+            where unknown: libraries written before sources were kept).
         iteration: ``(T,)`` projection iteration that added it (0: the initial random weight).
         added_at: ``(T,)`` Unix time it was added.
-        strategies: the strategies learned into the library; one per ``(source, name)``, last learning wins.
-        origin_source: ``(T,)`` where the strategy that added each policy came from (a demo set, a CSV
-            path, ``--mu``; see ``LearnedStrategy``), ``""`` where unknown (libraries written before
-            sources were kept); empty stands for unknown throughout.
+        strategies: the strategies learned into the library; one per key, last learning wins.
     """
 
     name: str
@@ -97,11 +112,10 @@ class Library:
     mu: np.ndarray
     values: np.ndarray
     epsilon: np.ndarray
-    origin: tuple[str, ...]
+    added_by: tuple[StrategyKey, ...]
     iteration: np.ndarray
     added_at: np.ndarray
     strategies: tuple[LearnedStrategy, ...] = field(default=())
-    origin_source: tuple[str, ...] = field(default=())
 
     @classmethod
     def empty(cls, name: str, mdp: MDP) -> Library:
@@ -116,22 +130,13 @@ class Library:
             mu=np.zeros((0, k)),
             values=np.zeros(0),
             epsilon=np.zeros(0),
-            origin=(),
+            added_by=(),
             iteration=np.zeros(0, dtype=np.int64),
             added_at=np.zeros(0),
         )
 
     def __len__(self) -> int:
         return int(self.policies.shape[0])
-
-    def sources(self) -> tuple[str, ...]:
-        """``origin_source`` with one entry per policy (``""``: unknown)."""
-        return self.origin_source if len(self.origin_source) == len(self) else ("",) * len(self)
-
-    def origin_name(self, index: int) -> str:
-        """Who added policy ``index``: ``SOURCE/NAME`` where its source is known, else the strategy name."""
-        source = self.sources()[index]
-        return f"{source}/{self.origin[index]}" if source else self.origin[index]
 
     def check_model(self, mdp: MDP) -> None:
         """A library belongs to one model fingerprint and refuses any other."""
@@ -153,25 +158,20 @@ class Library:
             AmbiguousNameError: several strategies answer to ``name`` (demo sets sharing a
                 label); the message lists their ``SOURCE/NAME`` forms.
         """
-        found = [s for s in self.strategies if name in (s.name, s.qualified_name)]
+        found = [s for s in self.strategies if name in (s.key.name, s.key.qualified_name)]
         if len(found) > 1:
-            sources = ", ".join(describe_source(s.source) for s in found)
-            forms = ", ".join(s.qualified_name for s in found)
+            sources = ", ".join(describe_source(s.key.source) for s in found)
+            forms = ", ".join(s.key.qualified_name for s in found)
             raise AmbiguousNameError(
                 f"library {self.name!r} has {len(found)} strategies named {name!r} (from {sources});"
                 f" name one as SOURCE/NAME: {forms}"
             )
         return found[0] if found else None
 
-    def with_only_strategies_of(self, experts: Sequence[tuple[str | None, str, np.ndarray]]) -> Library:
-        """This library recording only the strategies that learning ``(source, name, mu)`` experts would replace.
-
-        What a learner is given: its reuse test looks a strategy up by name, and must find
-        the record of the same source, never another demo set's strategy of the same label.
-        """
-        return replace(self, strategies=tuple(
-            s for s in self.strategies if any(s.is_relearned_by(*expert) for expert in experts)
-        ))
+    def learned(self, expert: Expert) -> LearnedStrategy | None:
+        """The record that learning ``expert`` would replace (same key; see ``is_relearned_by``), if any."""
+        exact = [s for s in self.strategies if s.key == expert.key]
+        return next(iter(exact), None) or next((s for s in self.strategies if s.is_relearned_by(*expert)), None)
 
     def with_policies(self, added: Library) -> Library:
         """This library followed by the policies of ``added`` (same model), ids renumbered after ours."""
@@ -184,10 +184,9 @@ class Library:
             mu=np.concatenate([self.mu, added.mu]),
             values=np.concatenate([self.values, added.values]),
             epsilon=np.concatenate([self.epsilon, added.epsilon]),
-            origin=self.origin + added.origin,
+            added_by=self.added_by + added.added_by,
             iteration=np.concatenate([self.iteration, added.iteration]),
             added_at=np.concatenate([self.added_at, added.added_at]),
-            origin_source=self.sources() + added.sources(),
         )
 
     def with_strategies(self, learned: tuple[LearnedStrategy, ...]) -> Library:
@@ -198,10 +197,10 @@ class Library:
         """
         recorded = list(self.strategies)
         for new in learned:
-            replaced = [s for s in recorded if s.is_relearned_by(new.source, new.name, new.expert_mu)]
-            known = next((s.source for s in replaced if s.source is not None), None)
-            if new.source is None and known is not None:
-                new = replace(new, source=known)
+            replaced = [s for s in recorded if s.is_relearned_by(new.key, new.expert_mu)]
+            known = next((s.key.source for s in replaced if s.key.source is not None), None)
+            if new.key.source is None and known is not None:
+                new = replace(new, key=new.key._replace(source=known))
             recorded = [s for s in recorded if all(s is not r for r in replaced)] + [new]
         return replace(self, strategies=tuple(recorded))
 
@@ -215,11 +214,10 @@ class Library:
             mu=self.mu[sl],
             values=self.values[sl],
             epsilon=self.epsilon[sl],
-            origin=self.origin[sl],
+            added_by=self.added_by[sl],
             iteration=self.iteration[sl],
             added_at=self.added_at[sl],
             strategies=(),
-            origin_source=self.sources()[sl],
         )
 
     def as_json(self) -> dict[str, object]:
@@ -228,16 +226,15 @@ class Library:
         A policy's ``strategy`` and ``source`` name the strategy that added it (``source``
         ``None`` where unknown); ``added_by`` is the two as one ``SOURCE/NAME`` label.
         """
-        sources = self.sources()
         policies = [
             {"id": i, "weight": self.weights[i].tolist(), "mu": self.mu[i].tolist(), "value": float(self.values[i]),
-             "epsilon": _number_or_none(self.epsilon[i]), "strategy": self.origin[i], "source": sources[i] or None,
-             "added_by": self.origin_name(i), "iteration": int(self.iteration[i]),
-             "added_at": float(self.added_at[i])}
+             "epsilon": _number_or_none(self.epsilon[i]), "strategy": self.added_by[i].name,
+             "source": self.added_by[i].source, "added_by": self.added_by[i].label(),
+             "iteration": int(self.iteration[i]), "added_at": float(self.added_at[i])}
             for i in range(len(self))
         ]
         strategies = [
-            {"name": s.name, "source": s.source, "qualified_name": s.qualified_name, "error": s.error,
+            {"name": s.key.name, "source": s.key.source, "qualified_name": s.key.qualified_name, "error": s.error,
              "policy_ids": s.policy_ids.tolist(), "lambda": s.mixture.tolist(), "expert_mu": s.expert_mu.tolist(),
              "epsilon": _number_or_none(s.epsilon)}
             for s in self.strategies

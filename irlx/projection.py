@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from irlx.library import StrategyKey
 from irlx.model import MDP
 from irlx.planning import optimal_policy
 
@@ -45,14 +46,14 @@ class NewPolicy:
     policy: np.ndarray
     weight: np.ndarray
     mu: np.ndarray
-    origin: str
+    added_by: StrategyKey
     iteration: int
     epsilon: float
     added_at: float = field(default_factory=time.time)
 
 
-#: Called after every iteration with (strategy name, iteration, current error ||w||_2).
-Progress = Callable[[str, int, float], None]
+#: Called after every iteration with (the strategy's key, iteration, current error ||w||_2).
+Progress = Callable[[StrategyKey, int, float], None]
 
 
 def normalise(w: np.ndarray) -> np.ndarray | None:
@@ -73,7 +74,7 @@ def project(mu_bar: np.ndarray, mu_new: np.ndarray, mu_expert: np.ndarray) -> np
 
 def learn_from_scratch(
     mdp: MDP,
-    name: str,
+    key: StrategyKey,
     mu_expert: np.ndarray,
     *,
     tol: float,
@@ -96,7 +97,7 @@ def learn_from_scratch(
     w_0 = normalise(rng.uniform(-1.0, 1.0, size=mdp.n_features))
     assert w_0 is not None
     first = optimal_policy(mdp, w_0, tol=solver_tol)
-    kept: list[NewPolicy] = [NewPolicy(first.policy, w_0, first.mu, name, 0, float("nan"))]
+    kept: list[NewPolicy] = [NewPolicy(first.policy, w_0, first.mu, key, 0, float("nan"))]
     counters.iterations = counters.solves = counters.policies_added = 1
     mu_bar = first.mu
     w = mu_expert - mu_bar
@@ -110,10 +111,10 @@ def learn_from_scratch(
         solution = optimal_policy(mdp, w_hat, tol=solver_tol)
         counters.iterations += 1
         counters.solves += 1
-        kept.append(NewPolicy(solution.policy, w_hat, solution.mu, name, iteration, float("nan")))
+        kept.append(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, float("nan")))
         counters.policies_added += 1
         moved = project(mu_bar, solution.mu, mu_expert)
-        w_new = next_weight(moved, w, mu_expert, counters, name, iteration, progress)
+        w_new = next_weight(moved, w, mu_expert, counters, key, iteration, progress)
         if w_new is None:
             break
         mu_bar, w = moved, w_new
@@ -128,7 +129,7 @@ def next_weight(
     w: np.ndarray,
     mu_expert: np.ndarray,
     counters: StrategyCounters,
-    name: str,
+    key: StrategyKey,
     iteration: int,
     progress: Progress | None,
 ) -> np.ndarray | None:
@@ -142,7 +143,7 @@ def next_weight(
         return None
     w_new = mu_expert - mu_bar
     if progress is not None:
-        progress(name, iteration, float(np.linalg.norm(w_new)))
+        progress(key, iteration, float(np.linalg.norm(w_new)))
     if np.linalg.norm(w_new - w) <= STALL_TOL:
         counters.status = "stalled"
         return None

@@ -37,7 +37,7 @@ import scipy.sparse as sp
 
 from irlx.demos import DemoSet
 from irlx.errors import FingerprintError, IrlxError, ModelError, NotFoundError, StoreError
-from irlx.library import DEFAULT_LIBRARY, LearnedStrategy, Library
+from irlx.library import DEFAULT_LIBRARY, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 
 #: The format this version writes; it reads every version up to this one.
@@ -415,8 +415,10 @@ def _write_library(f: h5py.File, library: Library) -> None:
     policies.create_dataset("mu", data=library.mu.reshape(len(library), library.n_features))
     policies.create_dataset("values", data=library.values)
     policies.create_dataset("epsilon", data=library.epsilon)
-    policies.create_dataset("origin", data=np.array(library.origin, dtype=object), dtype=h5py.string_dtype())
-    policies.create_dataset("origin_source", data=np.array(library.sources(), dtype=object),
+    # the strategy that added each policy, as two string columns ("" for an unknown source)
+    policies.create_dataset("origin", data=np.array([k.name for k in library.added_by], dtype=object),
+                            dtype=h5py.string_dtype(), shape=(len(library),))
+    policies.create_dataset("origin_source", data=np.array([k.source or "" for k in library.added_by], dtype=object),
                             dtype=h5py.string_dtype(), shape=(len(library),))
     policies.create_dataset("iteration", data=library.iteration)
     policies.create_dataset("added_at", data=library.added_at)
@@ -424,12 +426,12 @@ def _write_library(f: h5py.File, library: Library) -> None:
     strategies.attrs["irlx_type"] = "strategy_list"
     for index, learned in enumerate(library.strategies):
         group = strategies.create_group(f"{index:05d}")
-        group.attrs["name"] = learned.name
+        group.attrs["name"] = learned.key.name
         group.attrs["error"] = learned.error
         group.attrs["epsilon"] = learned.epsilon
         group.attrs["learned_at"] = learned.learned_at
-        if learned.source is not None:
-            group.attrs["source"] = learned.source
+        if learned.key.source is not None:
+            group.attrs["source"] = learned.key.source
         group.create_dataset("expert_mu", data=learned.expert_mu)
         group.create_dataset("policy_ids", data=learned.policy_ids.astype(np.int64))
         group.create_dataset("mixture", data=learned.mixture)
@@ -441,16 +443,19 @@ def _read_library(f: h5py.File, path: Path) -> Library:
     strategies = []
     for key in sorted(f["strategies"]):
         s = f["strategies"][key]
+        source = str(s.attrs["source"]) if "source" in s.attrs else None  # absent in files before sources
         strategies.append(LearnedStrategy(
-            name=str(s.attrs["name"]),
+            key=StrategyKey(source, str(s.attrs["name"])),
             expert_mu=np.asarray(s["expert_mu"][()], dtype=np.float64),
             policy_ids=np.asarray(s["policy_ids"][()], dtype=np.int64),
             mixture=np.asarray(s["mixture"][()], dtype=np.float64),
             error=float(s.attrs["error"]),
             epsilon=float(s.attrs["epsilon"]),
             learned_at=float(s.attrs["learned_at"]),
-            source=str(s.attrs["source"]) if "source" in s.attrs else None,  # absent in files before sources
         ))
+    names = _strings(group["origin"][()])
+    # absent in files written before per-policy sources: unknown
+    sources = _strings(group["origin_source"][()]) if "origin_source" in group else ("",) * len(names)
     library = Library(
         name=str(f.attrs["name"]),
         fingerprint=str(f.attrs["fingerprint"]),
@@ -461,17 +466,13 @@ def _read_library(f: h5py.File, path: Path) -> Library:
         mu=np.asarray(group["mu"][()], dtype=np.float64),
         values=np.asarray(group["values"][()], dtype=np.float64),
         epsilon=np.asarray(group["epsilon"][()], dtype=np.float64),
-        origin=_strings(group["origin"][()]),
+        added_by=tuple(StrategyKey(source or None, name) for source, name in zip(sources, names, strict=False)),
         iteration=np.asarray(group["iteration"][()], dtype=np.int64),
         added_at=np.asarray(group["added_at"][()], dtype=np.float64),
         strategies=tuple(strategies),
-        # absent in files written before per-policy sources: unknown
-        origin_source=_strings(group["origin_source"][()]) if "origin_source" in group else (),
     )
     counts = {a.shape[0] for a in (library.policies, library.weights, library.mu, library.values, library.epsilon,
-                                   library.iteration, library.added_at)} | {len(library.origin)}
-    if library.origin_source:
-        counts |= {len(library.origin_source)}
+                                   library.iteration, library.added_at)} | {len(names), len(sources)}
     if len(counts) != 1:
         raise StoreError(f"{path}: library arrays disagree in length (file damaged)")
     return library

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from irlx.errors import IrlxError
 from irlx.hull import HullPoint, closest_point, epsilon_better_possible
-from irlx.library import LearnedStrategy, Library
+from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 from irlx.planning import Evaluation, evaluate, optimal_policy, optimal_policy_above
 from irlx.projection import (
@@ -37,42 +37,76 @@ DEFAULT_TOL = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
-class StrategyReport:
-    """One strategy's outcome: its mixture over the library, exact error and counters."""
+class StrategyResult:
+    """One strategy learned or matched: eq. (2)'s mixture over the library for its expert.
 
-    name: str
+    ``counters`` say what learning it did (``None`` for a match); ``empirical_mu`` and
+    ``empirical_error`` are those of executing the mixture (a match with rollouts; else ``None``).
+    """
+
+    key: StrategyKey
     expert_mu: np.ndarray
-    match: HullPoint
-    counters: StrategyCounters
+    point: HullPoint
+    counters: StrategyCounters | None = None
+    empirical_mu: np.ndarray | None = None
+    empirical_error: float | None = None
 
     def as_json(self) -> dict[str, object]:
-        c = self.counters
-        return {
-            "name": self.name,
-            "error": self.match.error,
-            "iterations": c.iterations,
-            "solves": c.solves,
-            "skipped_distance": c.skipped_distance,
-            "skipped_lp": c.skipped_lp,
-            "discarded": c.discarded,
-            "policies_added": c.policies_added,
-            "seconds": c.seconds,
-            "cpu_seconds": c.cpu_seconds,
-            "status": c.status,
-            "policy_ids": self.match.policy_ids.tolist(),
-            "lambda": self.match.mixture.tolist(),
+        """The strategy as ``learn --json`` and ``match --json`` print it (docs/cli.md)."""
+        doc: dict[str, object] = {
+            "name": self.key.name,
+            "source": self.key.source,
+            "qualified_name": self.key.qualified_name,
+            "error": self.point.error,
+            "policy_ids": self.point.policy_ids.tolist(),
+            "lambda": self.point.mixture.tolist(),
+            "mu": self.point.mu.tolist(),
+            "empirical_error": self.empirical_error,
         }
+        if self.counters is not None:
+            c = self.counters
+            doc |= {
+                "status": c.status,
+                "iterations": c.iterations,
+                "solves": c.solves,
+                "skipped_distance": c.skipped_distance,
+                "skipped_lp": c.skipped_lp,
+                "discarded": c.discarded,
+                "policies_added": c.policies_added,
+                "seconds": c.seconds,
+                "cpu_seconds": c.cpu_seconds,
+            }
+        return doc
 
 
 @dataclass(frozen=True, eq=False)
-class LearnResult:
-    """The library after learning, what was added to it, and a report per strategy."""
+class LearnOutcome:
+    """What learning did: the library after it, the ids it added, and a result per strategy.
+
+    ``epsilon`` is ``None`` for the no-transfer baseline; ``mdp_name`` is the stored model's
+    name where the library is a stored one (``irlx.api.learn``).
+    """
 
     library: Library
-    added: int
-    strategies: list[StrategyReport] = field(default_factory=list)
+    added_ids: list[int]
+    strategies: list[StrategyResult]
+    epsilon: float | None
     seconds: float = 0.0
     cpu_seconds: float = 0.0
+    mdp_name: str | None = None
+
+    def as_json(self) -> dict[str, object]:
+        """The outcome as ``learn --json`` prints it (docs/cli.md)."""
+        return {
+            "mdp": self.mdp_name,
+            "library": self.library.name,
+            "epsilon": self.epsilon,
+            "policies": len(self.library),
+            "added_ids": self.added_ids,
+            "seconds": self.seconds,
+            "cpu_seconds": self.cpu_seconds,
+            "strategies": [s.as_json() for s in self.strategies],
+        }
 
 
 class _WorkingLibrary:
@@ -129,7 +163,7 @@ class _WorkingLibrary:
             mu=np.asarray([p.mu for p in self.new]).reshape(-1, k),
             values=np.asarray([p.weight @ p.mu for p in self.new]),
             epsilon=np.asarray([p.epsilon for p in self.new]),
-            origin=tuple(p.origin for p in self.new),
+            added_by=tuple(p.added_by for p in self.new),
             iteration=np.asarray([p.iteration for p in self.new], dtype=np.int64),
             added_at=np.asarray([p.added_at for p in self.new]),
         )
@@ -138,7 +172,7 @@ class _WorkingLibrary:
 
 def learn_strategies(
     mdp: MDP,
-    strategies: Sequence[tuple[str, np.ndarray]],
+    experts: Sequence[Expert],
     library: Library,
     *,
     epsilon: float = DEFAULT_EPSILON,
@@ -150,11 +184,11 @@ def learn_strategies(
     solver_tol: float = 1e-8,
     progress: Progress | None = None,
     step: str = "segment",
-) -> LearnResult:
-    """Learn each ``(name, mu_E)`` in turn into ``library`` (Algorithm 1, or the baseline).
+) -> LearnOutcome:
+    """Learn each expert ``(key, mu_E)`` in turn into ``library`` (Algorithm 1, or the baseline).
 
-    A strategy whose expert ``mu`` the library already records as learned is reused, not
-    relearned (no solve), unless ``relearn``. ``step="segment"`` projects as Algorithm 1
+    A strategy the library records under the expert's key with the same expert ``mu`` is
+    reused, not relearned (no solve), unless ``relearn``. ``step="segment"`` projects as Algorithm 1
     (line 18); ``step="hull"`` moves to the closest point of the grown library's hull
     (eq. 2) after every iteration, so the strategy ends as soon as the tests find nothing
     epsilon-better, instead of zigzagging between library points. With ``transfer=False`` every strategy runs
@@ -170,25 +204,26 @@ def learn_strategies(
         raise IrlxError(f"step must be 'segment' or 'hull', got {step!r}")
     if not tol >= 0:
         raise IrlxError(f"tol must be non-negative, got {tol}")
-    checked = [(name, library.check_mu(mu, f"expert mu of {name!r}")) for name, mu in strategies]
+    checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
     began, cpu_began = time.perf_counter(), time.process_time()
     rng = np.random.default_rng(seed)
     work = _WorkingLibrary(library)
-    reports: list[StrategyReport] = []
-    for name, mu_expert in checked:
-        known = library.strategy(name)
+    reports: list[StrategyResult] = []
+    for expert in checked:
+        key, mu_expert = expert
+        known = library.learned(expert)
         if not relearn and known is not None and np.array_equal(known.expert_mu, mu_expert) and len(work):
             counters = StrategyCounters(status="reused")
-            reports.append(StrategyReport(name, mu_expert, closest_point(work.mus(), mu_expert), counters))
+            reports.append(StrategyResult(key, mu_expert, closest_point(work.mus(), mu_expert), counters))
             continue
         wall, cpu = time.perf_counter(), time.process_time()
         if transfer:
-            counters = _learn_one(mdp, work, name, mu_expert, epsilon=epsilon, max_iter=max_iter, tol=tol,
+            counters = _learn_one(mdp, work, key, mu_expert, epsilon=epsilon, max_iter=max_iter, tol=tol,
                                   rng=rng, solver_tol=solver_tol, progress=progress, step=step)
             match = closest_point(work.mus(), mu_expert)
         else:
             first = len(work)
-            kept, counters = learn_from_scratch(mdp, name, mu_expert, tol=tol, max_iter=max_iter, rng=rng,
+            kept, counters = learn_from_scratch(mdp, key, mu_expert, tol=tol, max_iter=max_iter, rng=rng,
                                                 solver_tol=solver_tol, progress=progress)
             for new in kept:
                 work.add(new)
@@ -196,30 +231,25 @@ def learn_strategies(
             match = HullPoint(own.policy_ids + first, own.mixture, own.mu, own.error)
         counters.seconds = time.perf_counter() - wall
         counters.cpu_seconds = time.process_time() - cpu
-        reports.append(StrategyReport(name, mu_expert, match, counters))
+        reports.append(StrategyResult(key, mu_expert, match, counters))
     grown = record_strategies(work.result(), reports, epsilon if transfer else float("nan"))
-    return LearnResult(grown, len(work.new), reports, time.perf_counter() - began, time.process_time() - cpu_began)
+    return LearnOutcome(grown, list(range(len(library), len(grown))), reports, epsilon if transfer else None,
+                        time.perf_counter() - began, time.process_time() - cpu_began)
 
 
-def record_strategies(library: Library, reports: Sequence[StrategyReport], epsilon: float, *,
-                      sources: Sequence[str | None] | None = None) -> Library:
-    """``library`` with the strategies just learned (not those reused) recorded in it.
-
-    ``sources``, one per report, says where each expert came from (see ``LearnedStrategy``).
-    """
+def record_strategies(library: Library, results: Sequence[StrategyResult], epsilon: float) -> Library:
+    """``library`` with the strategies just learned (not those reused) recorded in it, under their keys."""
     learned_at = time.time()
-    sources = [None] * len(reports) if sources is None else sources
     return library.with_strategies(tuple(
-        LearnedStrategy(r.name, r.expert_mu, r.match.policy_ids, r.match.mixture, r.match.error, epsilon, learned_at,
-                        source)
-        for r, source in zip(reports, sources, strict=True) if r.counters.status != "reused"
+        LearnedStrategy(r.key, r.expert_mu, r.point.policy_ids, r.point.mixture, r.point.error, epsilon, learned_at)
+        for r in results if r.counters is None or r.counters.status != "reused"
     ))
 
 
 def _learn_one(
     mdp: MDP,
     work: _WorkingLibrary,
-    name: str,
+    key: StrategyKey,
     mu_expert: np.ndarray,
     *,
     epsilon: float,
@@ -240,7 +270,7 @@ def _learn_one(
         w0 = normalise(rng.uniform(-1.0, 1.0, size=k))
         assert w0 is not None
         solution = optimal_policy(mdp, w0, tol=solver_tol)
-        work.add(NewPolicy(solution.policy, w0, solution.mu, name, 0, epsilon), solution.evaluation())
+        work.add(NewPolicy(solution.policy, w0, solution.mu, key, 0, epsilon), solution.evaluation())
         counters.iterations += 1
         counters.solves += 1
         counters.policies_added += 1
@@ -269,7 +299,7 @@ def _learn_one(
             solution = optimal_policy_above(mdp, w_hat, floor, start=work.evaluation(mdp, init), tol=solver_tol)
             counters.solves += 1
             if solution is not None and w_hat @ (solution.mu - mus[init]) >= epsilon:
-                work.add(NewPolicy(solution.policy, w_hat, solution.mu, name, iteration, epsilon),
+                work.add(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, epsilon),
                          solution.evaluation())
                 counters.policies_added += 1
                 mu_new = solution.mu
@@ -279,7 +309,7 @@ def _learn_one(
             moved = closest_point(work.mus(), mu_expert).mu
         else:
             moved = project(mu_bar, mu_new, mu_expert)
-        w_new = next_weight(moved, w, mu_expert, counters, name, iteration, progress)
+        w_new = next_weight(moved, w, mu_expert, counters, key, iteration, progress)
         if w_new is None:
             break
         mu_bar, w = moved, w_new

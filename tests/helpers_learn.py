@@ -15,9 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from irlx.library import Expert, StrategyKey
 from irlx.model import MDP
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def experts(named: object, source: str = "test") -> list[Expert]:
+    """``(name, mu)`` pairs (or a ``{name: mu}`` mapping) as the learner's experts, all from ``source``."""
+    pairs = named.items() if isinstance(named, dict) else named
+    return [Expert(StrategyKey(source, name), np.asarray(mu)) for name, mu in pairs]
 
 
 def tiny_mdp(seed: int, *, states: int = 5, actions: int = 3, features: int = 2, gamma: float = 0.9) -> MDP:

@@ -92,7 +92,7 @@ def check_library(library: Library, mdp: MDP, *, sample: int = 3, seed: int = 0)
         assert array.shape == (t, mdp.n_features)
     for array in (library.values, library.epsilon, library.iteration, library.added_at):
         assert array.shape == (t,)
-    assert len(library.origin) == t
+    assert len(library.added_by) == t
     assert np.all(np.isfinite(library.mu)) and np.all(np.isfinite(library.weights))
     if t:
         assert library.policies.min() >= 0 and library.policies.max() < mdp.n_actions
@@ -104,5 +104,5 @@ def check_library(library: Library, mdp: MDP, *, sample: int = 3, seed: int = 0)
     for learned in library.strategies:
         ids = learned.policy_ids
         assert ids.size == learned.mixture.size
-        assert ids.size == 0 or (ids.min() >= 0 and ids.max() < t), f"strategy {learned.name} cites missing ids"
+        assert ids.size == 0 or (ids.min() >= 0 and ids.max() < t), f"{learned.key.qualified_name} cites missing ids"
         assert learned.expert_mu.shape == (mdp.n_features,)

@@ -42,16 +42,17 @@ def test_learn_outcome_is_what_the_store_holds(learned) -> None:
     assert doc["policies"] == len(library) and doc["epsilon"] == 0.1
     for report, mu in zip(outcome.strategies, mus, strict=True):
         point = closest_point(library.mu, mu)
-        assert report.match.error == pytest.approx(point.error, abs=1e-9)
-        assert report.name == api.mu_strategy_name(mu)
+        assert report.point.error == pytest.approx(point.error, abs=1e-9)
+        assert report.key.name == api.mu_strategy_name(mu)
 
 
 def test_match_exact_error_is_the_hull_distance(learned) -> None:
     store, _mdp, mus, _ = learned
     library, results = api.match(store, "g", mus=mus)
     for result, mu in zip(results, mus, strict=True):
-        np.testing.assert_allclose(result.mixture @ library.mu[result.policy_ids], result.mu, atol=1e-12)
-        assert result.error == pytest.approx(np.linalg.norm(result.mu - mu), abs=1e-12)
+        point = result.point
+        np.testing.assert_allclose(point.mixture @ library.mu[point.policy_ids], point.mu, atol=1e-12)
+        assert result.point.error == pytest.approx(np.linalg.norm(result.point.mu - mu), abs=1e-12)
         assert result.empirical_error is None
 
 
@@ -67,11 +68,11 @@ def test_match_rollouts_agree_with_the_exact_mu_within_sampling_noise(learned) -
     store, mdp, mus, _ = learned
     library, results = api.match(store, "g", mus=mus, rollouts=ROLLOUTS, length=LENGTH, seed=7)
     for result, mu in zip(results, mus, strict=True):
-        standard_error = sampling_noise(mdp, library, result.policy_ids, result.mixture)
-        deviation = np.linalg.norm(result.empirical_mu - result.mu)
+        standard_error = sampling_noise(mdp, library, result.point.policy_ids, result.point.mixture)
+        deviation = np.linalg.norm(result.empirical_mu - result.point.mu)
         assert deviation <= 5 * standard_error + 1e-8
         # so the empirical error is the exact one up to that noise (triangle inequality)
-        assert abs(result.empirical_error - result.error) <= deviation + 1e-12
+        assert abs(result.empirical_error - result.point.error) <= deviation + 1e-12
         assert result.empirical_error == pytest.approx(np.linalg.norm(result.empirical_mu - mu), abs=1e-12)
 
 

@@ -31,10 +31,10 @@ def check_library_holds(library, mdp, reports: list[dict]) -> None:
     for report in reports:
         names = {s["name"] for s in report["strategies"]}
         for i in report["added_ids"]:
-            assert library.origin[i] in names
+            assert library.added_by[i].name in names
             w = library.weights[i]
             assert w @ library.mu[i] >= optimal_policy(mdp, w).value - 1e-8
-    assert {s.name for s in library.strategies} == {s["name"] for r in reports for s in r["strategies"]}
+    assert {s.key.name for s in library.strategies} == {s["name"] for r in reports for s in r["strategies"]}
 
 
 def test_two_cli_learners_at_once(tmp_path: Path) -> None:
@@ -81,10 +81,10 @@ def test_a_learner_that_finishes_inside_another_loses_nothing(tmp_path: Path, tr
     assert outer.added_ids[0] == len(b.added_ids)  # A's policies were renumbered after B's
     # A's reported mixture is over the library as stored, and reproduces its reported point
     report = outer.strategies[0]
-    np.testing.assert_allclose(report.match.mixture @ library.mu[report.match.policy_ids], report.match.mu,
+    np.testing.assert_allclose(report.point.mixture @ library.mu[report.point.policy_ids], report.point.mu,
                                atol=1e-12)
-    recorded = library.strategy(report.name)
+    recorded = library.strategy(report.key.qualified_name)
     assert recorded is not None
-    np.testing.assert_array_equal(recorded.policy_ids, report.match.policy_ids)
+    np.testing.assert_array_equal(recorded.policy_ids, report.point.policy_ids)
     if not transfer:  # the baseline's mixture stays over A's own policies, wherever they landed
-        assert set(report.match.policy_ids.tolist()) <= set(outer.added_ids)
+        assert set(report.point.policy_ids.tolist()) <= set(outer.added_ids)

@@ -109,11 +109,11 @@ def _run_writers(tmp_path: Path, size: int) -> None:
     for writer, report in enumerate(reports):
         ids = report["added_ids"]
         claimed += ids
-        assert all(library.origin[i] in labels[writer] for i in ids), f"writer {writer}'s policies are missing"
+        assert all(library.added_by[i].name in labels[writer] for i in ids), f"writer {writer}'s policies are missing"
         # the ids are those of the merge; the policies there are the ones this writer learned
         assert sum(s["policies_added"] for s in report["strategies"]) == len(ids)
     assert sorted(claimed) == list(range(len(library))), "a reported policy is missing or was stored twice"
-    recorded = {s.name for s in library.strategies}
+    recorded = {s.key.name for s in library.strategies}
     assert recorded == {label for group in labels for label in group}
     # each merge saw the library as the merges before it left it: sizes grow by exactly what each added
     merges = sorted((min(r["added_ids"], default=r["policies"]), r["policies"], len(r["added_ids"])) for r in reports)

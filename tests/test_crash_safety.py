@@ -76,8 +76,8 @@ def _assert_before_or_later(before: Library | None, after: Library | None, mdp_s
     assert len(after) >= len(before)
     for name in ("policies", "weights", "mu", "values", "iteration", "added_at"):
         np.testing.assert_array_equal(getattr(after, name)[: len(before)], getattr(before, name))
-    assert after.origin[: len(before)] == before.origin
-    assert {s.name for s in before.strategies} <= {s.name for s in after.strategies}
+    assert after.added_by[: len(before)] == before.added_by
+    assert {s.key.name for s in before.strategies} <= {s.key.name for s in after.strategies}
     return len(after) > len(before) or len(after.strategies) > len(before.strategies)
 
 

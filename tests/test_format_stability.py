@@ -55,11 +55,11 @@ def test_format_1_store_loads_with_its_content() -> None:
     check_library(library, mdp, sample=3)
     for policy, mu in zip(library.policies, library.mu, strict=True):
         np.testing.assert_allclose(feature_expectations(mdp, policy), mu, rtol=1e-9, atol=1e-12)
-    assert library.origin[0] == "expert-0"
-    assert [s.name for s in library.strategies][:2] == ["expert-0", "expert-1"]
+    assert library.added_by[0].name == "expert-0"
+    assert [s.key.name for s in library.strategies][:2] == ["expert-0", "expert-1"]
     assert len(library.strategies) == 3
     np.testing.assert_allclose([s.mixture.sum() for s in library.strategies], 1.0)
-    assert [s.source for s in library.strategies] == [None] * 3  # written before strategies kept a source
+    assert [s.key.source for s in library.strategies] == [None] * 3  # written before strategies kept a source
 
 
 def test_format_1_store_works_through_the_cli(store_copy: Store) -> None:
@@ -80,7 +80,7 @@ def test_format_1_strategies_survive_another_demo_set_with_the_same_labels(store
     learned = run_cli(["learn", "grid", "others", "--max-iter", "3"], store_copy.root)
     assert learned.exit_code == 0, learned.stderr
     after = store_copy.load_library("grid")
-    assert [(s.source, s.name) for s in after.strategies] == [(None, s.name) for s in before.strategies] + [
+    assert [tuple(s.key) for s in after.strategies] == [(None, s.key.name) for s in before.strategies] + [
         ("others", "expert-0"), ("others", "expert-1")]
     for old, kept in zip(before.strategies, after.strategies, strict=False):
         np.testing.assert_array_equal(kept.expert_mu, old.expert_mu)

@@ -52,8 +52,8 @@ def test_library_persists_grows_and_is_reused(tmp_path: Path, expert_mus: list[n
     # earlier policies are untouched, byte for byte
     for field in ("policies", "weights", "mu", "values", "epsilon", "added_at"):
         assert getattr(after, field)[: len(before)].tobytes() == getattr(before, field).tobytes(), field
-    assert after.origin[: len(before)] == before.origin
-    assert {s.name for s in after.strategies} == {s["name"] for s in first["strategies"] + second["strategies"]}
+    assert after.added_by[: len(before)] == before.added_by
+    assert {s.key.name for s in after.strategies} == {s["name"] for s in first["strategies"] + second["strategies"]}
 
     # reuse: the same second batch learned into an empty library needs more solves
     fresh = learn(store, second_batch, library="fresh")

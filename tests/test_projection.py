@@ -11,7 +11,7 @@ from irlx.hull import closest_point
 from irlx.library import Library
 from irlx.projection import learn_from_scratch, normalise, project
 from irlx.transfer import learn_strategies
-from tests.helpers_learn import brute_force, dense_mu, hull_vertices, random_inside, tiny_mdp
+from tests.helpers_learn import brute_force, dense_mu, experts, hull_vertices, random_inside, tiny_mdp
 
 vectors = st.lists(st.floats(-10, 10, allow_nan=False), min_size=2, max_size=6)
 
@@ -84,12 +84,12 @@ def test_baseline_matches_points_inside_the_hull_to_tol(seed: int) -> None:
     mdp = tiny_mdp(seed, states=5, actions=3, features=2)
     rng = np.random.default_rng(seed)
     targets = random_inside(hull_vertices(brute_force(mdp), rng), rng, 4)
-    result = learn_strategies(mdp, [(f"s{i}", t) for i, t in enumerate(targets)], Library.empty("b", mdp),
+    result = learn_strategies(mdp, experts([(f"s{i}", t) for i, t in enumerate(targets)]), Library.empty("b", mdp),
                               transfer=False, max_iter=500, tol=1e-3, seed=seed)
     for report in result.strategies:
         assert report.counters.status == "matched"
-        assert report.match.error <= 1e-3
+        assert report.point.error <= 1e-3
         # the baseline's mixture uses only the policies this strategy computed
-        origins = {result.library.origin[i] for i in report.match.policy_ids}
-        assert origins == {report.name}
+        origins = {result.library.added_by[i] for i in report.point.policy_ids}
+        assert origins == {report.key}
     assert len(result.library) == sum(r.counters.policies_added for r in result.strategies)

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 import irlx.store as store_module
 from irlx.demos import DemoSet
 from irlx.errors import IrlxError, ModelError, NotFoundError, StoreError
-from irlx.library import MU_SOURCE, LearnedStrategy, Library
+from irlx.library import MU_SOURCE, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 from irlx.store import Store, read_model_file, write_model_npz
 from tests.conftest import dense_transitions, random_mdp
@@ -122,8 +122,8 @@ def test_learned_strategies_round_trip_with_their_sources(picked: list[tuple[str
     mdp = random_mdp(4)
     rng = np.random.default_rng(len(picked))
     strategies = tuple(
-        LearnedStrategy(name, rng.random(mdp.n_features), np.array([0]), np.array([1.0]), float(rng.random()), 0.1,
-                        float(i), source)
+        LearnedStrategy(StrategyKey(source, name), rng.random(mdp.n_features), np.array([0]), np.array([1.0]),
+                        float(rng.random()), 0.1, float(i))
         for i, (source, name) in enumerate(picked)
     )
     library = replace(Library.empty("lib", mdp), strategies=strategies)
@@ -131,21 +131,22 @@ def test_learned_strategies_round_trip_with_their_sources(picked: list[tuple[str
         store = Store.open(tmp)
         store.save_library("m", library)
         loaded = store.load_library("m", "lib", mdp=mdp)
-    assert [(s.source, s.name) for s in loaded.strategies] == picked
+    assert [tuple(s.key) for s in loaded.strategies] == picked
     for before, after in zip(strategies, loaded.strategies, strict=True):
         np.testing.assert_array_equal(after.expert_mu, before.expert_mu)
-        assert (after.error, after.learned_at, after.qualified_name) == (before.error, before.learned_at,
-                                                                          before.qualified_name)
+        assert (after.error, after.learned_at, after.key.qualified_name) == (before.error, before.learned_at,
+                                                                          before.key.qualified_name)
 
 
 def test_a_strategy_without_source_attribute_loads_with_none(store: Store) -> None:
     mdp = random_mdp(4)
-    learned = LearnedStrategy("e", np.zeros(mdp.n_features), np.array([0]), np.array([1.0]), 0.0, 0.1, 0.0, "a")
+    learned = LearnedStrategy(StrategyKey("a", "e"), np.zeros(mdp.n_features), np.array([0]), np.array([1.0]), 0.0,
+                              0.1, 0.0)
     path = store.save_library("m", replace(Library.empty("lib", mdp), strategies=(learned,)))
     with h5py.File(path, "r+") as f:
         assert f["strategies/00000"].attrs["source"] == "a"
         del f["strategies/00000"].attrs["source"]
-    assert [(s.source, s.name) for s in store.load_library("m", "lib").strategies] == [(None, "e")]
+    assert [tuple(s.key) for s in store.load_library("m", "lib").strategies] == [(None, "e")]
 
 
 def test_names_listing_and_removal(store: Store) -> None:

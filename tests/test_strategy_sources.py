@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from irlx.cli import app
 from irlx.errors import AmbiguousNameError
-from irlx.library import MU_SOURCE, LearnedStrategy, Library
+from irlx.library import MU_SOURCE, Expert, LearnedStrategy, Library, StrategyKey
 from tests.conftest import random_mdp
 
 runner = CliRunner()
@@ -112,7 +112,7 @@ def test_a_demo_csv_is_its_own_source(store: Path, tmp_path: Path) -> None:
 
 # ---- the library's rules, without the CLI ------------------------------------------------
 def learned(name: str, source: str | None, mu: list[float], error: float = 0.5) -> LearnedStrategy:
-    return LearnedStrategy(name, np.array(mu), np.array([0]), np.array([1.0]), error, 0.1, 0.0, source)
+    return LearnedStrategy(StrategyKey(source, name), np.array(mu), np.array([0]), np.array([1.0]), error, 0.1, 0.0)
 
 
 @pytest.fixture
@@ -122,20 +122,20 @@ def empty() -> Library:
 
 def test_with_strategies_replaces_the_same_source_and_keeps_others(empty: Library) -> None:
     lib = empty.with_strategies((learned("e", "a", [1, 0, 0]), learned("e", "b", [0, 1, 0])))
-    assert [(s.source, s.name) for s in lib.strategies] == [("a", "e"), ("b", "e")]
+    assert [tuple(s.key) for s in lib.strategies] == [("a", "e"), ("b", "e")]
     lib = lib.with_strategies((learned("e", "a", [0, 0, 1], error=0.1),))
-    assert [(s.source, s.error) for s in lib.strategies] == [("b", 0.5), ("a", 0.1)]
+    assert [(s.key.source, s.error) for s in lib.strategies] == [("b", 0.5), ("a", 0.1)]
 
 
 def test_a_record_without_source_is_replaced_only_by_the_same_expert(empty: Library) -> None:
     old = empty.with_strategies((learned("e", None, [1, 0, 0]),))
     other = old.with_strategies((learned("e", "b", [0, 1, 0]),))
-    assert [(s.source, s.name) for s in other.strategies] == [(None, "e"), ("b", "e")]
+    assert [tuple(s.key) for s in other.strategies] == [(None, "e"), ("b", "e")]
     same = old.with_strategies((learned("e", "a", [1, 0, 0]),))
-    assert [(s.source, s.name) for s in same.strategies] == [("a", "e")]
+    assert [tuple(s.key) for s in same.strategies] == [("a", "e")]
     # and a record given without a source keeps the source of the one it replaces
     kept = same.with_strategies((learned("e", None, [1, 0, 0], error=0.2),))
-    assert [(s.source, s.error) for s in kept.strategies] == [("a", 0.2)]
+    assert [(s.key.source, s.error) for s in kept.strategies] == [("a", 0.2)]
 
 
 def test_strategy_lookup_by_name_or_source_slash_name(empty: Library) -> None:
@@ -151,10 +151,12 @@ def test_strategy_lookup_by_name_or_source_slash_name(empty: Library) -> None:
 def test_the_learner_sees_only_the_records_of_its_own_sources(empty: Library) -> None:
     lib = empty.with_strategies((learned("e", "a", [1, 0, 0]), learned("e", "b", [0, 1, 0]),
                                  learned("e", None, [0, 0, 1])))
-    seen = lib.with_only_strategies_of([("b", "e", np.array([0.0, 1.0, 0.0]))])
-    assert [s.source for s in seen.strategies] == ["b"] and seen.strategy("e") is lib.strategies[1]
-    legacy = lib.with_only_strategies_of([("c", "e", np.array([0.0, 0.0, 1.0]))])
-    assert [s.source for s in legacy.strategies] == [None]
+    assert lib.learned(Expert(StrategyKey("b", "e"), np.array([0.0, 1.0, 0.0]))) is lib.strategies[1]
+    # another source's expert of the same mu is not theirs; a record without source is, for the same mu alone
+    assert lib.learned(Expert(StrategyKey("b", "e"), np.array([1.0, 0.0, 0.0]))) is lib.strategies[1]
+    assert lib.learned(Expert(StrategyKey("c", "e"), np.array([0.0, 0.0, 1.0]))) is lib.strategies[2]
+    assert lib.learned(Expert(StrategyKey("c", "e"), np.array([0.0, 1.0, 0.0]))) is None
+    assert lib.learned(Expert(StrategyKey("a", "f"), np.array([1.0, 0.0, 0.0]))) is None
 
 
 def test_each_policy_records_the_source_that_added_it(tmp_path: Path) -> None:

@@ -8,8 +8,8 @@ import pytest
 from irlx.demos import generate_demos
 from irlx.envs.gridworld import gridworld
 from irlx.library import Library
-from irlx.transfer import LearnResult, learn_strategies
-from tests.helpers_learn import brute_force, dense_mu, hull_vertices, random_inside, tiny_mdp
+from irlx.transfer import LearnOutcome, learn_strategies
+from tests.helpers_learn import brute_force, dense_mu, experts, hull_vertices, random_inside, tiny_mdp
 
 TINY = [  # (seed, states, actions, features)
     (0, 5, 3, 2),
@@ -21,17 +21,17 @@ TINY = [  # (seed, states, actions, features)
 ]
 
 
-def check_counters(result: LearnResult, *, transfer: bool) -> None:
+def check_counters(result: LearnOutcome, *, transfer: bool) -> None:
     """The accounting of section 5: every iteration is a solve or a skip, every solve is kept or discarded."""
     for report in result.strategies:
         c = report.counters
-        assert c.solves == c.policies_added + c.discarded, report.name
+        assert c.solves == c.policies_added + c.discarded, report.key.name
         if transfer:
-            assert c.iterations == c.solves + c.skipped_distance + c.skipped_lp, report.name
+            assert c.iterations == c.solves + c.skipped_distance + c.skipped_lp, report.key.name
         else:
-            assert c.iterations == c.solves == c.policies_added, report.name
+            assert c.iterations == c.solves == c.policies_added, report.key.name
             assert c.skipped_distance == c.skipped_lp == c.discarded == 0
-    assert result.added == sum(r.counters.policies_added for r in result.strategies)
+    assert len(result.added_ids) == sum(r.counters.policies_added for r in result.strategies)
 
 
 def check_library_exact(library: Library, brute) -> None:
@@ -57,7 +57,7 @@ def test_transfer_on_tiny_models(seed: int, states: int, actions: int, features:
     brute = brute_force(mdp)
     rng = np.random.default_rng(seed)
     targets = random_inside(hull_vertices(brute, rng), rng, 5)
-    strategies = [(f"s{i}", t) for i, t in enumerate(targets)]
+    strategies = experts((f"s{i}", t) for i, t in enumerate(targets))
     tol = 1e-3
     result = learn_strategies(mdp, strategies, Library.empty("t", mdp), epsilon=epsilon, max_iter=200, tol=tol,
                               seed=seed)
@@ -75,24 +75,25 @@ def test_transfer_on_tiny_models(seed: int, states: int, actions: int, features:
     # when no stored one can be bettered by epsilon, so the hull misses the truth by at most that much
     bound = epsilon * np.sqrt(features) + tol
     for report in result.strategies:
-        assert report.match.error <= bound, (report.name, report.match.error, bound)
+        assert report.point.error <= bound, (report.key.name, report.point.error, bound)
         assert report.counters.status in {"matched", "stalled", "max_iter"}
     # the strategies were recorded with their mixtures
-    assert {s.name for s in lib.strategies} == {name for name, _ in strategies}
+    assert {s.key.name for s in lib.strategies} == {key.name for key, _ in strategies}
 
 
 @pytest.mark.parametrize(("seed", "states", "actions", "features"), TINY[:3])
 def test_relearning_is_free_and_relearn_flag_learns_again(seed: int, states: int, actions: int, features: int) -> None:
     mdp = tiny_mdp(seed, states=states, actions=actions, features=features)
     rng = np.random.default_rng(seed)
-    strategies = [(f"s{i}", t) for i, t in enumerate(random_inside(hull_vertices(brute_force(mdp), rng), rng, 3))]
+    targets = random_inside(hull_vertices(brute_force(mdp), rng), rng, 3)
+    strategies = experts((f"s{i}", t) for i, t in enumerate(targets))
     first = learn_strategies(mdp, strategies, Library.empty("t", mdp), epsilon=0.1, max_iter=100)
     again = learn_strategies(mdp, strategies, first.library, epsilon=0.1, max_iter=100)
-    assert again.added == 0 and len(again.library) == len(first.library)
+    assert again.added_ids == [] and len(again.library) == len(first.library)
     for report, before in zip(again.strategies, first.strategies, strict=True):
         assert report.counters.status == "reused"
         assert report.counters.solves == report.counters.iterations == 0
-        assert report.match.error == pytest.approx(before.match.error, abs=1e-9)
+        assert report.point.error == pytest.approx(before.point.error, abs=1e-9)
     forced = learn_strategies(mdp, strategies, first.library, epsilon=0.1, max_iter=100, relearn=True)
     assert all(r.counters.status != "reused" for r in forced.strategies)
     check_counters(forced, transfer=True)
@@ -103,21 +104,21 @@ def test_a_strategy_already_in_the_hull_needs_no_solve() -> None:
     mdp = tiny_mdp(0, states=5, actions=3, features=2)
     rng = np.random.default_rng(0)
     targets = random_inside(hull_vertices(brute_force(mdp), rng), rng, 3)
-    first = learn_strategies(mdp, [("a", targets[0]), ("b", targets[1])], Library.empty("t", mdp), epsilon=0.1,
-                             max_iter=200, tol=1e-3)
+    first = learn_strategies(mdp, experts([("a", targets[0]), ("b", targets[1])]), Library.empty("t", mdp),
+                             epsilon=0.1, max_iter=200, tol=1e-3)
     inside = first.library.mu[: len(first.library)].mean(axis=0)  # a point of the library's own hull
-    second = learn_strategies(mdp, [("c", inside)], first.library, epsilon=0.1, max_iter=200, tol=1e-3)
+    second = learn_strategies(mdp, experts([("c", inside)]), first.library, epsilon=0.1, max_iter=200, tol=1e-3)
     c = second.strategies[0].counters
     assert (c.iterations, c.solves, c.policies_added, c.status) == (0, 0, 0, "matched")
-    assert second.strategies[0].match.error <= 1e-3
+    assert second.strategies[0].point.error <= 1e-3
 
 
 # ---- the grid world, 10 experts ---------------------------------------------------------------
 @pytest.fixture(scope="module")
-def grid_runs() -> dict[str, LearnResult]:
+def grid_runs() -> dict[str, LearnOutcome]:
     mdp = gridworld(30, seed=1)
     demos = generate_demos(mdp, experts=10, demos=30, length=125, seed=2)
-    strategies = list(demos.feature_expectations(mdp).items())
+    strategies = experts(demos.feature_expectations(mdp))
     runs = {}
     for label, transfer in (("transfer", True), ("baseline", False)):
         runs[label] = learn_strategies(mdp, strategies, Library.empty(label, mdp), epsilon=0.1, transfer=transfer,
@@ -125,7 +126,7 @@ def grid_runs() -> dict[str, LearnResult]:
     return runs
 
 
-def test_grid_transfer_stores_fewer_policies_and_runs_fewer_solves(grid_runs: dict[str, LearnResult]) -> None:
+def test_grid_transfer_stores_fewer_policies_and_runs_fewer_solves(grid_runs: dict[str, LearnOutcome]) -> None:
     transfer, baseline = grid_runs["transfer"], grid_runs["baseline"]
     solves = {k: sum(r.counters.solves for r in run.strategies) for k, run in grid_runs.items()}
     assert len(transfer.library) < len(baseline.library)
@@ -134,7 +135,7 @@ def test_grid_transfer_stores_fewer_policies_and_runs_fewer_solves(grid_runs: di
     assert len(transfer.strategies) == len(baseline.strategies) == 10
 
 
-def test_grid_counters_add_up(grid_runs: dict[str, LearnResult]) -> None:
+def test_grid_counters_add_up(grid_runs: dict[str, LearnOutcome]) -> None:
     check_counters(grid_runs["transfer"], transfer=True)
     check_counters(grid_runs["baseline"], transfer=False)
     run = grid_runs["transfer"]
@@ -142,15 +143,15 @@ def test_grid_counters_add_up(grid_runs: dict[str, LearnResult]) -> None:
              for key in ("iterations", "solves", "skipped_distance", "skipped_lp", "discarded", "policies_added")}
     assert total["solves"] == total["policies_added"] + total["discarded"]
     assert total["iterations"] == total["solves"] + total["skipped_distance"] + total["skipped_lp"]
-    assert total["policies_added"] == len(run.library) == run.added
+    assert total["policies_added"] == len(run.library) == len(run.added_ids)
 
 
 @pytest.fixture(scope="module")
-def full_grid_runs() -> dict[str, LearnResult]:
+def full_grid_runs() -> dict[str, LearnOutcome]:
     """The paper's 100 x 100 grid world, 10 experts of 100 demonstrations of 125 steps (about 2 minutes)."""
     mdp = gridworld(100, seed=0)
     demos = generate_demos(mdp, experts=10, demos=100, length=125, seed=0)
-    strategies = list(demos.feature_expectations(mdp).items())
+    strategies = experts(demos.feature_expectations(mdp))
     return {
         "transfer": learn_strategies(mdp, strategies, Library.empty("t", mdp), epsilon=0.1, max_iter=50, seed=0),
         "baseline": learn_strategies(mdp, strategies, Library.empty("b", mdp), transfer=False, max_iter=50, seed=0),
@@ -158,13 +159,13 @@ def full_grid_runs() -> dict[str, LearnResult]:
 
 
 @pytest.mark.slow
-def test_full_grid_world_transfer_stores_fewer_policies(full_grid_runs: dict[str, LearnResult]) -> None:
+def test_full_grid_world_transfer_stores_fewer_policies(full_grid_runs: dict[str, LearnOutcome]) -> None:
     check_counters(full_grid_runs["transfer"], transfer=True)
     check_counters(full_grid_runs["baseline"], transfer=False)
     assert len(full_grid_runs["transfer"].library) < len(full_grid_runs["baseline"].library)
 
 
 @pytest.mark.slow
-def test_full_grid_world_transfer_runs_fewer_solves(full_grid_runs: dict[str, LearnResult]) -> None:
+def test_full_grid_world_transfer_runs_fewer_solves(full_grid_runs: dict[str, LearnOutcome]) -> None:
     solves = {k: sum(r.counters.solves for r in run.strategies) for k, run in full_grid_runs.items()}
     assert solves["transfer"] < solves["baseline"]

@@ -12,7 +12,7 @@ from rich.table import Table
 from irlx import api
 from irlx.cli.common import JsonOpt, LibraryOpt, StoreOpt, err, fmt, handled, open_store, out, print_json, vector
 from irlx.errors import UsageError
-from irlx.library import DEFAULT_LIBRARY
+from irlx.library import DEFAULT_LIBRARY, StrategyKey
 from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
 
 ModelArg = Annotated[str, typer.Argument(help="Model name.")]
@@ -75,7 +75,8 @@ def learn(
                   "seconds", title=f"library {library} of {mdp}: {len(outcome.library)} policies")
     for report in outcome.strategies:
         c = report.counters
-        table.add_row(report.name, c.status, f"{report.match.error:.4g}", str(c.iterations), str(c.solves),
+        assert c is not None
+        table.add_row(report.key.name, c.status, f"{report.point.error:.4g}", str(c.iterations), str(c.solves),
                       str(c.skipped_distance), str(c.skipped_lp), str(c.discarded), str(c.policies_added),
                       f"{c.seconds:.2f}")
     out.print(table)
@@ -89,7 +90,7 @@ class _LearnProgress:
     def __init__(self, *, enabled: bool, max_iter: int) -> None:
         self.enabled = enabled and err.is_terminal
         self.max_iter = max_iter
-        self.tasks: dict[str, Any] = {}
+        self.tasks: dict[StrategyKey, Any] = {}
         self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[error]}"),
                             TimeElapsedColumn(), console=err, transient=False)
 
@@ -103,10 +104,10 @@ class _LearnProgress:
         if self.enabled:
             self.bar.stop()
 
-    def __call__(self, name: str, iteration: int, error: float) -> None:
-        if name not in self.tasks:
-            self.tasks[name] = self.bar.add_task(name, total=self.max_iter, error="")
-        self.bar.update(self.tasks[name], completed=iteration, error=f"error {error:.4g}")
+    def __call__(self, key: StrategyKey, iteration: int, error: float) -> None:
+        if key not in self.tasks:
+            self.tasks[key] = self.bar.add_task(key.label(), total=self.max_iter, error="")
+        self.bar.update(self.tasks[key], completed=iteration, error=f"error {error:.4g}")
 
 
 @handled
@@ -131,6 +132,7 @@ def match(
     table = Table("strategy", "policies", "lambda", "error", "empirical error",
                   title=f"library {library} of {mdp}: {len(lib)} policies")
     for r in results:
-        table.add_row(r.name, ",".join(map(str, r.policy_ids.tolist())), fmt(r.mixture, 3), f"{r.error:.4g}",
+        table.add_row(r.key.name, ",".join(map(str, r.point.policy_ids.tolist())), fmt(r.point.mixture, 3),
+                      f"{r.point.error:.4g}",
                       "-" if r.empirical_error is None else f"{r.empirical_error:.4g}")
     out.print(table)
