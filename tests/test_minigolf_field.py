@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irlx.envs.minigolf import load_field, parse_field
+from irlx.envs.minigolf import features, load_field, parse_field
+from irlx.envs.minigolf.field import DEFAULT_DIRECTION_NOISE_DEG, DEFAULT_NOISE_SAMPLES, DEFAULT_SPEED_NOISE
 from irlx.errors import FieldError, IrlxError
 
 PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
@@ -73,13 +74,49 @@ def test_malformed_field_is_one_clear_error(tmp_path: Path, old: str, new: str, 
     assert "\n" not in text.split(" at line")[0]
 
 
-def test_wrong_number_of_walls(tmp_path: Path) -> None:
+def _without_block(text: str, header: str) -> str:
+    """``text`` without the TOML block that starts with ``header`` (up to the next blank line)."""
+    head, found, tail = text.partition(header)
+    assert found, header
+    return head + tail.split("\n\n", 1)[1]
+
+
+def test_any_number_of_walls_and_holes_one_feature_each(tmp_path: Path) -> None:
+    text = _without_block(PAPER.read_text(), '[[walls]]\nname = "top shelf"')
+    text = _without_block(text, '[[holes]]\nname = "pocket"')
+    path = tmp_path / "fewer.toml"
+    path.write_text(text)
+    field = load_field(path)
+    assert [w.name for w in field.walls][-1] == "bottom shelf" and len(field.walls) == 7
+    assert [h.name for h in field.holes] == ["straight", "bank", "under", "corner"]
+    assert features(field).shape == (81 * 56, 7 + 4)
+
+
+def test_a_field_without_holes_is_one_clear_error(tmp_path: Path) -> None:
     text = PAPER.read_text()
-    head, _, tail = text.partition('[[walls]]\nname = "top shelf"')
-    path = tmp_path / "seven.toml"
-    path.write_text(head + tail.split("\n\n", 1)[1])
-    with pytest.raises(FieldError, match=r"seven.toml: the field must have exactly 8 walls, got 7"):
+    for name in ("straight", "bank", "under", "pocket", "corner"):
+        text = _without_block(text + "\n", f'[[holes]]\nname = "{name}"')
+    path = tmp_path / "holeless.toml"
+    path.write_text(text)
+    with pytest.raises(FieldError, match=r"^holeless.toml: missing key\(s\) in the top level: holes$"):
         load_field(path)
+    path.write_text("holes = []\n" + text)
+    with pytest.raises(FieldError, match=r"^holeless.toml: the field must have at least one of holes$"):
+        load_field(path)
+
+
+def test_shot_noise_defaults_when_left_out(tmp_path: Path) -> None:
+    text = PAPER.read_text()
+    for key in ("speed_noise", "direction_noise_deg", "noise_samples"):
+        text = re.sub(rf"^{key} = .*\n", "", text, flags=re.MULTILINE)
+    path = tmp_path / "quiet.toml"
+    path.write_text(text)
+    physics = load_field(path).physics
+    assert (physics.speed_noise, physics.direction_noise_deg, physics.noise_samples) == (
+        DEFAULT_SPEED_NOISE, DEFAULT_DIRECTION_NOISE_DEG, DEFAULT_NOISE_SAMPLES)
+    assert (physics.speed_noise, physics.direction_noise_deg, physics.noise_samples) == (0.04, 1.5, 16)
+    louder = load_field(_write_variant(tmp_path, "speed_noise = 0.04", "speed_noise = 0.1")).physics
+    assert louder.speed_noise == 0.1
 
 
 def test_missing_file_names_it(tmp_path: Path) -> None:

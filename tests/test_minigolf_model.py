@@ -75,13 +75,40 @@ def test_hole_cells_reset_to_the_tee(mdp: MDP, field: Field) -> None:
         np.testing.assert_allclose(rows, np.broadcast_to(mdp.alpha, rows.shape))
 
 
-def test_features_are_distances(mdp: MDP, field: Field) -> None:
+def _segment_distance_by_sampling(points: np.ndarray, start: tuple, end: tuple, pieces: int = 20000) -> np.ndarray:
+    """Distance from each point to a segment, as the minimum over ``pieces + 1`` points along it."""
+    t = np.linspace(0.0, 1.0, pieces + 1)[:, None]
+    along = np.asarray(start) + t * (np.asarray(end) - np.asarray(start))
+    return np.min(np.linalg.norm(points[:, None, :] - along[None], axis=2), axis=1)
+
+
+def test_features_are_distances_over_their_own_maximum(mdp: MDP, field: Field) -> None:
+    # Closed forms on the paper's field: the south wall (y = 0, full width) is at distance y from
+    # every cell centre, the farthest row's centre at 55.5; the east wall (x = 81) at 81 - x, at most 80.5.
     centers = cell_centers(field)
-    south = mdp.features[:, 0]
-    np.testing.assert_allclose(south, centers[:, 1] / field.diagonal)
-    holes = hole_cells(field)
-    np.testing.assert_allclose(mdp.features[holes, 8:], np.where(np.eye(5, dtype=bool), 0.0, mdp.features[holes, 8:]))
-    assert np.all(mdp.features[holes, 8 + np.arange(5)] == 0)
+    np.testing.assert_allclose(mdp.features[:, 0], centers[:, 1] / 55.5, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(mdp.features[:, 1], (81.0 - centers[:, 0]) / 80.5, rtol=0, atol=1e-15)
+    # Every other wall against a brute-force distance (a segment sampled every ~0.002 cells).
+    sample = np.random.default_rng(7).choice(field.n_cells, size=300, replace=False)
+    for k, wall in enumerate(field.walls):
+        whole = _segment_distance_by_sampling(centers, wall.start, wall.end, pieces=2000)
+        close = _segment_distance_by_sampling(centers[sample], wall.start, wall.end)
+        np.testing.assert_allclose(mdp.features[sample, k], close / whole.max(), atol=2e-4, err_msg=wall.name)
+    # Each feature reaches 1 exactly, and only at its farthest cells.
+    assert np.all(mdp.features.max(axis=0) == 1.0) and mdp.features.min() >= 0
+
+
+def test_features_at_the_holes_are_the_distances_between_holes(mdp: MDP, field: Field) -> None:
+    centres = np.array([h.center for h in field.holes])
+    between = np.hypot(centres[:, None, 0] - centres[None, :, 0], centres[:, None, 1] - centres[None, :, 1])
+    # The farthest cell centre from a hole centre is one of the four corner cells'.
+    corners = np.array([[0.5, 0.5], [0.5, field.height - 0.5], [field.width - 0.5, 0.5],
+                        [field.width - 0.5, field.height - 0.5]])
+    farthest = np.max(np.hypot(*(centres[None, :, :] - corners[:, None, :]).transpose(2, 0, 1)), axis=0)
+    plain = features(dataclasses.replace(field, hole_scale=None))
+    at_holes = plain[hole_cells(field)][:, len(field.walls):]
+    np.testing.assert_allclose(at_holes, between / farthest[None, :], rtol=1e-14, atol=0)
+    assert np.all(np.diag(at_holes) == 0)
 
 
 def test_seeded_build_is_identical(mdp: MDP, field: Field) -> None:
@@ -176,7 +203,8 @@ def test_action_path_draws_the_noise_free_shot(field: Field) -> None:
 def test_hole_features_follow_the_field_scale(field: Field) -> None:
     centers = cell_centers(field)
     distance = np.linalg.norm(centers - np.array(field.holes[2].center), axis=1)
-    np.testing.assert_allclose(features(field)[:, 10], 1.0 - np.exp(-distance / field.hole_scale))
+    scaled = -np.expm1(-distance / field.hole_scale)
+    np.testing.assert_allclose(features(field)[:, 10], scaled / scaled.max())
     plain = features(dataclasses.replace(field, hole_scale=None))
-    np.testing.assert_allclose(plain[:, 10], distance / field.diagonal)
-    assert plain.min() >= 0 and plain.max() <= 1
+    np.testing.assert_allclose(plain[:, 10], distance / distance.max())
+    assert plain.min() >= 0 and np.all(plain.max(axis=0) == 1.0)

@@ -57,7 +57,7 @@ def create_minigolf(
     force: ForceOpt = False,
     store: StoreOpt = None,
 ) -> None:
-    """The mini-golf field (Sec. IV-B): ball cells as states, 4 directions x 6 speeds, 13 distance features."""
+    """The mini-golf field (Sec. IV-B): ball cells as states, 4 directions x 6 speeds, a feature per wall and hole."""
     mdp, path = api.create_minigolf(open_store(store), name, field=field, gamma=gamma, seed=seed, force=force,
                                     announce=err.status)
     out.print(f"created model [bold]{name}[/]: {_summary(mdp, transitions=True)} ({path})")

@@ -7,21 +7,23 @@ problem is a :class:`~irlx.errors.FieldError` whose message names the file and t
 Coordinates are in cell units: the field is the box ``[0, width] x [0, height]`` and cell
 ``(i, j)`` is the unit square ``[i, i+1) x [j, j+1)`` with centre ``(i + 0.5, j + 0.5)``.
 
-Keys (all required unless marked; any other key is an error)::
+Keys (required unless a default is given; any other key is an error; docs/algorithm.md
+describes the format with the reasons for each default)::
 
     [grid]      width, height                     positive integers (cells)
     [physics]   friction                          > 0, uniform deceleration (cells / s^2)
                 speeds                            exactly 6, positive, increasing (cells / s)
                 sink_speed                        > 0, fastest speed at which a ball drops in
-                speed_noise                       >= 0, relative std of the hit speed
-                direction_noise_deg               >= 0, std of the hit direction (degrees)
-                noise_samples                     positive integer, seeded draws per shot
+                speed_noise = 0.04                >= 0, relative std of the hit speed (0.04 = 4 %)
+                direction_noise_deg = 1.5         >= 0, std of the hit direction (degrees)
+                noise_samples = 16                positive integer, seeded draws per shot
                 ball_radius                       in (0, 0.5), collision distance to walls
                 max_bounces                       positive integer
     [features]  hole_scale (optional)             > 0; hole features 1 - exp(-d / hole_scale)
+                                                  over their maximum; absent: plain distance
     [tee]       start, end                        [x, y] points strictly inside the field
-    [[walls]]   exactly 8: start, end, name (optional)
-    [[holes]]   exactly 5: center, radius (>= sqrt(1/2)), name (optional)
+    [[walls]]   one or more: start, end, name (optional)    one feature each
+    [[holes]]   one or more: center, radius (>= sqrt(1/2)), name (optional)    one feature each
 """
 
 from __future__ import annotations
@@ -40,8 +42,11 @@ import numpy as np
 from irlx.errors import FieldError
 
 N_SPEEDS = 6
-N_WALLS = 8
-N_HOLES = 5
+
+#: Shot-noise defaults of the paper's field (its Sec. IV-B gives no figures; docs/algorithm.md).
+DEFAULT_SPEED_NOISE = 0.04
+DEFAULT_DIRECTION_NOISE_DEG = 1.5
+DEFAULT_NOISE_SAMPLES = 16
 
 _TOP_KEYS = {"grid", "physics", "features", "tee", "walls", "holes"}
 _GRID_KEYS = {"width", "height"}
@@ -54,6 +59,11 @@ _PHYSICS_KEYS = {
     "noise_samples",
     "ball_radius",
     "max_bounces",
+}
+_PHYSICS_DEFAULTS = {
+    "speed_noise": DEFAULT_SPEED_NOISE,
+    "direction_noise_deg": DEFAULT_DIRECTION_NOISE_DEG,
+    "noise_samples": DEFAULT_NOISE_SAMPLES,
 }
 _FEATURE_KEYS = {"hole_scale"}
 _TEE_KEYS = {"start", "end"}
@@ -111,8 +121,8 @@ class Field:
         holes: the holes, in feature order.
         tee: the tee line ``(start, end)``; the initial distribution is uniform on its cells.
         physics: simulation constants.
-        hole_scale: length scale (cells) of the hole-distance features, ``1 - exp(-d / scale)``;
-            ``None`` means plain distance over the field diagonal.
+        hole_scale: length scale (cells) of the hole-distance features, ``1 - exp(-d / scale)``
+            over its maximum on the field; ``None`` means the plain distance over its maximum.
         source: the file name the field came from (for messages and model params).
         sha256: hash of the file's bytes (model params record it).
         text: the file's TOML text, kept with the model so its field can be rebuilt anywhere.
@@ -132,10 +142,6 @@ class Field:
     @property
     def n_cells(self) -> int:
         return self.width * self.height
-
-    @property
-    def diagonal(self) -> float:
-        return math.hypot(self.width, self.height)
 
     def wall_array(self) -> np.ndarray:
         """``(W, 2, 2)`` array: ``[w, 0]`` is a wall's start point, ``[w, 1]`` its end."""
@@ -173,13 +179,14 @@ def parse_field(content: bytes | str, *, source: str = "<field>") -> Field:
     ctx.keys(doc, _TOP_KEYS, "the top level", required=_TOP_KEYS - {"features"})
     grid = ctx.table(doc, "grid", _GRID_KEYS)
     width, height = ctx.positive_int(grid, "width", "grid"), ctx.positive_int(grid, "height", "grid")
-    physics = _parse_physics(ctx, ctx.table(doc, "physics", _PHYSICS_KEYS))
+    physics_table = ctx.table(doc, "physics", _PHYSICS_KEYS, required=_PHYSICS_KEYS - set(_PHYSICS_DEFAULTS))
+    physics = _parse_physics(ctx, {**_PHYSICS_DEFAULTS, **physics_table})
     features = ctx.table(doc, "features", _FEATURE_KEYS, required=set()) if "features" in doc else {}
     hole_scale = ctx.positive(features, "hole_scale", "features") if "hole_scale" in features else None
     tee_table = ctx.table(doc, "tee", _TEE_KEYS)
     tee = (ctx.point(tee_table, "start", "tee"), ctx.point(tee_table, "end", "tee"))
-    walls = tuple(_parse_wall(ctx, item, k) for k, item in enumerate(ctx.array(doc, "walls", N_WALLS)))
-    holes = tuple(_parse_hole(ctx, item, k) for k, item in enumerate(ctx.array(doc, "holes", N_HOLES)))
+    walls = tuple(_parse_wall(ctx, item, k) for k, item in enumerate(ctx.array(doc, "walls")))
+    holes = tuple(_parse_hole(ctx, item, k) for k, item in enumerate(ctx.array(doc, "holes")))
     field = Field(width, height, walls, holes, tee, physics, hole_scale, source, hashlib.sha256(raw).hexdigest(),
                   raw.decode("utf-8"))
     _check_geometry(ctx, field)
@@ -308,12 +315,12 @@ class _Context:
         self.keys(value, allowed, f"[{name}]", required=allowed if required is None else required)
         return value
 
-    def array(self, doc: Mapping[str, Any], name: str, count: int) -> list[Any]:
+    def array(self, doc: Mapping[str, Any], name: str) -> list[Any]:
         value = doc[name]
         if not isinstance(value, list):
             raise FieldError(f"{self.source}: {name} must be an array of tables ([[{name}]])")
-        if len(value) != count:
-            raise FieldError(f"{self.source}: the field must have exactly {count} {name}, got {len(value)}")
+        if not value:
+            raise FieldError(f"{self.source}: the field must have at least one of {name}")
         return value
 
     def number(self, value: Any, where: str) -> float:

@@ -1,4 +1,4 @@
-"""The mini-golf task (Sec. IV-B) as a tabular MDP: cells, 24 shots, 13 distance features.
+"""The mini-golf task (Sec. IV-B) as a tabular MDP: cells, 24 shots, one distance feature per wall and hole.
 
 States are the ball's cells, index ``s = i * height + j`` for cell ``(i, j)`` (column ``i``
 along x); on the paper's 81 x 56 grid that is 4536 states. Actions are
@@ -9,8 +9,12 @@ are counts over ``noise_samples``). A sunk ball ends in its hole's cell, and eve
 from a hole cell puts the ball back on the tee (``alpha``). Cells whose centre lies on a wall
 cannot hold a ball; they keep a self-loop so every row stays stochastic.
 
-Features (k = 13): distance from the cell centre to each wall segment over the field
-diagonal, then a normalised distance to each hole (see ``Field.hole_scale``); all in [0, 1].
+Features (k = walls + holes, 8 + 5 = 13 on the paper's field): the distance from the cell
+centre to each wall segment, then to each hole centre, each divided by its own maximum over
+the field's cells, so each spans [0, 1] and reaches 1 (Sec. IV-B: "scaled such that
+phi(s) <= 1"; footnote 1: "normalized to make their effect on the reward function comparable").
+A field may transform its hole distances first (``Field.hole_scale``; docs/algorithm.md
+gives the measurements for and against).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import scipy.sparse as sp
 
 from irlx.envs.minigolf.field import Field, load_field, parse_field
 from irlx.envs.minigolf.physics import ShotPath, shot_path, simulate_shots
-from irlx.errors import IrlxError
+from irlx.errors import FieldError, IrlxError
 from irlx.model import MDP
 
 DIRECTIONS = ("east", "north", "west", "south")
@@ -104,12 +108,18 @@ def blocked_cells(field: Field) -> np.ndarray:
 
 
 def features(field: Field) -> np.ndarray:
-    """``(N, 13)`` features: 8 wall distances over the diagonal, then 5 hole distances, all in [0, 1]."""
+    """``(N, W + H)`` features: the distance to each wall, then to each hole, each over its maximum on the field."""
     centers = cell_centers(field)
-    walls = _wall_distances(field, centers) / field.diagonal
-    hole_d = np.linalg.norm(centers[:, None, :] - field.hole_centers()[None], axis=2)
-    holes = hole_d / field.diagonal if field.hole_scale is None else -np.expm1(-hole_d / field.hole_scale)
-    return np.clip(np.concatenate([walls, holes], axis=1), 0.0, 1.0)
+    walls = _wall_distances(field, centers)
+    holes = np.linalg.norm(centers[:, None, :] - field.hole_centers()[None], axis=2)
+    if field.hole_scale is not None:
+        holes = -np.expm1(-holes / field.hole_scale)
+    distances = np.concatenate([walls, holes], axis=1)
+    top = distances.max(axis=0)
+    if not np.all(top > 0):
+        name = [*(w.name for w in field.walls), *(h.name for h in field.holes)][int(np.argmin(top))]
+        raise FieldError(f"{field.source}: {name} is at distance 0 from every cell centre: no feature")
+    return distances / top
 
 
 def noise_draws(field: Field, seed: int) -> tuple[np.ndarray, np.ndarray]:
