@@ -135,6 +135,28 @@ def _validate(config: dict[str, Any], path: Path) -> None:
         raise fail(f"demos.counts must be a non-empty list of positive integers, got {counts!r}")
     if config["environment"] == "minigolf" and not isinstance(config["model"].get("field"), str):
         raise fail("a minigolf experiment needs model.field, the field file (relative to the experiment file)")
+    _validate_hole_minimum(config["demos"], fail)
+
+
+def _validate_hole_minimum(demos: dict[str, Any], fail: Callable[[str], IrlxError]) -> None:
+    """The hole experts' minimum (docs/algorithm.md): demos.min_sinks, demos.min_share, demos.max_candidates."""
+
+    def number(key: str) -> float | None:
+        value = demos.get(key)
+        if value is None:
+            return None
+        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+            raise fail(f"demos.{key} must be a number, got {value!r}")
+        return float(value)
+
+    sinks, share = number("min_sinks"), number("min_share")
+    if sinks is not None and sinks < 0:
+        raise fail(f"demos.min_sinks (sinks per selection episode) must be non-negative, got {sinks:g}")
+    if share is not None and not 0 <= share <= 1:
+        raise fail(f"demos.min_share (share of an expert's sinks in its hole) must be in [0, 1], got {share:g}")
+    cap = demos.get("max_candidates")
+    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
+        raise fail(f"demos.max_candidates must be a positive integer, got {cap!r}")
 
 
 def _valid_setting(setting: Any) -> bool:
@@ -381,11 +403,19 @@ def _experts(config: dict[str, Any], mdp: MDP, field: Any, unit: Unit, rng: np.r
     """The expert strategies: random-weight experts (grid world) or the hole experts (mini-golf)."""
     demo_cfg = config["demos"]
     if config["environment"] == "minigolf":
-        from irlx.envs.minigolf.experts import hole_experts
+        from irlx.envs.minigolf.experts import (
+            DEFAULT_MAX_CANDIDATES,
+            DEFAULT_MIN_SHARE,
+            DEFAULT_MIN_SINKS,
+            hole_experts,
+        )
 
         found = hole_experts(mdp, field, candidates=int(demo_cfg.get("candidates", 100)),
                              episodes=int(demo_cfg.get("selection_episodes", 100)),
-                             length=int(demo_cfg.get("length", 50)), rng=rng)
+                             length=int(demo_cfg.get("length", 50)), rng=rng,
+                             min_sinks=float(demo_cfg.get("min_sinks", DEFAULT_MIN_SINKS)),
+                             min_share=float(demo_cfg.get("min_share", DEFAULT_MIN_SHARE)),
+                             max_candidates=int(demo_cfg.get("max_candidates", DEFAULT_MAX_CANDIDATES)))
         return [{"name": f"hole-{e.hole + 1}", "policy": e.policy, "mu": e.mu, "weights": e.weight} for e in found]
     weights = random_expert_weights(mdp, int(demo_cfg.get("experts", 10)), rng)
     solutions = [optimal_policy(mdp, w / np.abs(w).sum()) for w in weights]

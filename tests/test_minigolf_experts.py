@@ -13,6 +13,8 @@ import pytest
 
 from irlx.envs.minigolf import Field, cell_centers, field_of
 from irlx.envs.minigolf.experts import (
+    DEFAULT_MIN_SHARE,
+    DEFAULT_MIN_SINKS,
     HoleExpert,
     _choose,
     generate_hole_demos,
@@ -68,8 +70,9 @@ def test_each_expert_is_optimal_for_its_weight(experts: list[HoleExpert], mdp: M
         assert np.all(np.abs(expert.weight) <= 1.0)
         np.testing.assert_allclose(expert.mu, feature_expectations(mdp, expert.policy), atol=1e-8)
         assert expert.value == pytest.approx(float(expert.weight @ expert.mu), abs=1e-8)
-        # its selection record: it sank in its own hole, and there at least as often as anywhere
-        assert expert.counts[expert.hole] == expert.counts.max() > 0
+        # its selection record meets the default minimum: a sink per episode, 90 % of them in its own hole
+        assert expert.counts[expert.hole] >= DEFAULT_MIN_SINKS * 20
+        assert expert.counts[expert.hole] >= DEFAULT_MIN_SHARE * expert.counts.sum()
 
 
 def test_each_expert_sinks_in_its_own_hole_in_most_episodes(experts: list[HoleExpert], mdp: MDP,
@@ -146,13 +149,35 @@ def test_choose_breaks_ties_by_value_keeps_experts_distinct_and_skips_strays() -
         [0, 3, 0],  # plays hole 2
     ])
     values = np.array([1.0, 2.0, 3.0, 0.0])
-    assert _choose(counts, values) == [1, 3, None]
-    assert _choose(np.array([[5, 5]]), np.zeros(1)) == [0, None]  # one candidate cannot serve two holes
+    assert _choose(counts, values, 1, 0.9) == [1, 3, None]
+    assert _choose(np.array([[5, 5]]), np.zeros(1), 1, 0.5) == [0, None]  # one candidate cannot serve two holes
+
+
+def test_choose_applies_the_minimum_sinks_and_share() -> None:
+    counts = np.array([[4, 0], [10, 2], [0, 6]])
+    values = np.zeros(3)
+    assert _choose(counts, values, 5, 0.9) == [None, 2]  # 4 is too few; 10 of 12 is below 90 %
+    assert _choose(counts, values, 5, 0.8) == [1, 2]
+    assert _choose(counts, values, 7, 0.8) == [1, None]
+    assert _choose(np.zeros((2, 2), dtype=np.int64), np.zeros(2), 0, 0) == [None, None]  # never without a sink
 
 
 def test_hole_experts_refuse_nonsense_budgets(mdp: MDP, field: Field) -> None:
     with pytest.raises(IrlxError, match="at least one"):
         hole_experts(mdp, field, candidates=0, rng=np.random.default_rng(0))
+    with pytest.raises(IrlxError, match="min_share in"):
+        hole_experts(mdp, field, min_share=1.5, rng=np.random.default_rng(0))
+
+
+def test_an_unreachable_minimum_is_refused_naming_the_hole(mdp: MDP, field: Field) -> None:
+    # No policy sinks 40 times in a 50-shot episode (a sunk ball needs a shot back from the tee).
+    with pytest.raises(IrlxError) as info:
+        hole_experts(mdp, field, candidates=6, episodes=2, length=SHOTS, rng=np.random.default_rng(1),
+                     min_sinks=40, max_candidates=10)
+    message = str(info.value)
+    assert "\n" not in message and message.startswith("paper.toml: no hole expert meets the minimum")
+    assert "among 10 random weights" in message  # 6 then the 4 left under the cap
+    assert "hole 1 (straight): at best" in message and "hole 5 (corner): at best" in message
 
 
 def test_hole_demos_label_the_five_strategies(mdp: MDP) -> None:
