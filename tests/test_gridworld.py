@@ -104,3 +104,36 @@ def test_parameters_are_kept_and_checked() -> None:
     for kwargs in ({"size": 0}, {"n_features": 0}, {"success": 1.5}, {"gamma": 1.0}):
         with pytest.raises(ModelError):
             gridworld(**{"size": 5, **kwargs})
+
+
+@pytest.mark.parametrize("size,success", [(100, 0.7), (3, 0.7), (1, 0.7), (4, 0.35)])
+def test_actions_with_the_same_intended_cell_have_identical_rows(size: int, success: float, grid: MDP) -> None:
+    # At an edge, every move off the grid lands where "stay" does, so those actions are the same
+    # distribution and their rows must be the same floats (a tie broken by rounding is no tie).
+    mdp = grid if size == 100 and success == 0.7 else gridworld(size, success=success, seed=2)
+    n = size * size
+    states = np.arange(n) if n < 100 else np.array([0, size - 1, n - size, n - 1, size // 2, (size // 2) * size])
+    ties = 0
+    for s in states:
+        row, col = divmod(int(s), size)
+        landing = [s if not (0 <= row + dr < size and 0 <= col + dc < size) else (row + dr) * size + col + dc
+                   for dr, dc in MOVES]
+        for a in range(9):
+            for b in range(a + 1, 9):
+                first, second = mdp.transitions[a * n + s], mdp.transitions[b * n + s]
+                if landing[a] == landing[b]:
+                    ties += 1
+                    assert np.array_equal(first.indices, second.indices), (s, a, b)
+                    assert np.array_equal(first.data, second.data), (s, a, b, first.data, second.data)
+                else:
+                    assert (first != second).nnz > 0
+    assert ties > 0
+
+
+def test_corner_stay_probability_is_one_product_and_one_sum(grid: MDP) -> None:
+    # The top-left corner: 6 of the 9 moves land on it (5 off the grid, and "stay").
+    n = grid.n_states
+    expected = 6 * ((1.0 - 0.7) / 9) + 0.7
+    for action in (0, 1, 2, 3, 5, 8):  # the moves off the grid and stay
+        row = grid.transitions[action * n]
+        assert dict(zip(row.indices.tolist(), row.data.tolist(), strict=True))[0] == expected

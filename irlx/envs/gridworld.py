@@ -1,4 +1,4 @@
-"""The grid world of the paper's Sec. IV-A (ALGORITHM.md section 7).
+"""The grid world of the paper's Sec. IV-A (docs/algorithm.md).
 
 A ``size x size`` grid, state ``s = row * size + col``; 9 actions, the 8 neighbour moves
 and stay (action 8). The intended move happens with probability ``success``, otherwise
@@ -45,17 +45,19 @@ def gridworld(
     off = (dest_r < 0) | (dest_r >= size) | (dest_c < 0) | (dest_c >= size)
     dest = np.where(off, rows[None, :] * size + cols[None, :], dest_r * size + dest_c)  # (moves, N)
 
-    # P(move m | action a) = success * [a == m] + (1 - success) / 9
-    move_prob = np.full((n_moves, n_moves), (1.0 - success) / n_moves) + success * np.eye(n_moves)
-    # row a * N + s lists the 9 moves' destinations in move order, as a COO assembly of the
-    # (a, m, s) triples would, and the duplicates (moves off the grid) are summed in place:
-    # no row, column and value arrays of 81 N entries each besides the matrix's own
-    shape = (n_moves * n_states, n_states)
-    indices = np.tile(dest.T.ravel(), n_moves)
-    data = np.repeat(move_prob, n_states, axis=0).ravel()
-    P = sp.csr_matrix((data, indices, np.arange(0, n_moves * shape[0] + 1, n_moves)), shape=shape)
-    del indices, data
-    P.sum_duplicates()
+    # P(s' | s, a) = (number of the 9 moves from s that land on s') * (1 - success) / 9
+    #               + success * [s' is where the intended move a lands]
+    # computed as exactly that one product and one sum, never as a running sum over moves: two
+    # actions whose intended moves land on the same cell (off the grid and "stay", at an edge)
+    # then get bit-identical rows, so ties between them are exact.
+    spread = np.repeat(np.arange(n_states), n_moves)  # row s lists its 9 moves' destinations
+    counts = sp.csr_matrix((np.ones(spread.size), (spread, dest.T.ravel())), shape=(n_states, n_states))
+    counts.sum_duplicates()  # small whole numbers: exact
+    noise = counts.multiply((1.0 - success) / n_moves).tocsr()
+    intended = sp.csr_matrix((np.full(n_moves * n_states, success), (np.arange(n_moves * n_states), dest.ravel())),
+                             shape=(n_moves * n_states, n_states))
+    P = sp.vstack([noise] * n_moves, format="csr") + intended
+    P.eliminate_zeros()
 
     centres = rng.choice(n_states, size=n_features, replace=n_features > n_states)
     widths = rng.uniform(*width_range, size=n_features)
