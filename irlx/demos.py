@@ -132,10 +132,16 @@ def random_expert_weights(mdp: MDP, experts: int, rng: np.random.Generator) -> n
 
 
 def read_demo_csv(path: str | Path, mdp: MDP) -> DemoSet:
-    """Import ``strategy,episode,t,state`` rows; every problem is a DemoError naming the file and line."""
+    """Import ``strategy,episode,t,state`` rows; every problem is a DemoError naming the file and line.
+
+    Episodes are kept in the order their ``(strategy, episode)`` ids first appear in the
+    file, strategies in the order their labels first appear; rows may come in any order.
+    """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        # newline="": the csv module's own line handling, so a quoted label keeps its line breaks
+        with open(path, encoding="utf-8", newline="") as handle:
+            text = handle.read()
     except (OSError, UnicodeDecodeError) as exc:
         raise DemoError(f"{path}: cannot read demo file: {exc}") from exc
     return parse_demo_csv(text, mdp, source=str(path))
@@ -200,6 +206,27 @@ def parse_demo_csv(text: str, mdp: MDP, *, source: str = "<csv>") -> DemoSet:
         return DemoSet(trajectories, strategy, tuple(order), mdp.fingerprint, params={"source": source})
     except DemoError as exc:
         raise DemoError(f"{source}: {exc}") from exc
+
+
+def format_demo_csv(demos: DemoSet) -> str:
+    """The ``strategy,episode,t,state`` CSV of a demo set, which :func:`parse_demo_csv` reads back to the same set.
+
+    One row per visited state, trajectories in their stored order, each with its index as
+    its episode id, ``t`` from 0, ``\\n`` line ends. Importing what this writes and writing
+    it again gives the same bytes.
+    """
+    for label in demos.labels:
+        if not label or label != label.strip():
+            raise DemoError(f"strategy label {label!r} cannot be written to CSV: import strips the spaces around"
+                            " a label, so it would come back as another name")
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for episode, (label_index, length) in enumerate(zip(demos.strategy, demos.lengths(), strict=True)):
+        label = demos.labels[int(label_index)]
+        row = demos.trajectories[episode]
+        writer.writerows((label, episode, t, int(row[t])) for t in range(int(length)))
+    return buffer.getvalue()
 
 
 def _integer(cell: str, source: str, line_no: int, what: str) -> int:
