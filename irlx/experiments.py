@@ -209,8 +209,13 @@ def run_experiment(
     jobs: int = 1,
     force: bool = False,
     on_record: Callable[[dict[str, Any]], None] | None = None,
+    scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every (setting, unit) not yet logged (all, with ``force``); returns all records of the file."""
+    """Run every (setting, unit) not yet logged (all, with ``force``); returns all records of the file.
+
+    Units run in this process, in a pool of ``jobs`` processes, or, with ``scheduler``, on
+    the Dask cluster at that address (:mod:`irlx.distributed`); this process alone writes the log.
+    """
     out_dir = results_dir(config, root)
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "runs.jsonl"
@@ -228,7 +233,7 @@ def run_experiment(
     todo = [(u, [s for s in settings if run_id(s, u) not in existing]) for u in units(config)]
     todo = [(u, s) for u, s in todo if s]
     with open(log, "a", encoding="utf-8") as handle:
-        for record in _execute(config, todo, jobs):
+        for record in _execute(config, todo, jobs, scheduler):
             handle.write(json.dumps(record) + "\n")
             handle.flush()
             os.fsync(handle.fileno())
@@ -253,10 +258,13 @@ def config_hash(config: dict[str, Any]) -> str:
     Adding a setting, a repetition or a demonstration count leaves the records already
     made valid; changing anything else (a seed, a size, max_iter, the field) makes them stale.
     """
-    relevant = {k: v for k, v in config.items() if k not in ("settings", "repetitions", "source", "base_dir")}
+    relevant = {k: v for k, v in config.items()
+                if k not in ("settings", "repetitions", "source", "base_dir", FIELD_CONTENT)}
     relevant["demos"] = {k: v for k, v in config["demos"].items() if k not in ("counts", "count")}
     field = config["model"].get("field")
-    if field is not None:
+    if FIELD_CONTENT in config:
+        relevant["field_sha256"] = hashlib.sha256(config[FIELD_CONTENT].encode("utf-8")).hexdigest()
+    elif field is not None:
         path = Path(config["base_dir"]) / field
         relevant["field_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
     return hashlib.sha256(json.dumps(relevant, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -268,7 +276,16 @@ def _rewrite(log: Path, records: list[dict[str, Any]]) -> None:
     os.replace(tmp, log)
 
 
-def _execute(config: dict[str, Any], todo: list[tuple[Unit, list[str]]], jobs: int) -> Iterator[dict[str, Any]]:
+def _execute(config: dict[str, Any], todo: list[tuple[Unit, list[str]]], jobs: int,
+             scheduler: str | None = None) -> Iterator[dict[str, Any]]:
+    if scheduler is not None:
+        from irlx.distributed import run_on_cluster
+
+        portable = portable_config(config)
+        for records in run_on_cluster(scheduler, run_unit, [(f"{config['name']}-{unit.key}", (portable, unit, settings))
+                                                            for unit, settings in todo]):
+            yield from records
+        return
     if jobs <= 1 or len(todo) <= 1:
         for unit, settings in todo:
             yield from run_unit(config, unit, settings)
@@ -277,6 +294,22 @@ def _execute(config: dict[str, Any], todo: list[tuple[Unit, list[str]]], jobs: i
         futures = [pool.submit(run_unit, config, unit, settings) for unit, settings in todo]
         for future in as_completed(futures):
             yield from future.result()
+
+
+def portable_config(config: dict[str, Any]) -> dict[str, Any]:
+    """The configuration with the files it names read in, for a worker that has none of them."""
+    field = config["model"].get("field")
+    if field is None:
+        return config
+    path = Path(config["base_dir"]) / field
+    try:
+        content = path.read_bytes().decode("utf-8")  # no newline translation: the hash is of the file's bytes
+    except (OSError, UnicodeDecodeError) as exc:
+        raise IrlxError(f"{path}: cannot read the field file: {exc}") from None
+    return {**config, FIELD_CONTENT: content}
+
+
+FIELD_CONTENT = "field_content"
 
 
 # ---- one unit ----------------------------------------------------------------------------
@@ -293,9 +326,10 @@ def build_model(config: dict[str, Any], seed: int) -> tuple[MDP, Any]:
         mdp = gridworld(int(params.get("size", 100)), n_features=int(params.get("features", 5)),
                         success=float(params.get("success", 0.7)), gamma=float(params.get("gamma", 0.9)), seed=seed)
         return mdp, None
-    from irlx.envs.minigolf import build_minigolf, load_field
+    from irlx.envs.minigolf import build_minigolf, load_field, parse_field
 
-    field = load_field(Path(config["base_dir"]) / params["field"])
+    path = Path(config["base_dir"]) / params["field"]
+    field = parse_field(config[FIELD_CONTENT], source=str(path)) if FIELD_CONTENT in config else load_field(path)
     return build_minigolf(field, gamma=float(params.get("gamma", 0.9)), seed=int(params.get("seed", 0))), field
 
 

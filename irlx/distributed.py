@@ -1,0 +1,62 @@
+"""Experiment units on a Dask cluster: ``irlx experiment run FILE --scheduler ADDRESS``.
+
+The client submits each unit, a picklable function and the arguments that carry its whole
+configuration, to the ``dask.distributed`` scheduler at ``ADDRESS``; workers need only irlx
+installed (the function travels by reference, the arguments by value). Results come back
+to the client as units finish, and only the client writes them, so a record is written
+once whatever happens on the cluster: a unit whose worker dies mid-run is rerun by the
+scheduler on another worker (up to Dask's ``distributed.scheduler.allowed-failures``), and
+only its one finished result reaches the client. Dask is an optional extra
+(``pip install 'irlx[dask]'``); nothing else in irlx imports it. See docs/ecosystem.md.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+from irlx.errors import IrlxError
+
+#: seconds to wait for the scheduler before giving up
+CONNECT_TIMEOUT = 30.0
+
+
+def run_on_cluster(
+    address: str,
+    function: Callable[..., Any],
+    units: Sequence[tuple[str, tuple[Any, ...]]],
+    *,
+    timeout: float | None = None,
+) -> Iterator[Any]:
+    """``function(*args)`` of every ``(name, args)`` unit on the cluster at ``address``, yielded as each finishes.
+
+    ``name`` identifies the unit in Dask's dashboard and in errors. Leaving the iterator
+    early (an error, Ctrl-C) cancels the units not yet finished.
+    """
+    try:
+        from distributed import Client, as_completed
+        from distributed.client import FutureCancelledError
+        from distributed.scheduler import KilledWorker
+    except ImportError:
+        raise IrlxError("--scheduler needs Dask's distributed scheduler: pip install 'irlx[dask]'") from None
+    if not units:
+        return
+    try:
+        client = Client(address, timeout=CONNECT_TIMEOUT if timeout is None else timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise IrlxError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    run = uuid.uuid4().hex[:8]  # unique keys: another client's run of the same units is not ours
+    try:
+        futures = {client.submit(function, *args, key=f"irlx-{name}-{run}", pure=False): name
+                   for name, args in units}
+        for future in as_completed(list(futures), loop=client.loop):
+            try:
+                yield future.result()
+            except KilledWorker as exc:
+                raise IrlxError(f"unit {futures[future]} killed its workers too often on {address}; giving up"
+                                f" ({exc})") from None
+            except FutureCancelledError:
+                raise IrlxError(f"unit {futures[future]} was cancelled on the cluster at {address}") from None
+    finally:
+        client.close()
