@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from irlx.demos import DemoSet, generate_demos, read_demo_csv
+from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
@@ -231,6 +231,23 @@ def create_minigolf(store: Store, name: str, *, field: str | Path, gamma: float 
     return mdp, store.save_model(name, mdp, overwrite=force)
 
 
+def create_gymnasium(store: Store, name: str, *, env: str, features: str = "onehot", gamma: float = 0.9,
+                     env_kwargs: str | dict[str, Any] | None = None, seed: int = 0, resets: int | None = None,
+                     force: bool = False) -> tuple[MDP, Path]:
+    """Build the model of a Gymnasium toy-text env (its ``unwrapped.P``) into the store as ``name``.
+
+    ``env_kwargs`` is a dict or its JSON text; ``seed`` and ``resets`` are used only to
+    estimate ``alpha`` for an env without ``initial_state_distrib``.
+    """
+    from irlx.envs.gymnasium import DEFAULT_RESETS, gymnasium_model, parse_env_kwargs
+
+    store.model_path(name)
+    kwargs = env_kwargs if isinstance(env_kwargs, dict) else parse_env_kwargs(env_kwargs)
+    mdp = gymnasium_model(env, features=features, gamma=gamma, env_kwargs=kwargs, seed=seed,
+                          resets=DEFAULT_RESETS if resets is None else resets)
+    return mdp, store.save_model(name, mdp, overwrite=force)
+
+
 def import_model(store: Store, name: str, file: str | Path, *, force: bool = False) -> MDP:
     """Import a user's ``.npz`` / ``.h5`` model file (see :func:`irlx.store.read_model_file`) as ``name``."""
     store.model_path(name)
@@ -292,6 +309,22 @@ def import_demo_set(store: Store, mdp_name: str, name: str, file: str | Path, *,
     model = store.load_model(mdp_name)
     demo_set = read_demo_csv(file, model)
     store.save_demos(name, demo_set, mdp_name=mdp_name, overwrite=force)
+    return demo_set
+
+
+def export_demo_set(store: Store, name: str, file: str | Path) -> DemoSet:
+    """Write a stored demo set as the ``strategy,episode,t,state`` CSV that :func:`import_demo_set` reads.
+
+    Importing the file and exporting it again gives the same bytes; the file is written atomically.
+    """
+    target = Path(file)
+    if target.is_dir():
+        raise UsageError(f"{target}: a folder; give the file to write, e.g. {target / (name + '.csv')}")
+    if target.suffix.lower() != ".csv":
+        raise UsageError(f"{target}: demo exports are CSV files and must end in .csv")
+    demo_set, _ = store.load_demos(name)
+    text = format_demo_csv(demo_set).encode("utf-8")
+    write_output(target, lambda tmp: tmp.write_bytes(text))
     return demo_set
 
 
@@ -441,11 +474,13 @@ class ExperimentRun:
 
 def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force: bool = False,
                    results: str | Path = "results", on_start: Callable[[str, int], None] | None = None,
-                   on_record: Callable[[dict[str, Any]], None] | None = None) -> ExperimentRun:
+                   on_record: Callable[[dict[str, Any]], None] | None = None,
+                   scheduler: str | None = None) -> ExperimentRun:
     """Run every (setting, repetition) of an experiment file not yet logged under ``results``.
 
-    ``on_start(description, total)`` is called once the runs to do are counted, ``on_record``
-    after each run (for a progress bar).
+    Runs go to ``jobs`` local processes, or with ``scheduler`` (``tcp://HOST:PORT``) to that
+    Dask cluster. ``on_start(description, total)`` is called once the runs to do are
+    counted, ``on_record`` after each run (for a progress bar).
     """
     from irlx.experiments import load_experiment, pending, results_dir
     from irlx.experiments import run_experiment as run
@@ -456,7 +491,7 @@ def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force
     total = pending(config, results, force=force)
     if on_start is not None:
         on_start(f"{config['name']} ({config['preset']})", total)
-    records = run(config, root=results, jobs=jobs, force=force, on_record=on_record)
+    records = run(config, root=results, jobs=jobs, force=force, on_record=on_record, scheduler=scheduler)
     return ExperimentRun(config["name"], total, records, results_dir(config, results) / "runs.jsonl")
 
 

@@ -51,10 +51,26 @@ def demo_import(
     force: ForceOpt = False,
     store: StoreOpt = None,
 ) -> None:
-    """Import demonstrations from CSV (one row per visited state)."""
+    """Import demonstrations from CSV (one row per visited state, in any order).
+
+    Episodes are kept in the order their (strategy, episode) ids first appear in the file,
+    strategies in the order their labels first appear; `demo export` writes the same file back.
+    """
     demo_set = api.import_demo_set(open_store(store), mdp, name, file, force=force)
     out.print(f"imported demo set [bold]{name}[/]: {len(demo_set.labels)} strategies, "
               f"{demo_set.n_trajectories} trajectories on model {mdp}")
+
+
+@app.command("export")
+@handled
+def demo_export(
+    name: NameArg,
+    file: Annotated[Path, typer.Argument(help="Output .csv (columns strategy,episode,t,state).")],
+    store: StoreOpt = None,
+) -> None:
+    """Write a demo set as the CSV that `demo import` reads (import then export gives the same bytes)."""
+    demo_set = api.export_demo_set(open_store(store), name, file)
+    out.print(f"exported demo set [bold]{name}[/]: {demo_set.n_trajectories} trajectories to {file}")
 
 
 @app.command("list")

@@ -19,12 +19,19 @@ app = typer.Typer(help="Run the paper's experiments declared in experiments/*.to
 def experiment_run(
     file: Annotated[Path, typer.Argument(help="Experiment file, e.g. experiments/minigolf.toml.")],
     fast: Annotated[bool, typer.Option("--fast", help="Use the file's small [fast] preset.")] = False,
-    jobs: Annotated[int, typer.Option(help="Parallel processes.")] = 1,
+    jobs: Annotated[int, typer.Option(help="Parallel local processes (without --scheduler).")] = 1,
+    scheduler: Annotated[str | None, typer.Option(help="Run on the Dask cluster at this scheduler address, e.g. "
+                                                       "tcp://HOST:8786 (needs pip install 'irlx[dask]').",
+                                                  show_default=False)] = None,
     force: Annotated[bool, typer.Option("--force", help="Rerun runs already logged.")] = False,
     results: Annotated[Path, typer.Option(help="Results folder; records go to RESULTS/<name>/runs.jsonl.")] = Path(
         "results"),
 ) -> None:
-    """Run every (setting, repetition) of an experiment not yet logged, one JSON record per run."""
+    """Run every (setting, repetition) of an experiment not yet logged, one JSON record per run.
+
+    Runs go to a local pool of --jobs processes, or with --scheduler to a Dask cluster whose
+    workers need only irlx installed; either way this process alone writes runs.jsonl.
+    """
     bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
                    TimeElapsedColumn(), console=err, disable=not err.is_terminal)
     task: list[TaskID] = []
@@ -37,7 +44,7 @@ def experiment_run(
 
     with bar:
         run = api.run_experiment(file, fast=fast, jobs=jobs, force=force, results=results, on_start=start,
-                                 on_record=advance)
+                                 on_record=advance, scheduler=scheduler)
     out.print(f"{run.name}: {run.computed} runs done, {len(run.records)} records in {run.log}")
 
 

@@ -63,6 +63,33 @@ def create_minigolf(
     out.print(f"created model [bold]{name}[/]: {_summary(mdp, transitions=True)} ({path})")
 
 
+@create_app.command("gymnasium")
+@handled
+def create_gymnasium(
+    name: NewNameArg,
+    env: Annotated[str, typer.Option(help="Gymnasium env id with a toy-text P, e.g. FrozenLake-v1, Taxi-v4, "
+                                          "or my_module:MyEnv-v0.", show_default=False)],
+    features: Annotated[str, typer.Option(help="onehot (one per state), tiles (one per letter of the env's map "
+                                               "desc) or MODULE:FUNCTION, called with the env, returning an "
+                                               "(S, k) array in [0, 1].")] = "onehot",
+    gamma: GammaOpt = 0.9,
+    env_kwargs: Annotated[str | None, typer.Option("--env-kwargs", help="JSON object of keyword arguments for "
+                                                                         "gymnasium.make, e.g. '{\"is_slippery\": "
+                                                                         "false}'.", show_default=False)] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the resets that estimate alpha (only for an env without "
+                                           "initial_state_distrib).")] = 0,
+    resets: Annotated[int, typer.Option(help="Resets that estimate alpha (same condition).")] = 1000,
+    force: ForceOpt = False,
+    store: StoreOpt = None,
+) -> None:
+    """A Gymnasium toy-text env as a model: its P summed per (s, a, next), states entered by `done` absorbing."""
+    mdp, path = api.create_gymnasium(open_store(store), name, env=env, features=features, gamma=gamma,
+                                     env_kwargs=env_kwargs, seed=seed, resets=resets, force=force)
+    alpha = ("estimated from seeded resets" if mdp.params["alpha"] == "estimated"
+             else "the env's initial_state_distrib")
+    out.print(f"created model [bold]{name}[/] from {env}: {_summary(mdp, transitions=True)}, alpha {alpha} ({path})")
+
+
 @app.command("import")
 @handled
 def mdp_import(

@@ -12,10 +12,11 @@ Features are the identity (``onehot``), one indicator per letter of the env's ma
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import gymnasium
@@ -34,7 +35,8 @@ DEFAULT_RESETS = 1000
 def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> gymnasium.Env:
     """``gymnasium.make(env_id, **env_kwargs)``; any failure (an unknown id, a bad keyword) is a ModelError."""
     try:
-        return gymnasium.make(env_id, disable_env_checker=True, **dict(env_kwargs or {}))
+        with _importable_from_current_folder():  # an id "my_module:MyEnv-v0" imports my_module first
+            return gymnasium.make(env_id, disable_env_checker=True, **dict(env_kwargs or {}))
     except Exception as exc:  # gymnasium raises its own errors, TypeError for kwargs, ImportError for modules
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ModelError(f"cannot make Gymnasium env {env_id!r}: {message}") from None
@@ -214,20 +216,28 @@ def load_function(spec: str) -> Callable[..., Any]:
     module_name, _, attr = spec.partition(":")
     if not module_name or not attr:
         raise ModelError(f"a feature function is MODULE:FUNCTION, got {spec!r}")
-    added = "" not in sys.path
-    if added:
-        sys.path.insert(0, "")
     try:
-        module = importlib.import_module(module_name)
+        with _importable_from_current_folder():
+            module = importlib.import_module(module_name)
     except Exception as exc:
         raise ModelError(f"cannot import {module_name!r} for features {spec!r}: {exc}") from None
-    finally:
-        if added:
-            sys.path.remove("")
     function = getattr(module, attr, None)
     if not callable(function):
         raise ModelError(f"module {module_name!r} has no function {attr!r} (features {spec!r})")
     return function
+
+
+@contextlib.contextmanager
+def _importable_from_current_folder() -> Iterator[None]:
+    """Users' modules in the current folder import, as under ``python -m`` (a console script's path lacks it)."""
+    added = "" not in sys.path
+    if added:
+        sys.path.insert(0, "")
+    try:
+        yield
+    finally:
+        if added:
+            sys.path.remove("")
 
 
 def _discrete_sizes(env: gymnasium.Env) -> tuple[int, int]:
