@@ -220,11 +220,14 @@ def format_demo_csv(demos: DemoSet) -> str:
             raise DemoError(f"strategy label {label!r} cannot be written to CSV: import strips the spaces around"
                             " a label, so it would come back as another name")
     buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
+    plain = csv.writer(buffer, lineterminator="\n")
+    # with "\n" line ends the writer would leave a lone "\r" unquoted, which the reader refuses
+    quoted = csv.writer(buffer, lineterminator="\n", quoting=csv.QUOTE_NONNUMERIC)
+    plain.writerow(CSV_COLUMNS)
     for episode, (label_index, length) in enumerate(zip(demos.strategy, demos.lengths(), strict=True)):
         label = demos.labels[int(label_index)]
         row = demos.trajectories[episode]
+        writer = quoted if "\r" in label else plain
         writer.writerows((label, episode, t, int(row[t])) for t in range(int(length)))
     return buffer.getvalue()
 

@@ -56,8 +56,9 @@ def test_a_canonical_user_file_comes_back_byte_for_byte(tmp_path) -> None:
     assert format_demo_csv(read_demo_csv(path, MDP5)) == text
 
 
-def test_a_label_with_a_line_break_survives_the_file(tmp_path) -> None:
-    demos = DemoSet(np.array([[1, 2], [3, -1]]), np.array([0, 1]), ("two\r\nlines", "b"), MDP5.fingerprint)
+@pytest.mark.parametrize("label", ["two\r\nlines", "lone\rreturn", "new\nline"])
+def test_a_label_with_a_line_break_survives_the_file(tmp_path, label) -> None:
+    demos = DemoSet(np.array([[1, 2], [3, -1]]), np.array([0, 1]), (label, "b"), MDP5.fingerprint)
     path = tmp_path / "demos.csv"
     path.write_bytes(format_demo_csv(demos).encode())
     back = read_demo_csv(path, MDP5)
