@@ -123,9 +123,13 @@ class MixedPolicy:
 
     @classmethod
     def of(cls, library: Library, matched: Any) -> MixedPolicy:
-        """From anything with ``policy_ids`` and ``mixture`` (a match result, a learned strategy record)."""
-        ids = np.asarray(matched.policy_ids, dtype=np.int64)
-        mixture = np.asarray(matched.mixture, dtype=np.float64)
+        """From a matched strategy: a match or learn result, a library's strategy record, or a hull point.
+
+        Anything with ``policy_ids`` and ``mixture`` (or a ``point`` that has them) will do.
+        """
+        point = getattr(matched, "point", matched)
+        ids = np.asarray(point.policy_ids, dtype=np.int64)
+        mixture = np.asarray(point.mixture, dtype=np.float64)
         if ids.shape != mixture.shape or ids.size == 0 or ids.min() < 0 or ids.max() >= len(library):
             raise IrlxError(f"a mixture needs ids of the library's {len(library)} policies, one weight each")
         if np.any(mixture < 0) or not np.isclose(mixture.sum(), 1.0):
@@ -137,7 +141,7 @@ class MixedPolicy:
         """The mixture the library recorded for a learned strategy (``NAME`` or ``SOURCE/NAME``)."""
         record = library.strategy(name)
         if record is None:
-            known = ", ".join(s.qualified_name for s in library.strategies) or "none"
+            known = ", ".join(s.key.qualified_name for s in library.strategies) or "none"
             raise IrlxError(f"library {library.name!r} has no strategy {name!r} (it has: {known})")
         return cls.of(library, record)
 

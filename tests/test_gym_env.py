@@ -16,11 +16,11 @@ from irlx.api import match_strategies
 from irlx.envs.gymnasium import gymnasium_model
 from irlx.errors import IrlxError
 from irlx.gym_env import ENV_ID, MixedPolicy, ModelEnv, run_episodes
-from irlx.library import Library
+from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.sampling import empirical_feature_expectations
 from irlx.store import Store
-from irlx.transfer import learn_strategies
+from irlx.transfer import learn_strategies, record_strategies
 from tests.conftest import dense_occupancy, dense_transitions, random_mdp
 
 
@@ -123,13 +123,13 @@ def _mc_agrees(states: np.ndarray, mdp: MDP, exact: np.ndarray) -> bool:
 def test_a_matched_strategy_drives_the_env_to_its_exact_mu_by_monte_carlo() -> None:
     mdp = random_mdp(7, n_states=8, n_actions=3, n_features=3)
     rng = np.random.default_rng(0)
-    targets = [(f"e{i}", rng.uniform(0, 1.0 / (1 - mdp.gamma), 3)) for i in range(4)]
+    targets = [Expert(StrategyKey(None, f"e{i}"), rng.uniform(0, 1.0 / (1 - mdp.gamma), 3)) for i in range(4)]
     library = learn_strategies(mdp, targets, Library.empty("lib", mdp), epsilon=0.1, seed=0).library
     distinct = np.unique(library.mu.round(9), axis=0)
     assert len(distinct) >= 2
     midpoint = distinct[:2].mean(axis=0)  # between two library policies: only a mixture reaches it
-    matched = match_strategies(mdp, library, [("mid", midpoint)])
-    mixed = [m for m in matched if m.policy_ids.size > 1]
+    matched = match_strategies(mdp, library, [Expert(StrategyKey(None, "mid"), midpoint)])
+    mixed = [m for m in matched if m.point.policy_ids.size > 1]
     assert mixed, "the test needs a strategy matched by a true mixture"
     policy = MixedPolicy.of(library, mixed[0])
     exact = _exact_mixture_mu(mdp, policy.policies, policy.mixture)
@@ -145,14 +145,9 @@ def test_one_policy_per_episode_not_per_step() -> None:
     P[0] = np.eye(2)  # action 0 stays
     P[1] = [[0, 1], [1, 0]]  # action 1 swaps
     mdp = MDP.from_arrays(P, np.eye(2), [1.0, 0.0], 0.9)
-    library = Library.empty("lib", mdp)
-    from dataclasses import replace
-
-    library = replace(library, policies=np.array([[0, 0], [1, 0]]), weights=np.zeros((2, 2)),
-                      mu=np.array([dense_occupancy(mdp, p) @ mdp.features for p in ([0, 0], [1, 0])]),
-                      values=np.zeros(2), epsilon=np.zeros(2), origin=("x", "x"), iteration=np.zeros(2, np.int64),
-                      added_at=np.zeros(2))
-    policy = MixedPolicy(library.policies, np.array([0.5, 0.5]), library.mu.mean(axis=0))
+    policies = np.array([[0, 0], [1, 0]])
+    mus = np.array([dense_occupancy(mdp, p) @ mdp.features for p in policies])
+    policy = MixedPolicy(policies, np.array([0.5, 0.5]), mus.mean(axis=0))
     states = run_episodes(ModelEnv(mdp=mdp), policy, episodes=400, length=6, seed=1)
     stayed = np.all(states == 0, axis=1)
     moved = np.all(states[:, 1:] == 1, axis=1)  # swap to 1, then policy [1, 0] stays there
@@ -164,8 +159,12 @@ def test_a_strategy_learned_on_frozen_lake_drives_the_real_env_to_its_mu() -> No
     """Learn on the model of FrozenLake-v1, then play the mixture in Gymnasium's own FrozenLake."""
     mdp = gymnasium_model("FrozenLake-v1", features="tiles")
     goal_seeker = np.array([0.2, 4.0, 0.0, 0.1])  # letters F, G, H, S: mostly on the goal
-    library = learn_strategies(mdp, [("goal", goal_seeker)], Library.empty("lib", mdp), epsilon=0.1,
-                               seed=0).library
-    policy = MixedPolicy.of(library, match_strategies(mdp, library, [("goal", goal_seeker)])[0])
+    goal = Expert(StrategyKey(None, "goal"), goal_seeker)
+    learned = learn_strategies(mdp, [goal], Library.empty("lib", mdp), epsilon=0.1, seed=0)
+    policy = MixedPolicy.of(learned.library, learned.strategies[0])
+    recorded = record_strategies(learned.library, learned.strategies, 0.1)  # what a stored library holds
+    by_name = MixedPolicy.of_strategy(recorded, "goal")
+    np.testing.assert_array_equal(by_name.policies, policy.policies)
+    np.testing.assert_array_equal(by_name.mixture, policy.mixture)
     states = run_episodes(gymnasium.make("FrozenLake-v1"), policy, episodes=3000, length=80, seed=2)
     assert _mc_agrees(states, mdp, policy.mu)
