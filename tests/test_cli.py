@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,7 @@ from typer.main import get_command
 from typer.testing import CliRunner
 
 from irlx.cli import app
+from tests.helpers_learn import cli_command, cli_env
 
 runner = CliRunner()
 
@@ -271,3 +274,57 @@ def test_force_never_orphans_a_library(tmp_path: Path) -> None:
     assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
     # the same model again (same fingerprint) is harmless
     assert runner.invoke(app, ["mdp", "create", "gridworld", "g", "--size", "6", "--force", *store]).exit_code == 0
+
+
+# ---- what a user reads first: help and tables ----------------------------------------------
+def test_help_shows_types_as_click_does() -> None:
+    """No ``<bool>`` on flags, no ``<int>``-style types: INTEGER, FLOAT, TEXT, PATH on values, nothing on flags."""
+    for path in all_commands():
+        text = runner.invoke(app, [*path, "--help"]).stdout
+        assert not re.search(r"<(bool|int|float|str|path|list\[str\])>", text), (path, text)
+        for line in text.splitlines():
+            if re.search(r"--(help|json|force|no-transfer|relearn|hole-experts|fast)\b", line):
+                assert not re.search(r"BOOLEAN|<bool>", line), (path, line)
+    learn = runner.invoke(app, ["learn", "--help"]).stdout
+    assert re.search(r"--max-iter\s+INTEGER", learn) and re.search(r"--epsilon\s+FLOAT", learn)
+    assert re.search(r"--store\s+PATH", learn) and re.search(r"--mu\s+TEXT", learn)
+    assert re.search(r"--step\s+\[segment\|hull\]", learn)
+
+
+def wide_run(args: list[str], store: Path) -> str:
+    """The command's table as an 80-column terminal shows it."""
+    result = subprocess.run(cli_command(args, store), env={**cli_env(), "COLUMNS": "80"}, capture_output=True,
+                            text=True, timeout=300, check=True)
+    lines = result.stdout.splitlines()
+    assert all(len(line) <= 80 for line in lines), result.stdout
+    assert "…" not in result.stdout, result.stdout
+    return result.stdout
+
+
+def test_result_tables_fit_80_columns(tmp_path: Path) -> None:
+    """Names, statuses and numbers appear whole, as the JSON of the same run gives them."""
+    stores = {kind: tmp_path / kind for kind in ("json", "table")}
+    mu = "9.1,8.2,9.3,8.4,9.5"
+    for root in stores.values():
+        ok("mdp", "create", "gridworld", "g", "--size", "8", "--seed", "1", store=root)
+        ok("demo", "generate", "g", "d", "--experts", "3", "--demos", "10", "--length", "30", "--seed", "2",
+           store=root)
+    learned = [ok_json("learn", "g", "d", "--max-iter", "40", store=stores["json"]),
+               ok_json("learn", "g", "--mu", mu, "--max-iter", "3", store=stores["json"])]
+    tables = [wide_run(["learn", "g", "d", "--max-iter", "40"], stores["table"]),
+              wide_run(["learn", "g", "--mu", mu, "--max-iter", "3"], stores["table"])]
+    for doc, text in zip(learned, tables, strict=True):
+        for s in doc["strategies"]:
+            row = next(line for line in text.splitlines() if line.startswith(s["name"] + " "))
+            cells = row.split()
+            assert cells[:3] == [s["name"], s["status"], f"{s['error']:.4g}"], row
+            assert [int(c) for c in cells[3:]] == [s[k] for k in ("iterations", "solves", "skipped_distance",
+                                                                   "skipped_lp", "discarded", "policies_added")]
+    matched = ok_json("match", "g", "d", store=stores["json"])
+    text = wide_run(["match", "g", "d"], stores["table"])
+    for s in matched["strategies"]:
+        row = next(line for line in text.splitlines() if line.startswith(s["name"] + " "))
+        assert f" {s['error']:.4g} " in row + " ", row
+    for args in (["mdp", "list"], ["mdp", "show", "g"], ["demo", "list"], ["demo", "show", "d"],
+                 ["library", "list", "g"], ["library", "show", "g"]):
+        wide_run(args, stores["table"])

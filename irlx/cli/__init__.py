@@ -9,14 +9,12 @@ Only this package imports typer and prints. docs/cli.md is the reference.
 
 from __future__ import annotations
 
-import typer
-
 from irlx.cli import demo, experiment, learning, library, mdp, render
+from irlx.cli.common import Typer
 
-app = typer.Typer(
+app = Typer(
     name="irlx",
     help="Learn many expert strategies by inverse RL, with transfer through an epsilon-better policy library.",
-    no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
 )

@@ -13,12 +13,14 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, TypeVar, get_args
 
 import numpy as np
 import typer
+from rich import box
 from rich.console import Console
 from rich.table import Table
+from typer.core import TyperArgument, TyperCommand, TyperGroup
 
 from irlx.errors import IrlxError, UsageError
 from irlx.store import Store
@@ -86,13 +88,82 @@ def fmt(vector: Any, digits: int = 4) -> str:
     return "[" + ", ".join(f"{x:.{digits}g}" for x in np.asarray(vector)) + "]"
 
 
-def print_rows(rows: Sequence[dict[str, Any]], *, as_json: bool, columns: Sequence[str],
+#: Kinds of table column: a name folds onto further lines rather than lose characters; a word
+#: (a status) and a number never wrap; text wraps at its spaces.
+NAME, WORD, NUMBER, TEXT = "name", "word", "number", "text"
+
+
+def table(*columns: tuple[str, str], title: str | None = None, show_header: bool = True) -> Table:
+    """A result table that reads in an 80-column terminal: no borders between columns, nothing cut short."""
+    result = Table(box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True, show_edge=False, title=title,
+                   show_header=show_header)
+    for header, kind in columns:
+        if kind == NAME:
+            result.add_column(header, overflow="fold", min_width=max(map(len, header.splitlines() or [""])))
+        elif kind in (WORD, NUMBER):
+            result.add_column(header, no_wrap=True, justify="right" if kind == NUMBER else "left")
+        else:
+            result.add_column(header)
+    return result
+
+
+def print_rows(rows: Sequence[dict[str, Any]], *, as_json: bool, columns: Sequence[tuple[str, str]],
                cells: Callable[[dict[str, Any]], Sequence[str]], empty: str, title: str | None = None) -> None:
     """A listing: the rows as one JSON array, or a table of ``columns`` (``empty`` when there are none)."""
     if as_json:
         print_json(list(rows))
         return
-    table = Table(*columns, title=title)
+    listing = table(*columns, title=title)
     for row in rows:
-        table.add_row(*cells(row))
-    out.print(table if rows else empty)
+        listing.add_row(*cells(row))
+    out.print(listing if rows else empty)
+
+
+# ---- help text in click's words --------------------------------------------------------
+_TYPE_NAMES = {int: "INTEGER", float: "FLOAT", str: "TEXT", bool: "BOOLEAN"}
+
+
+def _click_style(params: list[Any]) -> list[Any]:
+    """Show parameter types as click does: no type on flags, ``INTEGER``/``FLOAT``/``TEXT``/``PATH`` on values.
+
+    Recent typer prints ``<bool>`` beside every flag and ``<int>`` beside values; older
+    typer, built on click, already prints click's names and has no ``type_descriptor``.
+    """
+    for param in params:
+        descriptor = getattr(param, "type_descriptor", None)
+        if descriptor is None:
+            continue
+        if getattr(param, "is_flag", False):
+            label = ""
+        elif descriptor.is_path:
+            label = "PATH"
+        else:
+            annotation = get_args(descriptor.annotation)[0] if descriptor.is_list else descriptor.annotation
+            label = _TYPE_NAMES.get(annotation, "TEXT")
+        if isinstance(param, TyperArgument):
+            param.metavar = param.metavar or param.name.upper()
+        else:
+            # an option's own metavar (``--step [segment|hull]``) is kept
+            label = param.metavar = label if param.metavar is None else param.metavar
+        param.display_type_rich = lambda ctx, label=label: label
+    return params
+
+
+class _Command(TyperCommand):
+    def get_params(self, ctx: Any) -> list[Any]:
+        return _click_style(super().get_params(ctx))
+
+
+class _Group(TyperGroup):
+    def get_params(self, ctx: Any) -> list[Any]:
+        return _click_style(super().get_params(ctx))
+
+
+class Typer(typer.Typer):
+    """``typer.Typer`` whose commands print their help in click's words (see ``_click_style``)."""
+
+    def __init__(self, **settings: Any) -> None:
+        super().__init__(cls=_Group, no_args_is_help=True, **settings)
+
+    def command(self, *args: Any, **settings: Any) -> Any:
+        return super().command(*args, cls=_Command, **settings)

@@ -6,12 +6,26 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from irlx import api
-from irlx.cli.common import JsonOpt, StoreOpt, err, fmt, handled, open_store, out, print_json, print_rows
+from irlx.cli.common import (
+    NAME,
+    NUMBER,
+    TEXT,
+    JsonOpt,
+    StoreOpt,
+    Typer,
+    err,
+    fmt,
+    handled,
+    open_store,
+    out,
+    print_json,
+    print_rows,
+    table,
+)
 
-app = typer.Typer(help="Generate, import and inspect demonstration sets.", no_args_is_help=True)
+app = Typer(help="Generate, import and inspect demonstration sets.")
 
 ModelArg = Annotated[str, typer.Argument(help="Model name.")]
 NewNameArg = Annotated[str, typer.Argument(help="Name of the new demo set.")]
@@ -78,9 +92,9 @@ def demo_export(
 def demo_list(store: StoreOpt = None, as_json: JsonOpt = False) -> None:
     """The demo sets in the store."""
     target = open_store(store)
-    columns = ("name", "mdp", "strategies", "trajectories", "length")
+    columns = (("name", NAME), ("mdp", NAME), ("strategies", NUMBER), ("trajectories", NUMBER), ("length", NUMBER))
     print_rows(api.list_demo_sets(target), as_json=as_json, columns=columns, empty=f"no demo sets in {target.root}",
-               cells=lambda row: [str(row[k]) for k in columns])
+               cells=lambda row: [str(row[key]) for key, _ in columns])
 
 
 @app.command("show")
@@ -91,10 +105,11 @@ def demo_show(name: NameArg, store: StoreOpt = None, as_json: JsonOpt = False) -
     if as_json:
         print_json(shown)
         return
-    table = Table("strategy", "trajectories", "length", "empirical mu", title=f"{name} (model {shown['mdp']})")
+    strategies = table(("strategy", NAME), ("trajectories", NUMBER), ("length", NUMBER), ("empirical mu", TEXT),
+                       title=f"{name} (model {shown['mdp']})")
     for row in shown["strategies"]:
-        table.add_row(row["name"], str(row["trajectories"]), f"{row['mean_length']:g}", fmt(row["mu"]))
-    out.print(table)
+        strategies.add_row(row["name"], str(row["trajectories"]), f"{row['mean_length']:g}", fmt(row["mu"]))
+    out.print(strategies)
 
 
 @app.command("remove")

@@ -9,9 +9,9 @@ import typer
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
 from irlx import api
-from irlx.cli.common import err, handled, out
+from irlx.cli.common import Typer, err, handled, out
 
-app = typer.Typer(help="Run the paper's experiments declared in experiments/*.toml.", no_args_is_help=True)
+app = Typer(help="Run the paper's experiments declared in experiments/*.toml.")
 
 
 @app.command("run")

@@ -7,10 +7,25 @@ from typing import Annotated, Any
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from irlx import api
-from irlx.cli.common import JsonOpt, LibraryOpt, StoreOpt, err, fmt, handled, open_store, out, print_json, vector
+from irlx.cli.common import (
+    NAME,
+    NUMBER,
+    TEXT,
+    WORD,
+    JsonOpt,
+    LibraryOpt,
+    StoreOpt,
+    err,
+    fmt,
+    handled,
+    open_store,
+    out,
+    print_json,
+    table,
+    vector,
+)
 from irlx.errors import UsageError
 from irlx.library import DEFAULT_LIBRARY, StrategyKey
 from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
@@ -52,8 +67,10 @@ def learn(
     tol: Annotated[float, typer.Option(help="Match tolerance ||mu_E - mu_bar||_2.")] = DEFAULT_TOL,
     seed: Annotated[int, typer.Option(help="Seed of the first random weight / policy.")] = 0,
     relearn: Annotated[bool, typer.Option("--relearn", help="Learn again strategies already learned.")] = False,
-    step: Annotated[str, typer.Option(help="segment: Algorithm 1's projection; hull: move to the closest library "
-                                           "point each iteration (far fewer solves).")] = "segment",
+    step: Annotated[str, typer.Option(
+        metavar="[segment|hull]",
+        help="segment: Algorithm 1's projection; hull: move to the closest library point each iteration (far fewer "
+             "solves).")] = "segment",
     store: StoreOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -71,15 +88,15 @@ def learn(
     if as_json:
         print_json(outcome.as_json())
         return
-    table = Table("strategy", "status", "error", "iters", "solves", "skip dist", "skip LP", "discarded", "added",
-                  "seconds", title=f"library {library} of {mdp}: {len(outcome.library)} policies")
+    learned = table(("strategy", NAME), ("status", WORD), ("error", NUMBER), ("iters", NUMBER), ("solves", NUMBER),
+                    ("skip\ndist", NUMBER), ("skip\nLP", NUMBER), ("discarded", NUMBER), ("added", NUMBER),
+                    title=f"library {library} of {mdp}: {len(outcome.library)} policies")
     for report in outcome.strategies:
         c = report.counters
         assert c is not None
-        table.add_row(report.key.name, c.status, f"{report.point.error:.4g}", str(c.iterations), str(c.solves),
-                      str(c.skipped_distance), str(c.skipped_lp), str(c.discarded), str(c.policies_added),
-                      f"{c.seconds:.2f}")
-    out.print(table)
+        learned.add_row(report.key.name, c.status, f"{report.point.error:.4g}", str(c.iterations), str(c.solves),
+                        str(c.skipped_distance), str(c.skipped_lp), str(c.discarded), str(c.policies_added))
+    out.print(learned)
     out.print(f"added {len(outcome.added_ids)} policies in {outcome.seconds:.2f} s "
               f"({outcome.cpu_seconds:.2f} CPU s)")
 
@@ -129,10 +146,9 @@ def match(
     if as_json:
         print_json({"mdp": mdp, "library": library, "strategies": [r.as_json() for r in results]})
         return
-    table = Table("strategy", "policies", "lambda", "error", "empirical error",
-                  title=f"library {library} of {mdp}: {len(lib)} policies")
+    matched = table(("strategy", NAME), ("policies", TEXT), ("lambda", TEXT), ("error", NUMBER),
+                    ("empirical\nerror", NUMBER), title=f"library {library} of {mdp}: {len(lib)} policies")
     for r in results:
-        table.add_row(r.key.name, ",".join(map(str, r.point.policy_ids.tolist())), fmt(r.point.mixture, 3),
-                      f"{r.point.error:.4g}",
-                      "-" if r.empirical_error is None else f"{r.empirical_error:.4g}")
-    out.print(table)
+        matched.add_row(r.key.name, ", ".join(map(str, r.point.policy_ids.tolist())), fmt(r.point.mixture, 3),
+                        f"{r.point.error:.4g}", "-" if r.empirical_error is None else f"{r.empirical_error:.4g}")
+    out.print(matched)

@@ -6,13 +6,27 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from irlx import api
-from irlx.cli.common import JsonOpt, LibraryOpt, StoreOpt, fmt, handled, open_store, out, print_json, print_rows
+from irlx.cli.common import (
+    NAME,
+    NUMBER,
+    TEXT,
+    JsonOpt,
+    LibraryOpt,
+    StoreOpt,
+    Typer,
+    fmt,
+    handled,
+    open_store,
+    out,
+    print_json,
+    print_rows,
+    table,
+)
 from irlx.library import DEFAULT_LIBRARY
 
-app = typer.Typer(help="Inspect, export and remove policy libraries.", no_args_is_help=True)
+app = Typer(help="Inspect, export and remove policy libraries.")
 
 ModelArg = Annotated[str, typer.Argument(help="Model name.")]
 
@@ -22,7 +36,7 @@ ModelArg = Annotated[str, typer.Argument(help="Model name.")]
 def library_list(mdp: ModelArg, store: StoreOpt = None, as_json: JsonOpt = False) -> None:
     """The libraries of a model."""
     rows = api.list_libraries(open_store(store), mdp)
-    print_rows(rows, as_json=as_json, columns=("library", "policies", "strategies"),
+    print_rows(rows, as_json=as_json, columns=(("library", NAME), ("policies", NUMBER), ("strategies", NUMBER)),
                cells=lambda row: (row["name"], str(row["policies"]), str(row["strategies"])),
                empty=f"model {mdp} has no library yet", title=f"libraries of {mdp}")
 
@@ -39,14 +53,16 @@ def library_show(mdp: ModelArg, library: LibraryOpt = DEFAULT_LIBRARY, store: St
     if as_json:
         print_json(shown)
         return
-    table = Table("id", "value", "epsilon", "from", "iter", "weight", title=f"library {library} of {mdp}")
+    policies = table(("id", NUMBER), ("value", NUMBER), ("epsilon", NUMBER), ("from", NAME), ("iter", NUMBER),
+                     ("weight", TEXT), title=f"library {library} of {mdp}")
     for p in shown["policies"]:
-        table.add_row(str(p["id"]), f"{p['value']:.4g}", "-" if p["epsilon"] is None else f"{p['epsilon']:g}",
+        policies.add_row(str(p["id"]), f"{p['value']:.4g}", "-" if p["epsilon"] is None else f"{p['epsilon']:g}",
                       p["added_by"], str(p["iteration"]), fmt(p["weight"], 3))
-    out.print(table)
-    learned = Table("strategy", "source", "error", "policies", "lambda", title="strategies learned")
+    out.print(policies)
+    learned = table(("strategy", NAME), ("source", NAME), ("error", NUMBER), ("policies", TEXT), ("lambda", TEXT),
+                    title="strategies learned")
     for s in shown["strategies"]:
-        learned.add_row(s["name"], s["source"] or "-", f"{s['error']:.4g}", ",".join(map(str, s["policy_ids"])),
+        learned.add_row(s["name"], s["source"] or "-", f"{s['error']:.4g}", ", ".join(map(str, s["policy_ids"])),
                         fmt(s["lambda"], 3))
     out.print(learned)
 

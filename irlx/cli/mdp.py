@@ -7,14 +7,28 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from irlx import api
-from irlx.cli.common import JsonOpt, StoreOpt, err, handled, open_store, out, print_json, print_rows
+from irlx.cli.common import (
+    NAME,
+    NUMBER,
+    TEXT,
+    WORD,
+    JsonOpt,
+    StoreOpt,
+    Typer,
+    err,
+    handled,
+    open_store,
+    out,
+    print_json,
+    print_rows,
+    table,
+)
 from irlx.model import MDP
 
-app = typer.Typer(help="Create, import, inspect and remove models.", no_args_is_help=True)
-create_app = typer.Typer(help="Build a built-in environment into the store.", no_args_is_help=True)
+app = Typer(help="Create, import, inspect and remove models.")
+create_app = Typer(help="Build a built-in environment into the store.")
 app.add_typer(create_app, name="create")
 
 NameArg = Annotated[str, typer.Argument(help="Model name.")]
@@ -121,7 +135,8 @@ def mdp_list(store: StoreOpt = None, as_json: JsonOpt = False) -> None:
     """The models in the store."""
     target = open_store(store)
     print_rows(api.list_models(target), as_json=as_json, empty=f"no models in {target.root}",
-               columns=("name", "kind", "states", "actions", "features", "gamma", "nnz", "fingerprint"),
+               columns=(("name", NAME), ("kind", WORD), ("states", NUMBER), ("actions", NUMBER),
+                        ("features", NUMBER), ("gamma", NUMBER), ("nnz", NUMBER), ("fingerprint", WORD)),
                cells=lambda m: (m["name"], m["kind"], str(m["states"]), str(m["actions"]), str(m["features"]),
                                 f"{m['gamma']:g}", str(m["nnz"]), m["fingerprint"]))
 
@@ -134,13 +149,13 @@ def mdp_show(name: NameArg, store: StoreOpt = None, as_json: JsonOpt = False) ->
     if as_json:
         print_json(info)
         return
-    table = Table(show_header=False)
+    shown = table(("", WORD), ("", TEXT), show_header=False)
     for key, value in info.items():
         if key == "libraries":
-            table.add_row(key, ", ".join(value) or "-")
+            shown.add_row(key, ", ".join(value) or "-")
         else:
-            table.add_row(key, json.dumps(value) if key == "params" else str(value))
-    out.print(table)
+            shown.add_row(key, json.dumps(value) if key == "params" else str(value))
+    out.print(shown)
 
 
 @app.command("remove")
