@@ -89,9 +89,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def _models(args: argparse.Namespace) -> list[tuple[str, Any]]:
     models: list[tuple[str, Any]] = [("grid", lambda: gridworld(args.size, seed=args.seed))]
     if not (args.quick or args.no_golf):
-        from irlx.envs.minigolf import build_minigolf, load_field
+        from irlx.envs.minigolf import PAPER_FIELD, build_minigolf, load_field
 
-        models.append(("golf", lambda: build_minigolf(load_field(Path("experiments") / "fields" / "paper.toml"))))
+        models.append(("golf", lambda: build_minigolf(load_field(PAPER_FIELD))))
     return models
 
 

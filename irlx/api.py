@@ -219,13 +219,13 @@ def create_gridworld(store: Store, name: str, *, size: int = 100, features: int 
     return mdp, store.save_model(name, mdp, overwrite=force)
 
 
-def create_minigolf(store: Store, name: str, *, field: str | Path, gamma: float = 0.9, seed: int = 0,
+def create_minigolf(store: Store, name: str, *, field: str | Path | None = None, gamma: float = 0.9, seed: int = 0,
                     force: bool = False, announce: Announce = _quiet) -> tuple[MDP, Path]:
-    """Build the mini-golf model (Sec. IV-B) of a field file into the store as ``name``."""
-    from irlx.envs.minigolf import build_minigolf, load_field
+    """Build the mini-golf model (Sec. IV-B) of a field file (default: the paper's) into the store as ``name``."""
+    from irlx.envs.minigolf import PAPER_FIELD, build_minigolf, load_field
 
     store.model_path(name)
-    loaded = load_field(field)
+    loaded = load_field(PAPER_FIELD if field is None else field)
     with announce(f"simulating every shot on {loaded.width} x {loaded.height} cells"):
         mdp = build_minigolf(loaded, gamma=gamma, seed=seed)
     return mdp, store.save_model(name, mdp, overwrite=force)

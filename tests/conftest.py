@@ -14,11 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from irlx.envs.minigolf import Field, build_minigolf, load_field
+from irlx.envs.minigolf import PAPER_FIELD, Field, build_minigolf, load_field
 from irlx.model import MDP
-
-#: The paper's mini-golf field, as the experiments use it.
-PAPER_FIELD = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
 
 
 def random_mdp(

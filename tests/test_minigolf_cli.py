@@ -14,9 +14,10 @@ import pytest
 from typer.testing import CliRunner
 
 from irlx.cli import app
-from tests.helpers_experiments import EXPERIMENTS, assert_picture
+from irlx.envs.minigolf import PAPER_FIELD
+from tests.helpers_experiments import assert_picture
 
-PAPER = EXPERIMENTS / "fields" / "paper.toml"
+PAPER = PAPER_FIELD
 LABELS = [f"hole-{h}" for h in range(1, 6)]
 runner = CliRunner()
 

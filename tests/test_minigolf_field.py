@@ -10,11 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irlx.envs.minigolf import features, load_field, parse_field
+from irlx.envs.minigolf import PAPER_FIELD, features, load_field, parse_field
 from irlx.envs.minigolf.field import DEFAULT_DIRECTION_NOISE_DEG, DEFAULT_NOISE_SAMPLES, DEFAULT_SPEED_NOISE
 from irlx.errors import FieldError, IrlxError
 
-PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
+PAPER = PAPER_FIELD
 
 
 def test_shipped_field_loads() -> None:

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from irlx.envs.minigolf import Field, load_field, parse_field, shot_path, simulate_shots
+from irlx.envs.minigolf import PAPER_FIELD, Field, load_field, parse_field, shot_path, simulate_shots
 
-PAPER = Path(__file__).resolve().parents[1] / "experiments" / "fields" / "paper.toml"
+PAPER = PAPER_FIELD
 Point = tuple[float, float]
 
 

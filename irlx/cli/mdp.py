@@ -65,7 +65,8 @@ def create_gridworld(
 @handled
 def create_minigolf(
     name: NewNameArg,
-    field: Annotated[Path, typer.Option(help="Field file (TOML).")] = Path("experiments/fields/paper.toml"),
+    field: Annotated[Path | None, typer.Option(
+        help="Field file (TOML); by default the paper's field, shipped with irlx.", show_default=False)] = None,
     gamma: GammaOpt = 0.9,
     seed: Annotated[int, typer.Option(help="Seed of the shot-noise draws.")] = 0,
     force: ForceOpt = False,

@@ -1,6 +1,6 @@
 """The mini-golf task of Tanwani & Billard (Sec. IV-B): field files, ball physics, the tabular MDP."""
 
-from irlx.envs.minigolf.field import Field, Hole, Physics, Wall, load_field, parse_field
+from irlx.envs.minigolf.field import PAPER_FIELD, Field, Hole, Physics, Wall, load_field, parse_field
 from irlx.envs.minigolf.model import (
     DIRECTIONS,
     action_index,
@@ -18,6 +18,7 @@ from irlx.envs.minigolf.physics import ShotOutcome, ShotPath, shot_path, simulat
 
 __all__ = [
     "DIRECTIONS",
+    "PAPER_FIELD",
     "Field",
     "Hole",
     "Physics",

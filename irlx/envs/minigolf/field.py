@@ -156,6 +156,12 @@ class Field:
         return np.array([h.radius for h in self.holes], dtype=np.float64)
 
 
+#: The fields shipped inside the package (package data, so an installed irlx has them too).
+FIELDS_DIR = Path(__file__).resolve().with_name("fields")
+#: The paper's field (Fig. 4), the default of ``irlx mdp create minigolf``.
+PAPER_FIELD = FIELDS_DIR / "paper.toml"
+
+
 def load_field(path: str | Path) -> Field:
     """Read and validate a field file; raise FieldError naming the file on any problem."""
     path = Path(path)
