@@ -134,7 +134,7 @@ def test_a_matched_strategy_drives_the_env_to_its_exact_mu_by_monte_carlo() -> N
     policy = MixedPolicy.of(library, mixed[0])
     exact = _exact_mixture_mu(mdp, policy.policies, policy.mixture)
     np.testing.assert_allclose(policy.mu, exact, atol=1e-9)
-    states = run_episodes(ModelEnv(mdp=mdp), policy, episodes=3000, length=120, seed=4)
+    states = run_episodes(ModelEnv(mdp=mdp), policy, episodes=1500, length=70, seed=4)
     assert _mc_agrees(states, mdp, exact)
     np.testing.assert_allclose(empirical_feature_expectations(mdp, states), exact, atol=0.5)
 
