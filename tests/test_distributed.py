@@ -116,12 +116,15 @@ def test_a_worker_killed_mid_unit_has_its_unit_rerun(cluster: Cluster, tmp_path:
         with Client(cluster.address, timeout=30, set_as_default=False) as client:
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline and not killed:
-                busy = [w for w, keys in client.processing().items() if keys]
+                busy = {w: set(keys) for w, keys in client.processing().items() if keys}
                 if busy:
                     time.sleep(0.3)  # well inside the unit
-                    name = client.scheduler_info()["workers"][busy[0]]["name"]
-                    os.kill(cluster.workers[int(name.removeprefix("w"))].pid, signal.SIGKILL)
-                    killed.append(busy[0])
+                    still = {w: busy[w] & set(keys) for w, keys in client.processing().items() if w in busy}
+                    running = [w for w, keys in still.items() if keys]
+                    if running:  # the same unit, still running: kill its worker now
+                        name = client.scheduler_info()["workers"][running[0]]["name"]
+                        os.kill(cluster.workers[int(name.removeprefix("w"))].pid, signal.SIGKILL)
+                        killed.append(running[0])
                 time.sleep(0.05)
 
     killer = threading.Thread(target=kill_a_busy_worker)
