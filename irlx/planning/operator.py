@@ -33,14 +33,17 @@ class BellmanOperator:
     the neighbours with the same probabilities whatever the action), ``P_a = C + E_a``
     with ``C`` the entrywise minimum over actions, and a full backup computes ``C V``
     once per state: ``Q = scale * (R + gamma C V) + G_E V``, with ``common = gamma C``
-    and ``specific = G_E`` the rows of ``G`` less their common part. ``matrix`` stays
-    whole, for the rows of one policy.
+    and ``specific = G_E`` the rows of ``G`` less their common part. Then ``matrix`` is
+    not kept (it is as large as the model): a policy's rows of ``G`` are made from the
+    model's ``transitions`` when asked for, the same numbers with the diagonal zeroed.
     """
 
-    matrix: sp.csr_matrix
+    matrix: sp.csr_matrix | None
     scale: np.ndarray
     common: sp.csr_matrix | None = None
     specific: sp.csr_matrix | None = None
+    transitions: sp.csr_matrix | None = None
+    row_factor: np.ndarray | None = None  # gamma * scale, the factor of every stacked row of G
 
     def reward_base(self, reward: np.ndarray) -> np.ndarray:
         """``scale * R`` over every stacked row."""
@@ -52,6 +55,7 @@ class BellmanOperator:
         if out is None:
             out = np.empty_like(base)
         if self.common is None or self.specific is None:
+            assert self.matrix is not None
             np.copyto(out, base)
             csr_matvec_add(self.matrix, values, out)
             return out
@@ -64,8 +68,15 @@ class BellmanOperator:
         return out
 
     def policy_rows(self, rows: np.ndarray) -> sp.csr_matrix | Rows:
-        """The stacked rows ``rows`` (one per state: a policy's) as bare arrays, for its sweeps."""
-        return gather_rows(self.matrix, rows)
+        """The stacked rows ``rows`` of ``G`` (one per state: a policy's) as bare arrays, for its sweeps."""
+        if self.matrix is not None:
+            return gather_rows(self.matrix, rows)
+        assert self.transitions is not None and self.row_factor is not None
+        gathered = gather_rows(self.transitions, rows)
+        state = np.repeat(np.arange(rows.shape[0]), np.diff(gathered.indptr))
+        data = gathered.data * self.row_factor[rows][state]  # the products _stack_off_diagonal forms
+        data[gathered.indices == state] = 0.0  # the self-loop, divided out: a zero adds nothing to a sweep
+        return Rows(data=data, indices=gathered.indices, indptr=gathered.indptr, shape=gathered.shape)
 
     def evaluate_partially(self, policy: np.ndarray, base: np.ndarray, values: np.ndarray, sweeps: int) -> np.ndarray:
         """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
@@ -90,18 +101,23 @@ def build_operator(mdp: MDP, *, factor: bool | None = None) -> BellmanOperator:
     """The operator of ``mdp``; ``factor`` forces the common-successor factoring on or off (None: when it pays).
 
     Built one action block at a time into preallocated arrays, so that no temporary grows
-    with all the transitions at once (the stacked matrix is the largest thing the model has).
+    with all the transitions at once; the whole ``G`` (as large as the model) is built only
+    when the backup uses it, that is when it is not factored.
     """
     P = mdp.transitions
     n, m = mdp.n_states, mdp.n_actions
-    scale = np.concatenate([1.0 / (1.0 - mdp.gamma * action_block(P, a, n).diagonal()) for a in range(m)])
-    matrix = _stack_off_diagonal((action_block(P, a, n) for a in range(m)), mdp.gamma * scale, P)
-    operator = BellmanOperator(matrix=matrix, scale=scale)
+    diagonals = [action_block(P, a, n).diagonal() for a in range(m)]
+    scale = np.concatenate([1.0 / (1.0 - mdp.gamma * diagonal) for diagonal in diagonals])
+
+    def plain() -> BellmanOperator:
+        matrix = _stack_off_diagonal((action_block(P, a, n) for a in range(m)), mdp.gamma * scale, P)
+        return BellmanOperator(matrix=matrix, scale=scale)
+
     if factor is False or m < 2:
-        return operator
+        return plain()
     common = _common_successors(P, n, m, required=None if factor else FACTOR_MAX_FRACTION)
     if common is None:
-        return operator
+        return plain()
 
     def rest(a: int) -> sp.csr_matrix:
         """Action ``a``'s rows less the common part; entries it used up entirely are dropped."""
@@ -110,9 +126,11 @@ def build_operator(mdp: MDP, *, factor: bool | None = None) -> BellmanOperator:
         return block
 
     specific = _stack_off_diagonal((rest(a) for a in range(m)), mdp.gamma * scale, P)
-    if factor is None and common.nnz + specific.nnz + 2 * P.shape[0] > FACTOR_MAX_FRACTION * matrix.nnz:
-        return operator
-    return BellmanOperator(matrix=matrix, scale=scale, common=sp.csr_matrix(mdp.gamma * common), specific=specific)
+    off_diagonal = P.nnz - sum(int(np.count_nonzero(diagonal)) for diagonal in diagonals)  # G's entries
+    if factor is None and common.nnz + specific.nnz + 2 * P.shape[0] > FACTOR_MAX_FRACTION * off_diagonal:
+        return plain()
+    return BellmanOperator(matrix=None, scale=scale, common=sp.csr_matrix(mdp.gamma * common), specific=specific,
+                           transitions=P, row_factor=mdp.gamma * scale)
 
 
 def action_block(P: sp.csr_matrix, a: int, n: int) -> sp.csr_matrix:
