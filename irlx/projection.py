@@ -37,6 +37,12 @@ class StrategyCounters:
     seconds: float = 0.0
     cpu_seconds: float = 0.0
     status: str = "running"
+    #: the largest certified relative error bound of any mu computed for this strategy (docs/planning.md)
+    mu_bound: float = 0.0
+
+    def certified(self, bound: float) -> None:
+        """Count one more certified mu's bound."""
+        self.mu_bound = max(self.mu_bound, float(bound))
 
 
 @dataclass(frozen=True)
@@ -99,6 +105,7 @@ def learn_from_scratch(
     first = optimal_policy(mdp, w_0, tol=solver_tol)
     kept: list[NewPolicy] = [NewPolicy(first.policy, w_0, first.mu, key, 0, float("nan"))]
     counters.iterations = counters.solves = counters.policies_added = 1
+    counters.certified(first.mu_bound)
     mu_bar = first.mu
     w = mu_expert - mu_bar
     counters.status = "max_iter"
@@ -111,6 +118,7 @@ def learn_from_scratch(
         solution = optimal_policy(mdp, w_hat, tol=solver_tol)
         counters.iterations += 1
         counters.solves += 1
+        counters.certified(solution.mu_bound)
         kept.append(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, float("nan")))
         counters.policies_added += 1
         moved = project(mu_bar, solution.mu, mu_expert)

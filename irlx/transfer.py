@@ -75,6 +75,7 @@ class StrategyResult:
                 "policies_added": c.policies_added,
                 "seconds": c.seconds,
                 "cpu_seconds": c.cpu_seconds,
+                "mu_bound": c.mu_bound,
             }
         return doc
 
@@ -105,6 +106,7 @@ class LearnOutcome:
             "added_ids": self.added_ids,
             "seconds": self.seconds,
             "cpu_seconds": self.cpu_seconds,
+            "mu_bound": max((s.counters.mu_bound for s in self.strategies if s.counters is not None), default=0.0),
             "strategies": [s.as_json() for s in self.strategies],
         }
 
@@ -274,6 +276,7 @@ def _learn_one(
         counters.iterations += 1
         counters.solves += 1
         counters.policies_added += 1
+        counters.certified(solution.mu_bound)
     mu_bar = closest_point(work.mus(), mu_expert).mu
     w = mu_expert - mu_bar
     counters.status = "max_iter"
@@ -298,6 +301,9 @@ def _learn_one(
             floor = float(w_hat @ mus[init]) + epsilon
             solution = optimal_policy_above(mdp, w_hat, floor, start=work.evaluation(mdp, init), tol=solver_tol)
             counters.solves += 1
+            counters.certified(work.evaluation(mdp, init).mu_bound)
+            if solution is not None:
+                counters.certified(solution.mu_bound)
             if solution is not None and w_hat @ (solution.mu - mus[init]) >= epsilon:
                 work.add(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, epsilon),
                          solution.evaluation())

@@ -18,10 +18,10 @@ from tests.helpers_learn import cli_command, cli_env
 
 runner = CliRunner()
 
-SOLVE_KEYS = {"policy", "value", "mu", "iterations", "seconds"}
-LEARN_KEYS = {"mdp", "library", "epsilon", "policies", "seconds", "strategies"}
+SOLVE_KEYS = {"policy", "value", "mu", "mu_bound", "iterations", "seconds"}
+LEARN_KEYS = {"mdp", "library", "epsilon", "policies", "seconds", "mu_bound", "strategies"}
 LEARN_STRATEGY_KEYS = {"name", "error", "iterations", "solves", "skipped_distance", "skipped_lp", "discarded",
-                       "policies_added", "seconds"}
+                       "policies_added", "seconds", "mu_bound"}
 MATCH_KEYS = {"mdp", "library", "strategies"}
 MATCH_STRATEGY_KEYS = {"name", "policy_ids", "lambda", "mu", "error", "empirical_error"}
 MDP_SHOW_KEYS = {"name", "kind", "states", "actions", "features", "gamma", "nnz", "fingerprint", "params"}
@@ -115,6 +115,7 @@ def test_solve_json_and_warm_start_round_trip(store: Path, tmp_path: Path) -> No
     cold = ok_json("solve", "g", "--weights", "0.5,-0.2,0.3", "--out", str(policy_file), store=store)
     assert set(cold) >= SOLVE_KEYS
     assert len(cold["policy"]) == 36 and len(cold["mu"]) == 3
+    assert 0.0 <= cold["mu_bound"] <= 1e-10  # mu's certified relative error (docs/planning.md)
     np.testing.assert_array_equal(np.load(policy_file), cold["policy"])
     assert cold["value"] == pytest.approx(np.dot([0.5, -0.2, 0.3], cold["mu"]), abs=1e-10)
     warm = ok_json("solve", "g", "--weights", "0.5,-0.2,0.3", "--start", str(policy_file), store=store)
@@ -134,6 +135,7 @@ def test_learn_match_and_library_commands(store: Path, tmp_path: Path) -> None:
         assert s["solves"] == s["policies_added"] + s["discarded"]
         assert s["iterations"] == s["solves"] + s["skipped_distance"] + s["skipped_lp"]
     assert learned["policies"] == sum(s["policies_added"] for s in learned["strategies"])
+    assert 0.0 < learned["mu_bound"] == max(s["mu_bound"] for s in learned["strategies"]) <= 1e-10
 
     mus = {s["name"]: s["mu"] for s in ok_json("demo", "show", "d", store=store)["strategies"]}
     matched = ok_json("match", "g", "d", store=store)

@@ -48,9 +48,10 @@ def solve(
     solution = api.solve(open_store(store), mdp, vector(weights, "--weights"), start=start, out=out_file, tol=tol)
     if as_json:
         print_json({"policy": solution.policy.tolist(), "value": solution.value, "mu": solution.mu.tolist(),
-                    "iterations": solution.iterations, "sweeps": solution.sweeps, "seconds": solution.seconds})
+                    "mu_bound": solution.mu_bound, "iterations": solution.iterations, "sweeps": solution.sweeps,
+                    "seconds": solution.seconds})
         return
-    out.print(f"value {solution.value:.10g}  mu {fmt(solution.mu, 6)}")
+    out.print(f"value {solution.value:.10g}  mu {fmt(solution.mu, 6)}  (relative error <= {solution.mu_bound:.1e})")
     out.print(f"{solution.iterations} improvements, {solution.sweeps} evaluation sweeps, {solution.seconds:.3f} s"
               + (f"; policy saved to {out_file}" if out_file else ""))
 

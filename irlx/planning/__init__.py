@@ -6,10 +6,12 @@
 - :mod:`~irlx.planning.operator`: the self-loop-eliminated Bellman operator;
 - :mod:`~irlx.planning.lu`, :mod:`~irlx.planning.fill_order`, :mod:`~irlx.planning.factor`:
   a policy's sparse LU, the order it is factored in, and the two combined;
+- :mod:`~irlx.planning.certified`: a policy's two systems solved with a certified error bound;
 - :mod:`~irlx.planning.cache`: the one per-model cache all of these share.
 """
 
 from irlx.planning.cache import PlanningCache, planning_cache
+from irlx.planning.certified import MU_TOL, Certificate, PolicySystems
 from irlx.planning.evaluation import (
     Evaluation,
     evaluate,
@@ -24,10 +26,13 @@ from irlx.planning.operator import BellmanOperator, bellman_operator, build_oper
 from irlx.planning.policy_iteration import Solution, optimal_policy, optimal_policy_above
 
 __all__ = [
+    "MU_TOL",
     "BellmanOperator",
+    "Certificate",
     "Evaluation",
     "PlanningCache",
     "PolicyFactor",
+    "PolicySystems",
     "Solution",
     "bellman_operator",
     "build_operator",

@@ -1,8 +1,9 @@
-"""Exact evaluation of a deterministic policy: ``Psi``, ``mu`` and the occupancy (eq. 6; docs/planning.md).
+"""Certified evaluation of a deterministic policy: ``Psi``, ``mu`` and the occupancy (eq. 6; docs/planning.md).
 
-One sparse LU of ``I - gamma P_pi`` gives the per-state feature expectations
-``Psi = (I - gamma P_pi)^{-1} Phi`` (``N x k``), from which ``mu_pi = alpha^T Psi`` (eq. 6)
-and the state values ``V_pi = Psi w`` of any reward follow.
+The occupancy ``d = (I - gamma P_pi^T)^{-1} alpha`` gives ``mu_pi = Phi^T d`` (eq. 6) with a
+certified bound on its relative error (:mod:`irlx.planning.certified`); the per-state feature
+expectations ``Psi = (I - gamma P_pi)^{-1} Phi`` (``N x k``) give the state values
+``V_pi = Psi w`` of any reward.
 """
 
 from __future__ import annotations
@@ -12,40 +13,76 @@ from dataclasses import dataclass
 import numpy as np
 
 from irlx.model import MDP, check_policy, check_weights
-from irlx.planning.factor import PolicyFactor
+from irlx.planning.certified import MU_TOL, Certificate, PolicySystems, sweeps_first
+
+#: Sup-norm accuracy of each column of ``Psi`` when it is swept rather than factorised, relative to its scale
+#: ``1 / (1 - gamma)`` (the features lie in [0, 1]).
+STATE_MU_TOL = 1e-13
 
 
 @dataclass(frozen=True, eq=False)
 class Evaluation:
-    """Exact evaluation of a deterministic policy.
+    """Certified evaluation of a deterministic policy.
 
     Attributes:
         policy: ``(N,)`` action per state.
         state_mu: ``(N, k)`` per-state feature expectations ``Psi``; ``V_pi = Psi @ w``.
-        mu: ``(k,)`` feature expectation ``mu_pi = alpha^T Psi`` (eq. 6).
+        mu: ``(k,)`` feature expectation ``mu_pi = Phi^T d`` (eq. 6).
+        mu_bound: certified bound on ``||mu - mu_exact||_1 / ||mu_exact||_1``.
+        occupancy: ``(N,)`` the discounted occupancy ``d`` behind ``mu`` (a warm start's first guess).
     """
 
     policy: np.ndarray
     state_mu: np.ndarray
     mu: np.ndarray
+    mu_bound: float = float("nan")
+    occupancy: np.ndarray | None = None
 
 
-def occupancy(mdp: MDP, policy: np.ndarray) -> np.ndarray:
-    """Discounted state occupancy ``d_pi = (I - gamma P_pi^T)^{-1} alpha`` (length N), one sparse solve."""
-    return PolicyFactor(mdp, check_policy(mdp, policy)).solve(mdp.alpha, values=False)
-
-
-def evaluate(mdp: MDP, policy: np.ndarray) -> Evaluation:
-    """Exact ``Psi`` and ``mu`` of a deterministic policy by one sparse LU."""
+def occupancy(mdp: MDP, policy: np.ndarray, *, mu_tol: float = MU_TOL) -> np.ndarray:
+    """Discounted state occupancy ``d_pi = (I - gamma P_pi^T)^{-1} alpha`` (length N), certified to ``mu_tol``."""
     policy = check_policy(mdp, policy)
-    state_mu = PolicyFactor(mdp, policy).solve(mdp.features, values=True)
-    mu = mdp.alpha @ state_mu
-    return Evaluation(policy=policy, state_mu=state_mu, mu=mu)
+    d, _ = PolicySystems(mdp, policy).occupancy(mu_tol, sweeps_first=sweeps_first(mdp))
+    return d
 
 
-def feature_expectations(mdp: MDP, policy: np.ndarray) -> np.ndarray:
-    """Exact ``mu_pi = Phi^T d_pi`` (length k)."""
-    return evaluate(mdp, policy).mu
+def certified_mu(mdp: MDP, systems: PolicySystems, mu_tol: float, *,
+                 guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, Certificate]:
+    """``(mu, d, certificate)`` of ``systems``' policy: by its LU when it has one, else swept from ``guess``.
+
+    Without an LU, a small model (at most ``DIRECT_MAX_STATES``) factorises unless a guess is given.
+    """
+    swept = not systems.has_factor() and (guess is not None or sweeps_first(mdp))
+    d, certificate = systems.occupancy(mu_tol, guess=guess, sweeps_first=swept)
+    return mdp.features.T @ d, d, certificate
+
+
+def state_mu_of(mdp: MDP, systems: PolicySystems) -> np.ndarray:
+    """``Psi`` of ``systems``' policy: from its LU when it has one or the model is small, else column by column."""
+    if systems.has_factor() or not sweeps_first(mdp):
+        return systems.factor().solve(mdp.features, values=True)
+    tol = STATE_MU_TOL / (1.0 - mdp.gamma)
+    columns = []
+    for j in range(mdp.n_features):
+        feature = np.ascontiguousarray(mdp.features[:, j])
+        guess = np.full(mdp.n_states, float(feature.mean()) / (1.0 - mdp.gamma))
+        columns.append(systems.values(feature, tol, guess=guess)[0])
+    return np.stack(columns, axis=1)
+
+
+def evaluate(mdp: MDP, policy: np.ndarray, *, mu_tol: float = MU_TOL) -> Evaluation:
+    """Certified ``Psi`` and ``mu`` of a deterministic policy (``mu``'s relative error at most ``mu_tol``)."""
+    policy = check_policy(mdp, policy)
+    systems = PolicySystems(mdp, policy)
+    state_mu = state_mu_of(mdp, systems)
+    mu, d, certificate = certified_mu(mdp, systems, mu_tol)
+    return Evaluation(policy=policy, state_mu=state_mu, mu=mu, mu_bound=certificate.bound, occupancy=d)
+
+
+def feature_expectations(mdp: MDP, policy: np.ndarray, *, mu_tol: float = MU_TOL) -> np.ndarray:
+    """``mu_pi = Phi^T d_pi`` (length k), certified to ``mu_tol`` relative error."""
+    policy = check_policy(mdp, policy)
+    return certified_mu(mdp, PolicySystems(mdp, policy), mu_tol)[0]
 
 
 def policy_value(mdp: MDP, policy: np.ndarray, w: np.ndarray) -> float:

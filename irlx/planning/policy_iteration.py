@@ -16,8 +16,8 @@ import numpy as np
 
 from irlx.errors import SolverError
 from irlx.model import MDP, check_weights
-from irlx.planning.evaluation import Evaluation
-from irlx.planning.factor import PolicyFactor
+from irlx.planning.certified import MU_TOL, Certificate, PolicySystems, sweeps_first
+from irlx.planning.evaluation import Evaluation, certified_mu, state_mu_of
 from irlx.planning.operator import bellman_operator
 
 #: Evaluation sweeps between two policy improvements (docs/planning.md, "Sweeps").
@@ -29,16 +29,20 @@ TIE_TOL = 1e-12
 #: Actions within this of the best, relative to the value scale ``max |R| / (1 - gamma)``, are tied too: the
 #: rounding of an exact evaluation is relative to the largest values (docs/planning.md, "Ties").
 NOISE_TOL = 1e-10
+#: A policy's values, when swept rather than factorised, are certified to this fraction of the noise width: the
+#: optimality test then decides as it would on the exact values, barring gaps within a hundredth of that width.
+VALUE_TOL = 1e-2
 
 
 @dataclass(frozen=True, eq=False)
 class Solution:
-    """The optimal policy for one reward, with its exact feature expectation.
+    """The optimal policy for one reward, with its certified feature expectation.
 
     ``iterations`` counts policy improvements (full Bellman backups over all actions),
-    ``sweeps`` the partial-evaluation sweeps between them. ``state_mu`` (``Psi``, ``N x k``)
-    is solved from the policy's factorisation the first time it is read, since a solve
-    itself needs only one value and one occupancy right-hand side.
+    ``sweeps`` the partial-evaluation sweeps between them. ``mu_bound`` bounds ``mu``'s
+    relative error ``||mu - mu_exact||_1 / ||mu_exact||_1``; ``certificate`` says how ``mu``
+    was obtained. ``state_mu`` (``Psi``, ``N x k``) is solved the first time it is read, since
+    a solve itself needs only one value and one occupancy right-hand side.
     """
 
     policy: np.ndarray
@@ -47,29 +51,37 @@ class Solution:
     iterations: int
     sweeps: int
     seconds: float
+    mu_bound: float = float("nan")
+    certificate: Certificate | None = None
+    occupancy: np.ndarray | None = field(default=None, repr=False)
     _state_mu: np.ndarray | None = field(default=None, repr=False)
-    _factor: PolicyFactor | None = field(default=None, repr=False)
+    _systems: PolicySystems | None = field(default=None, repr=False)
 
     @property
     def state_mu(self) -> np.ndarray:
         """``Psi = (I - gamma P_pi)^{-1} Phi``; ``V_pi = Psi @ w`` for any reward weight ``w``."""
         if self._state_mu is None:
-            assert self._factor is not None
-            object.__setattr__(self, "_state_mu", self._factor.solve(self._factor.mdp.features, values=True))
-            object.__setattr__(self, "_factor", None)  # the LU is no longer needed once Psi is known
+            assert self._systems is not None
+            object.__setattr__(self, "_state_mu", state_mu_of(self._systems.mdp, self._systems))
+            object.__setattr__(self, "_systems", None)  # the LU is no longer needed once Psi is known
         return self._state_mu
 
     def evaluation(self) -> Evaluation:
-        """The solution as the exact :class:`Evaluation` of its policy (a free warm start)."""
-        return Evaluation(policy=self.policy, state_mu=self.state_mu, mu=self.mu)
+        """The solution as the certified :class:`Evaluation` of its policy (a free warm start)."""
+        return Evaluation(policy=self.policy, state_mu=self.state_mu, mu=self.mu, mu_bound=self.mu_bound,
+                          occupancy=self.occupancy)
+
+
+Start = np.ndarray | Evaluation | Solution | None
 
 
 def optimal_policy(
     mdp: MDP,
     w: np.ndarray,
     *,
-    start: np.ndarray | Evaluation | None = None,
+    start: Start = None,
     tol: float = 1e-8,
+    mu_tol: float = MU_TOL,
     max_iterations: int = 10_000,
 ) -> Solution:
     """The optimal deterministic policy for ``R = Phi w``, verified exactly.
@@ -79,13 +91,17 @@ def optimal_policy(
     ``tol (1 - gamma) / gamma``. The greedy policy is then evaluated exactly (one sparse
     LU) and accepted only if it is greedy for its own exact value (the policy-iteration
     optimality test); otherwise policy iteration goes on from there. The returned policy
-    is thus optimal up to the tie width (``TIE_TOL``, ``NOISE_TOL``), and its ``mu`` exact.
+    is thus optimal up to the tie width (``TIE_TOL``, ``NOISE_TOL``), and its ``mu`` certified:
+    its relative error is at most ``mu_tol``, bounded by the residual of the occupancy system
+    (``Solution.mu_bound``). On large models the exact evaluations are certified sweeps
+    rather than LUs (docs/planning.md, "Certified evaluation").
 
-    ``start`` is a policy (or its :class:`Evaluation`, which makes the warm start free)
-    whose exact value under ``w`` initialises the search: the paper's "value iteration
-    starting from pi_init". Ties break towards the lowest action index.
+    ``start`` is a policy, its :class:`Evaluation` or a :class:`Solution` (which make the
+    warm start free) whose value under ``w`` initialises the search: the paper's "value
+    iteration starting from pi_init"; its occupancy is the first guess of the new policy's.
+    Ties break towards the lowest action index.
     """
-    solution = _Search(mdp, w, start=start, tol=tol, floor=None).run(max_iterations)
+    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=mu_tol, floor=None).run(max_iterations)
     assert solution is not None  # no floor: the search always ends with a solution
     return solution
 
@@ -95,8 +111,9 @@ def optimal_policy_above(
     w: np.ndarray,
     floor: float,
     *,
-    start: np.ndarray | Evaluation | None = None,
+    start: Start = None,
     tol: float = 1e-8,
+    mu_tol: float = MU_TOL,
     max_iterations: int = 10_000,
 ) -> Solution | None:
     """:func:`optimal_policy`, or None as soon as the optimal value is certified below ``floor``.
@@ -108,56 +125,62 @@ def optimal_policy_above(
     evaluation. This decides Lemma 1 (eq. 4) for ``floor = V_init + epsilon`` exactly, at
     the cost of a few sweeps, when the answer is "discard".
     """
-    return _Search(mdp, w, start=start, tol=tol, floor=float(floor)).run(max_iterations)
+    return _Search(mdp, w, start=start, tol=tol, mu_tol=mu_tol, floor=float(floor)).run(max_iterations)
 
 
 @dataclass(frozen=True, eq=False)
 class _Exact:
-    """A policy with its exact value under the search's reward: from a given :class:`Evaluation`, or one LU."""
+    """A policy with its certified value under the search's reward: from a given :class:`Evaluation`, or solved."""
 
     policy: np.ndarray
     values: np.ndarray
     evaluation: Evaluation | None = None
-    factor: PolicyFactor | None = None
+    systems: PolicySystems | None = None
 
     @classmethod
-    def of(cls, mdp: MDP, policy: np.ndarray | Evaluation, reward: np.ndarray, w: np.ndarray) -> _Exact:
+    def of(cls, mdp: MDP, policy: np.ndarray | Evaluation, reward: np.ndarray, w: np.ndarray, *,
+           tol: float, guess: np.ndarray | None) -> _Exact:
+        """``policy``'s values within ``tol`` (sup norm): an LU on small models, certified sweeps from ``guess``."""
         if isinstance(policy, Evaluation):
             return cls(policy=policy.policy, values=policy.state_mu @ w, evaluation=policy)
-        factor = PolicyFactor(mdp, policy)
-        return cls(policy=policy, values=factor.solve(reward, values=True), factor=factor)
-
-    def mu(self) -> np.ndarray:
-        """``mu = Phi^T d`` from one occupancy solve (eq. 6), or the given evaluation's."""
-        if self.evaluation is not None:
-            return self.evaluation.mu
-        assert self.factor is not None
-        return self.factor.mdp.features.T @ self.factor.solve(self.factor.mdp.alpha, values=False)
+        systems = PolicySystems(mdp, policy)
+        swept = sweeps_first(mdp)
+        if swept and guess is None:
+            guess = np.full(mdp.n_states, float(reward.mean()) / (1.0 - mdp.gamma))
+        values, _ = systems.values(reward, tol, guess=guess, sweeps_first=swept)
+        return cls(policy=policy, values=values, systems=systems)
 
 
 class _Search:
     """One solve's state, advanced by :meth:`run` through its named steps."""
 
-    def __init__(self, mdp: MDP, w: np.ndarray, *, start: np.ndarray | Evaluation | None, tol: float,
+    def __init__(self, mdp: MDP, w: np.ndarray, *, start: Start, tol: float, mu_tol: float,
                  floor: float | None) -> None:
         self.began = time.perf_counter()
         self.w = check_weights(mdp, w)
         if not tol > 0:
             raise ValueError(f"tol must be positive, got {tol}")
-        self.mdp, self.floor = mdp, floor
+        if not mu_tol > 0:
+            raise ValueError(f"mu_tol must be positive, got {mu_tol}")
+        self.mdp, self.floor, self.mu_tol = mdp, floor, mu_tol
+        if isinstance(start, Solution):
+            start = start.evaluation()
+        #: the start's occupancy: the first guess of every later policy's (its LU, if any, is not kept)
+        self.start_occupancy = start.occupancy if isinstance(start, Evaluation) else None
         self.op = bellman_operator(mdp)
         self.reward = mdp.features @ self.w
         self.base = self.op.reward_base(self.reward)
+        self.noise = NOISE_TOL * float(np.max(np.abs(self.reward))) / (1.0 - mdp.gamma)
+        self.value_tol = VALUE_TOL * self.noise
         self.exact: _Exact | None = None
         if start is None:
             # min R / (1 - gamma) lies below every value, so the iterates rise monotonically
             self.values = np.full(mdp.n_states, self.reward.min() / (1.0 - mdp.gamma))
         else:
-            self.exact = _Exact.of(mdp, start, self.reward, self.w)
+            self.exact = self.evaluated(start, guess=None)
             self.values = self.exact.values
         self.threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
         self.lookahead = mdp.gamma / (1.0 - mdp.gamma)
-        self.noise = NOISE_TOL * float(np.max(np.abs(self.reward))) / (1.0 - mdp.gamma)
         self.iterations = self.sweeps = 0
         self.previous: np.ndarray | None = None  # the last swept greedy policy
         self.polishing = False  # True once the search has switched to exact policy-iteration steps
@@ -208,7 +231,7 @@ class _Search:
         assert self.exact is not None
         canonical = greedy(q, best, self.noise)
         if not np.array_equal(canonical, self.exact.policy):
-            self.exact = _Exact.of(self.mdp, canonical, self.reward, self.w)
+            self.exact = self.evaluated(canonical, guess=self.exact.values)
 
     def below_floor(self, best: np.ndarray, residual: float) -> bool:
         """Whether the upper bound ``alpha^T (T V) + gamma / (1 - gamma) residual`` is below the floor."""
@@ -227,9 +250,13 @@ class _Search:
 
     def evaluate_exactly(self, policy: np.ndarray) -> None:
         """Switch to exact policy-iteration steps: the policy's exact value becomes the iterate."""
-        self.exact = _Exact.of(self.mdp, policy, self.reward, self.w)
+        self.exact = self.evaluated(policy, guess=self.values)
         self.values = self.exact.values
         self.previous, self.polishing = None, True
+
+    def evaluated(self, policy: np.ndarray | Evaluation, *, guess: np.ndarray | None) -> _Exact:
+        """``policy`` with its certified values (``guess``: the search's current values, the sweeps' start)."""
+        return _Exact.of(self.mdp, policy, self.reward, self.w, tol=self.value_tol, guess=guess)
 
     def sweep(self, policy: np.ndarray, best: np.ndarray) -> None:
         """Partial evaluation: a few sweeps of the greedy policy's own backup from the backed-up values."""
@@ -239,9 +266,19 @@ class _Search:
         self.sweeps += count
 
     def solution(self) -> Solution:
+        """The optimum with its certified mu: the start's, if it is the optimum, else solved (LU or swept)."""
         exact = self.exact
         assert exact is not None
-        mu = exact.mu()
+        evaluation = exact.evaluation
+        if evaluation is not None and evaluation.mu_bound <= self.mu_tol and evaluation.occupancy is not None:
+            mu, d, bound = evaluation.mu, evaluation.occupancy, evaluation.mu_bound
+            certificate, state_mu, systems = Certificate(bound, "start"), evaluation.state_mu, None
+        else:
+            systems = exact.systems if exact.systems is not None else PolicySystems(self.mdp, exact.policy)
+            guess = self.start_occupancy if evaluation is None else evaluation.occupancy
+            mu, d, certificate = certified_mu(self.mdp, systems, self.mu_tol, guess=guess)
+            bound = certificate.bound
+            state_mu = None if evaluation is None else evaluation.state_mu
         return Solution(
             policy=exact.policy,
             mu=mu,
@@ -249,8 +286,11 @@ class _Search:
             iterations=self.iterations,
             sweeps=self.sweeps,
             seconds=time.perf_counter() - self.began,
-            _state_mu=None if exact.evaluation is None else exact.evaluation.state_mu,
-            _factor=exact.factor,
+            mu_bound=bound,
+            certificate=certificate,
+            occupancy=d,
+            _state_mu=state_mu,
+            _systems=None if state_mu is not None else systems,
         )
 
 

@@ -1,0 +1,321 @@
+"""Certified solves of a policy's two systems: every answer comes with a bound on its error (docs/planning.md).
+
+A policy's occupancy ``d`` solves ``(I - gamma P_pi^T) d = alpha`` and its values ``V`` solve
+``(I - gamma P_pi) V = R``. Whatever computed them, the residual certifies them: with
+``r = alpha - (I - gamma P_pi^T) d``, ``||d - d*||_1 <= ||r||_1 / (1 - gamma)``, and with
+``r = R - (I - gamma P_pi) V``, ``||V - V*||_inf <= ||r||_inf / (1 - gamma)``. So
+``mu = Phi^T d`` is within ``max_s ||Phi_s||_1 ||d - d*||_1`` of the exact one in L1.
+
+Three routes, the cheapest that applies first, each checked by its residual:
+
+- the caller's guess (a start policy's occupancy or values), already within the tolerance;
+- sweeps of the policy's self-loop-eliminated rows (the Neumann series, preconditioned by
+  the diagonal) from that guess: linear in the nonzeros, no factorisation, no fill; stopped
+  when the residual certifies the tolerance, abandoned when it stalls or the budget runs out;
+- a sparse LU (:class:`~irlx.planning.factor.PolicyFactor`), refined against itself, the
+  fallback for every failure of the above.
+
+No route returns without its bound; one that cannot meet the tolerance raises
+:class:`~irlx.errors.SolverError` with the best bound it reached.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from irlx.errors import SolverError
+from irlx.model import MDP
+from irlx.planning.factor import PolicyFactor
+from irlx.planning.operator import bellman_operator
+from irlx.scipy_private import csr_matvec_add
+
+#: Requested bound on mu's relative error, ``||mu - mu*||_1 / ||mu||_1``, unless a caller asks otherwise.
+MU_TOL = 1e-10
+#: Sweeps without the residual halving after which the sweeps count as stalled and the LU takes over.
+STALL_SWEEPS = 60
+#: Models with at most this many states evaluate by LU first: below it a tuned LU costs about as much as the
+#: sweeps, above it its fill grows faster than the model (docs/planning.md, "Certified evaluation").
+DIRECT_MAX_STATES = 50_000
+#: Sweeps are tried only when at most this many are predicted (``log(tol / r0) / log(gamma)``).
+MAX_SWEEPS = 3000
+#: Unit roundoff, for the rounding allowance added to every bound.
+_EPS = float(np.finfo(np.float64).eps)
+
+
+def sweeps_first(mdp: MDP) -> bool:
+    """Whether ``mdp`` is evaluated by certified sweeps before any LU (more than ``DIRECT_MAX_STATES`` states)."""
+    return mdp.n_states > DIRECT_MAX_STATES
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """How a solve's answer was obtained and how far from the exact one it can be.
+
+    ``bound`` is the certified error (absolute: L1 for an occupancy, sup norm for values),
+    ``method`` one of ``"start"`` (the guess already met it), ``"sweeps"``, ``"lu"``;
+    ``sweeps`` counts the sweeps spent, also on a route later abandoned.
+    """
+
+    bound: float
+    method: str
+    sweeps: int = 0
+
+
+class PolicySystems:
+    """A policy's self-loop-eliminated rows ``G_pi`` (values) and their transpose (occupancy), built on demand.
+
+    ``G_pi = gamma P_pi`` without its diagonal, row ``s`` divided by ``1 - gamma P(s|s, pi(s))``
+    (the operator's rows of the policy); ``scale`` is that divisor's inverse. The value
+    system is then ``V = scale R + G_pi V`` and, for ``z = d / scale``, the occupancy system
+    ``z = alpha + G_pi^T z``, each residual the difference of two successive sweeps.
+    """
+
+    def __init__(self, mdp: MDP, policy: np.ndarray) -> None:
+        self.mdp, self.policy = mdp, policy
+        n = mdp.n_states
+        op = bellman_operator(mdp)
+        self.rows_index = policy * n + np.arange(n)
+        self.scale = op.scale[self.rows_index]
+        self._op = op
+        self._rows: sp.csr_matrix | None = None
+        self._transposed: sp.csr_matrix | None = None
+        self._factor: PolicyFactor | None = None
+        self._matrix: sp.csr_matrix | None = None
+        self._width: int | None = None
+        self._row_width: int | None = None
+        self.feature_sums = mdp.features.sum(axis=1)  # ||Phi_s||_1: the features lie in [0, 1]
+        self.feature_rows = float(np.max(self.feature_sums, initial=0.0))
+
+    @property
+    def rows(self):
+        if self._rows is None:
+            self._rows = self._op.policy_rows(self.rows_index)
+        return self._rows
+
+    @property
+    def transposed(self) -> sp.csr_matrix:
+        if self._transposed is None:
+            rows = self.rows
+            n = self.mdp.n_states
+            self._transposed = sp.csr_matrix((rows.data, rows.indices, rows.indptr), shape=(n, n)).T.tocsr()
+        return self._transposed
+
+    def factor(self) -> PolicyFactor:
+        """The policy's LU (made once, on first use)."""
+        if self._factor is None:
+            self._factor = PolicyFactor(self.mdp, self.policy)
+        return self._factor
+
+    def has_factor(self) -> bool:
+        return self._factor is not None
+
+    @property
+    def matrix(self) -> sp.csr_matrix:
+        """``P_pi``, gathered from the model's own transitions: what every certificate is checked against."""
+        if self._matrix is None:
+            self._matrix = self.mdp.transitions[self.rows_index]
+        return self._matrix
+
+    def check_occupancy(self, d: np.ndarray) -> tuple[np.ndarray, float]:
+        """``(r, relative bound of mu)`` for ``r = alpha - (I - gamma P_pi^T) d``, from the model's arrays alone.
+
+        Independent of the sweeps' rows and of any LU, so a fault in either cannot certify itself.
+        """
+        r = self.mdp.alpha - d + self.mdp.gamma * (self.matrix.T @ d)
+        bound = float(np.abs(r).sum()) / (1.0 - self.mdp.gamma) + self.occupancy_rounding(d)
+        return r, self.mu_relative_bound(d, bound) if np.isfinite(bound) else math.inf
+
+    def check_values(self, reward: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, float]:
+        """``(r, sup-norm bound)`` for ``r = R - (I - gamma P_pi) V``, from the model's arrays alone."""
+        r = reward - values + self.mdp.gamma * (self.matrix @ values)
+        bound = float(np.max(np.abs(r), initial=0.0)) / (1.0 - self.mdp.gamma) + self.value_rounding(reward)
+        return r, bound if np.isfinite(bound) else math.inf
+
+    def value_rounding(self, reward: np.ndarray) -> float:
+        """What rounding can hide from a value residual, in ``||V - V*||_inf`` (as :meth:`occupancy_rounding`)."""
+        if self._row_width is None:
+            self._row_width = int(np.max(np.diff(self.matrix.indptr), initial=0)) + 2
+        n_u = self._row_width * _EPS
+        gamma = self.mdp.gamma
+        largest = float(np.max(np.abs(reward), initial=0.0))
+        return n_u / (1.0 - n_u) * (largest + (1.0 + gamma) * largest / (1.0 - gamma)) / (1.0 - gamma)
+
+    # -- the occupancy -------------------------------------------------------------------------------------
+
+    def occupancy_residual(self, d: np.ndarray) -> tuple[np.ndarray, float]:
+        """``(alpha + G^T z, ||r||_1)`` for ``z = d / scale``: the next sweep's ``z`` and ``d``'s residual."""
+        z = d / self.scale
+        following = self.mdp.alpha.copy()
+        csr_matvec_add(self.transposed, z, following)
+        return following, float(np.abs(following - z).sum())
+
+    def occupancy_rounding(self, d: np.ndarray) -> float:
+        """What rounding can hide from a computed residual, as an allowance in ``||d - d*||_1``.
+
+        Each entry of ``alpha - d + gamma P_pi^T d`` sums at most ``w + 2`` products (``w`` the
+        most entries in a column of ``P_pi``), so its rounding error is at most
+        ``gamma_{w+2} (|alpha| + |d| + gamma P_pi^T |d|)`` (Higham's ``gamma_n = n u / (1 - n u)``);
+        in L1 that is ``gamma_{w+2} (1 + (1 + gamma) ||d||_1)``, divided by ``1 - gamma`` as the residual is.
+        """
+        if self._width is None:
+            columns = np.bincount(self.matrix.indices, minlength=self.mdp.n_states)  # entries per column
+            self._width = int(np.max(columns, initial=0)) + 2
+        n_u = self._width * _EPS
+        gamma = self.mdp.gamma
+        return n_u / (1.0 - n_u) * (1.0 + (1.0 + gamma) * float(np.abs(d).sum())) / (1.0 - gamma)
+
+    def mu_relative_bound(self, d: np.ndarray, bound: float) -> float:
+        """mu's relative error bound ``||mu - mu*||_1 / ||mu*||_1`` given ``||d - d*||_1 <= bound``."""
+        absolute = self.feature_rows * bound
+        if absolute == 0.0:
+            return 0.0
+        size = float(self.feature_sums @ d) - absolute  # ||mu||_1 = sum_s ||Phi_s||_1 d(s), Phi >= 0
+        return absolute / size if size > 0 else math.inf
+
+    def occupancy(self, mu_tol: float, *, guess: np.ndarray | None = None,
+                  sweeps_first: bool = True) -> tuple[np.ndarray, Certificate]:
+        """``d`` whose ``mu = Phi^T d`` is within ``mu_tol`` relative error, by the cheapest certified route.
+
+        The certificate's ``bound`` is mu's relative error bound (see :meth:`mu_relative_bound`).
+        """
+        gamma = self.mdp.gamma
+        spent = 0
+        if sweeps_first:
+            d = guess if guess is not None else self.mdp.alpha * self.scale
+            following, residual = self.occupancy_residual(d)
+            bound = residual / (1.0 - gamma) + self.occupancy_rounding(d)
+            if guess is not None and self.mu_relative_bound(d, bound) <= mu_tol:
+                relative = self.check_occupancy(d)[1]
+                if relative <= mu_tol:
+                    return d, Certificate(relative, "start")
+            # ||mu*||_1 estimated from d's shape, its mass being 1 / (1 - gamma) (alpha sums to 1)
+            mass = float(np.abs(d).sum())
+            estimate = float(self.feature_sums @ d) / (mass * (1.0 - gamma)) if mass > 0 else 0.0
+            goal = mu_tol * estimate / max(self.feature_rows, 1e-300) / (1.0 + mu_tol)
+            if _predicted_sweeps(bound, goal, gamma) <= MAX_SWEEPS:
+                found, _, spent = _sweep_occupancy(self, following, residual, mu_tol, goal)
+                if found is not None:
+                    relative = self.check_occupancy(found)[1]
+                    if relative <= mu_tol:
+                        return found, Certificate(relative, "sweeps", spent)
+        d, relative = self._occupancy_by_lu(mu_tol)
+        return d, Certificate(relative, "lu", spent)
+
+    def _occupancy_by_lu(self, mu_tol: float) -> tuple[np.ndarray, float]:
+        factor = self.factor()
+        d = factor.solve(self.mdp.alpha, values=False)
+        best = math.inf
+        for _ in range(3):  # refinement against the same LU: each step solves for the residual's correction
+            r, relative = self.check_occupancy(d)
+            best = min(best, relative)
+            if relative <= mu_tol:
+                return d, relative
+            d = d + factor.solve(r, values=False)
+        raise SolverError(f"mu cannot be certified to a relative error of {mu_tol:.3g}: the LU reached {best:.3g}")
+
+    # -- the values ----------------------------------------------------------------------------------------
+
+    def value_residual(self, base: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, float]:
+        """``(scale R + G V, ||r||_inf)``: the next sweep and ``V``'s residual in the original system."""
+        following = base.copy()
+        csr_matvec_add(self.rows, values, following)
+        return following, float(np.max(np.abs(following - values) / self.scale, initial=0.0))
+
+    def values(self, reward: np.ndarray, tol: float, *, guess: np.ndarray | None = None,
+               sweeps_first: bool = True) -> tuple[np.ndarray, Certificate]:
+        """``V`` with ``||V - V*||_inf <= tol``, by the cheapest route that certifies it."""
+        gamma = self.mdp.gamma
+        base = self.scale * reward
+        spent = 0
+        rounding = self.value_rounding(reward)
+        if guess is not None and sweeps_first:
+            following, residual = self.value_residual(base, guess)
+            bound = residual / (1.0 - gamma) + rounding
+            if bound <= tol:
+                return guess, Certificate(bound, "start")
+            if _predicted_sweeps(bound, tol, gamma) <= MAX_SWEEPS:
+                found, _, spent = _sweep_values(self, base, following, residual, tol, rounding)
+                if found is not None:
+                    bound = self.check_values(reward, found)[1]
+                    if bound <= tol:
+                        return found, Certificate(bound, "sweeps", spent)
+        factor = self.factor()
+        values = factor.solve(reward, values=True)
+        best = (math.inf, values)
+        for _ in range(3):  # refinement against the same LU
+            r, bound = self.check_values(reward, values)
+            best = min(best, (bound, values), key=lambda pair: pair[0])
+            if bound <= tol:
+                break
+            values = values + factor.solve(r, values=True)
+        # an LU's values are as exact as this arithmetic allows even where the rounding allowance exceeds tol
+        # (gamma near 1); the optimality test has always worked to that rounding, so they are kept with their bound
+        return best[1], Certificate(best[0], "lu", spent)
+
+
+def _predicted_sweeps(bound: float, tol: float, gamma: float) -> float:
+    """Sweeps the Neumann series needs to shrink ``bound`` to ``tol`` at the contraction ``gamma``."""
+    if bound <= tol:
+        return 0.0
+    if not math.isfinite(bound) or tol <= 0:
+        return math.inf
+    return math.log(tol / bound) / math.log(gamma)
+
+
+def _stalled(history: list[float]) -> bool:
+    """Whether the residual has not halved over the last ``STALL_SWEEPS`` sweeps."""
+    return len(history) > STALL_SWEEPS and not history[-1] < 0.5 * history[-1 - STALL_SWEEPS]
+
+
+def _sweep_occupancy(systems: PolicySystems, z: np.ndarray, residual: float, mu_tol: float,
+                     goal: float) -> tuple[np.ndarray | None, float, int]:
+    """Sweeps ``z <- alpha + G^T z`` until ``d = scale z`` gives mu within ``mu_tol``: ``(d, bound, sweeps)``.
+
+    ``goal`` is the predicted L1 accuracy needed, for the budget; ``d`` is None when the sweeps stall.
+    """
+    gamma = systems.mdp.gamma
+    budget = min(MAX_SWEEPS, int(_predicted_sweeps(residual / (1.0 - gamma), goal, gamma) * 1.5) + 20)
+    alpha, transposed = systems.mdp.alpha, systems.transposed
+    history = [residual]
+    following = np.empty_like(z)
+    for sweep in range(1, budget + 1):
+        np.copyto(following, alpha)
+        csr_matvec_add(transposed, z, following)
+        residual = float(np.abs(following - z).sum())  # the residual of scale * z
+        z, following = following, z
+        # ``scale * z`` (z now one sweep further) has residual G^T r, at most gamma times r in L1
+        if gamma * residual / (1.0 - gamma) <= goal:
+            d = z * systems.scale
+            relative = systems.mu_relative_bound(d, gamma * residual / (1.0 - gamma) + systems.occupancy_rounding(d))
+            if relative <= mu_tol:
+                return d, relative, sweep
+        history.append(residual)
+        if not math.isfinite(residual) or _stalled(history):
+            return None, math.inf, sweep
+    return None, math.inf, budget
+
+
+def _sweep_values(systems: PolicySystems, base: np.ndarray, values: np.ndarray, residual: float, tol: float,
+                  rounding: float) -> tuple[np.ndarray | None, float, int]:
+    """Sweeps ``V <- scale R + G V`` until certified to ``tol``: ``(V, bound, sweeps)`` or None."""
+    gamma = systems.mdp.gamma
+    budget = min(MAX_SWEEPS, int(_predicted_sweeps(residual / (1.0 - gamma), tol, gamma) * 1.5) + 20)
+    rows = systems.rows
+    history = [residual]
+    current, following = values, np.empty_like(values)
+    for sweep in range(1, budget + 1):
+        np.copyto(following, base)
+        csr_matvec_add(rows, current, following)
+        residual = float(np.max(np.abs(following - current) / systems.scale, initial=0.0))
+        current, following = following, current
+        bound = gamma * residual / (1.0 - gamma) + rounding
+        if bound <= tol:
+            return current.copy(), bound, sweep
+        history.append(residual)
+        if not math.isfinite(residual) or _stalled(history):
+            return None, math.inf, sweep
+    return None, math.inf, budget

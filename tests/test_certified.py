@@ -1,0 +1,146 @@
+"""Certified mu: every returned mu lies within its reported bound of a dense solve, on every route and fault path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from irlx.errors import SolverError
+from irlx.model import MDP
+from irlx.planning import certified, evaluate, optimal_policy, optimal_policy_above
+from irlx.planning.certified import PolicySystems
+from tests.conftest import brute_force, dense_occupancy, dense_state_values, random_mdp, unit_l1
+
+TOLERANCES = (1e-6, 1e-10)
+
+
+def _exact_mu(mdp: MDP, policy: np.ndarray) -> np.ndarray:
+    return mdp.features.T @ dense_occupancy(mdp, policy)
+
+
+def _assert_within_bound(mdp: MDP, result, tol: float) -> None:
+    """The returned mu is within its own bound of the dense answer, and that bound within the request."""
+    exact = _exact_mu(mdp, result.policy)
+    error = np.abs(result.mu - exact).sum() / np.abs(exact).sum()
+    assert result.mu_bound <= tol
+    assert error <= result.mu_bound
+    np.testing.assert_allclose(result.occupancy.sum(), 1.0 / (1.0 - mdp.gamma), rtol=1e-6)
+
+
+@pytest.fixture(params=["lu", "sweeps"])
+def route(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run a test on small models as they are (LU first) and as if they were large (certified sweeps first)."""
+    if request.param == "sweeps":
+        monkeypatch.setattr(certified, "DIRECT_MAX_STATES", 0)
+    return request.param
+
+
+@pytest.mark.parametrize("seed", range(16))
+@pytest.mark.parametrize("tol", TOLERANCES)
+def test_every_solve_is_within_its_bound_and_optimal(seed: int, tol: float, route: str) -> None:
+    mdp = random_mdp(seed, n_states=6, n_actions=3, gamma=[0.5, 0.9, 0.95, 0.99][seed % 4])
+    w = unit_l1(np.random.default_rng(seed).uniform(-1.0, 1.0, mdp.n_features))
+    solution = optimal_policy(mdp, w, mu_tol=tol)
+    _assert_within_bound(mdp, solution, tol)
+    brute = brute_force(mdp, w)
+    assert solution.value == pytest.approx(brute.best_value, rel=max(tol, 1e-9) * 10)
+    np.testing.assert_allclose(dense_state_values(mdp, solution.policy, w), brute.best_state_values, atol=1e-9)
+    if route == "lu" or mdp.gamma <= 0.95:  # at 0.99 the values' rounding allowance sends the search to the LU
+        assert solution.certificate.method == route
+    evaluation = evaluate(mdp, np.random.default_rng(seed).integers(mdp.n_actions, size=mdp.n_states), mu_tol=tol)
+    _assert_within_bound(mdp, evaluation, tol)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_warm_starts_near_far_and_optimal(seed: int, route: str) -> None:
+    mdp = random_mdp(seed, n_states=30, n_actions=4, gamma=0.95, sparsity=0.8)
+    rng = np.random.default_rng(seed)
+    w = unit_l1(rng.uniform(-1.0, 1.0, mdp.n_features))
+    cold = optimal_policy(mdp, w)
+    near = optimal_policy(mdp, unit_l1(w + rng.normal(0.0, 0.02, w.shape)))
+    far = evaluate(mdp, rng.integers(mdp.n_actions, size=mdp.n_states))
+    for start in (near, near.evaluation(), near.policy, far, far.policy):
+        warm = optimal_policy(mdp, w, start=start)
+        np.testing.assert_array_equal(warm.policy, cold.policy)
+        _assert_within_bound(mdp, warm, certified.MU_TOL)
+    # a start that is already the optimum costs one backup and returns its own certified mu
+    again = optimal_policy(mdp, w, start=cold)
+    assert again.iterations == 1 and again.certificate.method == "start"
+    np.testing.assert_array_equal(again.mu, cold.mu)
+    floored = optimal_policy_above(mdp, w, cold.value - 1e-3, start=near)
+    assert floored is not None
+    _assert_within_bound(mdp, floored, certified.MU_TOL)
+
+
+@pytest.mark.parametrize(("gamma", "tol"), [(0.999, 1e-10), (0.9999, 1e-9)])
+def test_gamma_near_one(gamma: float, tol: float, route: str) -> None:
+    # a nearly singular system: the sweeps would need too many steps and give way to the LU, still certified
+    # (at 0.9999 the rounding of the residual itself, a 1e-10-sized allowance here, sets the floor of a bound)
+    mdp = random_mdp(4, n_states=12, n_actions=3, gamma=gamma, sparsity=0.7)
+    w = unit_l1(np.random.default_rng(4).uniform(-1.0, 1.0, mdp.n_features))
+    solution = optimal_policy(mdp, w, mu_tol=tol)
+    _assert_within_bound(mdp, solution, tol)
+    assert solution.value == pytest.approx(brute_force(mdp, w).best_value, rel=1e-8)
+
+
+def _systems_case(seed: int = 2) -> tuple[MDP, np.ndarray]:
+    mdp = random_mdp(seed, n_states=25, n_actions=3, gamma=0.9, sparsity=0.7)
+    return mdp, np.random.default_rng(seed).integers(mdp.n_actions, size=mdp.n_states)
+
+
+def test_failing_sweeps_fall_back_to_the_lu(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the diagonal-preconditioned sweeps produce NaN (a broken preconditioner): the LU answers, certified
+    mdp, policy = _systems_case()
+    broken = sp.csr_matrix(np.full((mdp.n_states, mdp.n_states), np.nan))
+    monkeypatch.setattr(PolicySystems, "transposed", property(lambda self: broken))
+    d, certificate = PolicySystems(mdp, policy).occupancy(1e-10, sweeps_first=True)
+    assert certificate.method == "lu"
+    exact = dense_occupancy(mdp, policy)
+    assert np.abs(mdp.features.T @ (d - exact)).sum() / np.abs(mdp.features.T @ exact).sum() <= certificate.bound
+    assert certificate.bound <= 1e-10
+
+
+def test_a_stalling_iteration_falls_back_to_the_lu(monkeypatch: pytest.MonkeyPatch) -> None:
+    # sweeps of a matrix that barely contracts (0.9999 per sweep) never reach the tolerance: detected as a stall
+    mdp, policy = _systems_case()
+    slow = sp.identity(mdp.n_states, format="csr") * 0.9999
+    monkeypatch.setattr(PolicySystems, "transposed", property(lambda self: slow))
+    monkeypatch.setattr(certified, "_predicted_sweeps", lambda *args: 10.0)  # as if the sweeps were promising
+    d, certificate = PolicySystems(mdp, policy).occupancy(1e-10, sweeps_first=True)
+    assert certificate.method == "lu" and 0 < certificate.sweeps <= 3 * certified.STALL_SWEEPS
+    np.testing.assert_allclose(d, dense_occupancy(mdp, policy), rtol=1e-9)
+
+
+def test_sweeps_that_certify_a_wrong_answer_are_caught(monkeypatch: pytest.MonkeyPatch) -> None:
+    # sweeps of the wrong rows converge, and their own residual says so: the model's own residual does not
+    mdp, policy = _systems_case()
+    wrong = PolicySystems(mdp, (policy + 1) % mdp.n_actions).transposed
+    monkeypatch.setattr(PolicySystems, "transposed", property(lambda self: wrong))
+    d, certificate = PolicySystems(mdp, policy).occupancy(1e-10, sweeps_first=True)
+    assert certificate.method == "lu"
+    np.testing.assert_allclose(d, dense_occupancy(mdp, policy), rtol=1e-9)
+
+
+def test_an_unmeetable_tolerance_is_refused() -> None:
+    mdp, policy = _systems_case()
+    with pytest.raises(SolverError, match="cannot be certified"):
+        evaluate(mdp, policy, mu_tol=1e-30)
+    with pytest.raises(SolverError, match="cannot be certified"):
+        optimal_policy(mdp, unit_l1(np.ones(mdp.n_features)), mu_tol=1e-30)
+
+
+def test_a_broken_lu_is_refused_not_returned(monkeypatch: pytest.MonkeyPatch) -> None:
+    # both routes fail: the sweeps stall and the LU answers garbage; no mu comes back
+    from irlx.planning.factor import PolicyFactor
+
+    mdp, policy = _systems_case()
+    monkeypatch.setattr(PolicySystems, "transposed", property(lambda self: sp.identity(mdp.n_states, format="csr")))
+    monkeypatch.setattr(PolicyFactor, "solve", lambda self, rhs, values: np.ones_like(rhs))
+    with pytest.raises(SolverError, match="cannot be certified"):
+        PolicySystems(mdp, policy).occupancy(1e-10, sweeps_first=True)
+
+
+def test_bad_mu_tolerance_is_refused(tiny_mdp: MDP) -> None:
+    with pytest.raises(ValueError, match="mu_tol"):
+        optimal_policy(tiny_mdp, np.ones(tiny_mdp.n_features), mu_tol=0.0)
