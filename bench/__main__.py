@@ -41,6 +41,8 @@ from irlx.model import MDP
 TARGETS: dict[str, tuple[str, float]] = {
     "peer_as_called": (">=", 100.0),
     "peer_run": (">=", 5.0),
+    "textbook_vi": (">=", 10.0),
+    "mu_bound": ("<=", 1e-10),
     "sweep_vs_stream": ("<=", 1.5),
     "warm_vs_cold": (">=", 3.0),
     "warm_decision_vs_cold": (">=", 3.0),
@@ -49,10 +51,21 @@ TARGETS: dict[str, tuple[str, float]] = {
     "learn_peak_rss_mb": ("<=", 500.0),
     "grid_memory_per_transition_growth": ("<=", 1.5),
     "grid_time_per_transition_growth": ("<=", 1.5),
+    "scale_1000_solve_seconds": ("<=", 30.0),
+    "scale_1000_solve_peak_gb": ("<=", 4.0),
+    "scale_2000_build_seconds": ("<=", 300.0),
+    "scale_2000_build_peak_gb": ("<=", 16.0),
+    "scale_2000_solve_seconds": ("<=", 300.0),
+    "scale_2000_solve_peak_gb": ("<=", 16.0),
+    "scale_learn_500_seconds": ("<=", 300.0),
+    "scale_learn_500_peak_gb": ("<=", 4.0),
+    "scale_mu_bound": ("<=", 1e-10),
 }
 NAMES = {
     "peer_as_called": "peer as called (constructor + run) / irlx",
     "peer_run": "peer run() / irlx",
+    "textbook_vi": "textbook VI (M @ V, no mu) / irlx with mu",
+    "mu_bound": "largest certified relative error of mu",
     "sweep_vs_stream": "full backup / stream transition arrays",
     "warm_vs_cold": "cold / warm (start = Evaluation)",
     "warm_decision_vs_cold": "cold / warm Lemma 1 decision (discard)",
@@ -61,7 +74,21 @@ NAMES = {
     "learn_peak_rss_mb": "irlx learn mini-golf peak RSS (MB)",
     "grid_memory_per_transition_growth": "grid RSS per transition 300 / 100",
     "grid_time_per_transition_growth": "grid first-solve time per transition 300 / 100",
+    "scale_1000_solve_seconds": "grid 1000x1000 solve with mu, s",
+    "scale_1000_solve_peak_gb": "grid 1000x1000 solve peak RSS, GB",
+    "scale_2000_build_seconds": "grid 2000x2000 build, s",
+    "scale_2000_build_peak_gb": "grid 2000x2000 build peak RSS, GB",
+    "scale_2000_solve_seconds": "grid 2000x2000 solve with mu, s",
+    "scale_2000_solve_peak_gb": "grid 2000x2000 solve peak RSS, GB",
+    "scale_learn_500_seconds": "learn 5 strategies 500x500 hull, s",
+    "scale_learn_500_peak_gb": "learn 5 strategies 500x500 peak RSS, GB",
+    "scale_mu_bound": "scale runs: largest relative error of mu",
 }
+
+
+#: Figures that are not ratios: printed without an "x".
+UNITLESS = ("learning_seconds_on_2_cores", "learn_peak_rss_mb", "mu_bound",
+            *(key for key in TARGETS if key.startswith("scale_")))
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -82,6 +109,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--no-memory", action="store_true", help="skip the memory figures")
     parser.add_argument("--repetitions", type=int, default=5, help="Table I repetitions")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes for Table I")
+    parser.add_argument("--scale", action="store_true",
+                        help="only the scale figures: 1000x1000 and 2000x2000 grids, a learn on 500x500 (slow, 16 GB)")
+    parser.add_argument("--scale-sizes", type=int, nargs="+", default=[1000, 2000], help="grid sides for --scale")
     parser.add_argument("--out", type=Path, default=Path("results") / "bench.json", help="where to write the JSON")
     return parser.parse_args(argv)
 
@@ -113,6 +143,8 @@ def solver_figures(mdp: MDP, args: argparse.Namespace, *, peer: bool) -> tuple[d
         ours = result["irlx_interleaved_median_seconds"]
         ratios["peer_as_called"] = (result["constructor_seconds"] + result["run_median_seconds"]) / ours
         ratios["peer_run"] = result["run_median_seconds"] / ours
+    out["textbook"] = solver.textbook_against_irlx(mdp, w, tol=args.tol, repeats=args.repeats)
+    ratios["textbook_vi"] = out["textbook"]["ratio"]
     out["hardware"] = hardware.sweep_against_stream(mdp, w, repeats=args.repeats)
     ratios["sweep_vs_stream"] = out["hardware"]["ratio"]
     out["warm_vs_cold"] = solver.warm_against_cold(mdp, w, tol=args.tol, repeats=args.repeats, noise=args.noise,
@@ -121,6 +153,7 @@ def solver_figures(mdp: MDP, args: argparse.Namespace, *, peer: bool) -> tuple[d
     out["warm_decision"] = solver.warm_decision_against_cold(mdp, w, tol=args.tol, repeats=args.repeats,
                                                              noise=args.noise, epsilon=args.epsilon, rng=rng)
     ratios["warm_decision_vs_cold"] = out["warm_decision"]["ratio"]
+    ratios["mu_bound"] = max(out["textbook"]["mu_bound_max"], out["warm_vs_cold"]["mu_bound_max"], solution.mu_bound)
     near = solver.nearby_weight(w, rng, args.noise)
     start = solver.evaluate(mdp, solver.optimal_policy(mdp, near, tol=args.tol).policy)
     out["profile"] = {"cold": solver.profile_solve(mdp, w, tol=args.tol),
@@ -138,6 +171,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "models": {},
     }
     ratios: dict[str, float | None] = {}
+    if args.scale:
+        return _with_targets(result, _scale(args, result))
     for label, build in _models(args):
         began = time.perf_counter()
         mdp = build()
@@ -146,7 +181,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         figures["model"] = {"states": mdp.n_states, "actions": mdp.n_actions, "nnz": mdp.nnz, "gamma": mdp.gamma,
                             "build_seconds": built} | ({"size": args.size} if label == "grid" else {})
         result["models"][label] = figures
-        for kind in ("peer_as_called", "peer_run", "sweep_vs_stream", "warm_vs_cold", "warm_decision_vs_cold"):
+        for kind in ("peer_as_called", "peer_run", "textbook_vi", "sweep_vs_stream", "warm_vs_cold",
+                     "warm_decision_vs_cold", "mu_bound"):
             ratios[f"{label}.{kind}"] = found.get(kind)
     if not (args.quick or args.no_learner):
         from bench.learner import table_one
@@ -165,6 +201,30 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         ratios["learn_peak_rss_mb"] = result["memory"]["learn"]["peak_rss_mb"]
         ratios["grid_memory_per_transition_growth"] = result["memory"]["grid"]["memory_per_transition_growth"]
         ratios["grid_time_per_transition_growth"] = result["memory"]["grid"]["solve_time_per_transition_growth"]
+    return _with_targets(result, ratios)
+
+
+def _scale(args: argparse.Namespace, result: dict[str, Any]) -> dict[str, float | None]:
+    """The scale figures, one fresh process at a time, into ``result["scale"]``; their ratios."""
+    from bench import scale
+
+    figures = scale.scale_figures(tuple(args.scale_sizes))
+    result["scale"] = figures
+    ratios: dict[str, float | None] = {}
+    for row in figures["grids"]:
+        for stage in ("build", "solve"):
+            key = f"scale_{row['size']}_{stage}"
+            if f"{key}_seconds" in TARGETS:
+                ratios[f"{key}_seconds"] = row["stages"][stage]["seconds"]
+                peak = row["stages"][stage]["peak_rss_mb"]
+                ratios[f"{key}_peak_gb"] = None if peak is None else peak / 1024.0
+    ratios["scale_learn_500_seconds"] = figures["learn"]["seconds"]
+    ratios["scale_learn_500_peak_gb"] = figures["learn"]["peak_rss_mb"] / 1024.0
+    ratios["scale_mu_bound"] = max([row["mu_bound"] for row in figures["grids"]] + [figures["learn"]["mu_bound"]])
+    return ratios
+
+
+def _with_targets(result: dict[str, Any], ratios: dict[str, float | None]) -> dict[str, Any]:
     result["ratios"] = ratios
     result["targets"] = {key: {"sense": TARGETS[_kind(key)][0], "target": TARGETS[_kind(key)][1]} for key in ratios}
     result["met"] = {key: _met(key, value) for key, value in ratios.items()}
@@ -195,8 +255,11 @@ def format_table(result: dict[str, Any]) -> str:
     lines += [header, "-" * len(header)]
     for key, value in result["ratios"].items():
         sense, target = TARGETS[_kind(key)]
-        unit = "" if key in ("learning_seconds_on_2_cores", "learn_peak_rss_mb") else "x"
-        measured = "skipped" if value is None else f"{value:.2f}{unit}"
+        unit = "" if _kind(key) in UNITLESS else "x"
+        if value is None:
+            measured = "skipped"
+        else:
+            measured = f"{value:.1e}" if _kind(key).endswith("mu_bound") else f"{value:.2f}{unit}"
         met = result["met"][key]
         name = (key.split(".")[0] + ": " if key != _kind(key) else "") + NAMES[_kind(key)]
         lines.append(f"{name:<50}{measured:>11}{sense + ' ' + format(target, 'g') + unit:>10}  "

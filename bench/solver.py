@@ -113,6 +113,44 @@ def peer_value_iteration(mdp: MDP, w: np.ndarray, *, tol: float, runs: int) -> d
     }
 
 
+def textbook_value_iteration(mdp: MDP, w: np.ndarray, *, tol: float) -> tuple[np.ndarray, int]:
+    """Value iteration as a textbook writes it with scipy.sparse: ``V <- max_a (R + gamma P_a V)`` by ``M @ V``.
+
+    The stacked ``M = gamma P`` (``MN x N``), from ``V = 0`` until a backup changes no value by more than
+    ``tol (1 - gamma) / gamma``, irlx's own stopping rule; the greedy policy, and no mu.
+    """
+    n, m = mdp.n_states, mdp.n_actions
+    M = sp.csr_matrix(mdp.gamma * mdp.transitions)
+    reward = np.tile(mdp.features @ w, m)
+    values = np.zeros(n)
+    threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
+    iterations = 0
+    while True:
+        q = (reward + M @ values).reshape(m, n)
+        new = q.max(axis=0)
+        iterations += 1
+        if np.max(np.abs(new - values)) <= threshold:
+            return q.argmax(axis=0), iterations
+        values = new
+
+
+def textbook_against_irlx(mdp: MDP, w: np.ndarray, *, tol: float, repeats: int) -> dict[str, Any]:
+    """Textbook value iteration (no mu) against irlx cold solves with certified mu, alternating."""
+    ours, theirs, bounds = [], [], []
+    for _ in range(repeats):
+        began = time.perf_counter()
+        solution = optimal_policy(mdp, w, tol=tol)
+        ours.append(time.perf_counter() - began)
+        bounds.append(solution.mu_bound)
+        began = time.perf_counter()
+        policy, iterations = textbook_value_iteration(mdp, w, tol=tol)
+        theirs.append(time.perf_counter() - began)
+    mine, textbook = statistics.median(ours), statistics.median(theirs)
+    return {"textbook_median_seconds": textbook, "textbook_iterations": iterations,
+            "irlx_median_seconds": mine, "ratio": textbook / mine,
+            "differing_states": int(np.count_nonzero(policy != solution.policy)), "mu_bound_max": max(bounds)}
+
+
 def compare_policies(mdp: MDP, w: np.ndarray, ours: Evaluation | Any, theirs: np.ndarray) -> dict[str, Any]:
     """Exact values of both policies (irlx's LU): the alpha-weighted gap and the worst per-state gap."""
     mine = ours.state_mu @ w
@@ -139,7 +177,7 @@ def warm_against_cold(
     already the optimum; ``cold / exact`` is therefore the most a start that is not the optimum
     can gain while ``mu`` stays exact.
     """
-    cold, warm, warm_policy, exact, checks = [], [], [], [], []
+    cold, warm, warm_policy, exact, checks, bounds = [], [], [], [], [], []
     iterations: dict[str, list[int]] = {"cold": [], "warm": []}
     for _ in range(repeats):
         start = evaluate(mdp, optimal_policy(mdp, nearby_weight(w, rng, noise), tol=tol).policy)
@@ -161,6 +199,7 @@ def warm_against_cold(
         iterations["warm"].append(h.iterations)
         checks.append(bool(np.array_equal(c.policy, h.policy) and np.array_equal(c.policy, p.policy)))
         checks[-1] &= abs(c.value - h.value) <= 1e-9
+        bounds += [c.mu_bound, h.mu_bound, p.mu_bound]
     cold_m, warm_m, warm_p = statistics.median(cold), statistics.median(warm), statistics.median(warm_policy)
     exact_m = statistics.median(exact)
     return {
@@ -175,6 +214,7 @@ def warm_against_cold(
         "cold_iterations": iterations["cold"],
         "warm_iterations": iterations["warm"],
         "same_optimum": all(checks),
+        "mu_bound_max": max(bounds),
     }
 
 

@@ -1,0 +1,86 @@
+"""Scale figures (``python -m bench --scale``): grid worlds of 10^6 and 4 x 10^6 states, and a learn at 2.5 x 10^5.
+
+Each figure runs in a fresh interpreter, one at a time, so that its peak resident memory is its
+own: the build of the grid world, then one solve with certified mu (the operator, the search and
+mu's certificate), each stage's seconds and peak RSS apart (``VmHWM`` reset between them where
+the kernel allows it). The learn is ``irlx learn`` of 5 strategies on the 500 x 500 grid with
+``--epsilon 0.1 --step hull``, run as a user runs it; only the learn itself is measured.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from typing import Any
+
+from bench.memory import RUN_MODULE, _env, _spawn
+
+#: Builds a grid world and solves it once, stage by stage (the stage helpers as in bench/memory.py).
+SCALE_SCRIPT = """
+import json, sys, time
+import numpy as np
+from irlx import planning
+from irlx.envs.gridworld import gridworld
+
+def status(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
+
+def reset_peak():
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+stages = {}
+def stage(name, run):
+    resettable = reset_peak()
+    began = time.perf_counter()
+    result = run()
+    stages[name] = {"seconds": time.perf_counter() - began,
+                    "peak_rss_mb": status("VmHWM") if resettable else None, "end_rss_mb": status("VmRSS")}
+    return result
+
+size = int(sys.argv[1])
+mdp = stage("build", lambda: gridworld(size, seed=0))
+w = np.random.default_rng(0).uniform(-1, 1, mdp.n_features)
+w = w / np.abs(w).sum()
+solution = stage("solve", lambda: planning.optimal_policy(mdp, w))
+print(json.dumps({"size": size, "states": mdp.n_states, "nnz": mdp.nnz, "stages": stages,
+                  "iterations": solution.iterations, "sweeps": solution.sweeps, "mu_bound": solution.mu_bound,
+                  "certificate": solution.certificate.method, "certificate_sweeps": solution.certificate.sweeps,
+                  "process_peak_rss_mb": status("VmHWM")}))
+"""
+
+
+def grid_at_scale(size: int) -> dict[str, Any]:
+    """Build and one solve with certified mu of the ``size x size`` grid world, in a fresh interpreter."""
+    stdout, seconds, peak = _spawn([sys.executable, "-c", SCALE_SCRIPT, str(size)], _env())
+    row = json.loads(stdout)
+    row.update(process_seconds=seconds, peak_rss_mb=peak)
+    return row
+
+
+def learn_at_scale(*, size: int = 500, strategies: int = 5, epsilon: float = 0.1) -> dict[str, Any]:
+    """``irlx learn`` of ``strategies`` demo strategies on the ``size x size`` grid, ``--step hull``: time, peak RSS."""
+    irlx = [sys.executable, "-c", RUN_MODULE, "irlx"]
+    with tempfile.TemporaryDirectory() as store:
+        env = _env(IRLX_STORE=store)
+        _spawn([*irlx, "mdp", "create", "gridworld", "grid", "--size", str(size)], env)
+        _spawn([*irlx, "demo", "generate", "grid", "experts", "--experts", str(strategies), "--seed", "0"], env)
+        stdout, seconds, peak = _spawn([*irlx, "learn", "grid", "experts", "--epsilon", str(epsilon), "--step", "hull",
+                                        "--json"], env)
+    learned = json.loads(stdout)
+    return {"size": size, "strategies": strategies, "epsilon": epsilon, "seconds": seconds, "peak_rss_mb": peak,
+            "policies": learned["policies"], "mu_bound": learned["mu_bound"],
+            "statuses": [s["status"] for s in learned["strategies"]]}
+
+
+def scale_figures(sizes: tuple[int, ...] = (1000, 2000)) -> dict[str, Any]:
+    """Every scale figure, one process at a time."""
+    return {"grids": [grid_at_scale(size) for size in sizes], "learn": learn_at_scale()}
