@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 BENCH_STAMP := $(VENV)/.installed-bench
 
-.PHONY: test test-all stress bench lint reproduce clean
+.PHONY: test test-all stress bench bench-scale lint reproduce clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,9 @@ stress: $(STAMP)  ## crash and concurrency stress runs
 
 bench: $(BENCH_STAMP)  ## side-by-side benchmarks, written to results/bench.json
 	$(BIN)/python -m bench
+
+bench-scale: $(BENCH_STAMP)  ## 10^6 and 4 x 10^6 states and a 500 x 500 learn, one at a time (needs 16 GB)
+	nice $(BIN)/python -m bench --scale --out results/bench-scale.json
 
 lint: $(STAMP)
 	$(BIN)/ruff check irlx tests bench

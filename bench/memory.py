@@ -34,18 +34,9 @@ sys.argv = sys.argv[1:]
 runpy.run_module(sys.argv[0], run_name="__main__", alter_sys=True)
 """
 
-#: Builds a grid world, solves it once and evaluates the policy once, stage by stage: each stage's
-#: seconds and its own peak RSS (``VmHWM`` is reset through ``clear_refs`` before each stage where
-#: the kernel allows it), then the process's peak, the largest of them. The sparse LU
-#: factorisations in each stage (SuperLU's ``splu``, the fill order's of the union included)
-#: are counted and timed.
-GRID_SCRIPT = """
-import json, sys, time
-import numpy as np
-from scipy.sparse import linalg as spla
-from irlx import planning
-from irlx.envs.gridworld import gridworld
-
+#: A child script's helpers: a line of ``/proc/self/status`` in MB, and a reset of the peak RSS (``VmHWM``)
+#: through ``clear_refs`` where the kernel allows it.
+PROC_HELPERS = """
 def status(key):
     for line in open("/proc/self/status"):
         if line.startswith(key + ":"):
@@ -59,6 +50,20 @@ def reset_peak():
         return True
     except OSError:
         return False
+"""
+
+#: Builds a grid world, solves it once and evaluates the policy once, stage by stage: each stage's
+#: seconds and its own peak RSS (``VmHWM`` is reset through ``clear_refs`` before each stage where
+#: the kernel allows it), then the process's peak, the largest of them. The sparse LU
+#: factorisations in each stage (SuperLU's ``splu``, the fill order's of the union included)
+#: are counted and timed.
+GRID_SCRIPT = PROC_HELPERS + """
+import json, sys, time
+import numpy as np
+from scipy.sparse import linalg as spla
+from irlx import planning
+from irlx.envs.gridworld import gridworld
+
 
 factorisations = [0, 0.0]
 splu = spla.splu
@@ -94,11 +99,12 @@ if size:
     w = np.random.default_rng(0).uniform(-1, 1, mdp.n_features)
     w = w / np.abs(w).sum()
     stage("operator", lambda: planning.bellman_operator(mdp))
-    order = stage("fill_order", lambda: planning.fill_order(mdp))
+    # the fill order only where the solve factorises (above that size it sweeps, certified, and never orders)
+    order = stage("fill_order", lambda: None if planning.certified.sweeps_first(mdp) else planning.fill_order(mdp))
     solution = stage("solve", lambda: planning.optimal_policy(mdp, w))
     stage("evaluate", lambda: planning.evaluate(mdp, solution.policy))
     out.update(states=mdp.n_states, actions=mdp.n_actions, nnz=mdp.nnz, iterations=solution.iterations,
-               sweeps=solution.sweeps,
+               sweeps=solution.sweeps, mu_bound=solution.mu_bound, certificate=solution.certificate.method,
                stages=stages, build_seconds=stages["build"]["seconds"],
                solve_seconds=sum(stages[k]["seconds"] for k in ("operator", "fill_order", "solve")),
                evaluate_seconds=stages["evaluate"]["seconds"])

@@ -14,35 +14,22 @@ import sys
 import tempfile
 from typing import Any
 
-from bench.memory import RUN_MODULE, _env, _spawn
+from bench.memory import PROC_HELPERS, RUN_MODULE, _env, _spawn
 
-#: Builds a grid world and solves it once, stage by stage (the stage helpers as in bench/memory.py).
-SCALE_SCRIPT = """
+#: Builds a grid world and solves it once, stage by stage: wall and CPU seconds (the CPU time is the fairer
+#: figure on a shared machine) and the stage's peak RSS.
+SCALE_SCRIPT = PROC_HELPERS + """
 import json, sys, time
 import numpy as np
 from irlx import planning
 from irlx.envs.gridworld import gridworld
 
-def status(key):
-    for line in open("/proc/self/status"):
-        if line.startswith(key + ":"):
-            return int(line.split()[1]) / 1024.0
-    return 0.0
-
-def reset_peak():
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-        return True
-    except OSError:
-        return False
-
 stages = {}
 def stage(name, run):
     resettable = reset_peak()
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     result = run()
-    stages[name] = {"seconds": time.perf_counter() - began,
+    stages[name] = {"seconds": time.perf_counter() - began, "cpu_seconds": time.process_time() - cpu,
                     "peak_rss_mb": status("VmHWM") if resettable else None, "end_rss_mb": status("VmRSS")}
     return result
 
