@@ -137,6 +137,16 @@ def test_bad_envs_are_refused_with_one_clear_error(env_id, kwargs, features, mes
         gymnasium_model(env_id, env_kwargs=kwargs, features=features)
 
 
+def test_p_as_nested_lists_reads_as_the_dict_does() -> None:
+    env = gymnasium.make("irlxtest/Chain-v0").unwrapped
+    as_dict = model_from_env(env, resets=200)
+    env.P = [[env.P[s][a] for a in range(2)] for s in range(3)]
+    assert model_from_env(env, resets=200).fingerprint == as_dict.fingerprint
+    env.P = env.P[:2]
+    with pytest.raises(ModelError, match="no entry for state 2"):
+        model_from_env(env)
+
+
 def test_an_env_without_p_is_refused() -> None:
     env = gymnasium.make("irlxtest/Chain-v0").unwrapped
     del env.P

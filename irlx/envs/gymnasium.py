@@ -16,7 +16,7 @@ import contextlib
 import importlib
 import json
 import sys
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import gymnasium
@@ -88,7 +88,7 @@ def model_from_env(
     """An irlx model of a toy-text env object; ``features`` is a kind, ``MODULE:FUNCTION`` or a callable."""
     n_states, n_actions = _discrete_sizes(env)
     table = getattr(env.unwrapped, "P", None)
-    if not isinstance(table, Mapping):
+    if not isinstance(table, Mapping | Sequence) or isinstance(table, str | bytes):
         raise ModelError("the env has no tabular dynamics: its unwrapped.P is not the toy-text dict P[s][a]")
     transitions, absorbing = transition_matrix(table, n_states, n_actions)
     alpha, alpha_source = initial_distribution(env, n_states, seed=seed, resets=resets)
@@ -101,7 +101,8 @@ def model_from_env(
     return MDP.from_arrays(transitions, phi, alpha, gamma, kind="gymnasium", params=record)
 
 
-def transition_matrix(table: Mapping[Any, Any], n_states: int, n_actions: int) -> tuple[sp.csr_matrix, list[int]]:
+def transition_matrix(table: Mapping[Any, Any] | Sequence[Any], n_states: int,
+                      n_actions: int) -> tuple[sp.csr_matrix, list[int]]:
     """The stacked ``(M*N, N)`` CSR (row ``a*N + s``) of a toy-text ``P``, and the absorbing states.
 
     Entries of one ``(s, a, next)`` are summed by the CSR conversion; a state that some
@@ -112,11 +113,13 @@ def transition_matrix(table: Mapping[Any, Any], n_states: int, n_actions: int) -
     data: list[float] = []
     absorbing: set[int] = set()
     for s in range(n_states):
-        if s not in table:
-            raise ModelError(f"P has no entry for state {s} (the observation space has {n_states} states)")
+        try:
+            by_action = table[s]  # a dict keyed by state, or a list indexed by it
+        except (KeyError, IndexError, TypeError):
+            raise ModelError(f"P has no entry for state {s} (the observation space has {n_states} states)") from None
         for a in range(n_actions):
             try:
-                outcomes = table[s][a]
+                outcomes = by_action[a]
             except (KeyError, IndexError, TypeError):
                 raise ModelError(f"P[{s}] has no entry for action {a}") from None
             for outcome in outcomes:
