@@ -291,6 +291,8 @@ def test_help_shows_types_as_click_does() -> None:
     assert re.search(r"--max-iter\s+INTEGER", learn) and re.search(r"--epsilon\s+FLOAT", learn)
     assert re.search(r"--store\s+PATH", learn) and re.search(r"--mu\s+TEXT", learn)
     assert re.search(r"--step\s+\[segment\|hull\]", learn)
+    # help text is shown as written, not read as rich markup ("[fast]" is no style)
+    assert "small [fast] preset" in runner.invoke(app, ["experiment", "run", "--help"]).stdout
 
 
 def wide_run(args: list[str], store: Path) -> str:

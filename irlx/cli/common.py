@@ -19,6 +19,7 @@ import numpy as np
 import typer
 from rich import box
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 from typer.core import TyperArgument, TyperCommand, TyperGroup
 
@@ -149,12 +150,31 @@ def _click_style(params: list[Any]) -> list[Any]:
     return params
 
 
+def _literal_help(command: Any) -> None:
+    """Help text shown as written: typer's rich markup would take ``[fast]`` or ``irlx[dask]`` for styles."""
+    if getattr(command, "rich_markup_mode", None) != "rich":
+        return
+    if command.help:
+        command.help = escape(command.help)
+    for param in command.params:
+        if getattr(param, "help", None):
+            param.help = escape(param.help)
+
+
 class _Command(TyperCommand):
+    def __init__(self, *args: Any, **settings: Any) -> None:
+        super().__init__(*args, **settings)
+        _literal_help(self)
+
     def get_params(self, ctx: Any) -> list[Any]:
         return _click_style(super().get_params(ctx))
 
 
 class _Group(TyperGroup):
+    def __init__(self, *args: Any, **settings: Any) -> None:
+        super().__init__(*args, **settings)
+        _literal_help(self)
+
     def get_params(self, ctx: Any) -> list[Any]:
         return _click_style(super().get_params(ctx))
 
