@@ -161,22 +161,23 @@ def _literal_help(command: Any) -> None:
             param.help = escape(param.help)
 
 
-class _Command(TyperCommand):
+class _ClickHelp:
+    """Mixed into typer's command and group classes: help as written, types in click's words."""
+
     def __init__(self, *args: Any, **settings: Any) -> None:
         super().__init__(*args, **settings)
         _literal_help(self)
 
     def get_params(self, ctx: Any) -> list[Any]:
-        return _click_style(super().get_params(ctx))
+        return _click_style(super().get_params(ctx))  # type: ignore[misc]
 
 
-class _Group(TyperGroup):
-    def __init__(self, *args: Any, **settings: Any) -> None:
-        super().__init__(*args, **settings)
-        _literal_help(self)
+class _Command(_ClickHelp, TyperCommand):
+    pass
 
-    def get_params(self, ctx: Any) -> list[Any]:
-        return _click_style(super().get_params(ctx))
+
+class _Group(_ClickHelp, TyperGroup):
+    pass
 
 
 class Typer(typer.Typer):
