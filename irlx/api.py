@@ -33,6 +33,7 @@ from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
 from irlx.store import Store, read_model_file, write_model_npz, write_output
+from irlx.streams import EVALUATION, RENDER, Seed, stream
 from irlx.transfer import (
     DEFAULT_EPSILON,
     DEFAULT_MAX_ITER,
@@ -177,13 +178,16 @@ def match_strategies(
     *,
     rollouts: int = 0,
     length: int = 50,
-    seed: int = 0,
+    seed: Seed = 0,
 ) -> list[StrategyResult]:
-    """Eq. (2) for each strategy; the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes."""
+    """Eq. (2) for each strategy; the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
+
+    The episodes come from ``seed``'s evaluation stream (:mod:`irlx.streams`), never a demonstration's.
+    """
     library.check_model(mdp)
     if rollouts < 0 or length < 1:
         raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, EVALUATION)
     results = []
     for key, mu_expert in experts:
         mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
@@ -456,7 +460,7 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
                 wanted = f" {strategy!r}" if strategy else ""
                 raise NotFoundError(f"library {library!r} has no learned strategy{wanted}")
             ids, mixture, title = learned.policy_ids, learned.mixture, title + f": {learned.key.name} from {library}"
-        rng = np.random.default_rng(seed)
+        rng = stream(seed, RENDER)
         trajectories = list(sample_mixture(model, lib.policies[ids], mixture, episodes, length + 1, rng)[0])
     return render(model, out, trajectories, title=title)
 

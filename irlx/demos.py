@@ -19,6 +19,7 @@ from irlx.errors import DemoError, FingerprintError
 from irlx.model import MDP
 from irlx.planning import optimal_policy
 from irlx.sampling import empirical_feature_expectations, sample_trajectories
+from irlx.streams import DEMOS, EXPERTS, stream
 
 CSV_COLUMNS = ("strategy", "episode", "t", "state")
 
@@ -103,18 +104,18 @@ def generate_demos(
     """``experts`` random experts, each demonstrating ``demos`` trajectories of ``length`` steps.
 
     Expert ``j``'s weights are uniform in [-1, 1]^k (the paper's Sec. IV-A); its policy is
-    optimal for the L1-normalised weights. One child generator per expert, so the first
-    experts' data do not depend on how many experts are drawn.
+    optimal for the L1-normalised weights. The weights come from ``seed``'s experts stream,
+    each expert's trajectories from its own child of the demos stream (:mod:`irlx.streams`),
+    so the first experts' data do not depend on how many experts are drawn.
     """
     if experts < 1 or demos < 1 or length < 1:
         raise DemoError(f"need at least one expert, demo and step, got {experts}, {demos}, {length}")
-    rng = np.random.default_rng(seed)
-    weights = random_expert_weights(mdp, experts, rng)
-    streams = rng.spawn(experts)
+    weights = random_expert_weights(mdp, experts, stream(seed, EXPERTS))
+    streams = [stream(seed, DEMOS, j) for j in range(experts)]
     trajectories = []
-    for w, stream in zip(weights, streams, strict=True):
+    for w, rng in zip(weights, streams, strict=True):
         policy = optimal_policy(mdp, w / max(np.abs(w).sum(), 1e-300)).policy
-        trajectories.append(sample_trajectories(mdp, policy, demos, length, stream))
+        trajectories.append(sample_trajectories(mdp, policy, demos, length, rng))
     labels = tuple(f"expert-{j}" for j in range(experts))
     return DemoSet(
         trajectories=np.concatenate(trajectories),

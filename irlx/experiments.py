@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from irlx import streams
 from irlx.api import match_strategies
 from irlx.demos import random_expert_weights
 from irlx.errors import IrlxError
@@ -314,7 +315,14 @@ FIELD_CONTENT = "field_content"
 
 # ---- one unit ----------------------------------------------------------------------------
 def unit_seed(config: dict[str, Any], unit: Unit) -> int:
-    return int(config["seed"]) + 1000 * unit.repetition
+    """The model seed of a unit's repetition: ``seed + repetition`` (a grid world's RBF centres and widths)."""
+    return int(config["seed"]) + unit.repetition
+
+
+def unit_roots(config: dict[str, Any], unit: Unit) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
+    """The random roots of a unit: its repetition's (the experts) and its own (demos, learner, evaluation)."""
+    return streams.root(int(config["seed"]), unit.repetition), streams.root(int(config["seed"]), unit.repetition,
+                                                                            unit.demos)
 
 
 def build_model(config: dict[str, Any], seed: int) -> tuple[MDP, Any]:
@@ -336,19 +344,20 @@ def build_model(config: dict[str, Any], seed: int) -> tuple[MDP, Any]:
 def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[dict[str, Any]]:
     """Model, experts and demos of one unit, then every setting learned from empty and evaluated."""
     seed = unit_seed(config, unit)
-    rng = np.random.default_rng(seed)
+    repetition_root, unit_root = unit_roots(config, unit)
     mdp, field = build_model(config, seed)
     demo_cfg, learn_cfg, eval_cfg = config["demos"], config.get("learning", {}), config.get("evaluation", {})
     length = int(demo_cfg.get("length", 125))
-    experts = _experts(config, mdp, field, unit, rng)
+    experts = _experts(config, mdp, field, unit, streams.stream(repetition_root, streams.EXPERTS))
     names = [e["name"] for e in experts]
     expert_mu_exact = np.array([e["mu"] for e in experts])
     strategies = []
-    for expert in experts:
-        demos = sample_trajectories(mdp, expert["policy"], unit.demos, length, rng)
+    for index, expert in enumerate(experts):
+        demos = sample_trajectories(mdp, expert["policy"], unit.demos, length,
+                                    streams.stream(unit_root, streams.DEMOS, index))
         strategies.append(Expert(StrategyKey(EXPERIMENT_SOURCE, expert["name"]),
                                  empirical_feature_expectations(mdp, demos)))
-    tests = _test_mixtures(config, mdp, experts, unit, rng)
+    tests = _test_mixtures(config, mdp, experts, unit, streams.stream(unit_root, streams.TEST_MIXTURES))
     records = []
     for setting in settings:
         transfer, epsilon, step = parse_setting(setting)
@@ -356,17 +365,19 @@ def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[di
         result = learn_strategies(
             mdp, strategies, Library.empty("experiment", mdp), epsilon=epsilon if transfer else 1.0,
             transfer=transfer, max_iter=int(learn_cfg.get("max_iter", 50)), tol=float(learn_cfg.get("tol", 1e-3)),
-            seed=seed, step=step,
+            seed=unit_root, step=step,
         )
         wall = time.perf_counter() - began
         library = result.library
-        eval_rng = np.random.default_rng([seed, zlib.crc32(setting.encode())])  # the same whatever else runs
+        # the same whatever else runs
+        eval_rng = streams.stream(unit_root, streams.HOLE_COUNTS, zlib.crc32(setting.encode()))
         rollouts = int(eval_cfg.get("rollouts", 100))
         rollout_length = int(eval_cfg.get("rollout_length", length))
-        train = match_strategies(mdp, library, strategies, rollouts=rollouts, length=rollout_length, seed=seed)
+        train = match_strategies(mdp, library, strategies, rollouts=rollouts, length=rollout_length,
+                                 seed=streams.root(unit_root, 0))
         test = match_strategies(mdp, library, [Expert(StrategyKey(EXPERIMENT_SOURCE, t["name"]), t["empirical_mu"])
                                                for t in tests], rollouts=rollouts,
-                                length=rollout_length, seed=seed + 1)
+                                length=rollout_length, seed=streams.root(unit_root, 1))
         counters = [r.counters for r in result.strategies]
         record: dict[str, Any] = {
             "version": RECORD_VERSION,
@@ -379,7 +390,8 @@ def run_unit(config: dict[str, Any], unit: Unit, settings: list[str]) -> list[di
             "step": step,
             "repetition": unit.repetition,
             "demos": unit.demos,
-            "seed": seed,
+            "seed": int(config["seed"]),
+            "model_seed": seed,
             "states": mdp.n_states,
             "actions": mdp.n_actions,
             "features": mdp.n_features,

@@ -30,6 +30,7 @@ from irlx.projection import (
     normalise,
     project,
 )
+from irlx.streams import LEARNER, Seed, stream
 
 DEFAULT_EPSILON = 0.1
 DEFAULT_MAX_ITER = 50
@@ -181,7 +182,7 @@ def learn_strategies(
     transfer: bool = True,
     max_iter: int = DEFAULT_MAX_ITER,
     tol: float = DEFAULT_TOL,
-    seed: int = 0,
+    seed: Seed = 0,
     relearn: bool = False,
     solver_tol: float = 1e-8,
     progress: Progress | None = None,
@@ -195,7 +196,8 @@ def learn_strategies(
     (eq. 2) after every iteration, so the strategy ends as soon as the tests find nothing
     epsilon-better, instead of zigzagging between library points. With ``transfer=False`` every strategy runs
     the projection algorithm from scratch and every solved policy is stored. The random
-    choices (the first weight, the baseline's ``pi_0``) come from ``seed``.
+    choices (the first weight, the baseline's ``pi_0``) come from ``seed``'s learner stream
+    (:mod:`irlx.streams`), never from the streams that drew the demonstrations.
     """
     library.check_model(mdp)
     if transfer and not epsilon > 0:
@@ -208,7 +210,7 @@ def learn_strategies(
         raise IrlxError(f"tol must be non-negative, got {tol}")
     checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
     began, cpu_began = time.perf_counter(), time.process_time()
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, LEARNER)
     work = _WorkingLibrary(library)
     reports: list[StrategyResult] = []
     for expert in checked:

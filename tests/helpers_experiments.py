@@ -83,3 +83,22 @@ def assert_picture(path: Path, *, min_bytes: int = 10_000) -> None:
     assert path.stat().st_size >= min_bytes, path.stat().st_size
     pixels = matplotlib.image.imread(path)
     assert pixels[..., :3].std() > 0.02, f"{path.name} is (almost) blank"
+
+
+def library_of(mdp: Any, weights: Any, name: str = "lib") -> Any:
+    """A library of the optimal policies of ``weights`` (each L1-normalised): a learner that *is* those experts."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from irlx.library import Library, StrategyKey
+    from irlx.planning import optimal_policy
+    from irlx.projection import normalise
+
+    w = np.array([normalise(np.asarray(x, dtype=np.float64)) for x in np.atleast_2d(weights)])
+    solutions = [optimal_policy(mdp, x) for x in w]
+    mu = np.array([s.mu for s in solutions])
+    return replace(Library.empty(name, mdp), policies=np.array([s.policy for s in solutions]), weights=w, mu=mu,
+                   values=np.einsum("ij,ij->i", w, mu), epsilon=np.full(len(w), np.nan),
+                   added_by=(StrategyKey("test", "w"),) * len(w), iteration=np.zeros(len(w), dtype=np.int64),
+                   added_at=np.zeros(len(w)))

@@ -75,7 +75,7 @@ def test_fast_preset_logs_one_record_per_run(fast_results: Path, experiment: str
     for record in records:
         assert set(record) >= RECORD_KEYS
         assert record["experiment"] == experiment and record["preset"] == "fast"
-        assert record["seed"] == config["seed"] + 1000 * record["repetition"]
+        assert record["seed"] == config["seed"] and record["model_seed"] == config["seed"] + record["repetition"]
         assert record["epsilon"] is None if record["setting"] == NO_TRANSFER else record["epsilon"] > 0
         assert record["cpu_seconds"] > 0 and record["wall_seconds"] > 0
         assert record["stored_policies"] >= 1 and record["solves"] >= 1

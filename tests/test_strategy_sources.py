@@ -164,13 +164,15 @@ def test_each_policy_records_the_source_that_added_it(tmp_path: Path) -> None:
     # policies under the same strategy names, and each policy keeps the demo set it was learned from
     root = tmp_path / "store"
     ok(root, "mdp", "create", "gridworld", "g", "--size", "5", "--features", "3")
+    expected = []
     for demos, seed in (("a", "0"), ("b", "1")):
         ok(root, "demo", "generate", "g", demos, "--experts", "2", "--demos", "5", "--length", "10", "--seed", seed)
-        ok(root, "learn", "g", demos, "--max-iter", "3", "--no-transfer")
+        learned = json.loads(ok(root, "learn", "g", demos, "--max-iter", "3", "--no-transfer", "--json"))
+        expected += [(demos, s["name"]) for s in learned["strategies"] for _ in range(s["policies_added"])]
     shown = json.loads(ok(root, "library", "show", "g", "--json"))
     pairs = [(p["source"], p["strategy"]) for p in shown["policies"]]
-    assert pairs == [("a", "expert-0")] * 3 + [("a", "expert-1")] * 3 + [("b", "expert-0")] * 3 + [
-        ("b", "expert-1")] * 3
+    assert {name for _, name in expected} == {"expert-0", "expert-1"} and len(expected) >= 4
+    assert pairs == expected
     table = ok(root, "library", "show", "g")
     assert "a/expert-0" in table and "b/expert-1" in table
 

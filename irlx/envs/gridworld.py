@@ -14,6 +14,7 @@ import scipy.sparse as sp
 
 from irlx.errors import ModelError
 from irlx.model import MDP, stack_transitions
+from irlx.streams import MODEL, stream
 
 #: (row, col) offsets of the 9 actions; the last one is "stay".
 MOVES = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1), (0, 0)])
@@ -35,7 +36,7 @@ def gridworld(
         raise ModelError(f"the grid world needs at least one feature, got {n_features}")
     if not 0.0 <= success <= 1.0:
         raise ModelError(f"success probability must lie in [0, 1], got {success}")
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, MODEL)  # the model's own stream, never the experts' (docs/experiments.md)
     n_states, n_moves = size * size, len(MOVES)
     rows, cols = np.divmod(np.arange(n_states), size)
 

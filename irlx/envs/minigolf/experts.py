@@ -19,6 +19,7 @@ from irlx.errors import IrlxError
 from irlx.model import MDP
 from irlx.planning import optimal_policy
 from irlx.sampling import sample_mixture, sample_trajectories
+from irlx.streams import DEMOS, EXPERTS, stream
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,10 +166,11 @@ def generate_hole_demos(
     ``min_sinks``, ``min_share`` and ``max_candidates`` are :func:`hole_experts`' minimum.
     """
     field = field_of(mdp)
-    rng = np.random.default_rng(seed)
-    experts = hole_experts(mdp, field, candidates=candidates, episodes=selection_episodes, length=length, rng=rng,
-                           min_sinks=min_sinks, min_share=min_share, max_candidates=max_candidates)
-    trajectories = [sample_trajectories(mdp, e.policy, demos, length, rng) for e in experts]
+    experts = hole_experts(mdp, field, candidates=candidates, episodes=selection_episodes, length=length,
+                           rng=stream(seed, EXPERTS), min_sinks=min_sinks, min_share=min_share,
+                           max_candidates=max_candidates)
+    # each hole's demonstrations from its own stream, none from the experts' (docs/experiments.md)
+    trajectories = [sample_trajectories(mdp, e.policy, demos, length, stream(seed, DEMOS, e.hole)) for e in experts]
     return DemoSet(
         trajectories=np.concatenate(trajectories),
         strategy=np.repeat(np.arange(len(experts)), demos),

@@ -28,6 +28,7 @@ from irlx.envs.minigolf.field import Field, load_field, parse_field
 from irlx.envs.minigolf.physics import ShotPath, shot_path, simulate_shots
 from irlx.errors import FieldError, IrlxError
 from irlx.model import MDP
+from irlx.streams import MODEL, stream
 
 DIRECTIONS = ("east", "north", "west", "south")
 _AXES = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
@@ -125,7 +126,7 @@ def features(field: Field) -> np.ndarray:
 def noise_draws(field: Field, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """The fixed ``(K,)`` speed factors and ``(K,)`` angle offsets (radians) every shot is integrated over."""
     phys = field.physics
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, MODEL)
     normal = rng.standard_normal((2, phys.noise_samples))
     speed_factor = np.maximum(1.0 + phys.speed_noise * normal[0], 0.0)
     return speed_factor, np.deg2rad(phys.direction_noise_deg) * normal[1]

@@ -1,0 +1,77 @@
+"""One random stream per purpose: every random draw in irlx comes from here.
+
+A user's seed is the entropy of a ``np.random.SeedSequence``; each purpose (the model's
+random parts, the experts, the demonstrations, the learner, ...) takes its own child of
+it, whose spawn key is derived from the purpose's name. Two purposes therefore never
+share draws whatever seeds they are given: ``irlx demo generate --seed 5`` and ``irlx
+learn --seed 5`` draw from unrelated streams, and so do an experiment's demonstrations
+and its learner. The key comes from the name, not from an order of spawning, so adding
+a purpose changes no other purpose's stream. See docs/experiments.md.
+
+``path`` indexes further children of a purpose (a repetition, an expert, a demonstration
+count): ``stream(seed, DEMOS, 2, 7)`` is the 7th child of the 2nd child of the DEMOS
+stream, as ``SeedSequence.spawn`` would number them.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+from irlx.errors import IrlxError
+
+#: the model's random parts (grid-world RBF centres and widths, mini-golf shot-noise draws)
+MODEL = "model"
+#: the expert strategies (random expert weights; mini-golf's candidate weights and their selection plays)
+EXPERTS = "experts"
+#: the demonstrations of each expert
+DEMOS = "demos"
+#: the learner's own choices (the first random weight, the baseline's first policy)
+LEARNER = "learner"
+#: episodes of a learned mixture, executed for its empirical error
+EVALUATION = "evaluation"
+#: the random mixtures of experts an experiment tests on, and their demonstrations
+TEST_MIXTURES = "test-mixtures"
+#: independent plays of each expert's own strategy, for the noise floor
+NOISE_FLOOR = "noise-floor"
+#: mini-golf's per-hole sink counts of expert and learner (Fig. 5)
+HOLE_COUNTS = "hole-counts"
+#: episodes drawn by ``irlx render``
+RENDER = "render"
+
+PURPOSES = (MODEL, EXPERTS, DEMOS, LEARNER, EVALUATION, TEST_MIXTURES, NOISE_FLOOR, HOLE_COUNTS, RENDER)
+
+
+Seed = int | np.random.SeedSequence
+
+
+def purpose_key(purpose: str) -> int:
+    """The spawn-key entry of ``purpose``: a CRC-32 of its name, stable across versions and runs."""
+    if purpose not in PURPOSES:
+        raise ValueError(f"unknown random-stream purpose {purpose!r}; add it to irlx.streams.PURPOSES")
+    return zlib.crc32(purpose.encode("utf-8"))
+
+
+def root(seed: Seed, *path: int) -> np.random.SeedSequence:
+    """``seed`` as a ``SeedSequence``, ``path`` appended to its spawn key (a repetition, a unit...).
+
+    A root draws nothing itself: the purposes take their streams below it with :func:`stream`.
+    """
+    if any(isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 0 for p in path):
+        raise ValueError(f"a stream path is of non-negative integers, got {path!r}")
+    if isinstance(seed, np.random.SeedSequence):
+        return np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, *map(int, path)))
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise IrlxError(f"a seed is a non-negative integer, got {seed!r}")
+    return np.random.SeedSequence(int(seed), spawn_key=tuple(map(int, path)))
+
+
+def seed_sequence(seed: Seed, purpose: str, *path: int) -> np.random.SeedSequence:
+    """The ``SeedSequence`` of ``purpose`` (and ``path`` below it) under ``seed``."""
+    return root(root(seed), purpose_key(purpose), *path)
+
+
+def stream(seed: Seed, purpose: str, *path: int) -> np.random.Generator:
+    """A generator drawing only for ``purpose`` (see the module's docstring)."""
+    return np.random.Generator(np.random.PCG64(seed_sequence(seed, purpose, *path)))
