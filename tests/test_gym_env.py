@@ -168,3 +168,14 @@ def test_a_strategy_learned_on_frozen_lake_drives_the_real_env_to_its_mu() -> No
     np.testing.assert_array_equal(by_name.mixture, policy.mixture)
     states = run_episodes(gymnasium.make("FrozenLake-v1"), policy, episodes=3000, length=80, seed=2)
     assert _mc_agrees(states, mdp, policy.mu)
+
+
+def test_the_papers_models_pass_the_checker_too(paper_golf: MDP) -> None:
+    from irlx.envs.gridworld import gridworld
+
+    for mdp in (paper_golf, gridworld(20, n_features=5, seed=1)):
+        env = gymnasium.make(ENV_ID, mdp=mdp, weights=np.linspace(-1, 1, mdp.n_features)).unwrapped
+        check_env(env)
+        obs, _ = env.reset(seed=0)
+        _, reward, *_ = env.step(0)
+        assert reward == pytest.approx(float(mdp.features[obs] @ env.weights))
