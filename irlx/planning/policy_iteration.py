@@ -116,16 +116,19 @@ def optimal_policy_above(
     mu_tol: float = MU_TOL,
     max_iterations: int = 10_000,
 ) -> Solution | None:
-    """:func:`optimal_policy`, or None as soon as the optimal value is certified below ``floor``.
+    """:func:`optimal_policy` if its value reaches ``floor``, else None: Lemma 1's decision.
 
     The iterates rise monotonically towards ``V*`` (they start below it: at ``min R /
     (1 - gamma)`` or at the exact value of ``start``), and a backup bounds it from above,
     ``V* <= T V + gamma / (1 - gamma) max(T V - V)``. Once ``alpha^T`` of that bound falls
     below ``floor`` no policy can reach it, so the search stops without the exact
-    evaluation. This decides Lemma 1 (eq. 4) for ``floor = V_init + epsilon`` exactly, at
-    the cost of a few sweeps, when the answer is "discard".
+    evaluation. A search that ends at the exact optimum first (a start already optimal, or a
+    floor within the tolerance of ``V*``) answers from that optimum's exact value. This
+    decides Lemma 1 (eq. 4) for ``floor = V_init + epsilon``, at the cost of a few sweeps
+    when the answer is "discard".
     """
-    return _Search(mdp, w, start=start, tol=tol, mu_tol=mu_tol, floor=float(floor)).run(max_iterations)
+    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=mu_tol, floor=float(floor)).run(max_iterations)
+    return None if solution is None or solution.value < floor else solution
 
 
 @dataclass(frozen=True, eq=False)
