@@ -56,23 +56,22 @@ def test_match_exact_error_is_the_hull_distance(learned) -> None:
         assert result.empirical_error is None
 
 
-def sampling_noise(mdp, library, policy_ids, mixture) -> float:
-    """``sqrt(E ||mu_hat - mu||^2)`` of a ROLLOUTS-episode estimate, from an independent batch of the mixture."""
+def independent_estimate(mdp, library, policy_ids, mixture) -> tuple[np.ndarray, float]:
+    """A ROLLOUTS-episode estimate of the mixture's mu from its own stream, and its ``sqrt(E ||mu_hat - mu||^2)``."""
     trajectories, _ = sample_mixture(mdp, library.policies[np.asarray(policy_ids)], np.asarray(mixture), ROLLOUTS,
                                      LENGTH, np.random.default_rng(99))
     per_episode = np.einsum("t,itk->ik", discounts(mdp.gamma, LENGTH), mdp.features[trajectories])
-    return float(np.sqrt((per_episode.var(axis=0) / ROLLOUTS).sum()))
+    return per_episode.mean(axis=0), float(np.sqrt((per_episode.var(axis=0) / ROLLOUTS).sum()))
 
 
 def test_match_rollouts_agree_with_the_exact_mu_within_sampling_noise(learned) -> None:
     store, mdp, mus, _ = learned
     library, results = api.match(store, "g", mus=mus, rollouts=ROLLOUTS, length=LENGTH, seed=7)
     for result, mu in zip(results, mus, strict=True):
-        standard_error = sampling_noise(mdp, library, result.point.policy_ids, result.point.mixture)
-        deviation = np.linalg.norm(result.empirical_mu - result.point.mu)
-        assert deviation <= 5 * standard_error + 1e-8
-        # so the empirical error is the exact one up to that noise (triangle inequality)
-        assert abs(result.empirical_error - result.point.error) <= deviation + 1e-12
+        reference, standard_error = independent_estimate(mdp, library, result.point.policy_ids, result.point.mixture)
+        assert np.linalg.norm(result.empirical_mu - result.point.mu) <= 5 * standard_error + 1e-8
+        # against an estimate from another stream: two independent estimates differ by sqrt(2) standard errors
+        assert np.linalg.norm(result.empirical_mu - reference) <= 5 * np.sqrt(2) * standard_error
         assert result.empirical_error == pytest.approx(np.linalg.norm(result.empirical_mu - mu), abs=1e-12)
 
 
@@ -83,8 +82,10 @@ def test_match_rollouts_through_the_cli(learned) -> None:
                                   str(LENGTH), "--json"], store.root).stdout)
     e, s = exact["strategies"][0], sampled["strategies"][0]
     assert e["empirical_error"] is None and s["error"] == pytest.approx(e["error"], abs=1e-12)
-    noise = sampling_noise(mdp, store.load_library("g"), s["policy_ids"], s["lambda"])
+    reference, noise = independent_estimate(mdp, store.load_library("g"), s["policy_ids"], s["lambda"])
     assert abs(s["empirical_error"] - s["error"]) <= 5 * noise + 1e-8
+    # the error of an estimate from another stream, within the noise of two independent estimates
+    assert abs(s["empirical_error"] - np.linalg.norm(reference - np.asarray(mus[0]))) <= 5 * np.sqrt(2) * noise
 
 
 def test_api_errors_are_irlx_errors(learned, tmp_path: Path) -> None:

@@ -18,7 +18,18 @@ def test_quick_bench_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert written["models"]["grid"]["model"]["states"] == 25
     assert "golf" not in written["models"]
     assert written["ratios"]["grid.peer_as_called"] is None and written["ratios"]["grid.peer_run"] is None
-    assert written["ratios"]["grid.warm_vs_cold"] > 0 and written["ratios"]["grid.sweep_vs_stream"] > 0
+    # each ratio is the one of the medians it reports (times cannot be asserted; their arithmetic can)
+    grid = written["models"]["grid"]
+    warm, hardware = grid["warm_vs_cold"], grid["hardware"]
+    assert written["ratios"]["grid.warm_vs_cold"] == warm["cold_median_seconds"] / warm["warm_median_seconds"]
+    assert written["ratios"]["grid.sweep_vs_stream"] == (hardware["sweep_median_seconds"]
+                                                          / hardware["stream_median_seconds"])
+    # the streamed operator is the grid's transitions without self-loops: on a 5 x 5 grid every
+    # action reaches each on-grid neighbour (success 0.7 < 1), so 9 actions x (neighbours per cell)
+    neighbours = sum(1 for r in range(5) for c in range(5) for dr in (-1, 0, 1) for dc in (-1, 0, 1)
+                     if (dr, dc) != (0, 0) and 0 <= r + dr < 5 and 0 <= c + dc < 5)
+    assert hardware["nnz"] == 9 * neighbours == 9 * 144
+    assert hardware["bytes"] in (12 * hardware["nnz"], 16 * hardware["nnz"])  # float64 data + int32/int64 indices
     assert written["models"]["grid"]["warm_vs_cold"]["same_optimum"] is True
     assert {key.split(".")[-1] for key in written["targets"]} <= set(TARGETS)
     printed = capsys.readouterr().out
