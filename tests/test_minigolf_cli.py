@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from irlx.cli import app
 from irlx.envs.minigolf import PAPER_FIELD
+from irlx.envs.minigolf.field import FIELDS_DIR
 from tests.helpers_experiments import assert_picture
 
 PAPER = PAPER_FIELD
@@ -127,3 +128,68 @@ def test_render_refuses_bad_options(store: Path, tmp_path: Path, options: list[s
     line = refused(store, "render", "golf", out, *options)
     assert fragment in line, line
     assert not out.exists()
+
+
+def test_a_field_of_other_walls_and_holes_runs_end_to_end(tmp_path: Path) -> None:
+    # terraces at 61 x 40: 7 walls and 4 holes, so 11 features and 4 hole strategies
+    root = tmp_path / "store"
+    field = FIELDS_DIR / "terraces-61x40.toml"
+    assert "2440 states, 24 actions, 11 features" in ok(root, "mdp", "create", "minigolf", "terraces", "--field", field)
+    ok(root, "demo", "generate", "terraces", "holes", "--hole-experts", "--candidates", "50", "--demos", "10",
+       "--length", "30", "--seed", "3")
+    shown = json.loads(ok(root, "demo", "show", "holes", "--json"))
+    assert [s["name"] for s in shown["strategies"]] == [f"hole-{h}" for h in range(1, 5)]
+    assert all(len(s["mu"]) == 11 for s in shown["strategies"])
+    params = shown["params"]
+    for hole, counts in enumerate(params["selection_counts"]):  # each expert meets the stated minimum
+        assert counts[hole] >= params["min_sinks"] * params["selection_episodes"] > 0
+        assert counts[hole] >= params["min_share"] * sum(counts)
+    learned = json.loads(ok(root, "learn", "terraces", "holes", "--max-iter", "5", "--json"))
+    assert [s["name"] for s in learned["strategies"]] == [f"hole-{h}" for h in range(1, 5)]
+
+
+BOXED = """
+[grid]
+width = 12
+height = 10
+
+[physics]
+friction = 1.0
+speeds = [2.0, 4.0, 6.0, 8.0, 11.0, 15.0]
+sink_speed = 2.5
+ball_radius = 0.05
+max_bounces = 32
+
+[features]
+hole_scale = 0.7
+
+[tee]
+start = [8.5, 1.0]
+end = [8.5, 4.0]
+""" + "".join(f"\n[[walls]]\nname = \"{name}\"\nstart = {a}\nend = {b}\n" for name, a, b in [
+    ("south", [0.0, 0.0], [12.0, 0.0]), ("east", [12.0, 0.0], [12.0, 10.0]), ("north", [12.0, 10.0], [0.0, 10.0]),
+    ("west", [0.0, 10.0], [0.0, 0.0]), ("box south", [2.0, 2.0], [5.0, 2.0]), ("box east", [5.0, 2.0], [5.0, 5.0]),
+    ("box north", [5.0, 5.0], [2.0, 5.0]), ("box west", [2.0, 5.0], [2.0, 2.0]),
+]) + """
+[[holes]]
+name = "open"
+center = [9.5, 7.5]
+radius = 0.9
+
+[[holes]]
+name = "boxed"
+center = [3.5, 3.5]
+radius = 0.9
+"""
+
+
+def test_a_hole_no_expert_can_sink_is_refused_naming_it(tmp_path: Path) -> None:
+    # the second hole sits inside a closed box of walls: no shot reaches it, whatever the weight
+    field = tmp_path / "boxed.toml"
+    field.write_text(BOXED, encoding="utf-8")
+    root = tmp_path / "store"
+    ok(root, "mdp", "create", "minigolf", "boxed", "--field", field)
+    line = refused(root, "demo", "generate", "boxed", "holes", "--hole-experts", "--candidates", "250")
+    assert "boxed.toml: no hole expert meets the minimum" in line and "among 1000 random weights" in line, line
+    assert "hole 2 (boxed): no candidate sinks there" in line and "hole 1" not in line, line
+    assert json.loads(ok(root, "demo", "list", "--json")) == []

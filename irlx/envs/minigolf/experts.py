@@ -114,8 +114,10 @@ def hole_experts(
         rates = counts / episodes
         share = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1)
         worst = "; ".join(
-            f"hole {h + 1} ({field.holes[h].name}): at best {rates[:, h].max():.3g} sinks per episode"
-            f" ({_best_share(share[:, h], rates[:, h]):.0%} of that candidate's sinks)" for h in missing)
+            f"hole {h + 1} ({field.holes[h].name}): "
+            + (f"at best {rates[:, h].max():.3g} sinks per episode ({_best_share(share[:, h], rates[:, h]):.0%}"
+               " of that candidate's sinks)" if counts[:, h].any() else "no candidate sinks there")
+            for h in missing)
         raise IrlxError(
             f"{field.source}: no hole expert meets the minimum ({min_sinks:g} sinks per episode, {min_share:.0%}"
             f" of its sinks in its hole) among {len(solutions)} random weights: {worst}")
