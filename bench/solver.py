@@ -33,7 +33,7 @@ from irlx.planning import (
 
 
 def random_weight(rng: np.random.Generator, k: int) -> np.ndarray:
-    """A weight uniform in [-1, 1]^k, L1-normalised (ALGORITHM.md section 2)."""
+    """A weight uniform in [-1, 1]^k, L1-normalised (docs/algorithm.md, section 2)."""
     w = rng.uniform(-1.0, 1.0, size=k)
     return w / np.abs(w).sum()
 

@@ -1,7 +1,7 @@
 """Geometry over the library's feature expectations: the hull QP (eq. 2) and the LP test (eq. 11).
 
 Both are small problems in ``T`` (library size) and ``k`` (features). The QP is solved in
-its lifted sparse form with qpsolvers and PIQP (ALGORITHM.md section 8): variables
+its lifted sparse form with qpsolvers and PIQP (docs/algorithm.md, section 6): variables
 ``(lambda, y)``, ``min ||y||^2`` subject to ``M lambda - y = mu_E``, ``1^T lambda = 1``,
 ``lambda >= 0``, where ``M`` is ``k x T``; it stays sparse however large ``T`` grows.
 The LP is a feasibility problem for scipy's HiGHS. Every solve's status is checked.
@@ -19,7 +19,7 @@ from scipy.optimize import linprog
 from irlx.errors import SolverError
 from irlx.scipy_private import highs_feasible
 
-#: Mixture weights below this are dropped and the rest renormalised (ALGORITHM.md section 6).
+#: Mixture weights below this are dropped and the rest renormalised (docs/algorithm.md, section 6).
 LAMBDA_FLOOR = 1e-9
 
 

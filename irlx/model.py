@@ -3,7 +3,7 @@
 Transitions are one stacked CSR matrix in action-major order: row ``a * N + s`` holds
 ``P(. | s, a)``, so ``transitions[a*N:(a+1)*N]`` is ``P[a]`` and a Bellman backup is one
 sparse matvec whose result reshapes to ``(M, N)`` with the max over actions contiguous in
-memory (ALGORITHM.md section 8). The model is validated once, when built, and is frozen
+memory (docs/planning.md). The model is validated once, when built, and is frozen
 afterwards; no code path forms a dense ``(M, N, N)`` array.
 """
 

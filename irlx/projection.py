@@ -1,6 +1,6 @@
 """Abbeel & Ng's projection algorithm for one strategy, and the paper's no-transfer baseline.
 
-ALGORITHM.md section 4. For expert feature expectation ``mu_E`` the learner keeps a point
+docs/algorithm.md, section 3. For expert feature expectation ``mu_E`` the learner keeps a point
 ``mu_bar`` of the hull of the policies it has seen, solves for the optimal policy of the
 reward ``w = mu_E - mu_bar`` (L1-normalised, section 2), and projects ``mu_E`` onto the
 segment from ``mu_bar`` to the new policy's ``mu`` (Algorithm 1, line 18).
@@ -26,7 +26,7 @@ DIRECTION_TOL = 1e-24
 
 @dataclass
 class StrategyCounters:
-    """What one strategy's learning did: the figures that make transfer visible (section 5)."""
+    """What one strategy's learning did: the figures that make transfer visible (docs/algorithm.md, section 4)."""
 
     iterations: int = 0
     solves: int = 0

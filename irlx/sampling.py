@@ -1,4 +1,4 @@
-"""Sampled trajectories and empirical feature expectations (ALGORITHM.md section 1).
+"""Sampled trajectories and empirical feature expectations (docs/algorithm.md, section 1).
 
 Trajectories are ``(m, L)`` arrays of state indices. Sampling draws one uniform number
 per step and inverts the cumulative row of the chosen ``(s, a)`` in the stacked CSR, all

@@ -1,4 +1,4 @@
-"""Learning many strategies with transfer: Algorithm 1 of the paper (ALGORITHM.md section 5).
+"""Learning many strategies with transfer: Algorithm 1 of the paper (docs/algorithm.md, section 4).
 
 Each strategy starts from the point of the library's hull closest to it (eq. 2). Every
 projection iteration takes ``pi_init``, the library's best policy for the current

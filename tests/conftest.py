@@ -95,7 +95,7 @@ def brute_force(mdp: MDP, w: np.ndarray) -> BruteForce:
 
 
 def unit_l1(w: np.ndarray) -> np.ndarray:
-    """``w / ||w||_1`` (ALGORITHM.md section 2)."""
+    """``w / ||w||_1`` (docs/algorithm.md, section 2)."""
     return w / np.abs(w).sum()
 
 

@@ -1,4 +1,4 @@
-"""The grid world's contract (ALGORITHM.md section 7), checked against a per-state reference."""
+"""The grid world's contract (docs/algorithm.md, section 7), checked against a per-state reference."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The projection step, the weight normalisation and the no-transfer baseline (ALGORITHM.md sections 2 and 4)."""
+"""The projection step, the weight normalisation and the no-transfer baseline (docs/algorithm.md, sections 2 and 3)."""
 
 from __future__ import annotations
 

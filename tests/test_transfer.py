@@ -1,4 +1,4 @@
-"""Algorithm 1 (ALGORITHM.md section 5) on brute-forced tiny MDPs and on a reduced grid world."""
+"""Algorithm 1 (docs/algorithm.md, section 4) on brute-forced tiny MDPs and on a reduced grid world."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ TINY = [  # (seed, states, actions, features)
 
 
 def check_counters(result: LearnOutcome, *, transfer: bool) -> None:
-    """The accounting of section 5: every iteration is a solve or a skip, every solve is kept or discarded."""
+    """The accounting of docs/algorithm.md, section 4: each iteration a solve or a skip, a solve kept or discarded."""
     for report in result.strategies:
         c = report.counters
         assert c.solves == c.policies_added + c.discarded, report.key.name
