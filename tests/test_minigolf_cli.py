@@ -193,3 +193,22 @@ def test_a_hole_no_expert_can_sink_is_refused_naming_it(tmp_path: Path) -> None:
     assert "boxed.toml: no hole expert meets the minimum" in line and "among 1000 random weights" in line, line
     assert "hole 2 (boxed): no candidate sinks there" in line and "hole 1" not in line, line
     assert json.loads(ok(root, "demo", "list", "--json")) == []
+
+
+@pytest.mark.parametrize(("line", "fragment"), [
+    ("min_sinks = 1.0", "demos.min_sinks"),
+    ("min_share = 0.9", "demos.min_share"),
+    ("max_candidates = 1000", "demos.max_candidates"),
+])
+def test_an_experiment_with_a_bad_hole_expert_minimum_exits_2(tmp_path: Path, line: str, fragment: str) -> None:
+    text = (EXPERIMENTS / "minigolf.toml").read_text(encoding="utf-8")
+    assert line in text, line
+    key = line.split(" = ")[0]
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(line, f"{key} = -1.5", 1).replace('"fields/', f'"{EXPERIMENTS}/fields/'),
+                   encoding="utf-8")
+    result = runner.invoke(app, ["experiment", "run", str(bad), "--results", str(tmp_path / "results")])
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.toml" in lines[0] and fragment in lines[0], result.stderr
+    assert not (tmp_path / "results" / "minigolf" / "runs.jsonl").exists()
