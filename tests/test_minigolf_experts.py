@@ -8,6 +8,8 @@ trajectories sampled per component with ``sample_trajectories``.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -177,7 +179,9 @@ def test_an_unreachable_minimum_is_refused_naming_the_hole(mdp: MDP, field: Fiel
     message = str(info.value)
     assert "\n" not in message and message.startswith("paper.toml: no hole expert meets the minimum")
     assert "among 10 random weights" in message  # 6 then the 4 left under the cap
-    assert "hole 1 (straight): at best" in message and "hole 5 (corner): at best" in message
+    for hole, spec in enumerate(field.holes, start=1):  # every hole named, with what it got
+        assert re.search(rf"hole {hole} \({spec.name}\): (at best [0-9.]+ sinks per episode"
+                         r" \([0-9]+% of that candidate's sinks\)|no candidate sinks there)", message), hole
 
 
 def test_hole_demos_label_the_five_strategies(mdp: MDP) -> None:
