@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from irlx.cli import app
 from irlx.envs.minigolf import PAPER_FIELD
 from irlx.envs.minigolf.field import FIELDS_DIR
-from tests.helpers_experiments import assert_picture
+from tests.helpers_experiments import EXPERIMENTS, assert_picture
 
 PAPER = PAPER_FIELD
 LABELS = [f"hole-{h}" for h in range(1, 6)]
@@ -205,8 +205,7 @@ def test_an_experiment_with_a_bad_hole_expert_minimum_exits_2(tmp_path: Path, li
     assert line in text, line
     key = line.split(" = ")[0]
     bad = tmp_path / "bad.toml"
-    bad.write_text(text.replace(line, f"{key} = -1.5", 1).replace('"fields/', f'"{EXPERIMENTS}/fields/'),
-                   encoding="utf-8")
+    bad.write_text(text.replace(line, f"{key} = -1.5", 1), encoding="utf-8")  # refused before the field is read
     result = runner.invoke(app, ["experiment", "run", str(bad), "--results", str(tmp_path / "results")])
     assert result.exit_code == 2, (result.output, result.exception)
     lines = result.stderr.strip().splitlines()
