@@ -23,7 +23,7 @@ test: $(STAMP)  ## the whole default suite (long experiments run their fast pres
 test-all: $(STAMP)  ## also the slow full-size experiment tests
 	$(BIN)/python -m pytest -m 'not stress'
 
-stress: $(STAMP)  ## crash and concurrency stress runs
+stress: $(STAMP)  ## the long reliability runs: 50 kills, every bit of the first 4 KB of store files flipped, 50 concurrent-create rounds
 	$(BIN)/python -m pytest -m stress
 
 bench: $(BENCH_STAMP)  ## side-by-side benchmarks, written to results/bench.json

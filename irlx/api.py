@@ -4,13 +4,13 @@ These are what the CLI calls, one function per command, for notebook users as we
 
     from irlx.api import learn, match
     from irlx.store import Store
-
     store = Store.open("store")
     outcome = learn(store, "grid", demos="experts", epsilon=0.1)
 
-``learn`` reads the library once, learns without holding any lock (the long part), then
-merges what it added into the library as it is *now*, under the library's lock, so two
-processes learning into one library at once both keep every policy they add.
+``learn`` holds its model (a shared lock: nobody removes or replaces it meanwhile), reads
+the library once, learns without holding the library's lock (the long part), then merges
+what it added into the library as it is *now*, under the library's lock, so two processes
+learning into one library at once both keep every policy they add.
 """
 
 from __future__ import annotations
@@ -28,11 +28,12 @@ from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
+from irlx.limits import check_mu, check_seed, check_weights, require_memory
 from irlx.model import MDP
 from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
-from irlx.store import Store, read_model_file, write_model_npz, write_output
+from irlx.store import Store, output_path, read_model_file, write_library_npz, write_model_npz, write_output
 from irlx.streams import EVALUATION, RENDER, Seed, stream
 from irlx.transfer import (
     DEFAULT_EPSILON,
@@ -89,7 +90,7 @@ def strategies_from(
         arr = np.asarray(mu, dtype=np.float64)
         if arr.shape != (mdp.n_features,) or not np.all(np.isfinite(arr)):
             raise IrlxError(f"--mu must have {mdp.n_features} finite numbers (one per feature), got {arr.size}")
-        strategies.append(Expert(StrategyKey(MU_SOURCE, mu_strategy_name(arr)), arr))
+        strategies.append(Expert(StrategyKey(MU_SOURCE, mu_strategy_name(arr)), check_mu(arr, mdp.gamma)))
     if not strategies:
         raise IrlxError("give a demo set (name or .csv path) or at least one --mu")
     labels = {s.key.name for s in strategies if s.key.source != MU_SOURCE}
@@ -115,10 +116,22 @@ def learn(
     step: str = "segment",
     progress: Progress | None = None,
 ) -> LearnOutcome:
-    """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent)."""
-    mdp = store.load_model(mdp_name)
-    experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
+    """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent).
+
+    The model is held (a shared lock) for the whole run: nobody removes or replaces it under the learner.
+    """
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
+    check_seed(seed)
+    with store.using_model(mdp_name) as mdp:
+        experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
+        store.check_writable(mdp_name, library)  # refuse a read-only or forbidden store before computing
+        return _learn(store, mdp_name, mdp, experts, library=library, epsilon=epsilon, transfer=transfer,
+                      max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
+
+
+def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, library: str, epsilon: float,
+           transfer: bool, max_iter: int, tol: float, seed: int, relearn: bool, step: str,
+           progress: Progress | None) -> LearnOutcome:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     result = learn_strategies(mdp, experts, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
                               tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
@@ -187,7 +200,8 @@ def match_strategies(
     library.check_model(mdp)
     if rollouts < 0 or length < 1:
         raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
-    rng = stream(seed, EVALUATION)
+    require_memory(16.0 * rollouts * (length + 1), f"--rollouts {rollouts} of {length} steps")
+    rng = stream(check_seed(seed), EVALUATION)
     results = []
     for key, mu_expert in experts:
         mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
@@ -204,6 +218,11 @@ def match_strategies(
 
 
 # ---- models ------------------------------------------------------------------------------
+#: Bytes a grid world needs per state while it is built: 81 (action, move) entries of value
+#: and index, with the assembly's temporaries (measured: about 2.5 KB per state at size 300).
+GRID_BYTES_PER_STATE = 4096
+
+
 def _quiet(message: str) -> AbstractContextManager[object]:
     return nullcontext()
 
@@ -219,7 +238,8 @@ def create_gridworld(store: Store, name: str, *, size: int = 100, features: int 
     from irlx.envs.gridworld import gridworld
 
     store.model_path(name)
-    mdp = gridworld(size, n_features=features, success=success, gamma=gamma, seed=seed)
+    require_memory(GRID_BYTES_PER_STATE * float(size) ** 2, f"--size {size} ({float(size) ** 2:.3g} states)")
+    mdp = gridworld(size, n_features=features, success=success, gamma=gamma, seed=check_seed(seed))
     return mdp, store.save_model(name, mdp, overwrite=force)
 
 
@@ -229,6 +249,7 @@ def create_minigolf(store: Store, name: str, *, field: str | Path | None = None,
     from irlx.envs.minigolf import PAPER_FIELD, build_minigolf, load_field
 
     store.model_path(name)
+    check_seed(seed)
     loaded = load_field(PAPER_FIELD if field is None else field)
     with announce(f"simulating every shot on {loaded.width} x {loaded.height} cells"):
         mdp = build_minigolf(loaded, gamma=gamma, seed=seed)
@@ -262,6 +283,7 @@ def import_model(store: Store, name: str, file: str | Path, *, force: bool = Fal
 
 def export_model(store: Store, name: str, file: str | Path) -> MDP:
     """Write a stored model's arrays to an ``.npz`` that :func:`import_model` reads back exactly."""
+    output_path(file, (".npz",), "the export")
     mdp = store.load_model(name)
     write_model_npz(file, mdp)
     return mdp
@@ -292,6 +314,9 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int = 
     ``length`` defaults to 125 steps (50 with ``hole_experts``), as in the paper's experiments.
     """
     store.demos_path(name)
+    check_seed(seed)
+    episodes = (candidates if hole_experts else experts) * demos
+    require_memory(24.0 * episodes * ((length or 125) + 1), f"{episodes} demonstrations of {length or 125} steps")
     model = store.load_model(mdp_name)
     if hole_experts:
         from irlx.envs.minigolf.experts import generate_hole_demos
@@ -366,7 +391,14 @@ def remove_demo_set(store: Store, name: str) -> None:
 # ---- one reward --------------------------------------------------------------------------
 def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str | Path | None = None,
           out: str | Path | None = None, tol: float = 1e-8) -> Solution:
-    """The optimal policy for ``R = Phi w``, warm-started from a saved policy; ``out`` saves the policy (.npy)."""
+    """The optimal policy for ``R = Phi w``, warm-started from a saved policy; ``out`` saves the policy (.npy).
+
+    The policy is solved for ``w / ||w||_1``, the same optimal policy, so that ``tol`` (and
+    the solver's stopping rule) is relative to the reward's scale: ``--weights 1e-300,...``
+    stops as quickly as ``--weights 1,...``; the value is scaled back.
+    """
+    if out is not None:
+        output_path(out, (".npy",), "the policy")
     model = store.load_model(mdp_name)
     start_policy = None
     if start is not None:
@@ -376,9 +408,13 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
             raise IrlxError(f"{start}: cannot read a policy (.npy of actions): {exc}") from None
     if not tol > 0:
         raise UsageError(f"--tol must be positive, got {tol}")
-    solution = optimal_policy(model, np.asarray(weights, dtype=np.float64), start=start_policy, tol=tol)
+    w = np.asarray(weights, dtype=np.float64)
+    scale = check_weights(w, model.gamma) if w.shape == (model.n_features,) else 1.0
+    solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol)
+    if scale > 0:
+        solution = replace(solution, value=float(w @ solution.mu))
     if out is not None:
-        write_output(out, lambda tmp: _save_npy(tmp, solution.policy))
+        write_output(out, lambda tmp: _save_npy(tmp, solution.policy), suffixes=(".npy",), what="the policy")
     return solution
 
 
@@ -405,13 +441,9 @@ def show_library(store: Store, mdp_name: str, library: str = DEFAULT_LIBRARY) ->
 
 def export_library(store: Store, mdp_name: str, file: str | Path, library: str = DEFAULT_LIBRARY) -> Library:
     """Write a library's ``policies`` (T x N), ``weights``, ``mu`` (T x k) and ``values`` to an ``.npz``."""
+    output_path(file, (".npz",), "the export")
     lib = store.load_library(mdp_name, library)
-
-    def make(tmp: Path) -> None:
-        with open(tmp, "wb") as handle:
-            np.savez(handle, policies=lib.policies, weights=lib.weights, mu=lib.mu, values=lib.values)
-
-    write_output(file, make)
+    write_library_npz(file, lib)
     return lib
 
 
@@ -428,8 +460,10 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
     ``strategy`` is a demo label (with ``demos``) or a learned strategy's ``NAME`` or
     ``SOURCE/NAME`` (with ``library``); ``policy`` plays one library policy instead.
     """
-    from irlx.render import render
+    from irlx.render import PICTURE_SUFFIXES, render
 
+    output_path(out, PICTURE_SUFFIXES, "the picture")
+    check_seed(seed)
     model = store.load_model(mdp_name)
     if library is not None and demos is not None:
         raise UsageError("give --library or --demos, not both")

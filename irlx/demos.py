@@ -140,8 +140,9 @@ def read_demo_csv(path: str | Path, mdp: MDP) -> DemoSet:
     """
     path = Path(path)
     try:
-        # newline="": the csv module's own line handling, so a quoted label keeps its line breaks
-        with open(path, encoding="utf-8", newline="") as handle:
+        # newline="": the csv module's own line handling, so a quoted label keeps its line breaks;
+        # utf-8-sig: a byte-order mark (spreadsheet exports) is not data
+        with open(path, encoding="utf-8-sig", newline="") as handle:
             text = handle.read()
     except (OSError, UnicodeDecodeError) as exc:
         raise DemoError(f"{path}: cannot read demo file: {exc}") from exc
@@ -150,7 +151,7 @@ def read_demo_csv(path: str | Path, mdp: MDP) -> DemoSet:
 
 def parse_demo_csv(text: str, mdp: MDP, *, source: str = "<csv>") -> DemoSet:
     """Parse the text of a demo CSV (see :func:`read_demo_csv`)."""
-    reader = csv.reader(io.StringIO(text))
+    reader = csv.reader(io.StringIO(text.removeprefix("\ufeff")))
     try:
         header = next(reader)
     except StopIteration:
@@ -195,12 +196,14 @@ def parse_demo_csv(text: str, mdp: MDP, *, source: str = "<csv>") -> DemoSet:
         raise DemoError(f"{source}: malformed CSV: {exc}") from exc
     if not records:
         raise DemoError(f"{source}: the demo file has a header but no rows")
-    length = max(max(steps) + 1 for steps in records.values())
+    for (label, episode), steps in records.items():  # before allocating: the length is the rows' count
+        if max(steps) != len(steps) - 1:
+            raise DemoError(f"{source}: episode {label}/{episode} skips time steps (t must run 0, 1, 2, ...;"
+                            f" it has {len(steps)} rows but reaches t = {max(steps)})")
+    length = max(len(steps) for steps in records.values())
     trajectories = np.full((len(records), length), -1, dtype=np.int64)
     strategy = np.empty(len(records), dtype=np.int64)
-    for i, ((label, episode), steps) in enumerate(records.items()):
-        if sorted(steps) != list(range(len(steps))):
-            raise DemoError(f"{source}: episode {label}/{episode} skips time steps (t must run 0, 1, 2, ...)")
+    for i, ((label, _), steps) in enumerate(records.items()):
         trajectories[i, : len(steps)] = [steps[t] for t in range(len(steps))]
         strategy[i] = order.index(label)
     try:

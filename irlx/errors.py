@@ -1,7 +1,10 @@
 """The one exception family for what a user can get wrong.
 
-The CLI turns every :class:`IrlxError` into one line on stderr and exit status 2;
-anything else escaping the library is a bug.
+The CLI turns every :class:`IrlxError` into one line on stderr and the error's
+``exit_status``: 2 for what the user gave (the default), 3 when the surroundings refuse
+(a full disk, a read-only or forbidden folder, a folder where a file belongs), 4 when a
+``--wait`` limit ran out on another process's lock; an interrupt exits 130. Anything
+else escaping the library is a bug (docs/store-format.md, "Failures").
 """
 
 from __future__ import annotations
@@ -9,6 +12,8 @@ from __future__ import annotations
 
 class IrlxError(Exception):
     """Base class: bad input, a missing name, a file irlx cannot use."""
+
+    exit_status = 2
 
 
 class UsageError(IrlxError):
@@ -33,6 +38,22 @@ class AmbiguousNameError(IrlxError):
 
 class StoreError(IrlxError):
     """A store file that is corrupt, foreign, of an unknown format version, or locked."""
+
+
+class ExistsError(IrlxError):
+    """A model or demo set created under a name that is taken (another process may just have taken it)."""
+
+
+class StorageError(IrlxError):
+    """The operating system refused a read or write: no space, read-only, permission, a folder in the way."""
+
+    exit_status = 3
+
+
+class LockTimeoutError(StoreError):
+    """Another process held a lock for longer than ``--wait`` allowed."""
+
+    exit_status = 4
 
 
 class FingerprintError(IrlxError):

@@ -67,8 +67,28 @@ def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
     problem = qpsolvers.Problem(P, q, A=A, b=b, lb=lb)
     solution = qpsolvers.solve_problem(problem, solver="piqp", eps_abs=1e-10, eps_rel=1e-10)
     if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
-        raise SolverError(f"hull QP (eq. 2) failed in PIQP: {solution.extras.get('info', 'no solution found')}")
+        raise SolverError(f"hull QP (eq. 2) failed in PIQP: {_piqp_failure(solution.extras.get('info'), mus)}")
     return np.clip(solution.x[:n_points], 0.0, None)
+
+
+_PIQP_STATUS = {
+    "PIQP_MAX_ITER_REACHED": "it reached its iteration limit",
+    "PIQP_PRIMAL_INFEASIBLE": "it found the problem infeasible",
+    "PIQP_DUAL_INFEASIBLE": "it found the problem unbounded",
+    "PIQP_NUMERICS": "it ran into numerical trouble",
+    "PIQP_UNSOLVED": "it did not solve the problem",
+    "PIQP_INVALID_SETTINGS": "its settings were refused",
+}
+
+
+def _piqp_failure(info: object, mus: np.ndarray) -> str:
+    """PIQP's status in words, with the scale of the points (a discount near 1 makes them huge)."""
+    status = getattr(getattr(info, "status", None), "name", None)
+    words = _PIQP_STATUS.get(str(status), "no solution found")
+    iterations = getattr(info, "iter", None)
+    after = f" after {iterations} iterations" if isinstance(iterations, int) else ""
+    return f"{words}{after} (feature expectations up to {np.abs(mus).max():.3g}; a discount very close to 1 makes" \
+           " the problem ill-conditioned)"
 
 
 def _lifted_matrices(mus: np.ndarray) -> tuple[sp.csc_matrix, sp.csc_matrix]:

@@ -64,6 +64,8 @@ class MDP:
         """
         features = _float_array(phi, "features (phi)", ndim=2)
         n_states = features.shape[0]
+        if n_states == 0 or features.shape[1] == 0:
+            raise ModelError(f"features (phi) must be a non-empty (states, features) array, got shape {features.shape}")
         transitions = stack_transitions(P, n_states)
         alpha_arr = _float_array(alpha, "alpha", ndim=1)
         try:

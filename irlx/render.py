@@ -16,7 +16,7 @@ import numpy as np
 
 from irlx.errors import IrlxError
 from irlx.model import MDP
-from irlx.store import write_output
+from irlx.store import output_path, write_output
 
 
 def likely_actions(mdp: MDP, trajectory: np.ndarray) -> np.ndarray:
@@ -30,8 +30,16 @@ def likely_actions(mdp: MDP, trajectory: np.ndarray) -> np.ndarray:
     return probs.argmax(axis=1)
 
 
+#: The picture formats ``render`` writes, named by the output's extension (matplotlib's Agg backend).
+PICTURE_SUFFIXES = (".png", ".pdf", ".svg", ".eps", ".ps")
+
+
 def render(mdp: MDP, out: str | Path, trajectories: list[np.ndarray], *, title: str = "") -> Path:
-    """Draw ``mdp`` and ``trajectories`` (each a 1-D array of states, ``-1`` padding) to ``out``."""
+    """Draw ``mdp`` and ``trajectories`` (each a 1-D array of states, ``-1`` padding) to ``out``.
+
+    The format is ``out``'s extension, one of :data:`PICTURE_SUFFIXES`; anything else is refused.
+    """
+    out = output_path(out, PICTURE_SUFFIXES, "the picture")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -43,11 +51,11 @@ def render(mdp: MDP, out: str | Path, trajectories: list[np.ndarray], *, title: 
         figure = _grid(plt, mdp, trajectories)
     if title:
         figure.axes[0].set_title(title)
-    out = Path(out)
-    picture_format = out.suffix[1:].lower() or "png"
+    picture_format = out.suffix[1:].lower()
     try:
         # written beside ``out`` and renamed over it: the temporary's name has no picture extension
-        write_output(out, lambda tmp: figure.savefig(tmp, format=picture_format, dpi=120, bbox_inches="tight"))
+        write_output(out, lambda tmp: figure.savefig(tmp, format=picture_format, dpi=120, bbox_inches="tight"),
+                     what="the picture")
     finally:
         plt.close(figure)
     return out

@@ -9,14 +9,16 @@ exact feature expectation, strategies that reference existing policy ids.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import h5py
 import numpy as np
 from typer.testing import CliRunner
 
@@ -24,6 +26,7 @@ from irlx.cli import app
 from irlx.library import Library
 from irlx.model import MDP
 from irlx.planning import feature_expectations
+from irlx.store.files import HDF5_SIGNATURE, seal
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -106,3 +109,16 @@ def check_library(library: Library, mdp: MDP, *, sample: int = 3, seed: int = 0)
         assert ids.size == learned.mixture.size
         assert ids.size == 0 or (ids.min() >= 0 and ids.max() < t), f"{learned.key.qualified_name} cites missing ids"
         assert learned.expert_mu.shape == (mdp.n_features,)
+
+
+@contextlib.contextmanager
+def edit_store_file(path: Path) -> Iterator[h5py.File]:
+    """Open a store file with h5py to change it, then seal it again as irlx would (a deliberate edit, not damage).
+
+    Files of format 1 (no irlx header) are left unsealed, as irlx wrote them then.
+    """
+    with h5py.File(path, "r+") as f:
+        yield f
+    data = path.read_bytes()
+    if not data.startswith(HDF5_SIGNATURE):
+        path.write_bytes(seal(data))

@@ -22,7 +22,7 @@ from irlx import api
 from irlx.demos import generate_demos
 from irlx.store import FORMAT_VERSION, Store
 from tests.conftest import dense_transitions, random_mdp
-from tests.helpers_reliability import run_cli, run_subprocess, store_state
+from tests.helpers_reliability import edit_store_file, run_cli, run_subprocess, store_state
 
 MODEL = random_mdp(0)  # 5 states, 3 actions, 3 features
 OTHER = random_mdp(1)
@@ -122,7 +122,7 @@ def _foreign_in_store(store: Path) -> None:
 
 def _newer_format(relative: str) -> Callable[[Path], None]:
     def edit(store: Path) -> None:
-        with h5py.File(store / relative, "r+") as f:
+        with edit_store_file(store / relative) as f:
             f.attrs["irlx_format"] = FORMAT_VERSION + 1
 
     return edit
@@ -221,6 +221,47 @@ CASES = [
     Case("model-name-taken", _import("again.npz"), ("already exists",)),
     Case("remove-model-with-library", _args("mdp", "remove", "m"), ("still has libraries",)),
     Case("gridworld-size-zero", _args("mdp", "create", "gridworld", "g0", "--size", "0"), ("grid size",)),
+    # issue 16: input refused before any work
+    Case("name-trailing-newline", _args("mdp", "create", "gridworld", "g2\n", "--size", "2"),
+         ("invalid model name", "contains '\\n'", "a name is 1 to 128 letters")),
+    Case("name-too-long", _args("mdp", "create", "gridworld", "a" * 129, "--size", "2"), ("129 characters long",)),
+    Case("name-leading-underscore", _args("demo", "generate", "m", "_d"), ("starts with '_'",)),
+    Case("mu-negative", _args("learn", "m", "--mu", "-0.1,0.5,0.5"),
+         ("--mu entries must lie in [0, 1/(1 - gamma)] = [0, 10]", "got -0.1 at entry 1")),
+    Case("mu-above-horizon", _args("learn", "m", "--mu", "0.5,10.5,0.5"), ("got 10.5 at entry 2",)),
+    Case("mu-huge", _args("match", "m", "--mu", "1e300,0,0"), ("--mu entries must lie in",)),
+    Case("mu-spaces", _args("learn", "m", "--mu", "1 2 3"), ("comma-separated numbers", "'1 2 3'")),
+    Case("weights-overflow", _args("solve", "m", "--weights", "1e308,1e308,1e308"), ("--weights are too large",)),
+    *(Case(f"seed-negative-{args[0]}", _args(*args, "--seed", "-1"), ("--seed must be a non-negative integer",))
+      for args in (["learn", "m", "--mu", MU], ["match", "m", "--mu", MU], ["demo", "generate", "m", "new"],
+                   ["mdp", "create", "gridworld", "g3", "--size", "2"])),
+    Case("csv-huge-t", _csv("huge.csv", "strategy,episode,t,state\na,0,0,1\na,0,300000000,1\n"),
+         ("huge.csv", "skips time steps", "reaches t = 300000000")),
+    Case("csv-t-1e12", _csv("tera.csv", "strategy,episode,t,state\na,0,1000000000000,1\n"),
+         ("tera.csv", "skips time steps")),
+    Case("gridworld-size-huge", _args("mdp", "create", "gridworld", "g4", "--size", "100000"),
+         ("--size 100000", "of memory, more than")),
+    Case("demos-huge", _args("demo", "generate", "m", "big", "--demos", "100000000"),
+         ("demonstrations of 125 steps", "of memory")),
+    Case("rollouts-huge", _args("match", "m", "--mu", MU, "--rollouts", "100000000"), ("--rollouts", "of memory")),
+    Case("npz-zero-states", _import("zero.npz", P=np.zeros((3, 0, 0)), phi=np.zeros((0, 3)), alpha=np.zeros(0)),
+         ("zero.npz", "non-empty")),
+    # outputs: exactly the path given, the format from its extension
+    Case("render-unknown-extension", lambda tmp, store: ["render", "m", str(tmp / "out.xyz")],
+         ("out.xyz", "must be .png or .pdf")),
+    Case("render-into-folder", lambda tmp, store: ["render", "m", str(tmp)], ("a folder; give the file",)),
+    Case("mdp-export-into-folder", lambda tmp, store: ["mdp", "export", "m", str(tmp)], ("a folder",)),
+    Case("mdp-export-wrong-extension", lambda tmp, store: ["mdp", "export", "m", str(tmp / "m.txt")],
+         ("m.txt", "must be .npz")),
+    Case("library-export-into-folder", lambda tmp, store: ["library", "export", "m", str(tmp)], ("a folder",)),
+    Case("solve-out-folder", lambda tmp, store: ["solve", "m", "--weights", "1,0,0", "--out", str(tmp)],
+         ("a folder",)),
+    Case("solve-out-wrong-extension", lambda tmp, store: ["solve", "m", "--weights", "1,0,0", "--out",
+                                                          str(tmp / "p")], ("must be .npy",)),
+    # usage errors in one line, with the --help hint
+    Case("usage-unknown-option", _args("learn", "m", "--bogus"), ("No such option: --bogus", "irlx learn --help")),
+    Case("usage-not-an-integer", _args("learn", "m", "--max-iter", "x"), ("'--max-iter'", "irlx learn --help")),
+    Case("usage-missing-argument", _args("mdp", "export", "m"), ("Missing argument", "irlx mdp export --help")),
 ]
 
 

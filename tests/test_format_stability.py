@@ -1,4 +1,4 @@
-"""Format stability: the committed format-1 store still loads, and a newer format is refused clearly.
+"""Format stability: the committed format-1 and format-2 stores load, and a newer format is refused clearly.
 
 ``tests/data/store-v1`` was written by ``tests/data/make_store.py`` (a 3 x 3 grid world,
 a demo set of two experts, a library learned from both plus one ``--mu``). Every store
@@ -8,6 +8,8 @@ fail with a message that names the file, both versions and the way out.
 
 from __future__ import annotations
 
+import hashlib
+import re
 import shutil
 from pathlib import Path
 
@@ -18,7 +20,8 @@ import pytest
 from irlx.errors import StoreError
 from irlx.planning import feature_expectations
 from irlx.store import FORMAT_VERSION, Store
-from tests.helpers_reliability import check_library, run_cli
+from irlx.store.files import USER_BLOCK
+from tests.helpers_reliability import check_library, edit_store_file, run_cli
 
 DATA = Path(__file__).resolve().parent / "data" / "store-v1"
 FILES = {"mdp": "mdp/grid.h5", "demos": "demos/experts.h5", "library": "libraries/grid/default.h5"}
@@ -96,7 +99,7 @@ def test_format_1_strategies_survive_another_demo_set_with_the_same_labels(store
 @pytest.mark.parametrize("kind", sorted(FILES))
 def test_newer_format_is_refused_with_a_clear_message(store_copy: Store, kind: str) -> None:
     path = store_copy.root / FILES[kind]
-    with h5py.File(path, "r+") as f:
+    with edit_store_file(path) as f:
         f.attrs["irlx_format"] = FORMAT_VERSION + 1
     load = {"mdp": lambda: store_copy.load_model("grid"), "demos": lambda: store_copy.load_demos("experts"),
             "library": lambda: store_copy.load_library("grid")}[kind]
@@ -111,7 +114,7 @@ def test_newer_format_is_refused_with_a_clear_message(store_copy: Store, kind: s
 @pytest.mark.parametrize("version", [0, -3])
 def test_unknown_older_format_is_refused(store_copy: Store, version: int) -> None:
     path = store_copy.root / FILES["mdp"]
-    with h5py.File(path, "r+") as f:
+    with edit_store_file(path) as f:
         f.attrs["irlx_format"] = version
     with pytest.raises(StoreError, match=f"unknown irlx format version {version}"):
         store_copy.load_model("grid")
@@ -119,7 +122,102 @@ def test_unknown_older_format_is_refused(store_copy: Store, version: int) -> Non
 
 def test_missing_stamp_is_refused(store_copy: Store) -> None:
     path = store_copy.root / FILES["library"]
-    with h5py.File(path, "r+") as f:
+    with edit_store_file(path) as f:
         del f.attrs["irlx_format"]
     with pytest.raises(StoreError, match="not an irlx file"):
         store_copy.load_library("grid")
+
+
+# ---- format 2 ------------------------------------------------------------------------------
+DATA_V2 = DATA.parent / "store-v2"
+
+
+@pytest.fixture
+def store_v2(tmp_path: Path) -> Store:
+    shutil.copytree(DATA_V2, tmp_path / "store")
+    return Store.open(tmp_path / "store")
+
+
+def _groups(f: h5py.File) -> list[h5py.Group]:
+    found = [f]
+    f.visititems(lambda _, obj: found.append(obj) if isinstance(obj, h5py.Group) else None)
+    return found
+
+
+def test_committed_format_2_files_are_sealed_and_every_group_typed() -> None:
+    assert FORMAT_VERSION == 2
+    for kind, relative in FILES.items():
+        data = (DATA_V2 / relative).read_bytes()
+        assert len(data) < 32_000
+        header, body = data[:USER_BLOCK], data[USER_BLOCK:]
+        assert header.startswith(b"IRLX-STORE-FILE\nformat 2\nsha256 ")
+        claim = header[:header.index(b"sha256 ")]
+        assert hashlib.sha256(claim + body).hexdigest().encode() in header  # the header's claim and every byte after
+        with h5py.File(DATA_V2 / relative, "r") as f:
+            assert (int(f.attrs["irlx_format"]), str(f.attrs["irlx_type"])) == (2, kind)
+            for group in _groups(f):
+                assert {"encoding-type", "encoding-version"} <= set(group.attrs), group.name
+
+
+def test_format_2_store_loads_with_its_sources() -> None:
+    store = Store.open(DATA_V2)
+    mdp = store.load_model("grid")
+    assert mdp.fingerprint == FINGERPRINT  # the same model as the format-1 store's
+    library = store.load_library("grid", mdp=mdp)
+    check_library(library, mdp, sample=4)
+    assert [tuple(s.key) for s in library.strategies][:2] == [("experts", "expert-0"), ("experts", "expert-1")]
+    assert library.strategies[2].key.source == "--mu"
+    assert {k.source for k in library.added_by} == {"experts", "--mu"}
+    demos, recorded_on = store.load_demos("experts")
+    assert recorded_on == "grid" and demos.labels == ("expert-0", "expert-1")
+
+
+def test_format_1_library_is_written_back_as_format_2_keeping_everything(store_copy: Store) -> None:
+    before = store_copy.load_library("grid")
+    learned = run_cli(["learn", "grid", "--mu", "1,1,1", "--max-iter", "3"], store_copy.root)
+    assert learned.exit_code == 0, learned.stderr
+    path = store_copy.root / FILES["library"]
+    assert path.read_bytes().startswith(b"IRLX-STORE-FILE\nformat 2\n")
+    after = store_copy.load_library("grid")
+    for name in ("policies", "weights", "mu", "values", "iteration"):
+        np.testing.assert_array_equal(getattr(after, name)[: len(before)], getattr(before, name))
+    assert after.added_by[: len(before)] == before.added_by
+    kept = after.strategies[: len(before.strategies)]
+    assert [s.key for s in kept] == [s.key for s in before.strategies]
+    for old, new in zip(before.strategies, kept, strict=True):
+        np.testing.assert_array_equal(new.mixture, old.mixture)
+    assert after.strategies[-1].key.source == "--mu"
+
+
+def _claim_format(path: Path, version: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[:USER_BLOCK] = data[:USER_BLOCK].replace(b"format 2\n", f"format {version}\n".encode())
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("kind", sorted(FILES))
+def test_a_file_claiming_a_newer_format_is_refused_before_parsing(store_v2: Store, kind: str) -> None:
+    path = store_v2.root / FILES[kind]
+    _claim_format(path, 3)
+    command = {"mdp": ["mdp", "show", "grid"], "demos": ["demo", "show", "experts"],
+               "library": ["library", "show", "grid"]}[kind]
+    outcome = run_cli(command, store_v2.root)
+    assert outcome.exit_code == 2 and outcome.stdout == ""
+    assert outcome.stderr.splitlines() == [
+        f"irlx: error: {path}: written in irlx format 3, newer than this irlx reads (2); upgrade irlx"]
+
+
+def test_a_newer_format_in_the_hdf5_attributes_is_refused_too(store_v2: Store) -> None:
+    path = store_v2.root / FILES["library"]
+    with edit_store_file(path) as f:
+        f.attrs["irlx_format"] = 3
+    with pytest.raises(StoreError, match=r"written in irlx format 3, newer than this irlx reads \(2\); upgrade irlx"):
+        store_v2.load_library("grid")
+
+
+def test_a_format_2_group_of_another_type_is_refused(store_v2: Store) -> None:
+    path = store_v2.root / FILES["library"]
+    with edit_store_file(path) as f:
+        f["policies"].attrs["encoding-version"] = "9"
+    with pytest.raises(StoreError, match=re.escape("group /policies is 'irlx.policy_set' version '9'")):
+        store_v2.load_library("grid")

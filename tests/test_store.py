@@ -19,6 +19,7 @@ from irlx.library import MU_SOURCE, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 from irlx.store import Store, read_model_file, write_model_npz
 from tests.conftest import dense_transitions, random_mdp
+from tests.helpers_reliability import edit_store_file
 
 
 @pytest.fixture
@@ -115,6 +116,16 @@ sources = st.none() | st.just(MU_SOURCE) | st.from_regex(r"[A-Za-z0-9][A-Za-z0-9
     st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), min_size=1, max_size=30)
 
 
+def _one_policy_library(mdp: MDP) -> Library:
+    """A library holding one policy (action 0 everywhere), which the strategies of these tests cite as id 0."""
+    empty = Library.empty("lib", mdp)
+    k = mdp.n_features
+    return replace(empty, policies=np.zeros((1, mdp.n_states), dtype=np.int64), weights=np.ones((1, k)) / k,
+                   mu=np.zeros((1, k)), values=np.zeros(1), epsilon=np.full(1, 0.1),
+                   added_by=(StrategyKey(None, "expert-0"),), iteration=np.zeros(1, dtype=np.int64),
+                   added_at=np.zeros(1))
+
+
 @settings(max_examples=25, deadline=None)
 @given(picked=st.lists(st.tuples(sources, st.sampled_from(["expert-0", "expert-1", "mu-0123456789"])), max_size=6,
                        unique=True))
@@ -126,7 +137,7 @@ def test_learned_strategies_round_trip_with_their_sources(picked: list[tuple[str
                         float(rng.random()), 0.1, float(i))
         for i, (source, name) in enumerate(picked)
     )
-    library = replace(Library.empty("lib", mdp), strategies=strategies)
+    library = replace(_one_policy_library(mdp), strategies=strategies)
     with tempfile.TemporaryDirectory() as tmp:
         store = Store.open(tmp)
         store.save_library("m", library)
@@ -142,8 +153,8 @@ def test_a_strategy_without_source_attribute_loads_with_none(store: Store) -> No
     mdp = random_mdp(4)
     learned = LearnedStrategy(StrategyKey("a", "e"), np.zeros(mdp.n_features), np.array([0]), np.array([1.0]), 0.0,
                               0.1, 0.0)
-    path = store.save_library("m", replace(Library.empty("lib", mdp), strategies=(learned,)))
-    with h5py.File(path, "r+") as f:
+    path = store.save_library("m", replace(_one_policy_library(mdp), strategies=(learned,)))
+    with edit_store_file(path) as f:
         assert f["strategies/00000"].attrs["source"] == "a"
         del f["strategies/00000"].attrs["source"]
     assert [tuple(s.key) for s in store.load_library("m", "lib").strategies] == [(None, "e")]
@@ -270,7 +281,7 @@ def test_wrong_kind_is_refused(store: Store) -> None:
 
 def test_newer_format_is_refused(store: Store) -> None:
     path = store.save_model("m", random_mdp(0))
-    with h5py.File(path, "r+") as f:
+    with edit_store_file(path) as f:
         f.attrs["irlx_format"] = store_module.FORMAT_VERSION + 1
     with pytest.raises(StoreError, match=rf"{path}: written in irlx format {store_module.FORMAT_VERSION + 1}"):
         store.load_model("m")
@@ -278,7 +289,7 @@ def test_newer_format_is_refused(store: Store) -> None:
 
 def test_tampered_arrays_fail_the_fingerprint(store: Store) -> None:
     path = store.save_model("m", random_mdp(0))
-    with h5py.File(path, "r+") as f:
+    with edit_store_file(path) as f:
         f["features"][0, 0] = 1.0 - f["features"][0, 0]
     with pytest.raises(StoreError, match="fingerprint"):
         store.load_model("m")
@@ -291,8 +302,8 @@ def test_failed_write_keeps_the_old_file_and_no_temporary(store: Store, monkeypa
     def broken(*args: object, **kwargs: object) -> None:
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(store_module, "_write_csr", broken)
-    with pytest.raises(RuntimeError, match="disk full"):
+    monkeypatch.setattr(store_module.codec, "write_csr", broken)
+    with pytest.raises(StoreError, match=r"cannot encode the file \(RuntimeError: disk full\); nothing written"):
         store.save_model("m", random_mdp(1), overwrite=True)
     monkeypatch.undo()
     assert store.load_model("m").fingerprint == old.fingerprint

@@ -19,6 +19,7 @@ from irlx.cli import app
 from irlx.errors import AmbiguousNameError
 from irlx.library import MU_SOURCE, Expert, LearnedStrategy, Library, StrategyKey
 from tests.conftest import random_mdp
+from tests.helpers_reliability import edit_store_file
 
 runner = CliRunner()
 LABELS = ["expert-0", "expert-1", "expert-2"]
@@ -179,7 +180,6 @@ def test_each_policy_records_the_source_that_added_it(tmp_path: Path) -> None:
 
 def test_a_library_without_policy_sources_loads_and_grows(tmp_path: Path) -> None:
     # files written before per-policy sources have no origin_source dataset: unknown, shown by name alone
-    import h5py  # only to age a file as an older irlx wrote it
 
     root = tmp_path / "store"
     ok(root, "mdp", "create", "gridworld", "g", "--size", "5", "--features", "3")
@@ -187,7 +187,7 @@ def test_a_library_without_policy_sources_loads_and_grows(tmp_path: Path) -> Non
     ok(root, "learn", "g", "a", "--max-iter", "3")
     from irlx.store import Store
 
-    with h5py.File(Store.open(root).library_path("g", "default"), "r+") as f:
+    with edit_store_file(Store.open(root).library_path("g", "default")) as f:
         del f["policies"]["origin_source"]
     before = json.loads(ok(root, "library", "show", "g", "--json"))["policies"]
     assert before and all(p["source"] is None for p in before)

@@ -9,8 +9,10 @@ Only this package imports typer and prints. docs/cli.md is the reference.
 
 from __future__ import annotations
 
+import sys
+
 from irlx.cli import demo, experiment, learning, library, mdp, render
-from irlx.cli.common import Typer
+from irlx.cli.common import INTERRUPTED, Typer, say
 
 app = Typer(
     name="irlx",
@@ -31,7 +33,11 @@ app.command()(experiment.report)
 
 def main() -> None:
     """Console entry point."""
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:  # before or after a command's own handler
+        say(INTERRUPTED)
+        sys.exit(130)
 
 
 __all__ = ["app", "main"]

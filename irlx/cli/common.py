@@ -1,8 +1,10 @@
 """What every command shares: the consoles, the store option, the error handler and JSON printing.
 
 Only the ``irlx.cli`` package imports typer and prints. Every :class:`IrlxError` becomes one
-line on stderr and exit status 2; ``--json`` prints one JSON document on stdout instead of
-the tables; progress bars and spinners go to stderr so that stdout stays clean for scripts.
+line on stderr and its exit status (2 for bad input, 3 when the surroundings refuse, 4 when
+``--wait`` runs out; docs/store-format.md, "Failures"); ``--json`` prints one JSON document
+on stdout instead of the tables (non-finite numbers as ``null``: JSON has no Infinity);
+progress bars and spinners go to stderr so that stdout stays clean for scripts.
 """
 
 from __future__ import annotations
@@ -38,42 +40,76 @@ StoreOpt = Annotated[
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON document instead of tables.")]
 LibraryOpt = Annotated[str, typer.Option("--library", "-l", help="Library name.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Replace an existing one of that name.")]
+WaitOpt = Annotated[float | None, typer.Option(
+    "--wait", metavar="SECONDS", show_default=False,
+    help="Give up after SECONDS waiting for another irlx process to release the model or library "
+         "(default: wait as long as it takes).")]
+
+
+INTERRUPTED = "irlx: interrupted; the store is unchanged by the unfinished command"
 
 
 def handled(command: F) -> F:
-    """Turn library errors into one clear line on stderr and exit status 2."""
+    """Turn library errors into one clear line on stderr and the error's exit status."""
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return command(*args, **kwargs)
         except IrlxError as exc:
-            err.print(f"irlx: error: {exc}", markup=False, highlight=False, soft_wrap=True)
-            raise typer.Exit(2) from None
+            say(f"irlx: error: {exc}")
+            raise typer.Exit(exc.exit_status) from None
         except KeyboardInterrupt:
-            err.print("irlx: interrupted; the store is unchanged by the unfinished command", markup=False)
+            say(INTERRUPTED)
             raise typer.Exit(130) from None
 
     return wrapper  # type: ignore[return-value]
 
 
-def open_store(store: Path | None) -> Store:
-    return Store.open(store)
+def say(line: str) -> None:
+    """One line on stderr, whatever newlines the message held.
+
+    Written directly, not through rich: an interrupt arriving while rich still buffers a line
+    would print that line again with the next message.
+    """
+    sys.stderr.write(" ".join(line.split()) + "\n")
+    sys.stderr.flush()
+
+
+def open_store(store: Path | None, wait: float | None = None) -> Store:
+    """The store, telling stderr when a lock has been waited on for a second."""
+    return Store.open(store, wait=wait, on_wait=lambda message: say(f"irlx: {message}"))
 
 
 def vector(text: str, what: str) -> list[float]:
     """A comma-separated option value as finite floats (``--mu 0.1,0.2``)."""
+    parts = [x.strip() for x in text.split(",")]
+    if parts and parts[-1] == "":
+        parts.pop()  # a trailing comma
     try:
-        values = [float(x) for x in text.replace(" ", "").split(",") if x != ""]
+        values = [float(x) for x in parts]
     except ValueError:
-        raise UsageError(f"{what} must be comma-separated numbers, got {text!r}") from None
+        raise UsageError(f"{what} must be comma-separated numbers (e.g. 0.5,1,2), got {text!r}") from None
     if not values or not all(math.isfinite(v) for v in values):
         raise UsageError(f"{what} must be finite comma-separated numbers, got {text!r}")
     return values
 
 
 def print_json(document: Any) -> None:
-    sys.stdout.write(json.dumps(document, default=_json_default) + "\n")
+    """One JSON document on stdout; NaN and infinities (which JSON cannot hold) become ``null``."""
+    sys.stdout.write(json.dumps(_finite(document), default=_json_default, allow_nan=False) + "\n")
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _finite(value.tolist())
+    return value
 
 
 def _json_default(value: Any) -> Any:
@@ -177,7 +213,30 @@ class _Command(_ClickHelp, TyperCommand):
 
 
 class _Group(_ClickHelp, TyperGroup):
-    pass
+    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:
+        """Usage errors as one line, ``irlx: error: ...`` with the ``--help`` hint; Ctrl-C as one line, exit 130."""
+        from typer._click.exceptions import ClickException, NoArgsIsHelpError
+        from typer.exceptions import Abort
+
+        prog_name = prog_name or "irlx"
+        try:
+            status = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
+                                  standalone_mode=False, **extra)
+        except NoArgsIsHelpError:
+            return super().main(args=args, prog_name=prog_name, complete_var=complete_var,
+                                standalone_mode=standalone_mode, **extra)  # shows the help, as usual
+        except ClickException as exc:
+            ctx = getattr(exc, "ctx", None)
+            where = ctx.command_path if ctx is not None else "irlx"
+            say(f"irlx: error: {exc.format_message()} (see `{where} --help`)")
+            sys.exit(exc.exit_code)
+        except (Abort, KeyboardInterrupt):
+            say(INTERRUPTED)
+            sys.exit(130)
+        if not standalone_mode:
+            return status
+        sys.exit(status if isinstance(status, int) else 0)
 
 
 class Typer(typer.Typer):

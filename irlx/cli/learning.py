@@ -17,6 +17,7 @@ from irlx.cli.common import (
     JsonOpt,
     LibraryOpt,
     StoreOpt,
+    WaitOpt,
     err,
     fmt,
     handled,
@@ -74,6 +75,7 @@ def learn(
              "solves).")] = "segment",
     store: StoreOpt = None,
     as_json: JsonOpt = False,
+    wait: WaitOpt = None,
 ) -> None:
     """Learn strategies into a library, reusing what it holds (Algorithm 1).
 
@@ -83,7 +85,7 @@ def learn(
         raise UsageError(f"--step must be segment or hull, got {step!r}")
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
-        outcome = api.learn(open_store(store), mdp, demos=demos, mus=mus, library=library, epsilon=epsilon,
+        outcome = api.learn(open_store(store, wait), mdp, demos=demos, mus=mus, library=library, epsilon=epsilon,
                             transfer=not no_transfer, max_iter=max_iter, tol=tol, seed=seed, relearn=relearn,
                             step=step, progress=progress)
     if as_json:

@@ -16,6 +16,7 @@ from irlx.cli.common import (
     LibraryOpt,
     StoreOpt,
     Typer,
+    WaitOpt,
     fmt,
     handled,
     open_store,
@@ -79,7 +80,7 @@ def library_export(mdp: ModelArg, file: Annotated[Path, typer.Argument(help="Out
 @app.command("remove")
 @handled
 def library_remove(mdp: ModelArg, name: Annotated[str, typer.Argument(help="Library name.")],
-                   store: StoreOpt = None) -> None:
-    """Remove a library."""
-    api.remove_library(open_store(store), mdp, name)
+                   store: StoreOpt = None, wait: WaitOpt = None) -> None:
+    """Remove a library (waits for its writers)."""
+    api.remove_library(open_store(store, wait), mdp, name)
     out.print(f"removed library {name} of {mdp}")

@@ -17,6 +17,7 @@ from irlx.cli.common import (
     JsonOpt,
     StoreOpt,
     Typer,
+    WaitOpt,
     err,
     handled,
     open_store,
@@ -54,9 +55,10 @@ def create_gridworld(
     seed: Annotated[int, typer.Option(help="Seed of the feature centres and widths.")] = 0,
     force: ForceOpt = False,
     store: StoreOpt = None,
+    wait: WaitOpt = None,
 ) -> None:
     """The paper's grid world (Sec. IV-A): SIZE x SIZE cells, 9 actions, RBF features."""
-    mdp, path = api.create_gridworld(open_store(store), name, size=size, features=features, success=success,
+    mdp, path = api.create_gridworld(open_store(store, wait), name, size=size, features=features, success=success,
                                      gamma=gamma, seed=seed, force=force)
     out.print(f"created model [bold]{name}[/]: {_summary(mdp)} ({path})")
 
@@ -71,9 +73,10 @@ def create_minigolf(
     seed: Annotated[int, typer.Option(help="Seed of the shot-noise draws.")] = 0,
     force: ForceOpt = False,
     store: StoreOpt = None,
+    wait: WaitOpt = None,
 ) -> None:
     """The mini-golf field (Sec. IV-B): ball cells as states, 4 directions x 6 speeds, a feature per wall and hole."""
-    mdp, path = api.create_minigolf(open_store(store), name, field=field, gamma=gamma, seed=seed, force=force,
+    mdp, path = api.create_minigolf(open_store(store, wait), name, field=field, gamma=gamma, seed=seed, force=force,
                                     announce=err.status)
     out.print(f"created model [bold]{name}[/]: {_summary(mdp, transitions=True)} ({path})")
 
@@ -112,9 +115,10 @@ def mdp_import(
     file: Annotated[Path, typer.Argument(help=".npz or .h5 with P, phi, alpha, gamma.")],
     force: ForceOpt = False,
     store: StoreOpt = None,
+    wait: WaitOpt = None,
 ) -> None:
     """Import a model: P dense (A, S, S) or CSR parts of the stacked (A*S, S) matrix, phi, alpha, gamma."""
-    mdp = api.import_model(open_store(store), name, file, force=force)
+    mdp = api.import_model(open_store(store, wait), name, file, force=force)
     out.print(f"imported model [bold]{name}[/]: {_summary(mdp)}")
 
 
@@ -161,7 +165,7 @@ def mdp_show(name: NameArg, store: StoreOpt = None, as_json: JsonOpt = False) ->
 
 @app.command("remove")
 @handled
-def mdp_remove(name: NameArg, store: StoreOpt = None) -> None:
-    """Remove a model (refused while it still has libraries)."""
-    api.remove_model(open_store(store), name)
+def mdp_remove(name: NameArg, store: StoreOpt = None, wait: WaitOpt = None) -> None:
+    """Remove a model (waits for its learners; refused while it still has libraries)."""
+    api.remove_model(open_store(store, wait), name)
     out.print(f"removed model {name}")

@@ -1,9 +1,10 @@
-"""Write the small format-1 store under ``tests/data/store-v1`` that ``test_format_stability`` loads.
+"""Write the small store of the current format under ``tests/data/store-vN`` that ``test_format_stability`` loads.
 
 Run from the repository root: ``python -m tests.data.make_store``. Everything is seeded,
 so the content is the same on every run (the HDF5 bytes also hold ``written_at`` and
-``added_at`` times, which the test does not compare). Regenerate it only when adding a
-*new* format version's store beside it; the v1 files are kept so that v1 stays readable.
+``added_at`` times, which the test does not compare). Run it only when adding a *new*
+format version's store beside the older ones, which are kept so that they stay readable:
+``store-v1`` (written by irlx before files carried a checksum) and ``store-v2``.
 """
 
 from __future__ import annotations

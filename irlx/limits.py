@@ -1,0 +1,73 @@
+"""Inputs refused before any work: sizes against what they would allocate, seeds, mu and weights in range.
+
+A size a user gives (a grid's side, a number of demonstrations or rollouts, a CSV's time
+index, an npz member) is refused with one line when the arrays it implies would not fit in
+the memory this machine has available, instead of failing (or thrashing) mid-allocation.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from irlx.errors import IrlxError, UsageError
+
+
+def available_memory() -> int:
+    """Bytes of memory available now (``MemAvailable`` on Linux, else the physical memory)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        return 1 << 62
+
+
+def require_memory(nbytes: float, what: str) -> None:
+    """Refuse ``what`` when it would allocate more than the available memory."""
+    available = available_memory()
+    if not nbytes <= available:
+        raise IrlxError(f"{what} would need {_size(nbytes)} of memory, more than the {_size(available)} available")
+
+
+def _size(nbytes: float) -> str:
+    for unit in ("bytes", "KB", "MB", "GB", "TB"):
+        if nbytes < 1024 or unit == "TB":
+            return f"{nbytes:.3g} {unit}" if unit != "bytes" else f"{int(nbytes)} bytes"
+        nbytes /= 1024
+    return f"{nbytes:.3g} PB"  # pragma: no cover
+
+
+def check_seed(seed: Any, what: str = "--seed") -> Any:
+    """A seed is a non-negative integer (numpy's SeedSequence takes no other), or a SeedSequence itself."""
+    if isinstance(seed, np.random.SeedSequence):
+        return seed
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise UsageError(f"{what} must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def check_mu(mu: np.ndarray, gamma: float, what: str = "--mu") -> np.ndarray:
+    """An expert feature expectation lies in ``[0, 1/(1 - gamma)]^k``: features lie in [0, 1] (eq. 1)."""
+    bound = 1.0 / (1.0 - gamma)
+    outside = np.flatnonzero(~((mu >= 0) & (mu <= bound * (1 + 1e-12))))
+    if outside.size:
+        i = int(outside[0])
+        raise UsageError(f"{what} entries must lie in [0, 1/(1 - gamma)] = [0, {bound:g}] (features lie in [0, 1]),"
+                         f" got {mu[i]:g} at entry {i + 1}")
+    return mu
+
+
+def check_weights(w: np.ndarray, gamma: float, what: str = "--weights") -> float:
+    """``||w||_1``, refused where the values ``|w . mu| <= ||w||_1 / (1 - gamma)`` would overflow."""
+    scale = float(np.abs(w).sum()) if np.all(np.isfinite(w)) else float("inf")
+    if not np.isfinite(scale / (1.0 - gamma) * 1e6):
+        raise UsageError(f"{what} are too large: values up to ||w||_1 / (1 - gamma) would overflow a float")
+    return scale

@@ -1,0 +1,246 @@
+"""The :class:`Store`: named models, demo sets and libraries in one folder, with their locks.
+
+Locks (docs/store-format.md, "Locks"): a library's read-modify-write holds an exclusive
+``flock`` on its side file ``NAME.h5.lock``. A learner holds a *shared* ``flock`` on its
+model's file itself for its whole run, and replacing or removing a model takes it
+exclusively, so a model never changes or vanishes under a learner (and reading a model
+leaves no lock file behind).
+Creating a name that exists fails atomically (a hard link, not a check then a rename).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from irlx.demos import DemoSet
+from irlx.errors import ExistsError, FingerprintError, IrlxError, NotFoundError, StoreError
+from irlx.library import DEFAULT_LIBRARY, Library
+from irlx.model import MDP
+from irlx.store import codec
+from irlx.store.files import check_writable, locked, names_in, read_file, unlink_lock, write_store_file
+
+STORE_ENV = "IRLX_STORE"
+DEFAULT_STORE = "store"
+NAME_RULE = "1 to 128 letters, digits, '_', '.' or '-', starting with a letter or digit"
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+
+
+def check_name(name: str, what: str) -> str:
+    """Names become file names: the whole name must follow :data:`NAME_RULE`."""
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise IrlxError(f"invalid {what} name {name!r} ({_why(name)}): a name is {NAME_RULE}")
+    return name
+
+
+def _why(name: object) -> str:
+    if not isinstance(name, str) or not name:
+        return "empty"
+    if len(name) > 128:
+        return f"{len(name)} characters long"
+    if not name[0].isascii() or not name[0].isalnum():
+        return f"starts with {name[0]!r}"
+    bad = next(c for c in name if not (c.isascii() and (c.isalnum() or c in "_.-")))
+    return f"contains {bad!r}"
+
+
+@dataclass(frozen=True)
+class Store:
+    """A store folder. Methods raise :class:`NotFoundError` for unknown names.
+
+    ``wait`` bounds how long an operation waits for another process's lock (None: as long
+    as it takes); ``on_wait`` is told, once, when a wait has lasted a second.
+    """
+
+    root: Path
+    wait: float | None = None
+    on_wait: Callable[[str], None] | None = None
+
+    @classmethod
+    def open(cls, root: str | Path | None = None, *, wait: float | None = None,
+             on_wait: Callable[[str], None] | None = None) -> Store:
+        """``root``, else ``$IRLX_STORE``, else ``./store``; created on first write, not here."""
+        chosen = root if root is not None else os.environ.get(STORE_ENV) or DEFAULT_STORE
+        path = Path(chosen)
+        if path.exists() and not path.is_dir():
+            raise StoreError(f"store {path} exists and is not a folder")
+        if wait is not None and not wait >= 0:
+            raise IrlxError(f"--wait must be a number of seconds >= 0, got {wait}")
+        return cls(path, wait, on_wait)
+
+    # ---- paths and locks ---------------------------------------------------------------
+    def model_path(self, name: str) -> Path:
+        return self.root / "mdp" / f"{check_name(name, 'model')}.h5"
+
+    def demos_path(self, name: str) -> Path:
+        return self.root / "demos" / f"{check_name(name, 'demo set')}.h5"
+
+    def library_path(self, mdp_name: str, name: str) -> Path:
+        return self.root / "libraries" / check_name(mdp_name, "model") / f"{check_name(name, 'library')}.h5"
+
+    def _lock(self, path: Path, what: str) -> contextlib.AbstractContextManager[None]:
+        return locked(path.with_name(path.name + ".lock"), shared=False, what=what, wait=self.wait,
+                      on_wait=self.on_wait)
+
+    @contextlib.contextmanager
+    def _model_lock(self, name: str, *, shared: bool) -> Iterator[Path]:
+        """The model file itself locked (shared: to use it; exclusive: to replace or remove it)."""
+        path = self._require(self.model_path(name), "model", name, "irlx mdp list")
+        try:
+            with locked(path, shared=shared, what=f"model {name!r}", wait=self.wait, on_wait=self.on_wait,
+                        create=False):
+                yield path
+        except FileNotFoundError:
+            raise NotFoundError(f"model {name!r} was removed from store {self.root} meanwhile") from None
+
+    @contextlib.contextmanager
+    def using_model(self, name: str) -> Iterator[MDP]:
+        """The model, held (shared) for the block: nobody replaces or removes it meanwhile."""
+        with self._model_lock(name, shared=True):
+            yield self.load_model(name)
+
+    def check_writable(self, mdp_name: str, library: str) -> None:
+        """Refuse now, before long work, a library that could not be written at the end."""
+        check_writable(self.library_path(mdp_name, library).parent)
+
+    def _require(self, path: Path, what: str, name: str, listing: str) -> Path:
+        if not path.is_file():
+            if path.is_dir():
+                raise StoreError(f"{path}: a folder where the store file of {what} {name!r} belongs")
+            raise NotFoundError(f"no {what} {name!r} in store {self.root} (see `{listing}`)")
+        return path
+
+    # ---- models ------------------------------------------------------------------------
+    def save_model(self, name: str, mdp: MDP, *, overwrite: bool = False) -> Path:
+        path = self.model_path(name)
+        if not overwrite:
+            self._create(path, lambda f: codec.write_model(f, name, mdp), f"model {name!r}")
+            return path
+        if not path.is_file():
+            write_store_file(path, lambda f: codec.write_model(f, name, mdp))
+            return path
+        with self._model_lock(name, shared=False):  # waits for the model's learners
+            libraries = self.library_names(name)
+            if libraries and self.model_info(name)["fingerprint"] != mdp.fingerprint:
+                raise IrlxError(
+                    f"model {name!r} has libraries ({', '.join(libraries)}) learned on it; replacing it by a"
+                    " different model would orphan them: save under another name"
+                )
+            write_store_file(path, lambda f: codec.write_model(f, name, mdp))
+        return path
+
+    def _create(self, path: Path, write: Callable[[Any], None], what: str) -> None:
+        try:
+            write_store_file(path, write, replace=False)
+        except ExistsError:
+            raise ExistsError(f"{what} already exists in {self.root} (remove it first, or --force)") from None
+
+    def load_model(self, name: str) -> MDP:
+        path = self._require(self.model_path(name), "model", name, "irlx mdp list")
+        return read_file(path, lambda f: codec.read_model(codec.Reader(f, path, "mdp")))
+
+    def model_names(self) -> list[str]:
+        return names_in(self.root / "mdp")
+
+    def model_info(self, name: str) -> dict[str, Any]:
+        """What ``mdp list``/``show`` print, read from attributes without building the model."""
+        path = self._require(self.model_path(name), "model", name, "irlx mdp list")
+        return read_file(path, lambda f: codec.model_info(codec.Reader(f, path, "mdp"), name))
+
+    def remove_model(self, name: str) -> None:
+        """Remove a model, waiting for its learners; refused while it has libraries (they would be orphaned)."""
+        with self._model_lock(name, shared=False) as path:  # waits for the model's learners
+            libraries = self.library_names(name)
+            if libraries:
+                raise IrlxError(
+                    f"model {name!r} still has libraries ({', '.join(libraries)}); remove them first"
+                    f" with `irlx library remove {name} NAME`"
+                )
+            _unlink(path)
+
+    # ---- demos -------------------------------------------------------------------------
+    def save_demos(self, name: str, demos: DemoSet, *, mdp_name: str, overwrite: bool = False) -> Path:
+        path = self.demos_path(name)
+        if not overwrite:
+            self._create(path, lambda f: codec.write_demos(f, name, demos, mdp_name), f"demo set {name!r}")
+        else:
+            write_store_file(path, lambda f: codec.write_demos(f, name, demos, mdp_name))
+        return path
+
+    def load_demos(self, name: str) -> tuple[DemoSet, str]:
+        """The demo set and the name of the model it was recorded on."""
+        path = self._require(self.demos_path(name), "demo set", name, "irlx demo list")
+        return read_file(path, lambda f: codec.read_demos(codec.Reader(f, path, "demos")))
+
+    def demo_names(self) -> list[str]:
+        return names_in(self.root / "demos")
+
+    def remove_demos(self, name: str) -> None:
+        _unlink(self._require(self.demos_path(name), "demo set", name, "irlx demo list"))
+
+    # ---- libraries ---------------------------------------------------------------------
+    def library_names(self, mdp_name: str) -> list[str]:
+        return names_in(self.root / "libraries" / check_name(mdp_name, "model"))
+
+    def load_library(self, mdp_name: str, name: str = DEFAULT_LIBRARY, *, mdp: MDP | None = None) -> Library:
+        """The stored library, checked against ``mdp`` (fingerprint, action range) when given."""
+        path = self._require(self.library_path(mdp_name, name), "library", name,
+                             f"irlx library list {mdp_name}")
+        n_actions = None if mdp is None else mdp.n_actions
+        library = read_file(path, lambda f: codec.read_library(codec.Reader(f, path, "library"), n_actions))
+        if mdp is not None:
+            try:
+                library.check_model(mdp)
+            except FingerprintError as exc:
+                raise FingerprintError(f"{path}: {exc}") from None
+        return library
+
+    def load_or_empty_library(self, mdp_name: str, mdp: MDP, name: str = DEFAULT_LIBRARY) -> Library:
+        if self.library_path(mdp_name, name).exists():
+            return self.load_library(mdp_name, name, mdp=mdp)
+        return Library.empty(name, mdp)
+
+    @contextlib.contextmanager
+    def locked_library(self, mdp_name: str, name: str = DEFAULT_LIBRARY) -> Iterator[Path]:
+        """Hold the library's exclusive lock for a read-modify-write."""
+        path = self.library_path(mdp_name, name)
+        with self._lock(path, f"library {name!r} of model {mdp_name!r}"):
+            yield path
+
+    def update_library(
+        self, mdp_name: str, mdp: MDP, name: str, change: Callable[[Library], Library]
+    ) -> Library:
+        """Under the library's lock: load it (or start empty), apply ``change``, save atomically."""
+        with self.locked_library(mdp_name, name) as path:
+            current = self.load_or_empty_library(mdp_name, mdp, name)
+            updated = change(current)
+            updated.check_model(mdp)
+            write_store_file(path, lambda f: codec.write_library(f, updated))
+            return updated
+
+    def save_library(self, mdp_name: str, library: Library) -> Path:
+        """Replace the stored library by ``library`` (under its lock)."""
+        with self.locked_library(mdp_name, library.name) as path:
+            write_store_file(path, lambda f: codec.write_library(f, library))
+        return path
+
+    def remove_library(self, mdp_name: str, name: str) -> None:
+        path = self._require(self.library_path(mdp_name, name), "library", name,
+                             f"irlx library list {mdp_name}")
+        with self.locked_library(mdp_name, name):
+            _unlink(self._require(path, "library", name, f"irlx library list {mdp_name}"))
+            unlink_lock(path.with_name(path.name + ".lock"))  # held exclusively: waiters re-check
+
+
+def _unlink(path: Path) -> None:
+    from irlx.store.files import os_refusal
+
+    try:
+        path.unlink()
+    except OSError as exc:
+        raise os_refusal(exc, path, "remove it") from None

@@ -1,0 +1,167 @@
+"""Model files brought by users (``.npz``, ``.h5``) and the npz exports irlx writes for them.
+
+Exports are written exactly to the path given, atomically in the target's own folder, and
+only as ``.npz`` (the format the extension names); a folder or another extension is refused.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import scipy.sparse as sp
+
+from irlx.errors import IrlxError, ModelError
+from irlx.library import Library
+from irlx.limits import require_memory
+from irlx.model import MDP
+from irlx.store.files import atomic_write, atomic_write_bytes, read_file
+
+_MODEL_KEYS = ("P", "phi", "alpha", "gamma")
+_CSR_KEYS = ("P_data", "P_indices", "P_indptr", "P_shape")
+
+
+def read_model_file(path: str | Path, *, kind: str = "imported") -> MDP:
+    """An MDP from a user's ``.npz`` or ``.h5``: ``P`` (dense ``(A, S, S)`` or CSR parts), ``phi``, ``alpha``,
+    ``gamma``.
+
+    CSR parts are ``P_data``, ``P_indices``, ``P_indptr``, ``P_shape`` in an npz, or a group
+    ``P`` with ``data``/``indices``/``indptr`` and a ``shape`` attribute in HDF5; the
+    stacked matrix is ``(A*S, S)`` with row ``a*S + s`` (as ``irlx mdp export`` writes).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise IrlxError(f"{path}: no such file")
+    if path.is_dir():
+        raise IrlxError(f"{path}: a folder, not a model file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npz":
+            arrays = _read_npz(path)
+        elif suffix in (".h5", ".hdf5"):
+            arrays = read_file(path, lambda f: _read_model_h5(f, path), store_file=False)
+        else:
+            raise IrlxError(f"{path}: model files must be .npz or .h5, not {suffix or 'extensionless'}")
+        return MDP.from_arrays(arrays["P"], arrays["phi"], arrays["alpha"], arrays["gamma"], kind=kind,
+                               params={"source": path.name})
+    except ModelError as exc:
+        raise ModelError(f"{path}: {exc}") from None
+
+
+def output_path(path: str | Path, suffixes: tuple[str, ...], what: str = "the output") -> Path:
+    """The output path itself, checked before any work: a file (not a folder), its extension one of ``suffixes``.
+
+    The extension names the format; nothing is appended to the path given.
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise IrlxError(f"{target}: a folder; give the file to write {what} to, e.g. {target / ('out' + suffixes[0])}")
+    if target.suffix.lower() not in suffixes:
+        raise IrlxError(f"{target}: the format of {what} is taken from the file's extension, which must be "
+                        + " or ".join(suffixes) + f", not {target.suffix or 'none'}")
+    return target
+
+
+def write_output(path: str | Path, make: Callable[[Path], Any], *, suffixes: tuple[str, ...] | None = None,
+                 what: str = "the output") -> Path:
+    """Write a user's output file (an export, a policy, a picture) atomically, exactly at ``path``.
+
+    ``make`` writes the content into the temporary path it is given (beside ``path``, in the
+    target's own folder, so the final rename stays on one file system); a failure leaves
+    ``path`` as it was and no temporary behind. ``suffixes``: the extensions accepted.
+    """
+    target = output_path(path, suffixes, what) if suffixes else Path(path)
+    atomic_write(target, make, what=f"write {what}")
+    return target
+
+
+def write_model_npz(path: str | Path, mdp: MDP) -> Path:
+    """The arrays :func:`read_model_file` reads, CSR parts of the stacked transitions (round-trips exactly)."""
+    P = mdp.transitions
+    return _write_npz(path, P_data=P.data, P_indices=P.indices, P_indptr=P.indptr, P_shape=np.array(P.shape),
+                      phi=mdp.features, alpha=mdp.alpha, gamma=np.float64(mdp.gamma))
+
+
+def write_library_npz(path: str | Path, library: Library) -> Path:
+    """A library's policies ``(T, N)``, weights and mu ``(T, k)`` and values ``(T,)`` as an npz."""
+    return _write_npz(path, policies=library.policies, weights=library.weights, mu=library.mu,
+                      values=library.values)
+
+
+def _write_npz(path: str | Path, **arrays: np.ndarray) -> Path:
+    target = output_path(path, (".npz",), "the export")
+    atomic_write_bytes(target, lambda handle: np.savez(handle, **arrays), what="write the export")
+    return target
+
+
+def _read_npz(path: Path) -> dict[str, Any]:
+    try:
+        # our own handle: np.load leaks the one it opens when the file is not a zip
+        with open(path, "rb") as handle, np.load(handle, allow_pickle=False) as data:
+            keys = set(data.files)
+            wanted = [k for k in _MODEL_KEYS if k in keys]
+            if "P" not in keys and set(_CSR_KEYS) <= keys:
+                wanted += list(_CSR_KEYS)
+            sizes = {k: data.zip.getinfo(f"{k}.npy").file_size for k in wanted}
+            require_memory(2 * sum(sizes.values()), f"{path}: reading {', '.join(wanted)}")
+            out = {k: data[k] for k in wanted}  # only these members are decompressed
+    except IrlxError:
+        raise
+    except (zipfile.BadZipFile, KeyError, OSError, ValueError, EOFError, RuntimeError) as exc:
+        raise IrlxError(f"{path}: not a readable .npz file: {' '.join(str(exc).split())[:200]}") from None
+    if "P" not in out and set(_CSR_KEYS) <= set(out):
+        out["P"] = csr_from_parts(out["P_data"], out["P_indices"], out["P_indptr"], out["P_shape"])
+    return _require(out, path)
+
+
+def _read_model_h5(f: h5py.File, path: Path) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key in ("phi", "alpha", "gamma"):
+        if key in f:
+            out[key] = f[key][()]
+        elif key in f.attrs:
+            out[key] = f.attrs[key]
+    if "P" in f:
+        if isinstance(f["P"], h5py.Group):
+            group = f["P"]
+            if "shape" not in group.attrs or not {"data", "indices", "indptr"} <= set(group):
+                raise IrlxError(f"{path}: group P needs data, indices, indptr datasets and a shape attribute")
+            out["P"] = csr_from_parts(group["data"][()], group["indices"][()], group["indptr"][()],
+                                      group.attrs["shape"])
+        else:
+            out["P"] = f["P"][()]
+    return _require(out, path)
+
+
+def _require(arrays: dict[str, Any], path: Path) -> dict[str, Any]:
+    missing = [k for k in _MODEL_KEYS if k not in arrays]
+    if missing:
+        raise IrlxError(f"{path}: missing {', '.join(missing)} (a model file holds P, phi, alpha, gamma)")
+    return arrays
+
+
+def csr_from_parts(data: Any, indices: Any, indptr: Any, shape_parts: Any) -> sp.csr_matrix:
+    """The stacked transitions from CSR parts; the caller's ModelError handler adds the file name."""
+    try:
+        shape_array = np.asarray(shape_parts)
+        if shape_array.dtype.kind not in "iuf":
+            raise ValueError(f"shape must be two integers, got {shape_array.dtype} values")
+        shape = tuple(int(x) for x in shape_array.ravel())
+        if len(shape) != 2 or min(shape) < 1:
+            raise ValueError(f"shape must be two positive integers, got {shape}")
+        indices, indptr = np.asarray(indices), np.asarray(indptr)
+        if indices.dtype.kind not in "iu" or indptr.dtype.kind not in "iu":
+            raise ValueError(f"indices and indptr must be integer arrays, got {indices.dtype} and {indptr.dtype}")
+        if np.asarray(data).dtype.kind not in "biuf":
+            raise ValueError(f"data must be real numbers, got {np.asarray(data).dtype}")
+        if indptr.shape != (shape[0] + 1,):
+            raise ValueError(f"indptr must have {shape[0] + 1} entries for {shape[0]} rows, got {indptr.shape}")
+        matrix = sp.csr_matrix((np.asarray(data, dtype=np.float64), indices, indptr), shape=shape)
+        matrix.check_format(full_check=True)
+    except (ValueError, TypeError, IndexError, OverflowError) as exc:
+        raise ModelError(f"transition CSR parts are inconsistent: {exc}") from None
+    return matrix

@@ -1,0 +1,140 @@
+"""Messages a person reads, waiting, interrupts and leftovers (issue 16's last classes).
+
+BOMs in CSV files are accepted; tiny rewards stop the solver as quickly as unit ones; JSON
+never holds Infinity or NaN; a solver failure is named in words; a held lock is announced
+after a second and ``--wait`` gives up with exit status 4; Ctrl-C ends with one line and
+exit 130, the store unchanged; a killed writer's temporaries go with the next write of
+their folder, whatever the folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from irlx import api
+from irlx.envs.gridworld import gridworld
+from irlx.errors import SolverError
+from irlx.hull import closest_point
+from irlx.store import Store
+from tests.helpers_reliability import cli_command, cli_env, edit_store_file, run_cli, store_state
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> Store:
+    root = Store.open(tmp_path / "store")
+    root.save_model("g", gridworld(5, n_features=5, seed=0))
+    return root
+
+
+def test_a_csv_with_a_byte_order_mark_imports(store: Store, tmp_path: Path) -> None:
+    csv = tmp_path / "bom.csv"
+    csv.write_bytes("\ufeffstrategy,episode,t,state\na,0,0,0\na,0,1,1\n".encode())
+    outcome = run_cli(["demo", "import", "g", "d", csv], store.root)
+    assert outcome.exit_code == 0, outcome.stderr
+    demos, _ = store.load_demos("d")
+    assert demos.labels == ("a",)
+
+
+def test_tiny_weights_stop_as_quickly_as_unit_weights(store: Store) -> None:
+    unit = api.solve(store, "g", [1.0, 0, 0, 0, 0])
+    tiny = api.solve(store, "g", [1e-300, 0, 0, 0, 0])
+    np.testing.assert_array_equal(tiny.policy, unit.policy)  # the optimal policy does not depend on the scale
+    assert tiny.iterations == unit.iterations
+    np.testing.assert_allclose(tiny.value, 1e-300 * unit.value, rtol=1e-12)
+    np.testing.assert_array_equal(tiny.mu, unit.mu)
+
+
+def test_json_never_holds_infinity_or_nan(store: Store) -> None:
+    assert run_cli(["learn", "g", "--mu", "1,1,1,1,1"], store.root).exit_code == 0
+    with edit_store_file(store.library_path("g", "default")) as f:
+        f["strategies/00000"].attrs["error"] = np.inf
+    shown = run_cli(["library", "show", "g", "--json"], store.root)
+    assert shown.exit_code == 0, shown.stderr
+
+    def refuse(constant: str) -> None:
+        raise AssertionError(f"{constant} in JSON output")
+
+    document = json.loads(shown.stdout, parse_constant=refuse)
+    assert document["strategies"][0]["error"] is None
+
+
+def test_a_hull_solver_failure_is_named_in_words(monkeypatch: pytest.MonkeyPatch) -> None:
+    import qpsolvers
+
+    import irlx.hull
+
+    def failing(problem: object, **kwargs: object) -> qpsolvers.Solution:
+        import piqp
+
+        solution = qpsolvers.Solution(problem)
+        info = piqp.SparseSolver().result.info if hasattr(piqp, "SparseSolver") else None
+        solution.found, solution.extras = False, {"info": info}
+        return solution
+
+    monkeypatch.setattr(irlx.hull.qpsolvers, "solve_problem", failing)
+    with pytest.raises(SolverError) as failed:
+        closest_point(np.array([[0.0, 1.0], [1.0, 0.0], [1.0, 1.0]]), np.array([0.2, 0.3]))
+    message = str(failed.value)
+    assert message.startswith("hull QP (eq. 2) failed in PIQP: ") and "object at 0x" not in message
+    assert "feature expectations up to 1" in message
+
+
+def test_waiting_on_a_held_lock_says_so_and_wait_gives_up(store: Store) -> None:
+    with store.locked_library("g", "default"):
+        started = time.monotonic()
+        done = subprocess.run(cli_command(["learn", "g", "--mu", "1,1,1,1,1", "--wait", "2"], store.root),
+                              env=cli_env(), capture_output=True, text=True, timeout=120, check=False)
+        waited = time.monotonic() - started
+    lines = done.stderr.splitlines()
+    assert done.returncode == 4, done.stderr
+    assert lines[0] == "irlx: waiting for library 'default' of model 'g': another irlx process is using it" \
+                       " (giving up after 2 s)"
+    assert lines[1].startswith("irlx: error: gave up after 2 s waiting for library 'default' of model 'g'")
+    assert len(lines) == 2 and waited >= 2
+
+
+def test_ctrl_c_ends_with_one_line_and_the_store_unchanged(store: Store) -> None:
+    """Interrupted while it waits for a library another process holds: one line, exit 130, nothing written."""
+    with store.locked_library("g", "default"):
+        before = store_state(store.root)
+        child = subprocess.Popen(cli_command(["learn", "g", "--mu", "1,1,1,1,1"], store.root), env=cli_env(),
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert child.stderr is not None
+        waiting = child.stderr.readline()  # its learning is done: it waits to merge
+        time.sleep(0.2)
+        child.send_signal(signal.SIGINT)
+        rest = child.stderr.read()
+        child.wait(60)
+        after = store_state(store.root)
+    assert waiting.startswith("irlx: waiting for library 'default' of model 'g'")
+    assert child.returncode == 130, (waiting, rest)
+    assert rest.splitlines() == ["irlx: interrupted; the store is unchanged by the unfinished command"], (waiting, rest)
+    assert after == before
+
+
+def _dead_pid() -> int:
+    child = subprocess.Popen(["true"])
+    child.wait()
+    return child.pid
+
+
+def test_temporaries_of_every_kind_go_with_the_next_write_of_their_folder(store: Store) -> None:
+    dead, live = _dead_pid(), os.getppid()
+    stale = [store.root / "mdp" / f".h.h5.{dead}.1.tmp", store.root / "demos" / f".d.h5.{dead}.2.tmp"]
+    alive = store.root / "mdp" / f".k.h5.{live}.3.tmp"  # a writer still running: left alone
+    (store.root / "demos").mkdir()
+    for path in [*stale, alive]:
+        path.write_bytes(b"\0" * 100)
+    assert run_cli(["mdp", "create", "gridworld", "h2", "--size", "3"], store.root).exit_code == 0
+    assert not stale[0].exists() and stale[1].exists() and alive.exists()
+    assert run_cli(["demo", "generate", "g", "d2", "--experts", "1", "--demos", "1", "--length", "3"],
+                   store.root).exit_code == 0
+    assert not stale[1].exists()
