@@ -67,7 +67,8 @@ def check_mu(mu: np.ndarray, gamma: float, what: str = "--mu") -> np.ndarray:
 
 def check_weights(w: np.ndarray, gamma: float, what: str = "--weights") -> float:
     """``||w||_1``, refused where the values ``|w . mu| <= ||w||_1 / (1 - gamma)`` would overflow."""
-    scale = float(np.abs(w).sum()) if np.all(np.isfinite(w)) else float("inf")
+    with np.errstate(over="ignore"):
+        scale = float(np.abs(w).sum()) if np.all(np.isfinite(w)) else float("inf")
     if not np.isfinite(scale / (1.0 - gamma) * 1e6):
         raise UsageError(f"{what} are too large: values up to ||w||_1 / (1 - gamma) would overflow a float")
     return scale
