@@ -183,6 +183,8 @@ def test_an_unreadable_store_file_is_called_unreadable_not_damaged(inputs: Path,
 
 @pytest.mark.parametrize(("layout", "args", "fragment"), [
     ("mdp-a-file", ["mdp", "create", "gridworld", "h", "--size", "5"], "a file of that name is in the way"),
+    ("mdp-a-file", ["mdp", "list"], "a file where the store's folder belongs"),
+    ("libraries-g-a-file", ["library", "list", "g"], "a file where the store's folder belongs"),
     ("libraries-g-a-file", ["learn", "g", "--mu", MU], "a file of that name is in the way"),
     ("lock-a-folder", ["learn", "g", "--mu", "0.5,1,2,1,1"], "it is a folder, not a file"),
     ("model-file-a-folder", ["mdp", "create", "gridworld", "x", "--size", "5"], "it is a folder, not a file"),

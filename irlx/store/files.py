@@ -322,8 +322,10 @@ def names_in(folder: Path) -> list[str]:
     """The store names in ``folder``: its ``NAME.h5`` regular files."""
     try:
         entries = list(os.scandir(folder))
-    except (FileNotFoundError, NotADirectoryError):
+    except FileNotFoundError:
         return []
+    except NotADirectoryError:
+        raise StorageError(f"{folder}: a file where the store's folder belongs") from None
     except OSError as exc:
         raise os_refusal(exc, folder, "list the folder") from None
     return sorted(e.name[:-3] for e in entries
