@@ -267,6 +267,7 @@ def create_gymnasium(store: Store, name: str, *, env: str, features: str = "oneh
     from irlx.envs.gymnasium import DEFAULT_RESETS, gymnasium_model, parse_env_kwargs
 
     store.model_path(name)
+    check_seed(seed)
     kwargs = env_kwargs if isinstance(env_kwargs, dict) else parse_env_kwargs(env_kwargs)
     mdp = gymnasium_model(env, features=features, gamma=gamma, env_kwargs=kwargs, seed=seed,
                           resets=DEFAULT_RESETS if resets is None else resets)
@@ -346,14 +347,10 @@ def export_demo_set(store: Store, name: str, file: str | Path) -> DemoSet:
 
     Importing the file and exporting it again gives the same bytes; the file is written atomically.
     """
-    target = Path(file)
-    if target.is_dir():
-        raise UsageError(f"{target}: a folder; give the file to write, e.g. {target / (name + '.csv')}")
-    if target.suffix.lower() != ".csv":
-        raise UsageError(f"{target}: demo exports are CSV files and must end in .csv")
+    output_path(file, (".csv",), "the demo export")
     demo_set, _ = store.load_demos(name)
     text = format_demo_csv(demo_set).encode("utf-8")
-    write_output(target, lambda tmp: tmp.write_bytes(text))
+    write_output(file, lambda tmp: tmp.write_bytes(text), suffixes=(".csv",), what="the demo export")
     return demo_set
 
 
