@@ -124,7 +124,7 @@ def learn(
     check_seed(seed)
     with store.using_model(mdp_name) as mdp:
         experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
-        store.check_writable(mdp_name, library)  # refuse a read-only or forbidden store before computing
+        store.check_writable(store.library_path(mdp_name, library))  # refuse a read-only store before computing
         return _learn(store, mdp_name, mdp, experts, library=library, epsilon=epsilon, transfer=transfer,
                       max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
 
@@ -237,9 +237,10 @@ def create_gridworld(store: Store, name: str, *, size: int = 100, features: int 
     """Build the paper's grid world (Sec. IV-A) into the store as ``name``; returns it and its file."""
     from irlx.envs.gridworld import gridworld
 
-    store.model_path(name)
     require_memory(GRID_BYTES_PER_STATE * float(size) ** 2, f"--size {size} ({float(size) ** 2:.3g} states)")
-    mdp = gridworld(size, n_features=features, success=success, gamma=gamma, seed=check_seed(seed))
+    check_seed(seed)
+    store.check_writable(store.model_path(name))
+    mdp = gridworld(size, n_features=features, success=success, gamma=gamma, seed=seed)
     return mdp, store.save_model(name, mdp, overwrite=force)
 
 
@@ -248,9 +249,9 @@ def create_minigolf(store: Store, name: str, *, field: str | Path | None = None,
     """Build the mini-golf model (Sec. IV-B) of a field file (default: the paper's) into the store as ``name``."""
     from irlx.envs.minigolf import PAPER_FIELD, build_minigolf, load_field
 
-    store.model_path(name)
     check_seed(seed)
     loaded = load_field(PAPER_FIELD if field is None else field)
+    store.check_writable(store.model_path(name))
     with announce(f"simulating every shot on {loaded.width} x {loaded.height} cells"):
         mdp = build_minigolf(loaded, gamma=gamma, seed=seed)
     return mdp, store.save_model(name, mdp, overwrite=force)
@@ -266,8 +267,8 @@ def create_gymnasium(store: Store, name: str, *, env: str, features: str = "oneh
     """
     from irlx.envs.gymnasium import DEFAULT_RESETS, gymnasium_model, parse_env_kwargs
 
-    store.model_path(name)
     check_seed(seed)
+    store.check_writable(store.model_path(name))
     kwargs = env_kwargs if isinstance(env_kwargs, dict) else parse_env_kwargs(env_kwargs)
     mdp = gymnasium_model(env, features=features, gamma=gamma, env_kwargs=kwargs, seed=seed,
                           resets=DEFAULT_RESETS if resets is None else resets)
@@ -319,6 +320,7 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int = 
     episodes = (candidates if hole_experts else experts) * demos
     require_memory(24.0 * episodes * ((length or 125) + 1), f"{episodes} demonstrations of {length or 125} steps")
     model = store.load_model(mdp_name)
+    store.check_writable(store.demos_path(name))
     if hole_experts:
         from irlx.envs.minigolf.experts import generate_hole_demos
 

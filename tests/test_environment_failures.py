@@ -117,7 +117,11 @@ def test_a_read_only_store_is_refused_before_any_computing(inputs: Path, tmp_pat
     def computing(*args: object, **kwargs: object) -> None:
         raise AssertionError("learn computed before finding it could not write")
 
+    import irlx.envs.gridworld
+
     monkeypatch.setattr(irlx.api, "learn_strategies", computing)
+    monkeypatch.setattr(irlx.api, "generate_demos", computing)
+    monkeypatch.setattr(irlx.envs.gridworld, "gridworld", computing)
     with tmpfs(tmp_path / "disk", "4m") as disk:
         shutil.copytree(inputs / "template", disk / "store")
         subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)

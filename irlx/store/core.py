@@ -104,9 +104,10 @@ class Store:
         with self._model_lock(name, shared=True):
             yield self.load_model(name)
 
-    def check_writable(self, mdp_name: str, library: str) -> None:
-        """Refuse now, before long work, a library that could not be written at the end."""
-        check_writable(self.library_path(mdp_name, library).parent)
+    def check_writable(self, path: Path) -> Path:
+        """Refuse now, before long work, a store file (its folder) that could not be written at the end."""
+        check_writable(path.parent)
+        return path
 
     def _require(self, path: Path, what: str, name: str, listing: str) -> Path:
         if not path.is_file():

@@ -210,14 +210,22 @@ def sync_folder(folder: Path) -> None:
 
 
 def check_writable(folder: Path) -> None:
-    """Refuse now, before long work, a folder that a later write could not create a file in."""
-    make_folder(folder)
-    probe = folder / f".write-test.{os.getpid()}.{time.monotonic_ns()}.tmp"
+    """Refuse now, before long work, a folder that a later write could not create a file in.
+
+    Nothing is left behind: a folder that does not exist yet is not made; its nearest
+    existing ancestor is probed instead (a write would create the folder there).
+    """
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise StorageError(f"{existing}: cannot create the folder {folder}: a file of that name is in the way")
+    probe = existing / f".write-test.{os.getpid()}.{time.monotonic_ns()}.tmp"
     try:
         with open(probe, "xb") as handle:
             handle.write(b"\0")
     except OSError as exc:
-        raise os_refusal(exc, folder, "write there") from None
+        raise os_refusal(exc, existing, "write there") from None
     finally:
         with contextlib.suppress(OSError):
             probe.unlink()
