@@ -4,7 +4,8 @@ A child process (a signal death inside HDF5 must not take pytest down) flips one
 time of a small model, library and demo set file and runs a command that reads it, through
 the CLI in that process: each must exit 2 with one line that names the file, no traceback,
 and nothing must die by a signal. The default suite samples bits across each file; ``make
-stress`` flips every bit of the first 4 KB. Files that still parse but hold wrong content
+stress`` flips every bit of the first 4 KB, through the store's loaders (the CLI prints
+their IrlxError as its one line). Files that still parse but hold wrong content
 (the cases of issue 16) are refused by the validation on load, with the object named.
 """
 
@@ -33,8 +34,16 @@ WORKER = """
 import json, sys
 from pathlib import Path
 from tests.helpers_reliability import run_cli
+from irlx.errors import IrlxError
+from irlx.store import Store
 store, commands = Path(sys.argv[1]), json.loads(sys.argv[2])
 plan = json.loads(sys.stdin.read())  # relative path -> bits to flip
+opened = Store.open(store)
+model = opened.load_model("g")
+loaders = {"mdp/g.h5": lambda: (opened.model_info("g"), opened.load_model("g")),
+           "libraries/g/default.h5": lambda: opened.load_library("g", mdp=model),
+           "demos/d.h5": lambda: opened.load_demos("d")}
+load = lambda relative: loaders[relative]()
 failures, flips = [], 0
 for relative, bits in plan.items():
     original = (store / relative).read_bytes()
@@ -42,11 +51,18 @@ for relative, bits in plan.items():
         damaged = bytearray(original)
         damaged[bit // 8] ^= 1 << (bit % 8)
         (store / relative).write_bytes(bytes(damaged))
-        outcome = run_cli(commands[relative][n % len(commands[relative])], store)
-        lines = outcome.stderr.splitlines()
-        if outcome.exit_code != 2 or len(lines) != 1 or str(store / relative) not in lines[0] or "Traceback" in \\
-                outcome.stderr:
-            failures.append([relative, bit, outcome.exit_code, outcome.stderr[-300:]])
+        if commands:
+            outcome = run_cli(commands[relative][n % len(commands[relative])], store)
+            code, stderr = outcome.exit_code, outcome.stderr
+        else:  # the store's loaders directly (the stress scan): an IrlxError is what the CLI prints in one line
+            try:
+                load(relative)
+                code, stderr = 0, "loaded"
+            except IrlxError as exc:
+                code, stderr = 2, f"irlx: error: {exc}\\n"
+        lines = stderr.splitlines()
+        if code != 2 or len(lines) != 1 or str(store / relative) not in lines[0] or "Traceback" in stderr:
+            failures.append([relative, bit, code, stderr[-300:]])
         flips += 1
     (store / relative).write_bytes(original)
 print(json.dumps({"flips": flips, "failures": failures}))
@@ -64,11 +80,15 @@ def template(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-def _scan(template: Path, tmp_path: Path, plan: dict[str, list[int]]) -> dict[str, object]:
-    """Run ``plan``'s flips in one child process (a signal death fails the test, naming the signal)."""
+def _scan(template: Path, tmp_path: Path, plan: dict[str, list[int]], *, cli: bool = True) -> dict[str, object]:
+    """Run ``plan``'s flips in one child process (a signal death fails the test, naming the signal).
+
+    Through the CLI's commands, or (``cli=False``, fast enough for every bit) the store's loaders.
+    """
     store = tmp_path / "store"
     shutil.copytree(template, store)
-    done = subprocess.run([sys.executable, "-c", WORKER, str(store), json.dumps(COMMANDS)], input=json.dumps(plan),
+    commands = json.dumps(COMMANDS if cli else {})
+    done = subprocess.run([sys.executable, "-c", WORKER, str(store), commands], input=json.dumps(plan),
                           env=cli_env(), cwd=REPO_ROOT, capture_output=True, text=True, timeout=3600, check=False)
     assert done.returncode == 0, f"the scan died (signal {-done.returncode}): {done.stderr[-2000:]}"
     return json.loads(done.stdout.splitlines()[-1])
@@ -91,7 +111,7 @@ def test_sampled_bit_flips_are_refused_in_one_line(template: Path, tmp_path: Pat
 @pytest.mark.parametrize("relative", sorted(COMMANDS))
 def test_every_bit_of_the_first_4kb_is_refused_stress(template: Path, tmp_path: Path, relative: str) -> None:
     size = (template / relative).stat().st_size
-    report = _scan(template, tmp_path, {relative: list(range(min(size, 4096) * 8))})
+    report = _scan(template, tmp_path, {relative: list(range(min(size, 4096) * 8))}, cli=False)
     assert report["failures"] == [] and report["flips"] == min(size, 4096) * 8
 
 
