@@ -51,12 +51,15 @@ def run_on_cluster(
         futures = {client.submit(function, *args, key=f"irlx-{name}-{run}", pure=False): name
                    for name, args in units}
         for future in as_completed(list(futures), loop=client.loop):
+            name = futures.pop(future)
             try:
-                yield future.result()
+                result = future.result()
             except KilledWorker as exc:
-                raise IrlxError(f"unit {futures[future]} killed its workers too often on {address}; giving up"
-                                f" ({exc})") from None
+                raise IrlxError(f"unit {name} killed its workers too often on {address}; giving up ({exc})") from None
             except FutureCancelledError:
-                raise IrlxError(f"unit {futures[future]} was cancelled on the cluster at {address}") from None
+                raise IrlxError(f"unit {name} was cancelled on the cluster at {address}") from None
+            # let the cluster forget the result: held, it would be recomputed if its worker died
+            future.release()
+            yield result
     finally:
         client.close()
