@@ -310,10 +310,13 @@ def remove_model(store: Store, name: str) -> None:
 # ---- demonstrations ----------------------------------------------------------------------
 def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int = 10, demos: int = 100,
                       length: int | None = None, hole_experts: bool = False, candidates: int = 100, seed: int = 0,
-                      force: bool = False, announce: Announce = _quiet) -> DemoSet:
+                      force: bool = False, announce: Announce = _quiet, min_sinks: float | None = None,
+                      min_share: float | None = None, max_candidates: int | None = None) -> DemoSet:
     """Random experts' demonstrations (or mini-golf's hole experts) stored as ``name``.
 
     ``length`` defaults to 125 steps (50 with ``hole_experts``), as in the paper's experiments.
+    ``min_sinks``, ``min_share`` and ``max_candidates`` are the hole experts' minimum
+    (:func:`irlx.envs.minigolf.experts.hole_experts`); None takes its default.
     """
     store.demos_path(name)
     check_seed(seed)
@@ -325,8 +328,10 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int = 
         from irlx.envs.minigolf.experts import generate_hole_demos
 
         length = 50 if length is None else length
-        with announce(f"solving {candidates} candidate experts and playing {candidates * demos} episodes"):
-            demo_set = generate_hole_demos(model, candidates=candidates, demos=demos, length=length, seed=seed)
+        with announce(f"solving {candidates} candidate experts (more while a hole has none) and playing each"):
+            minimum = {"min_sinks": min_sinks, "min_share": min_share, "max_candidates": max_candidates}
+            demo_set = generate_hole_demos(model, candidates=candidates, demos=demos, length=length, seed=seed,
+                                           **{key: value for key, value in minimum.items() if value is not None})
     else:
         length = 125 if length is None else length
         with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):

@@ -183,16 +183,45 @@ radius = 0.9
 """
 
 
-def test_a_hole_no_expert_can_sink_is_refused_naming_it(tmp_path: Path) -> None:
-    # the second hole sits inside a closed box of walls: no shot reaches it, whatever the weight
-    field = tmp_path / "boxed.toml"
+@pytest.fixture(scope="module")
+def boxed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A store holding the boxed field's model: its second hole sits in a closed box of walls."""
+    folder = tmp_path_factory.mktemp("boxed")
+    field = folder / "boxed.toml"
     field.write_text(BOXED, encoding="utf-8")
-    root = tmp_path / "store"
-    ok(root, "mdp", "create", "minigolf", "boxed", "--field", field)
-    line = refused(root, "demo", "generate", "boxed", "holes", "--hole-experts", "--candidates", "250")
-    assert "boxed.toml: no hole expert meets the minimum" in line and "among 1000 random weights" in line, line
+    ok(folder / "store", "mdp", "create", "minigolf", "boxed", "--field", field)
+    return folder / "store"
+
+
+def test_a_hole_no_expert_can_sink_is_refused_naming_it(boxed: Path) -> None:
+    line = refused(boxed, "demo", "generate", "boxed", "boxed-holes", "--hole-experts", "--candidates", "25",
+                   "--max-candidates", "60")
+    assert "boxed.toml: no hole expert meets the minimum" in line and "among 60 random weights" in line, line
     assert "hole 2 (boxed): no candidate sinks there" in line and "hole 1" not in line, line
-    assert json.loads(ok(root, "demo", "list", "--json")) == []
+    assert "boxed-holes" not in [d["name"] for d in json.loads(ok(boxed, "demo", "list", "--json"))]
+
+
+def test_the_minimum_is_an_option_and_recorded(boxed: Path, tmp_path: Path) -> None:
+    # the boxed field without its boxed hole: the open hole's expert meets the minimum asked for
+    field = tmp_path / "open.toml"
+    field.write_text(BOXED[:BOXED.index('[[holes]]\nname = "boxed"')], encoding="utf-8")
+    ok(boxed, "mdp", "create", "minigolf", "open", "--field", field)
+    ok(boxed, "demo", "generate", "open", "holes", "--hole-experts", "--candidates", "20", "--demos", "4",
+       "--min-sinks", "2.5", "--min-share", "0.95", "--max-candidates", "200")
+    params = json.loads(ok(boxed, "demo", "show", "holes", "--json"))["params"]
+    assert (params["min_sinks"], params["min_share"], params["max_candidates"]) == (2.5, 0.95, 200)
+    assert params["selection_counts"][0][0] >= 2.5 * params["selection_episodes"]
+
+
+@pytest.mark.parametrize(("option", "value", "fragment"), [
+    ("--min-share", "1.5", "min_share in [0, 1]"),
+    ("--min-sinks", "-1", "min_sinks >= 0"),
+    ("--max-candidates", "0", "max_candidates >= 1"),
+])
+def test_a_bad_minimum_option_exits_2(boxed: Path, option: str, value: str, fragment: str) -> None:
+    line = refused(boxed, "demo", "generate", "boxed", "bad", "--hole-experts", option, value)
+    assert fragment in line, line
+    assert "bad" not in [d["name"] for d in json.loads(ok(boxed, "demo", "list", "--json"))]
 
 
 @pytest.mark.parametrize(("line", "fragment"), [

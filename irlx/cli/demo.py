@@ -24,6 +24,7 @@ from irlx.cli.common import (
     print_rows,
     table,
 )
+from irlx.envs.minigolf.experts import DEFAULT_MAX_CANDIDATES, DEFAULT_MIN_SHARE, DEFAULT_MIN_SINKS
 
 app = Typer(help="Generate, import and inspect demonstration sets.")
 
@@ -44,6 +45,13 @@ def demo_generate(
                                                show_default=False)] = None,
     hole_experts: Annotated[bool, typer.Option("--hole-experts", help="Mini-golf: the best policy per hole.")] = False,
     candidates: Annotated[int, typer.Option(help="With --hole-experts: random weights to choose from.")] = 100,
+    min_sinks: Annotated[float, typer.Option(
+        help="With --hole-experts: an expert's least sinks in its hole per selection episode.")] = DEFAULT_MIN_SINKS,
+    min_share: Annotated[float, typer.Option(
+        help="With --hole-experts: the least share of an expert's sinks in its own hole.")] = DEFAULT_MIN_SHARE,
+    max_candidates: Annotated[int, typer.Option(
+        help="With --hole-experts: random weights tried before a hole without an expert is refused.")
+    ] = DEFAULT_MAX_CANDIDATES,
     seed: Annotated[int, typer.Option(help="Seed of the weights and the sampling.")] = 0,
     force: ForceOpt = False,
     store: StoreOpt = None,
@@ -51,7 +59,8 @@ def demo_generate(
     """Random experts, each demonstrating trajectories from its optimal policy (or mini-golf's hole experts)."""
     demo_set = api.generate_demo_set(open_store(store), mdp, name, experts=experts, demos=demos, length=length,
                                      hole_experts=hole_experts, candidates=candidates, seed=seed, force=force,
-                                     announce=err.status)
+                                     announce=err.status, min_sinks=min_sinks, min_share=min_share,
+                                     max_candidates=max_candidates)
     out.print(f"generated demo set [bold]{name}[/]: {len(demo_set.labels)} strategies x {demos} trajectories "
               f"of {demo_set.trajectories.shape[1]} steps on model {mdp}")
 
