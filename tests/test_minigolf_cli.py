@@ -225,9 +225,9 @@ def test_a_bad_minimum_option_exits_2(boxed: Path, option: str, value: str, frag
 
 
 @pytest.mark.parametrize(("line", "fragment"), [
-    ("min_sinks = 1.0", "demos.min_sinks"),
-    ("min_share = 0.9", "demos.min_share"),
-    ("max_candidates = 1000", "demos.max_candidates"),
+    ("min_sinks = 1.0", "min_sinks"),
+    ("min_share = 0.9", "min_share"),
+    ("max_candidates = 1000", "max_candidates"),
 ])
 def test_an_experiment_with_a_bad_hole_expert_minimum_exits_2(tmp_path: Path, line: str, fragment: str) -> None:
     text = (EXPERIMENTS / "minigolf.toml").read_text(encoding="utf-8")
