@@ -124,7 +124,7 @@ class MDP:
         return self.features @ w
 
     def describe(self) -> dict[str, Any]:
-        """The keys of ``irlx mdp show --json`` (PRODUCT.md), without the name."""
+        """The keys of ``irlx mdp show --json`` (docs/cli.md), without the name."""
         return {
             "kind": self.kind,
             "states": self.n_states,

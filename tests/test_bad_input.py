@@ -1,4 +1,4 @@
-"""A catalogue of bad input, each refused through the CLI the way PRODUCT.md's Errors section says.
+"""A catalogue of bad input, each refused through the CLI the way docs/cli.md's exit statuses say.
 
 Every case runs one command against a copy of a small store and must give exit status 2,
 exactly one stderr line ``irlx: error: ...`` naming the problem (and the file, where
