@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from irlx.errors import ModelError
-from irlx.model import MDP, stack_transitions
+from irlx.model import MDP
 from irlx.streams import MODEL, stream
 
 #: (row, col) offsets of the 9 actions; the last one is "stay".
@@ -55,10 +55,7 @@ def gridworld(
     counts = sp.csr_matrix((np.ones(spread.size), (spread, dest.T.ravel())), shape=(n_states, n_states))
     counts.sum_duplicates()  # small whole numbers: exact
     noise = counts.multiply((1.0 - success) / n_moves).tocsr()
-    intended = sp.csr_matrix((np.full(n_moves * n_states, success), (np.arange(n_moves * n_states), dest.ravel())),
-                             shape=(n_moves * n_states, n_states))
-    P = sp.vstack([noise] * n_moves, format="csr") + intended
-    P.eliminate_zeros()
+    P = _stack_with_intended(noise, dest, success)
 
     centres = rng.choice(n_states, size=n_features, replace=n_features > n_states)
     widths = rng.uniform(*width_range, size=n_features)
@@ -67,5 +64,33 @@ def gridworld(
 
     params = {"size": size, "features": n_features, "success": success, "seed": seed,
               "centres": centres.tolist(), "widths": widths.tolist()}
-    return MDP(stack_transitions(P, n_states), phi, np.full(n_states, 1.0 / n_states), float(gamma),
+    return MDP(P, phi, np.full(n_states, 1.0 / n_states), float(gamma),
                kind="gridworld", params=params)
+
+
+def _stack_with_intended(noise: sp.csr_matrix, dest: np.ndarray, success: float) -> sp.csr_matrix:
+    """The stacked ``P``: action ``a``'s rows are ``noise`` plus ``success`` where its intended move lands.
+
+    Written straight into the final arrays, in the model's canonical form (sorted, summed,
+    64-bit indices), instead of stacking ``M`` copies of ``noise``, adding the intended moves
+    and copying the result: at 4 x 10^6 states that held three copies of all 3 x 10^8
+    transitions at once. Every intended cell is among its row's noise cells, so the pattern
+    is the noise's in every block and each value is the one sum ``noise + success``.
+    """
+    n_moves, n_states = dest.shape
+    per_block = noise.nnz
+    keys = np.repeat(np.arange(n_states, dtype=np.int64), np.diff(noise.indptr)) * n_states + noise.indices
+    indices = np.tile(noise.indices.astype(np.int64), n_moves)
+    data = np.tile(noise.data, n_moves)
+    intended = np.arange(n_states, dtype=np.int64) * n_states
+    for a in range(n_moves):
+        at = a * per_block + np.searchsorted(keys, intended + dest[a])  # the intended cell in each row
+        data[at] = data[at] + success
+    del keys
+    indptr = np.concatenate([[0], (np.arange(1, n_moves + 1, dtype=np.int64)[:, None] * per_block
+                                   - per_block + noise.indptr[1:].astype(np.int64)[None, :]).ravel()])
+    P = sp.csr_matrix((n_moves * n_states, n_states))
+    P.data, P.indices, P.indptr = data, indices, indptr
+    P.has_sorted_indices = True
+    P.eliminate_zeros()  # success 0 or 1 leaves exact zeros; the model stores none
+    return P

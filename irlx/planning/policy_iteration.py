@@ -234,7 +234,8 @@ class _Search:
         assert self.exact is not None
         canonical = greedy(q, best, self.noise)
         if not np.array_equal(canonical, self.exact.policy):
-            self.exact = self.evaluated(canonical, guess=self.exact.values)
+            guess, self.exact = self.exact.values, None
+            self.exact = self.evaluated(canonical, guess=guess)
 
     def below_floor(self, best: np.ndarray, residual: float) -> bool:
         """Whether the upper bound ``alpha^T (T V) + gamma / (1 - gamma) residual`` is below the floor."""
@@ -253,6 +254,7 @@ class _Search:
 
     def evaluate_exactly(self, policy: np.ndarray) -> None:
         """Switch to exact policy-iteration steps: the policy's exact value becomes the iterate."""
+        self.exact = None  # its systems go before the next policy's are built (large models: a copy of P_pi each)
         self.exact = self.evaluated(policy, guess=self.values)
         self.values = self.exact.values
         self.previous, self.polishing = None, True
