@@ -212,15 +212,20 @@ def _scale(args: argparse.Namespace, result: dict[str, Any]) -> dict[str, float 
     result["scale"] = figures
     ratios: dict[str, float | None] = {}
     for row in figures["grids"]:
+        if "failed" in row:
+            continue
         for stage in ("build", "solve"):
             key = f"scale_{row['size']}_{stage}"
             if f"{key}_seconds" in TARGETS:
                 ratios[f"{key}_seconds"] = row["stages"][stage]["seconds"]
                 peak = row["stages"][stage]["peak_rss_mb"]
                 ratios[f"{key}_peak_gb"] = None if peak is None else peak / 1024.0
-    ratios["scale_learn_500_seconds"] = figures["learn"]["seconds"]
-    ratios["scale_learn_500_peak_gb"] = figures["learn"]["peak_rss_mb"] / 1024.0
-    ratios["scale_mu_bound"] = max([row["mu_bound"] for row in figures["grids"]] + [figures["learn"]["mu_bound"]])
+    learn = figures["learn"]
+    if "failed" not in learn:
+        ratios["scale_learn_500_seconds"] = learn["seconds"]
+        ratios["scale_learn_500_peak_gb"] = learn["peak_rss_mb"] / 1024.0
+    bounds = [row["mu_bound"] for row in [*figures["grids"], learn] if "mu_bound" in row]
+    ratios["scale_mu_bound"] = max(bounds) if bounds else None
     return ratios
 
 

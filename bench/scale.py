@@ -69,5 +69,15 @@ def learn_at_scale(*, size: int = 500, strategies: int = 5, epsilon: float = 0.1
 
 
 def scale_figures(sizes: tuple[int, ...] = (1000, 2000)) -> dict[str, Any]:
-    """Every scale figure, one process at a time."""
-    return {"grids": [grid_at_scale(size) for size in sizes], "learn": learn_at_scale()}
+    """Every scale figure, one process at a time; a figure whose process fails is recorded with its error."""
+    grids = []
+    for size in sizes:
+        try:
+            grids.append(grid_at_scale(size))
+        except RuntimeError as failure:  # killed (out of memory) or failed: the figure is that
+            grids.append({"size": size, "failed": str(failure)[-300:]})
+    try:
+        learn = learn_at_scale()
+    except RuntimeError as failure:
+        learn = {"failed": str(failure)[-300:]}
+    return {"grids": grids, "learn": learn}
