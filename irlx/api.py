@@ -237,6 +237,7 @@ def create_gridworld(store: Store, name: str, *, size: int = 100, features: int 
     """Build the paper's grid world (Sec. IV-A) into the store as ``name``; returns it and its file."""
     from irlx.envs.gridworld import gridworld
 
+    store.model_path(name)  # the name first: a bad one is the first thing to hear about
     require_memory(GRID_BYTES_PER_STATE * float(size) ** 2, f"--size {size} ({float(size) ** 2:.3g} states)")
     check_seed(seed)
     store.check_writable(store.model_path(name))
@@ -249,6 +250,7 @@ def create_minigolf(store: Store, name: str, *, field: str | Path | None = None,
     """Build the mini-golf model (Sec. IV-B) of a field file (default: the paper's) into the store as ``name``."""
     from irlx.envs.minigolf import PAPER_FIELD, build_minigolf, load_field
 
+    store.model_path(name)
     check_seed(seed)
     loaded = load_field(PAPER_FIELD if field is None else field)
     store.check_writable(store.model_path(name))
