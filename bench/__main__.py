@@ -323,9 +323,8 @@ def _learner_lines(table: dict[str, Any]) -> list[str]:
                      f"{(paper or float('nan')) / row['cpu_median_seconds']:>8.0f}x{row['stored_mean']:>8.1f}"
                      f"{row['solves_mean']:>8.0f}{row['error_fit_mean']:>9.3f}")
     runs = table["repetitions"] * len(table["rows"])
-    lines.append(f"all {runs} runs: learning CPU {table['learning_cpu_seconds']:.1f} s; apart: expert generation "
-                 f"{table['experts_cpu_seconds']:.1f} s, demos "
-                 f"{table['demos_cpu_seconds']:.1f} s, model build {table['build_cpu_seconds']:.1f} s per process; "
+    lines.append(f"all {runs} runs: learning CPU {table['learning_cpu_seconds']:.1f} s; apart: the units' inputs "
+                 f"(model, experts, demos, noise floors) {table['inputs_cpu_seconds']:.1f} s; "
                  f"wall {table['wall_seconds_all']:.1f} s")
     return [*lines, ""]
 

@@ -20,21 +20,22 @@ from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
-from irlx.hull import closest_point
+from irlx.hull import HullPoint, closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
 from irlx.limits import check_mu, check_seed, check_weights, require_memory
 from irlx.model import MDP
+from irlx.noise import bootstrap_sampler, noise_floor
 from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
 from irlx.store import Store, output_path, read_model_file, write_library_npz, write_model_npz, write_output
-from irlx.streams import EVALUATION, RENDER, Seed, stream
+from irlx.streams import EVALUATION, NOISE_FLOOR, RENDER, Seed, stream
 from irlx.transfer import (
     DEFAULT_EPSILON,
     DEFAULT_MAX_ITER,
@@ -44,6 +45,9 @@ from irlx.transfer import (
     learn_strategies,
     record_strategies,
 )
+
+if TYPE_CHECKING:
+    from irlx.experiments import Executor
 
 
 def _is_demo_file(store: Store, demos: str) -> bool:
@@ -181,7 +185,26 @@ def match(
     lib = store.load_library(mdp_name, library, mdp=mdp)
     if not len(lib):
         raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
-    return lib, match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed)
+    results = match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed)
+    if not rollouts or demos is None:
+        return lib, results
+    # a demo set's strategy is known by its demonstrations alone: they stand in for the expert's own
+    # strategy, resampled (irlx.noise); a --mu strategy has no samples and no floor
+    demo_set = load_demos(store, mdp_name, mdp, demos)
+    floors: list[float | None] = []
+    for index, expert in enumerate(experts):
+        floor = None
+        if expert.key.source != MU_SOURCE:
+            recorded = demo_set.strategy_trajectories(expert.key.name)
+            floor = noise_floor(mdp, bootstrap_sampler(mdp, recorded), demos=recorded.shape[0],
+                                demo_length=recorded.shape[1], rollouts=rollouts, rollout_length=length,
+                                draws=MATCH_NOISE_DRAWS, rng=stream(seed, NOISE_FLOOR, index))
+        floors.append(floor)
+    return lib, [replace(r, noise_floor=f) for r, f in zip(results, floors, strict=True)]
+
+
+#: sample pairs behind the noise floor ``irlx match --rollouts`` prints
+MATCH_NOISE_DRAWS = 20
 
 
 def match_strategies(
@@ -192,9 +215,11 @@ def match_strategies(
     rollouts: int = 0,
     length: int = 50,
     seed: Seed = 0,
+    points: Sequence[HullPoint] | None = None,
 ) -> list[StrategyResult]:
     """Eq. (2) for each strategy; the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
 
+    ``points`` gives each strategy's mixture instead (the baseline's, over its own policies).
     The episodes come from ``seed``'s evaluation stream (:mod:`irlx.streams`), never a demonstration's.
     """
     library.check_model(mdp)
@@ -203,9 +228,9 @@ def match_strategies(
     require_memory(16.0 * rollouts * (length + 1), f"--rollouts {rollouts} of {length} steps")
     rng = stream(check_seed(seed), EVALUATION)
     results = []
-    for key, mu_expert in experts:
+    for index, (key, mu_expert) in enumerate(experts):
         mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
-        point = closest_point(library.mu, mu_expert)
+        point = closest_point(library.mu, mu_expert) if points is None else points[index]
         empirical_error = empirical_mu = None
         if rollouts:
             trajectories, _ = sample_mixture(mdp, library.policies[point.policy_ids], point.mixture, rollouts,
@@ -520,24 +545,26 @@ class ExperimentRun:
 def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force: bool = False,
                    results: str | Path = "results", on_start: Callable[[str, int], None] | None = None,
                    on_record: Callable[[dict[str, Any]], None] | None = None,
-                   scheduler: str | None = None) -> ExperimentRun:
+                   scheduler: str | None = None, executor: Executor | None = None) -> ExperimentRun:
     """Run every (setting, repetition) of an experiment file not yet logged under ``results``.
 
     Runs go to ``jobs`` local processes, or with ``scheduler`` (``tcp://HOST:PORT``) to that
-    Dask cluster. ``on_start(description, total)`` is called once the runs to do are
-    counted, ``on_record`` after each run (for a progress bar).
+    Dask cluster, or to any ``executor`` (see ``irlx.experiments.Executor``).
+    ``on_start(description, total)`` is called once the runs to do are counted, ``on_record``
+    after each run (for a progress bar).
     """
     from irlx.experiments import load_experiment, pending, results_dir
     from irlx.experiments import run_experiment as run
 
-    config = load_experiment(file, fast=fast)
+    settings = load_experiment(file, fast=fast)
     if jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {jobs}")
-    total = pending(config, results, force=force)
+    total = pending(settings, results, force=force)
     if on_start is not None:
-        on_start(f"{config['name']} ({config['preset']})", total)
-    records = run(config, root=results, jobs=jobs, force=force, on_record=on_record, scheduler=scheduler)
-    return ExperimentRun(config["name"], total, records, results_dir(config, results) / "runs.jsonl")
+        on_start(f"{settings.name} ({settings.preset})", total)
+    records = run(settings, root=results, jobs=jobs, force=force, on_record=on_record, scheduler=scheduler,
+                  executor=executor)
+    return ExperimentRun(settings.name, total, records, results_dir(settings, results) / "runs.jsonl")
 
 
 def report(which: str, results: str | Path, out_dir: str | Path | None = None) -> list[Path]:

@@ -59,12 +59,17 @@ def empirical_feature_expectations(mdp: MDP, trajectories: np.ndarray) -> np.nda
 
     Entries ``-1`` pad episodes shorter than ``L`` and contribute nothing.
     """
+    return episode_features(mdp, trajectories).mean(axis=0)
+
+
+def episode_features(mdp: MDP, trajectories: np.ndarray) -> np.ndarray:
+    """``(m, k)``: each episode's ``sum_{t<L} gamma^t phi(s_t)`` (``-1`` padding contributes nothing)."""
     trajectories = np.asarray(trajectories)
     if trajectories.ndim != 2 or trajectories.shape[0] == 0:
         raise ModelError(f"trajectories must be a non-empty (episodes, length) array, got {trajectories.shape}")
     weights = discounts(mdp.gamma, trajectories.shape[1])[None, :] * (trajectories >= 0)
     per_step = mdp.features[np.maximum(trajectories, 0)]
-    return np.einsum("it,itk->k", weights, per_step) / trajectories.shape[0]
+    return np.einsum("it,itk->ik", weights, per_step)
 
 
 def _rollout(

@@ -51,6 +51,8 @@ class StrategyResult:
     counters: StrategyCounters | None = None
     empirical_mu: np.ndarray | None = None
     empirical_error: float | None = None
+    #: a match's empirical error for a perfect learner with the same sample sizes (irlx.noise)
+    noise_floor: float | None = None
 
     def as_json(self) -> dict[str, object]:
         """The strategy as ``learn --json`` and ``match --json`` print it (docs/cli.md)."""
@@ -64,7 +66,9 @@ class StrategyResult:
             "mu": self.point.mu.tolist(),
             "empirical_error": self.empirical_error,
         }
-        if self.counters is not None:
+        if self.counters is None:
+            doc["noise_floor"] = self.noise_floor
+        else:
             c = self.counters
             doc |= {
                 "status": c.status,

@@ -23,7 +23,7 @@ LEARN_KEYS = {"mdp", "library", "epsilon", "policies", "seconds", "mu_bound", "s
 LEARN_STRATEGY_KEYS = {"name", "error", "iterations", "solves", "skipped_distance", "skipped_lp", "discarded",
                        "policies_added", "seconds", "mu_bound"}
 MATCH_KEYS = {"mdp", "library", "strategies"}
-MATCH_STRATEGY_KEYS = {"name", "policy_ids", "lambda", "mu", "error", "empirical_error"}
+MATCH_STRATEGY_KEYS = {"name", "policy_ids", "lambda", "mu", "error", "empirical_error", "noise_floor"}
 MDP_SHOW_KEYS = {"name", "kind", "states", "actions", "features", "gamma", "nnz", "fingerprint", "params"}
 EXPECTED_COMMANDS = {
     ("mdp", "create", "gridworld"), ("mdp", "import"), ("mdp", "export"), ("mdp", "list"), ("mdp", "show"),

@@ -152,9 +152,10 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path: Path, monkeypatch
 def test_the_local_pool_needs_no_dask(tmp_path: Path) -> None:
     script = (
         "import sys\n"
+        "import dataclasses\n"
         "from irlx.experiments import load_experiment, run_experiment\n"
         f"config = load_experiment({str(ROOT / 'experiments' / 'gridworld.toml')!r}, fast=True)\n"
-        "config['repetitions'] = 1\n"
+        "config = dataclasses.replace(config, repetitions=1)\n"
         f"run_experiment(config, root={str(tmp_path)!r}, jobs=2)\n"
         "assert 'distributed' not in sys.modules and 'dask' not in sys.modules\n"
     )

@@ -15,16 +15,26 @@ import pytest
 from typer.testing import CliRunner
 
 from irlx.cli import app
-from irlx.experiments import NO_TRANSFER, load_experiment, read_records, run_id, setting_name, units
+from irlx.experiments import (
+    NO_TRANSFER,
+    learn_setting,
+    load_experiment,
+    read_records,
+    run_experiment,
+    run_id,
+    unit_inputs,
+    units,
+)
 from tests.helpers_experiments import EXPERIMENTS, by_run_id, irlx, run_fast, without_timing
 
 RECORD_KEYS = {
     "version", "experiment", "preset", "run_id", "setting", "epsilon", "repetition", "demos", "seed", "states",
     "actions", "features", "cpu_seconds", "wall_seconds", "stored_policies", "solves", "iterations",
     "skipped_distance", "skipped_lp", "discarded", "train", "test", "strategies", "train_error_exact",
-    "train_error_empirical", "test_error_exact", "test_error_empirical",
+    "train_error_empirical", "test_error_exact", "test_error_empirical", "environment", "model_seed",
+    "train_noise_floor", "test_noise_floor", "train_error_fit", "test_error_fit",
 }
-MATCH_KEYS = {"name", "error_exact", "error_empirical", "error_fit", "policy_ids", "lambda"}
+MATCH_KEYS = {"name", "error_exact", "error_empirical", "error_fit", "noise_floor", "policy_ids", "lambda"}
 
 
 def records_of(root: Path, experiment: str) -> list[dict]:
@@ -32,30 +42,32 @@ def records_of(root: Path, experiment: str) -> list[dict]:
 
 
 def expected_run_ids(experiment: str) -> set[str]:
-    config = load_experiment(EXPERIMENTS / f"{experiment}.toml", fast=True)
-    return {run_id(setting_name(s), u) for u in units(config) for s in config["settings"]}
+    settings = load_experiment(EXPERIMENTS / f"{experiment}.toml", fast=True)
+    return {run_id(s, u) for u in units(settings) for s in u.settings}
 
 
 # ---- the files and their fast presets ----------------------------------------------------------
 def test_fast_preset_overrides_merge_into_the_full_settings() -> None:
     full = load_experiment(EXPERIMENTS / "minigolf.toml")
     fast = load_experiment(EXPERIMENTS / "minigolf.toml", fast=True)
-    assert (full["preset"], fast["preset"]) == ("full", "fast")
-    assert full["settings"] == [NO_TRANSFER, 0.1, 0.2, 0.5, "hull:0.1", "hull:0.2", "hull:0.5"]
-    assert full["repetitions"] == 5
-    assert fast["settings"] == [NO_TRANSFER, 0.1, 0.5] and fast["repetitions"] == 2
+    assert (full.preset, fast.preset) == ("full", "fast")
+    assert full.settings == (NO_TRANSFER, "eps-0.1", "eps-0.2", "eps-0.5", "eps-0.1-hull", "eps-0.2-hull",
+                             "eps-0.5-hull")
+    assert full.repetitions == 5
+    assert fast.settings == (NO_TRANSFER, "eps-0.1", "eps-0.5") and fast.repetitions == 2
     # a nested [fast] table overrides its own keys and keeps the others
-    assert fast["demos"]["candidates"] == 50 and fast["demos"]["hole_experts"] is True
-    assert fast["model"] == full["model"]
-    assert full["evaluation"]["test_mixtures"] == 50 and fast["evaluation"]["test_mixtures"] == 4
-    assert "fast" not in full and "fast" not in fast
+    assert fast.experts.candidates == 50 and fast.experts.selection_episodes == 10
+    assert (full.experts.candidates, full.experts.selection_episodes) == (100, 100)
+    assert fast.model == full.model
+    assert full.evaluation.test_mixtures == 50 and fast.evaluation.test_mixtures == 4
+    assert full.evaluation.noise_draws == fast.evaluation.noise_draws == 20  # not overridden: the file's own
 
 
 def test_units_cover_every_repetition_and_demo_count() -> None:
     grid = load_experiment(EXPERIMENTS / "gridworld.toml", fast=True)
     assert [(u.repetition, u.demos) for u in units(grid)] == [(0, 2), (0, 20), (1, 2), (1, 20)]
     full = load_experiment(EXPERIMENTS / "gridworld.toml")
-    counts = full["demos"]["counts"]
+    counts = full.demos.counts
     assert [(u.repetition, u.demos) for u in units(full)] == [(r, m) for r in range(5) for m in counts]
     assert len(expected_run_ids("gridworld")) == 7 * 4  # 7 settings (4 of the paper, 3 hull-step) x 4 units
     assert len(expected_run_ids("minigolf")) == 3 * 2
@@ -75,7 +87,8 @@ def test_fast_preset_logs_one_record_per_run(fast_results: Path, experiment: str
     for record in records:
         assert set(record) >= RECORD_KEYS
         assert record["experiment"] == experiment and record["preset"] == "fast"
-        assert record["seed"] == config["seed"] and record["model_seed"] == config["seed"] + record["repetition"]
+        assert record["seed"] == config.seed and record["model_seed"] == config.seed + record["repetition"]
+        assert record["environment"] == config.environment
         assert record["epsilon"] is None if record["setting"] == NO_TRANSFER else record["epsilon"] > 0
         assert record["cpu_seconds"] > 0 and record["wall_seconds"] > 0
         assert record["stored_policies"] >= 1 and record["solves"] >= 1
@@ -100,19 +113,19 @@ def test_no_transfer_keeps_every_solve(fast_results: Path) -> None:
 
 def test_minigolf_records_hold_training_testing_and_fig5_figures(fast_results: Path) -> None:
     config = load_experiment(EXPERIMENTS / "minigolf.toml", fast=True)
-    evaluation = config["evaluation"]
+    evaluation = config.evaluation
     for record in records_of(fast_results, "minigolf"):
         assert (record["states"], record["actions"], record["features"]) == (4536, 24, 13)
         assert record["strategies"] == [f"hole-{h}" for h in range(1, 6)]
         assert [m["name"] for m in record["train"]] == record["strategies"]
-        assert len(record["test"]) == evaluation["test_mixtures"]
+        assert len(record["test"]) == evaluation.test_mixtures
         for test in record["test"]:
             assert len(test["lambda_expert"]) == 5 and sum(test["lambda_expert"]) == pytest.approx(1.0)
         for phase in ("train", "test"):
             assert record[f"{phase}_error_empirical"] is not None and record[f"{phase}_error_exact"] is not None
-        holes = record["holes"]
-        assert (holes["episodes"], holes["length"]) == (evaluation["rollouts"], evaluation["rollout_length"])
-        assert len(holes["strategies"]) == evaluation["fig5_strategies"]
+        holes = record["goals"]
+        assert (holes["episodes"], holes["length"]) == (evaluation.rollouts, evaluation.rollout_length)
+        assert len(holes["strategies"]) == evaluation.goal_strategies
         for row in holes["strategies"]:
             assert len(row["expert"]) == len(row["learner"]) == 5
             assert all(isinstance(c, int) and c >= 0 for c in row["expert"] + row["learner"])
@@ -126,7 +139,7 @@ def test_gridworld_records_sweep_the_demo_counts(fast_results: Path) -> None:
     records = records_of(fast_results, "gridworld")
     assert sorted({r["demos"] for r in records}) == [2, 20]
     assert {(r["states"], r["actions"], r["features"]) for r in records} == {(144, 9, 5)}
-    assert all(r["test"] == [] and r["test_error_exact"] is None and "holes" not in r for r in records)
+    assert all(r["test"] == [] and r["test_error_exact"] is None and "goals" not in r for r in records)
     assert all(len(r["train"]) == 3 for r in records)
 
 
@@ -146,8 +159,11 @@ def test_a_finished_run_is_skipped_on_rerun(fast_results: Path, tmp_path: Path) 
     outcome = run_fast("minigolf", results, tmp_path)
     assert log.read_bytes() == before
     assert "0 runs done" in outcome.stdout
-    # a fast preset costs ~10-20 s of learning; a skipped one only the start-up of the CLI
-    assert outcome.seconds < 8, outcome.seconds
+    # and no unit is even handed to the executor (building the model would be the cost of a rerun)
+    handed: list = []
+    settings = load_experiment(EXPERIMENTS / "minigolf.toml", fast=True)
+    records = run_experiment(settings, root=results, executor=lambda run, work: handed.extend(work) or [])
+    assert handed == [] and len(records) == len(read_records(log))
 
 
 def test_force_reruns_without_duplicating(fast_results: Path, tmp_path: Path) -> None:
@@ -207,7 +223,13 @@ assert GRID_SETTINGS in GRID
 
 MALFORMED = [
     pytest.param(GRID.replace('name = "gridworld"\n', ""), "missing required key 'name'", id="missing-name"),
-    pytest.param(GRID.replace("[demos]", "[demonstrations]"), "missing required key 'demos'", id="missing-table"),
+    pytest.param(GRID.replace("[model]", "[mdp]"), "missing required key 'model'", id="missing-table"),
+    pytest.param(GRID.replace("[demos]", "[demonstrations]"), "unknown key 'demonstrations'", id="unknown-table"),
+    pytest.param(GRID.replace("length = 125", "lenght = 125"), "unknown key demos.lenght", id="unknown-key"),
+    pytest.param(GRID.replace("rollouts = 20,", "rolouts = 20,"), "[fast]: unknown key evaluation.rolouts",
+                 id="unknown-fast-key"),
+    pytest.param(GRID.replace("count = 10 ", "count = 10.5 "), "experts.count must be an integer", id="wrong-type"),
+    pytest.param(GRID.replace("tol = 1e-3", 'tol = "small"'), "learning.tol must be a number", id="wrong-float"),
     pytest.param(GRID.replace(GRID_SETTINGS, 'settings = ["no-transfer", -0.1]'),
                  "-0.1", id="negative-epsilon"),
     pytest.param(GRID.replace(GRID_SETTINGS, 'settings = ["none", 0.1]'),
@@ -222,11 +244,24 @@ MALFORMED = [
     pytest.param(GRID.replace("seed = 2013", 'seed = "x"'), "seed", id="seed-not-an-integer"),
     pytest.param(GRID.replace("repetitions = 2", "repetitions = 0"), "repetitions", id="no-repetitions"),
     pytest.param(GRID.replace("counts = [2, 20]", 'counts = ["a"]'), "counts", id="demo-count-not-an-integer"),
+    pytest.param(GRID.replace("counts = [2, 20]", "counts = [2, 2]"), "distinct", id="repeated-demo-count"),
     pytest.param(GRID.replace('environment = "gridworld"', 'environment = "chess"'), "'chess'",
                  id="unknown-environment"),
     pytest.param(GRID.replace("[model]", "[model"), "not valid TOML", id="toml-error"),
     pytest.param(GRID.replace('environment = "gridworld"', 'environment = "minigolf"'),
                  "field", id="minigolf-without-field"),
+]
+
+
+GOLF = (EXPERIMENTS / "minigolf.toml").read_text(encoding="utf-8").replace(
+    'field = "fields/paper.toml"', f'field = "{(EXPERIMENTS / "fields" / "paper.toml").as_posix()}"')
+MALFORMED += [
+    pytest.param(GOLF.replace("min_share = 0.9 ", "min_share = 1.5 "), "experts.min_share", id="golf-share"),
+    pytest.param(GOLF.replace("min_sinks = 1.0 ", "min_sinks = -1.0 "), "experts.min_sinks", id="golf-sinks"),
+    pytest.param(GOLF.replace("max_candidates = 1000 ", "max_candidates = 0 "), "max_candidates",
+                 id="golf-cap"),
+    pytest.param(GOLF.replace("[experts]", "[experts]\nhole_experts = true"), "unknown key experts.hole_experts",
+                 id="golf-old-key"),
 ]
 
 
@@ -278,3 +313,91 @@ def test_records_of_an_edited_experiment_are_rerun_not_reused(fast_results: Path
                           .replace('"hull:0.5"]', '"hull:0.5", 0.3]'))
     assert "4 runs done" in run(experiment)
     assert by_run_id(read_records(log)[: len(after)]) == by_run_id(after)
+
+
+# ---- statistical facts of the fast presets ----------------------------------------------------------------
+def _baselines(records: list[dict]) -> dict:
+    return {(r["repetition"], r["demos"]): r for r in records if r["setting"] == NO_TRANSFER}
+
+
+@pytest.mark.parametrize("experiment", ["minigolf", "gridworld"])
+def test_transfer_errors_stay_within_the_epsilon_better_bound(fast_results: Path, experiment: str) -> None:
+    """With no policy epsilon-better for the last direction w_hat (unit L1) from the closest hull point p,
+    ``||mu_E - p||_2 <= d + epsilon sqrt(k)``, d the distance of mu_E to every policy's mu (docs/experiments.md);
+    the baseline's own error is at least d, so no transfer error exceeds it by more than epsilon sqrt(k)."""
+    records = records_of(fast_results, experiment)
+    baseline = _baselines(records)
+    checked = 0
+    for record in records:
+        if record["setting"] == NO_TRANSFER:
+            continue
+        bound = record["epsilon"] * record["features"] ** 0.5
+        own = baseline[record["repetition"], record["demos"]]["train"]
+        for match, base in zip(record["train"], own, strict=True):
+            assert match["error_fit"] <= base["error_fit"] + bound + 1e-9, (record["run_id"], match["name"])
+            checked += 1
+    assert checked >= 6
+
+
+def test_the_baselines_error_is_learns_own() -> None:
+    """The no-transfer record's mixture and error are those ``learn --no-transfer`` reports, over the
+    strategy's own policies, not a re-match over the pooled library of every strategy's."""
+    settings = load_experiment(EXPERIMENTS / "gridworld.toml", fast=True)
+    unit = units(settings)[1]
+    inputs = unit_inputs(settings, unit)
+    result = learn_setting(settings, unit, inputs, NO_TRANSFER)
+    from irlx.experiments.unit import run_unit
+
+    (record,) = run_unit(settings, type(unit)(unit.repetition, unit.demos, (NO_TRANSFER,)))
+    first = 0
+    for match, report in zip(record["train"], result.strategies, strict=True):
+        assert match["error_fit"] == pytest.approx(report.point.error, abs=1e-12)
+        assert match["policy_ids"] == report.point.policy_ids.tolist()
+        assert all(first <= i < first + report.counters.policies_added for i in match["policy_ids"])
+        first += report.counters.policies_added
+
+
+NOISE_MULTIPLE = 2.0  # a record's mean empirical error exceeds its mean fit error by at most this many floors
+
+
+@pytest.mark.parametrize("experiment", ["minigolf", "gridworld"])
+def test_empirical_errors_are_within_a_multiple_of_the_noise_floor(fast_results: Path, experiment: str) -> None:
+    """``||mu_hat_E - mu_hat_A|| <= ||mu_hat_E - mu_A|| + ||mu_A - mu_hat_A||``: the last term is the rollouts'
+    own sampling noise, of the order of the floor; far above it the evaluation is not sampling what was learned."""
+    config = load_experiment(EXPERIMENTS / f"{experiment}.toml", fast=True)
+    for record in records_of(fast_results, experiment):
+        for phase in ("train", "test"):
+            if not record[phase]:
+                continue
+            floor, error = record[f"{phase}_noise_floor"], record[f"{phase}_error_empirical"]
+            assert floor is not None and floor > 0
+            assert error <= record[f"{phase}_error_fit"] + NOISE_MULTIPLE * floor, (record["run_id"], phase)
+    # more demonstrations, a lower floor: the sampling noise shrinks as the samples grow
+    if len(config.demos.counts) > 1:
+        records = records_of(fast_results, experiment)
+        low, high = min(config.demos.counts), max(config.demos.counts)
+        for rep in range(config.repetitions):
+            floors = {r["demos"]: r["train_noise_floor"] for r in records
+                      if r["repetition"] == rep and r["setting"] == NO_TRANSFER}
+            assert floors[high] < floors[low]
+
+
+def test_a_noise_floor_is_the_mean_gap_between_two_samples_of_one_strategy() -> None:
+    """Against a closed form: for i.i.d. episodes, E||mean_m - mean_R||^2 = tr(Sigma) (1/m + 1/R)."""
+    import numpy as np
+
+    from irlx.envs.gridworld import gridworld
+    from irlx.noise import mixture_sampler, noise_floor
+    from irlx.planning import optimal_policy
+    from irlx.sampling import episode_features, sample_trajectories
+
+    mdp = gridworld(8, n_features=3, seed=1)
+    policy = optimal_policy(mdp, np.array([0.5, -0.3, 0.2])).policy
+    episodes = episode_features(mdp, sample_trajectories(mdp, policy, 20000, 25, np.random.default_rng(1)))
+    trace = float(np.trace(np.cov(episodes.T)))
+    m, r = 10, 40
+    floor = noise_floor(mdp, mixture_sampler(mdp, policy, np.ones(1)), demos=m, demo_length=25, rollouts=r,
+                        rollout_length=25, draws=4000, rng=np.random.default_rng(2))
+    rms = (trace * (1 / m + 1 / r)) ** 0.5
+    # the mean of a norm lies below its root mean square (Jensen), and for a Gaussian gap above sqrt(2/pi) of it
+    assert 0.75 * rms <= floor <= rms

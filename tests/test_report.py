@@ -17,13 +17,15 @@ from typer.testing import CliRunner
 
 from irlx.cli import app
 from irlx.experiments import NO_TRANSFER, read_records
-from irlx.report import PAPER_TABLE1, table1
+from irlx.experiments.paper import PAPER_TABLE1
+from irlx.report import table1
 from tests.helpers_experiments import assert_picture, irlx
 
 EXPERIMENTS = ("minigolf", "gridworld", "surface")
 FAST_MINIGOLF_SETTINGS = [NO_TRANSFER, "eps-0.1", "eps-0.5"]  # experiments/minigolf.toml [fast]
-STAT_KEYS = ("cpu_seconds", "stored_policies", "solves", "train_error_empirical", "train_error_exact",
-             "test_error_empirical", "test_error_exact")
+STAT_KEYS = ("cpu_seconds", "stored_policies", "solves", "skipped_distance", "skipped_lp", "discarded",
+             "train_error_empirical", "train_noise_floor", "train_error_exact", "test_error_empirical",
+             "test_noise_floor", "test_error_exact")
 
 
 @pytest.fixture(scope="module")
@@ -78,13 +80,14 @@ def test_table1_markdown_has_a_row_per_setting_with_the_papers_beside(reports: P
     assert lines[0].startswith("Table I (minigolf, 2 repetitions")
     header = next(line for line in lines if line.startswith("| setting"))
     assert [c.strip() for c in header.strip("|").split("|")] == [
-        "setting", "CPU s", "stored policies", "solves", "error train (empirical)", "error train (exact)",
-        "error test (empirical)", "error test (exact)"]
+        "setting", "CPU s", "stored policies", "solves", "skipped: distance", "skipped: LP", "Lemma 1 discards",
+        "error train (empirical)", "noise floor train", "error train (exact)", "error test (empirical)",
+        "noise floor test", "error test (exact)"]
     rows = [line for line in lines if line.startswith("| ") and not line.startswith(("| setting", "|---"))]
     assert [row.split("|")[1].strip() for row in rows] == FAST_MINIGOLF_SETTINGS
     for row, setting in zip(rows, FAST_MINIGOLF_SETTINGS, strict=True):
         cells = [c.strip() for c in row.strip("|").split("|")]
-        assert len(cells) == 8
+        assert len(cells) == 13
         assert f"[{PAPER_TABLE1[setting]['cpu_seconds']}]" in cells[1]
         assert f"[{PAPER_TABLE1[setting]['stored_policies']}]" in cells[2]
         assert all("±" in c for c in cells[1:])
@@ -151,3 +154,29 @@ def test_the_grid_world_table_carries_no_paper_figures(bare: Path, tmp_path: Pat
     grid = json.loads((tmp_path / "table-gridworld.json").read_text())
     assert all(row["paper"] is None for row in grid["rows"])
     assert "[" not in (tmp_path / "table-gridworld.md").read_text().split("\n", 3)[3]
+
+
+def test_report_all_on_a_folder_with_no_records_says_so_in_one_line(tmp_path: Path) -> None:
+    (tmp_path / "results").mkdir()
+    result = CliRunner().invoke(app, ["report", "all", str(tmp_path / "results")])
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "nothing to render" in lines[0], result.stderr
+    assert list((tmp_path / "results").iterdir()) == []
+
+
+def test_any_experiment_is_reported_by_its_environment(bare: Path, tmp_path: Path) -> None:
+    """An experiment of another name (a user's own field) gets its own Table I, Fig. 3 and Fig. 5."""
+    for experiment, other in (("minigolf", "my-field"), ("gridworld", "my-grid")):
+        (tmp_path / "results" / other).mkdir(parents=True)
+        records = read_records(bare / "results" / experiment / "runs.jsonl")
+        (tmp_path / "results" / other / "runs.jsonl").write_text(
+            "".join(json.dumps(r | {"experiment": other}) + "\n" for r in records))
+    outcome = irlx(["report", "all", tmp_path / "results", "--out", tmp_path / "out"], tmp_path)
+    assert outcome.returncode == 0, outcome.stderr
+    made = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"table1-my-field.md", "table1-my-field.json", "fig5-my-field.png", "table-my-grid.md",
+            "fig3-my-grid.png", "README.md"} <= made
+    table = json.loads((tmp_path / "out" / "table1-my-field.json").read_text())
+    assert table["environment"] == "minigolf" and table["rows"][0]["paper"] is not None
+    assert "Table I (my-field, 2 repetitions" in (tmp_path / "out" / "table1-my-field.md").read_text()

@@ -142,16 +142,28 @@ def match(
     store: StoreOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """The library mixture closest to each strategy (eq. 2), its exact and empirical error."""
+    """The library mixture closest to each strategy (eq. 2), its exact and, with --rollouts, empirical error.
+
+    With --rollouts the empirical error is printed beside its noise floor: the error a perfect learner
+    would show with the demo set's and the rollouts' sample sizes (docs/experiments.md).
+    """
     mus = [vector(v, "--mu") for v in mu or []]
     lib, results = api.match(open_store(store), mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
                              length=length, seed=seed)
     if as_json:
         print_json({"mdp": mdp, "library": library, "strategies": [r.as_json() for r in results]})
         return
-    matched = table(("strategy", NAME), ("policies", TEXT), ("lambda", TEXT), ("error", NUMBER),
-                    ("empirical\nerror", NUMBER), title=f"library {library} of {mdp}: {len(lib)} policies")
+    sampled = rollouts > 0
+    columns = [("strategy", NAME), ("policies", TEXT), ("lambda", TEXT), ("error", NUMBER)]
+    if sampled:
+        # the noise floor: the empirical error a perfect learner would show with these sample sizes
+        columns += [("empirical\nerror", NUMBER), ("noise\nfloor", NUMBER)]
+    matched = table(*columns, title=f"library {library} of {mdp}: {len(lib)} policies")
     for r in results:
-        matched.add_row(r.key.name, ", ".join(map(str, r.point.policy_ids.tolist())), fmt(r.point.mixture, 3),
-                        f"{r.point.error:.4g}", "-" if r.empirical_error is None else f"{r.empirical_error:.4g}")
+        cells = [r.key.name, ", ".join(map(str, r.point.policy_ids.tolist())), fmt(r.point.mixture, 3),
+                 f"{r.point.error:.4g}"]
+        if sampled:
+            cells += ["-" if r.empirical_error is None else f"{r.empirical_error:.4g}",
+                      "-" if r.noise_floor is None else f"{r.noise_floor:.4g}"]
+        matched.add_row(*cells)
     out.print(matched)

@@ -1,0 +1,191 @@
+"""What an experiment needs of an environment, behind one interface, and the built-in adapters.
+
+An :class:`Environment` names the typed settings of its ``[model]`` and ``[experts]``
+tables, builds the model of a repetition, draws the expert strategies, and optionally
+counts goals (mini-golf's sinks per hole, Fig. 5). The experiment runner
+(:mod:`irlx.experiments`) knows environments only through this interface; a new one is
+an adapter registered in :data:`ENVIRONMENTS`. See docs/experiments.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from irlx.demos import random_expert_weights
+from irlx.envs.minigolf.experts import DEFAULT_MAX_CANDIDATES, DEFAULT_MIN_SHARE, DEFAULT_MIN_SINKS
+from irlx.errors import UsageError
+from irlx.model import MDP
+from irlx.planning import optimal_policy
+
+
+@dataclass(frozen=True, eq=False)
+class ExpertStrategy:
+    """One expert: its name, deterministic policy, exact feature expectations and reward weight."""
+
+    name: str
+    policy: np.ndarray
+    mu: np.ndarray
+    weight: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Built:
+    """A model built for an experiment and what else the environment needs to keep (mini-golf: the field)."""
+
+    mdp: MDP
+    context: Any = None
+
+
+class Environment(Protocol):
+    """The environment-specific steps of an experiment."""
+
+    name: ClassVar[str]
+    #: frozen dataclasses of the ``[model]`` and ``[experts]`` tables (each default stated there, once)
+    model_settings: ClassVar[type]
+    expert_settings: ClassVar[type]
+
+    def check(self, model: Any, experts: Any, base_dir: Path, where: str) -> None:
+        """Refuse settings the environment cannot use (``where`` names the file), before any run."""
+
+    def inputs(self, model: Any, base_dir: Path) -> list[Path]:
+        """Files a record depends on beyond the settings (hashed into ``config_hash``)."""
+
+    def build(self, model: Any, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
+        """The model of one repetition (``model_seed``: the experiment's seed plus the repetition).
+
+        ``read(path)`` gives an input file's text (a worker may have only the copy the settings carry).
+        """
+
+    def experts(self, built: Built, experts: Any, length: int, rng: np.random.Generator) -> list[ExpertStrategy]:
+        """The expert strategies of a repetition, every draw from ``rng`` (the experts' stream)."""
+
+    def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
+                    rng: np.random.Generator) -> np.ndarray | None:
+        """Goals reached per goal by a mixture (Fig. 5), or None where the environment has none."""
+
+
+# ---- the grid world (Sec. IV-A) ------------------------------------------------------------
+@dataclass(frozen=True)
+class GridModel:
+    size: int = 100  # cells per side
+    features: int = 5  # RBF features, centres at random states, widths uniform in [1, 20]
+    success: float = 0.7  # probability of the intended move
+    gamma: float = 0.9
+
+
+@dataclass(frozen=True)
+class GridExperts:
+    count: int = 10  # random experts, weights uniform in [-1, 1]^k
+
+
+class GridWorld:
+    name = "gridworld"
+    model_settings = GridModel
+    expert_settings = GridExperts
+
+    def check(self, model: GridModel, experts: GridExperts, base_dir: Path, where: str) -> None:
+        if model.size < 1 or model.features < 1 or experts.count < 1:
+            raise UsageError(f"{where}: model.size, model.features and experts.count must be positive")
+        if not 0.0 <= model.success <= 1.0 or not 0.0 < model.gamma < 1.0:
+            raise UsageError(f"{where}: model.success must lie in [0, 1] and model.gamma in (0, 1)")
+
+    def inputs(self, model: GridModel, base_dir: Path) -> list[Path]:
+        return []
+
+    def build(self, model: GridModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
+        from irlx.envs.gridworld import gridworld
+
+        return Built(gridworld(model.size, n_features=model.features, success=model.success, gamma=model.gamma,
+                               seed=model_seed))
+
+    def experts(self, built: Built, experts: GridExperts, length: int,
+                rng: np.random.Generator) -> list[ExpertStrategy]:
+        weights = random_expert_weights(built.mdp, experts.count, rng)
+        solutions = [optimal_policy(built.mdp, w / np.abs(w).sum()) for w in weights]
+        return [ExpertStrategy(f"expert-{j}", s.policy, s.mu, w)
+                for j, (s, w) in enumerate(zip(solutions, weights, strict=True))]
+
+    def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
+                    rng: np.random.Generator) -> np.ndarray | None:
+        return None
+
+
+# ---- mini-golf (Sec. IV-B) -----------------------------------------------------------------
+@dataclass(frozen=True)
+class GolfModel:
+    field: str = ""  # the field file, relative to the experiment file (required)
+    gamma: float = 0.9
+    seed: int = 0  # the shot-noise draws of the transition model (one model for all repetitions)
+
+
+@dataclass(frozen=True)
+class GolfExperts:
+    candidates: int = 100  # optimal policies of random weights each hole's expert is chosen from, per round
+    selection_episodes: int = 100  # episodes (of demos.length shots) each candidate is played for
+    # the hole experts' minimum (docs/algorithm.md), defaults those of irlx.envs.minigolf.experts
+    min_sinks: float = DEFAULT_MIN_SINKS  # sinks in its hole per selection episode
+    min_share: float = DEFAULT_MIN_SHARE  # share of all its sinks in its hole
+    max_candidates: int = DEFAULT_MAX_CANDIDATES  # candidates drawn at most before the run is refused
+
+
+class MiniGolf:
+    name = "minigolf"
+    model_settings = GolfModel
+    expert_settings = GolfExperts
+
+    def check(self, model: GolfModel, experts: GolfExperts, base_dir: Path, where: str) -> None:
+        if not model.field:
+            raise UsageError(f"{where}: a minigolf experiment needs model.field, the field file (relative to the"
+                             " experiment file)")
+        if experts.candidates < 1 or experts.selection_episodes < 1 or experts.max_candidates < 1:
+            raise UsageError(f"{where}: experts.candidates, selection_episodes and max_candidates must be positive")
+        if not experts.min_sinks >= 0:
+            raise UsageError(f"{where}: experts.min_sinks (sinks per selection episode) must be non-negative, got"
+                             f" {experts.min_sinks:g}")
+        if not 0 <= experts.min_share <= 1:
+            raise UsageError(f"{where}: experts.min_share (share of an expert's sinks in its hole) must be in [0, 1],"
+                             f" got {experts.min_share:g}")
+        if not 0.0 < model.gamma < 1.0:
+            raise UsageError(f"{where}: model.gamma must lie in (0, 1), got {model.gamma}")
+
+    def inputs(self, model: GolfModel, base_dir: Path) -> list[Path]:
+        return [base_dir / model.field]
+
+    def build(self, model: GolfModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
+        from irlx.envs.minigolf import build_minigolf, parse_field
+
+        path = base_dir / model.field
+        field = parse_field(read(path), source=path.name)  # as load_field names it
+        return Built(build_minigolf(field, gamma=model.gamma, seed=model.seed), field)
+
+    def experts(self, built: Built, experts: GolfExperts, length: int,
+                rng: np.random.Generator) -> list[ExpertStrategy]:
+        from irlx.envs.minigolf.experts import hole_experts
+
+        found = hole_experts(built.mdp, built.context, candidates=experts.candidates,
+                             episodes=experts.selection_episodes, length=length, rng=rng,
+                             min_sinks=experts.min_sinks, min_share=experts.min_share,
+                             max_candidates=experts.max_candidates)
+        return [ExpertStrategy(f"hole-{e.hole + 1}", e.policy, e.mu, e.weight) for e in found]
+
+    def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
+                    rng: np.random.Generator) -> np.ndarray | None:
+        from irlx.envs.minigolf.experts import hole_success_counts
+
+        return hole_success_counts(built.mdp, built.context, policies, mixture, episodes, length, rng)
+
+
+#: the environments an experiment file may name, by ``environment = "..."``
+ENVIRONMENTS: dict[str, Environment] = {env.name: env for env in (GridWorld(), MiniGolf())}
+
+
+def environment(name: str, where: str) -> Environment:
+    """The registered environment ``name``; a UsageError naming ``where`` otherwise."""
+    if name not in ENVIRONMENTS:
+        raise UsageError(f"{where}: environment must be one of {', '.join(sorted(ENVIRONMENTS))}, got {name!r}")
+    return ENVIRONMENTS[name]

@@ -1,0 +1,66 @@
+"""The paper's experiments as data (``experiments/*.toml``) and one runner for them all.
+
+An experiment file declares the environment, the settings (the no-transfer baseline and
+each epsilon), the repetitions and seed, the model, experts, demonstrations, learning and
+evaluation; its ``[fast]`` table overrides any of these for the test suite. The runner
+expands it into *units* (a repetition at a demonstration count) that share a model,
+experts and demonstrations; each unit runs every setting and logs one JSON record per
+(setting, demonstrations, repetition) to ``results/<experiment>/runs.jsonl``. Reports are
+rendered from those records alone (:mod:`irlx.report`). See docs/experiments.md.
+
+``settings`` reads and checks the file into typed settings, ``runner`` logs units run by
+an executor, ``unit`` runs one unit (``run_unit(settings, unit)``, picklable for workers).
+"""
+
+from irlx.experiments.runner import (
+    RECORD_VERSION,
+    Executor,
+    Unit,
+    pending,
+    read_records,
+    results_dir,
+    run_experiment,
+    run_id,
+    todo,
+    units,
+)
+from irlx.experiments.settings import (
+    HULL_PREFIX,
+    NO_TRANSFER,
+    DemoSettings,
+    EvaluationSettings,
+    ExperimentSettings,
+    LearningSettings,
+    load_experiment,
+    parse_setting,
+    setting_name,
+)
+from irlx.experiments.unit import EXPERIMENT_SOURCE, UnitInputs, learn_setting, model_seed, run_unit, unit_inputs
+
+__all__ = [
+    "EXPERIMENT_SOURCE",
+    "HULL_PREFIX",
+    "NO_TRANSFER",
+    "RECORD_VERSION",
+    "DemoSettings",
+    "EvaluationSettings",
+    "Executor",
+    "ExperimentSettings",
+    "LearningSettings",
+    "Unit",
+    "UnitInputs",
+    "learn_setting",
+    "load_experiment",
+    "model_seed",
+    "parse_setting",
+    "pending",
+    "read_records",
+    "results_dir",
+    "run_experiment",
+    "run_id",
+    "run_unit",
+    "setting_name",
+    "todo",
+    "unit_inputs",
+    "units",
+]
