@@ -11,7 +11,7 @@ strategies and returns the grown library with a report; it never touches the dis
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +20,7 @@ from irlx.errors import IrlxError
 from irlx.hull import HullPoint, closest_point, epsilon_better_possible
 from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
-from irlx.planning import Evaluation, evaluate, optimal_policy, optimal_policy_above
+from irlx.planning import Evaluation, Solution, evaluate, optimal_policy, optimal_policy_above
 from irlx.projection import (
     NewPolicy,
     Progress,
@@ -271,8 +271,6 @@ def _learn_one(
     """Algorithm 1 for one strategy, growing ``work`` in place."""
     counters = StrategyCounters()
     k = mdp.n_features
-    upper = 1.0 / (1.0 - mdp.gamma)
-    radius = epsilon * (1.0 - mdp.gamma) / np.sqrt(k)  # eq. (10)
     if not len(work):
         # step 1: an empty library starts from the optimal policy of a random unit-L1 weight
         w0 = normalise(rng.uniform(-1.0, 1.0, size=k))
@@ -294,29 +292,14 @@ def _learn_one(
         w_hat = normalise(w)
         assert w_hat is not None
         counters.iterations += 1
-        mus, weights = work.mus(), work.weight_matrix()
-        init = int(np.argmax(mus @ w_hat))  # eq. (3); ties to the lowest id
-        mu_new = mus[init]
-        if np.min(np.linalg.norm(weights - w_hat, axis=1)) < radius:
-            counters.skipped_distance += 1
-        elif not epsilon_better_possible(w_hat, mus[init], weights, mus, epsilon, upper):
-            counters.skipped_lp += 1
-        else:
-            # Lemma 1 (eq. 4): keep the optimal policy only if epsilon-better than pi_init; the solver
-            # stops early, with None, once its upper bound proves that no policy can be
-            floor = float(w_hat @ mus[init]) + epsilon
-            solution = optimal_policy_above(mdp, w_hat, floor, start=work.evaluation(mdp, init), tol=solver_tol)
-            counters.solves += 1
-            counters.certified(work.evaluation(mdp, init).mu_bound)
-            if solution is not None:
-                counters.certified(solution.mu_bound)
-            if solution is not None and w_hat @ (solution.mu - mus[init]) >= epsilon:
-                work.add(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, epsilon),
-                         solution.evaluation())
-                counters.policies_added += 1
-                mu_new = solution.mu
-            else:
-                counters.discarded += 1
+        init, solution = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
+                                               start=lambda i: work.evaluation(mdp, i), counters=counters,
+                                               solver_tol=solver_tol)
+        mu_new = work.mu[init]
+        if solution is not None:
+            work.add(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, epsilon), solution.evaluation())
+            counters.policies_added += 1
+            mu_new = solution.mu
         if step == "hull":
             moved = closest_point(work.mus(), mu_expert).mu
         else:
@@ -330,3 +313,47 @@ def _learn_one(
             counters.status = "matched"
     return counters
 
+
+
+def epsilon_better_policy(
+    mdp: MDP,
+    mus: np.ndarray,
+    weights: np.ndarray,
+    w_hat: np.ndarray,
+    *,
+    epsilon: float,
+    start: Callable[[int], Evaluation],
+    counters: StrategyCounters,
+    solver_tol: float = 1e-8,
+) -> tuple[int, Solution | None]:
+    """Steps 2a and 2b of Algorithm 1 for one unit-L1 weight: ``pi_init`` and, if one exists, a better policy.
+
+    ``pi_init = argmax_i w_hat^T mu_i`` (eq. 3, ties to the lowest id) over the library's
+    ``(T, k)`` ``mus`` and ``weights``. The distance test (eq. 10) and the LP test (eq. 11)
+    decide, in that order, whether an epsilon-better policy can exist; only then is the
+    optimal policy solved, warm-started from ``start(init)``, and returned if it is
+    epsilon-better than ``pi_init`` (Lemma 1, eq. 4), else None. ``counters`` records which
+    test ended the search, the solve, the certified bounds of the ``mu`` compared, and a discard.
+    """
+    upper = 1.0 / (1.0 - mdp.gamma)
+    radius = epsilon * (1.0 - mdp.gamma) / np.sqrt(mdp.n_features)  # eq. (10)
+    init = int(np.argmax(mus @ w_hat))
+    if np.min(np.linalg.norm(weights - w_hat, axis=1)) < radius:
+        counters.skipped_distance += 1
+        return init, None
+    if not epsilon_better_possible(w_hat, mus[init], weights, mus, epsilon, upper):
+        counters.skipped_lp += 1
+        return init, None
+    # Lemma 1 (eq. 4): keep the optimal policy only if epsilon-better than pi_init; the solver
+    # stops early, with None, once its upper bound proves that no policy can be
+    floor = float(w_hat @ mus[init]) + epsilon
+    start_evaluation = start(init)
+    solution = optimal_policy_above(mdp, w_hat, floor, start=start_evaluation, tol=solver_tol)
+    counters.solves += 1
+    counters.certified(start_evaluation.mu_bound)
+    if solution is not None:
+        counters.certified(solution.mu_bound)
+    if solution is not None and w_hat @ (solution.mu - mus[init]) >= epsilon:
+        return init, solution
+    counters.discarded += 1
+    return init, None
