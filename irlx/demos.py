@@ -35,6 +35,8 @@ class DemoSet:
         fingerprint: the model's fingerprint.
         expert_weights: ``(len(labels), k)`` true reward weights when known (generated sets).
         params: how the set was made (for ``demo show``).
+        posterior: ``(m, len(labels))`` each trajectory's posterior over the strategies when the
+            labels were inferred (``irlx demo cluster``); rows sum to 1. None for given labels.
     """
 
     trajectories: np.ndarray
@@ -43,6 +45,7 @@ class DemoSet:
     fingerprint: str
     expert_weights: np.ndarray | None = None
     params: dict[str, Any] = field(default_factory=dict)
+    posterior: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         traj, strat = self.trajectories, self.strategy
@@ -65,6 +68,13 @@ class DemoSet:
             raise DemoError("every trajectory must have at least one state")
         if self.expert_weights is not None and self.expert_weights.shape[0] != len(self.labels):
             raise DemoError("expert weights must have one row per strategy")
+        if self.posterior is not None:
+            post = self.posterior
+            if post.shape != (traj.shape[0], len(self.labels)):
+                raise DemoError(
+                    f"a posterior needs one row per trajectory and one column per strategy, got {post.shape}")
+            if not np.all(np.isfinite(post)) or post.min() < 0 or not np.allclose(post.sum(axis=1), 1.0, atol=1e-6):
+                raise DemoError("each trajectory's posterior must be a distribution over the strategies")
 
     @property
     def n_trajectories(self) -> int:

@@ -64,6 +64,19 @@ def test_demo_set_checks_its_model(grid: MDP) -> None:
         DemoSet(np.zeros((2, 2), dtype=np.int64), np.zeros(2, dtype=np.int64), ("a", "b"), "")
 
 
+@pytest.mark.parametrize("posterior, message", [
+    (np.full((2, 3), 1 / 3), "one row per trajectory and one column per strategy"),
+    (np.array([[0.5, 0.4], [0.0, 1.0]]), "distribution"),
+    (np.array([[1.5, -0.5], [0.0, 1.0]]), "distribution"),
+    (np.array([[np.nan, 1.0], [0.0, 1.0]]), "distribution"),
+])
+def test_a_posterior_is_one_distribution_per_trajectory(posterior: np.ndarray, message: str) -> None:
+    trajectories, strategy = np.zeros((2, 2), dtype=np.int64), np.array([0, 1])
+    DemoSet(trajectories, strategy, ("a", "b"), "", posterior=np.array([[0.9, 0.1], [0.2, 0.8]]))
+    with pytest.raises(DemoError, match=message):
+        DemoSet(trajectories, strategy, ("a", "b"), "", posterior=posterior)
+
+
 VALID = """strategy,episode,t,state
 left,0,0,1
 left,0,1,2

@@ -87,8 +87,9 @@ def demo_sets(draw: st.DrawFn) -> DemoSet:
     label = st.text(st.characters(exclude_characters="\x00", exclude_categories=("Cs",)), min_size=1, max_size=6)
     labels = tuple(draw(st.lists(label, min_size=n_labels, max_size=n_labels, unique=True)))
     weights = rng.uniform(-1, 1, size=(n_labels, 3)) if draw(st.booleans()) else None
+    posterior = rng.dirichlet(np.ones(n_labels), size=m) if draw(st.booleans()) else None
     return DemoSet(traj, np.arange(m) % n_labels, labels, "abc123", expert_weights=weights,
-                   params={"source": "hypothesis", "seed": seed})
+                   params={"source": "hypothesis", "seed": seed}, posterior=posterior)
 
 
 @settings(max_examples=25, deadline=None)
@@ -108,6 +109,10 @@ def test_demo_set_round_trip(demos: DemoSet) -> None:
             assert loaded.expert_weights is None
         else:
             np.testing.assert_array_equal(loaded.expert_weights, demos.expert_weights)
+        if demos.posterior is None:
+            assert loaded.posterior is None
+        else:
+            np.testing.assert_array_equal(loaded.posterior, demos.posterior)
         np.testing.assert_array_equal(loaded.lengths(), demos.lengths())
         assert store.demo_names() == ["d"]
 

@@ -223,6 +223,8 @@ def write_demos(f: h5py.File, name: str, demos: DemoSet, mdp_name: str) -> None:
     f.create_dataset("labels", data=np.array(demos.labels, dtype=object), dtype=h5py.string_dtype())
     if demos.expert_weights is not None:
         f.create_dataset("expert_weights", data=demos.expert_weights)
+    if demos.posterior is not None:
+        f.create_dataset("posterior", data=demos.posterior)
 
 
 def read_demos(r: Reader) -> tuple[DemoSet, str]:
@@ -230,12 +232,14 @@ def read_demos(r: Reader) -> tuple[DemoSet, str]:
     trajectories = r.array(f, "trajectories", (None, None), "iu")
     labels = _strings(r.array(f, "labels", (None,), "O"))
     weights = r.array(f, "expert_weights", (len(labels), None), "f") if "expert_weights" in f else None
+    posterior = (r.array(f, "posterior", (trajectories.shape[0], len(labels)), "f").astype(np.float64)
+                 if "posterior" in f else None)
     try:
         demos = DemoSet(trajectories=trajectories.astype(np.int64),
                         strategy=r.array(f, "strategy", (trajectories.shape[0],), "iu").astype(np.int64),
                         labels=labels, fingerprint=r.text(f, "fingerprint"),
                         expert_weights=None if weights is None else weights.astype(np.float64),
-                        params=r.mapping(f, "params"))
+                        params=r.mapping(f, "params"), posterior=posterior)
     except DemoError as exc:
         raise StoreError(f"{r.path}: stored demo set is invalid: {exc}") from None
     return demos, r.text(f, "mdp")
