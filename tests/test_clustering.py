@@ -1,0 +1,215 @@
+"""EM clustering of unlabelled demonstrations, against references that share no code with its EM.
+
+The likelihood references are dense: ``V = (I - gamma P_pi)^{-1} R`` by ``np.linalg.solve``,
+``Q = R + gamma P V``, the Boltzmann policy and each step's ``sum_a pi(a|s) P(s'|s,a)``
+multiplied out trajectory by trajectory. The adjusted Rand index is checked against
+counting over every pair of items and averaging over every permutation of one labelling.
+"""
+
+from __future__ import annotations
+
+import itertools
+from math import comb
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from irlx.boltzmann import fit_scaled_weight, lookahead, observed_steps, policy_log_likelihoods
+from irlx.clustering import (
+    adjusted_rand_index,
+    canonical_order,
+    choose_strategies,
+    cluster_demonstrations,
+)
+from irlx.errors import DemoError, IrlxError
+from irlx.library import Library
+from irlx.model import MDP
+from irlx.sampling import sample_trajectories
+from irlx.solvers import evaluate, optimal_policy
+from tests.conftest import dense_policy_matrix, dense_transitions, random_mdp
+
+
+def hand_log_likelihood(mdp: MDP, policy: np.ndarray, scaled: np.ndarray, trajectory: np.ndarray) -> float:
+    """A trajectory's log-likelihood given its first state under Boltzmann over ``Q^pi`` of ``beta w``, densely."""
+    P = dense_transitions(mdp)
+    reward = mdp.features @ scaled
+    values = np.linalg.solve(np.eye(mdp.n_states) - mdp.gamma * dense_policy_matrix(mdp, policy), reward)
+    q = reward[None, :] + mdp.gamma * P @ values  # (M, N)
+    total = 0.0
+    states = trajectory[trajectory >= 0]
+    for s, s_next in itertools.pairwise(states):
+        pi = np.exp(q[:, s] - q[:, s].max())
+        pi /= pi.sum()
+        total += np.log(pi @ P[:, s, s_next])
+    return total
+
+
+def planted(mdp: MDP, weights: list[np.ndarray], per_expert: int, length: int, seed: int
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Trajectories of each weight's optimal policy, expert by expert, and the expert of each."""
+    rng = np.random.default_rng(seed)
+    trajectories = [sample_trajectories(mdp, optimal_policy(mdp, w).policy, per_expert, length, stream)
+                    for w, stream in zip(weights, rng.spawn(len(weights)), strict=True)]
+    return np.concatenate(trajectories), np.repeat(np.arange(len(weights)), per_expert)
+
+
+@pytest.fixture(scope="module")
+def tiny() -> MDP:
+    return random_mdp(3, n_states=6, n_actions=3, n_features=3)
+
+
+def test_trajectory_likelihoods_match_the_dense_product(tiny: MDP) -> None:
+    rng = np.random.default_rng(0)
+    trajectories = sample_trajectories(tiny, rng.integers(3, size=6), 4, 9, rng)
+    trajectories[1, 5:] = -1  # a shorter episode
+    steps = observed_steps(tiny, trajectories)
+    policy = rng.integers(3, size=6)
+    for scaled in (np.zeros(3), np.array([2.0, -1.0, 0.5]), np.array([40.0, 10.0, -30.0])):
+        got = policy_log_likelihoods(tiny, evaluate(tiny, policy).state_mu @ scaled, steps)
+        want = [hand_log_likelihood(tiny, policy, scaled, t) for t in trajectories]
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10)
+
+
+def test_an_impossible_step_is_a_demo_error() -> None:
+    P = np.array([[[1.0, 0.0], [0.0, 1.0]]])  # one action that never moves
+    mdp = MDP.from_arrays(P, np.array([[0.0], [1.0]]), np.array([0.5, 0.5]), 0.9)
+    with pytest.raises(DemoError, match="impossible under every action"):
+        observed_steps(mdp, np.array([[0, 1], [1, 1]]))
+
+
+def test_the_fitted_weight_is_a_local_maximum_of_the_hand_likelihood(tiny: MDP) -> None:
+    rng = np.random.default_rng(1)
+    policy = optimal_policy(tiny, np.array([0.6, -0.3, 0.1])).policy
+    trajectories = sample_trajectories(tiny, policy, 30, 12, rng)
+    steps = observed_steps(tiny, trajectories)
+    responsibility = rng.random(30)
+    features = lookahead(tiny, evaluate(tiny, policy).state_mu, steps)
+    scaled, value = fit_scaled_weight(features, steps.log_transition, steps.counts.T @ responsibility,
+                                      np.array([1.0, 0.0, 0.0]), max_iter=200)
+
+    def objective(v: np.ndarray) -> float:
+        return float(responsibility @ [hand_log_likelihood(tiny, policy, v, t) for t in trajectories])
+
+    assert value == pytest.approx(objective(scaled), rel=1e-9)
+    assert value >= objective(np.array([1.0, 0.0, 0.0]))
+    for direction in np.eye(3):
+        for h in (1e-2, -1e-2):
+            assert objective(scaled + h * direction) <= value + 1e-7 * abs(value)
+
+
+def test_a_planted_mixture_is_recovered_with_the_bayes_posterior(tiny: MDP) -> None:
+    weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0])]
+    assert not np.array_equal(*(optimal_policy(tiny, w).policy for w in weights))
+    trajectories, truth = planted(tiny, weights, 12, 25, seed=2)
+    fit = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2, seed=0)
+    assert adjusted_rand_index(truth, fit.assignment) == 1.0
+    # the E-step by hand from the fitted clusters: shares times dense likelihoods, normalised
+    joint = np.array([[np.log(c.share) + hand_log_likelihood(tiny, fit.library.policies[c.policy_id],
+                                                              c.beta * c.weight, t) for c in fit.clusters]
+                      for t in trajectories])
+    np.testing.assert_allclose(fit.posterior, np.exp(joint - np.logaddexp.reduce(joint, axis=1)[:, None]),
+                               atol=1e-9)
+    assert fit.log_likelihood == pytest.approx(np.logaddexp.reduce(joint, axis=1).sum(), rel=1e-9)
+    assert sum(c.share for c in fit.clusters) == pytest.approx(1.0)
+    np.testing.assert_allclose([c.share for c in fit.clusters], fit.posterior.mean(axis=0), atol=1e-9)
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 2**16), k=st.integers(1, 3))
+def test_the_log_likelihood_never_decreases(seed: int, k: int) -> None:
+    mdp = random_mdp(seed, n_states=7, n_actions=3, n_features=3)
+    rng = np.random.default_rng(seed)
+    weights = [rng.uniform(-1, 1, 3) for _ in range(3)]
+    trajectories, _ = planted(mdp, weights, 5, 15, seed=seed)
+    fit = cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=k, seed=seed, restarts=2)
+    trace = np.asarray(fit.trace)
+    assert np.all(np.diff(trace) >= -1e-9 * np.abs(trace[1:]))
+    assert fit.log_likelihood == max(fit.restart_log_likelihoods)
+
+
+def test_the_result_is_seeded_and_its_labels_do_not_depend_on_cluster_numbering(tiny: MDP) -> None:
+    weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0]), np.array([0.0, 1.0, -1.0])]
+    trajectories, _ = planted(tiny, weights, 6, 20, seed=4)
+    one = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3, seed=5, restarts=2)
+    again = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3, seed=5, restarts=2)
+    np.testing.assert_array_equal(one.posterior, again.posterior)
+    # the labels are a function of the partition: clusters numbered by their first trajectory
+    first_members = [int(np.flatnonzero(one.assignment == c)[0]) for c in np.unique(one.assignment)]
+    assert first_members == sorted(first_members)
+    for permutation in itertools.permutations(range(3)):
+        shuffled = one.posterior[:, list(permutation)]
+        np.testing.assert_array_equal(shuffled[:, canonical_order(shuffled)], one.posterior)
+
+
+def pair_counting_ari(truth: np.ndarray, labels: np.ndarray) -> float:
+    """ARI from its definition: agreeing pairs, their mean over every permutation of ``labels``, and the maximum."""
+    def together(x: np.ndarray) -> np.ndarray:
+        return np.array([x[i] == x[j] for i, j in itertools.combinations(range(x.size), 2)])
+
+    def index(x: np.ndarray) -> int:
+        return int(np.sum(together(truth) & together(x)))
+
+    expected = np.mean([index(labels[list(p)]) for p in itertools.permutations(range(labels.size))])
+    top = (together(truth).sum() + together(labels).sum()) / 2
+    return (index(labels) - expected) / (top - expected)
+
+
+@settings(max_examples=30, deadline=None)
+@given(truth=st.lists(st.integers(0, 2), min_size=6, max_size=6),
+       labels=st.lists(st.integers(0, 3), min_size=6, max_size=6))
+def test_adjusted_rand_index_against_pair_counting(truth: list[int], labels: list[int]) -> None:
+    t, c = np.array(truth), np.array(labels)
+    if len(set(truth)) in (1, 6) and len(set(labels)) in (1, 6):
+        return  # both trivial: the index is 0/0; ours calls equal trivial partitions 1
+    reference = pair_counting_ari(t, c)
+    assert adjusted_rand_index(t, c) == pytest.approx(reference, abs=1e-12)
+    # permuting the label values of either side changes nothing
+    assert adjusted_rand_index((t + 1) % 3, c[::1] * 7) == pytest.approx(reference, abs=1e-12)
+
+
+def test_adjusted_rand_index_of_known_cases() -> None:
+    assert adjusted_rand_index(np.array([0, 0, 1, 1]), np.array([5, 5, 2, 2])) == 1.0
+    # contingency [[2, 0], [1, 1]]: index 1 pair, expected 2 * 3 / 6 = 1 pair: no better than chance
+    assert adjusted_rand_index(np.array([0, 0, 1, 1]), np.array([0, 0, 0, 1])) == pytest.approx(0.0)
+    # contingency [[2, 0, 0], [0, 2, 0], [0, 1, 1]]: index 2, rows 3 and columns 4 pairs of 15
+    expected = 3 * 4 / comb(6, 2)
+    assert adjusted_rand_index(np.array([0, 0, 1, 1, 2, 2]), np.array([0, 0, 1, 1, 1, 2])) == pytest.approx(
+        (2 - expected) / (3.5 - expected))
+
+
+@pytest.mark.parametrize("strategies, message", [(0, "1..4"), (5, "1..4")])
+def test_bad_numbers_of_strategies(tiny: MDP, strategies: int, message: str) -> None:
+    trajectories = np.zeros((4, 3), dtype=np.int64)
+    with pytest.raises(IrlxError, match=message):
+        cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=strategies)
+
+
+def test_one_trajectory_cannot_be_clustered(tiny: MDP) -> None:
+    with pytest.raises(IrlxError, match="at least two trajectories"):
+        cluster_demonstrations(tiny, np.zeros((1, 3), dtype=np.int64), Library.empty("x", tiny), strategies=1)
+
+
+def test_auto_chooses_the_planted_number_and_reports_bic_per_k(tiny: MDP) -> None:
+    weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0])]
+    trajectories, truth = planted(tiny, weights, 12, 25, seed=2)
+    choice = choose_strategies(tiny, trajectories, Library.empty("x", tiny), max_strategies=4, seed=0, restarts=2)
+    assert sorted(choice.criterion) == [1, 2, 3, 4]
+    for fit in choice.fits:
+        m, k = trajectories.shape[0], tiny.n_features
+        parameters = fit.n_strategies * (k + 1) - 1
+        assert choice.criterion[fit.n_strategies] == pytest.approx(-2 * fit.log_likelihood + parameters * np.log(m))
+    assert choice.chosen.n_strategies == 2
+    assert adjusted_rand_index(truth, choice.chosen.assignment) == 1.0
+
+
+def test_transfer_and_cold_solves_find_the_same_partition(tiny: MDP) -> None:
+    weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0])]
+    trajectories, truth = planted(tiny, weights, 10, 25, seed=6)
+    warm = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2, seed=1, restarts=2)
+    cold = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2, seed=1, restarts=2,
+                                  transfer=False)
+    assert adjusted_rand_index(truth, warm.assignment) == adjusted_rand_index(truth, cold.assignment) == 1.0
+    assert cold.counters.solves > warm.counters.solves
+    assert np.isnan(cold.library.epsilon).any() and not np.isnan(warm.library.epsilon).any()
