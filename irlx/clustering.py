@@ -31,7 +31,6 @@ from scipy.special import logsumexp
 
 from irlx.boltzmann import (
     BETA_GRID,
-    ObservedSteps,
     fit_scaled_weight,
     lookahead,
     observed_steps,
@@ -39,11 +38,11 @@ from irlx.boltzmann import (
     trajectory_log_likelihoods,
 )
 from irlx.errors import IrlxError
-from irlx.library import Library
+from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
+from irlx.planning import Evaluation, evaluate, optimal_policy
 from irlx.projection import StrategyCounters, normalise
 from irlx.sampling import discounts
-from irlx.solvers import Evaluation, evaluate, optimal_policy
 from irlx.transfer import DEFAULT_EPSILON, epsilon_better_policy, learn_strategies
 
 DEFAULT_RESTARTS = 4
@@ -180,9 +179,9 @@ class _Candidates:
     library is one product with the responsibilities.
     """
 
-    def __init__(self, mdp: MDP, trajectories: np.ndarray, steps: ObservedSteps, library: Library,
-                 counters: EMCounters) -> None:
-        self.mdp, self.steps, self.counters = mdp, steps, counters
+    def __init__(self, mdp: MDP, trajectories: np.ndarray, library: Library, source: str | None) -> None:
+        self.mdp, self.source, self.counters = mdp, source, EMCounters()
+        self.steps = steps = observed_steps(mdp, trajectories)
         self.library = library.tail(len(library))
         self.state_mu: list[np.ndarray] = []
         self.searched: list[np.ndarray] = []
@@ -210,8 +209,8 @@ class _Candidates:
         """Store one solved policy (optimal for ``w_hat``) in the library; its id."""
         one = replace(self.library.tail(len(self.library)), policies=policy[None, :].astype(np.int64),
                       weights=w_hat[None, :], mu=mu[None, :], values=np.array([w_hat @ mu]),
-                      epsilon=np.array([epsilon]), origin=(origin,), iteration=np.zeros(1, dtype=np.int64),
-                      added_at=np.array([time.time()]), origin_source=())
+                      epsilon=np.array([epsilon]), added_by=(StrategyKey(self.source, origin),),
+                      iteration=np.zeros(1, dtype=np.int64), added_at=np.array([time.time()]))
         self.extend(self.library.with_policies(one), state_mu)
         self.counters.policies_added += 1
         return len(self.library) - 1
@@ -327,6 +326,7 @@ def cluster_demonstrations(
     epsilon: float = DEFAULT_EPSILON,
     transfer: bool = True,
     seed: int | np.random.SeedSequence = 0,
+    source: str | None = None,
     progress: ClusterProgress | None = None,
 ) -> Clustering:
     """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``restarts`` kept.
@@ -336,11 +336,12 @@ def cluster_demonstrations(
     log-likelihood by at most ``tol`` times its magnitude (after a last phase of full
     temperature fits) or after ``max_iter`` iterations. With ``transfer=False`` every policy
     comes from a cold solve and is stored (the no-transfer baseline of ALGORITHM.md section 4).
+    The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
     trajectories = np.asarray(trajectories)
     _check_settings(trajectories, strategies, restarts, max_iter, tol)
     library.check_model(mdp)
-    candidates = _Candidates(mdp, trajectories, observed_steps(mdp, trajectories), library, EMCounters())
+    candidates = _Candidates(mdp, trajectories, library, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
     return _fit(candidates, trajectory_feature_expectations(mdp, trajectories), strategies, restarts, settings,
                 _seed_sequence(seed))
@@ -358,6 +359,7 @@ def choose_strategies(
     epsilon: float = DEFAULT_EPSILON,
     transfer: bool = True,
     seed: int | np.random.SeedSequence = 0,
+    source: str | None = None,
     progress: ClusterProgress | None = None,
 ) -> StrategyChoice:
     """Cluster for every ``K`` from 1 to ``min(max_strategies, m)`` and choose by BIC (:meth:`Clustering.bic`).
@@ -372,7 +374,7 @@ def choose_strategies(
     top = min(max_strategies, trajectories.shape[0])
     _check_settings(trajectories, top, restarts, max_iter, tol)
     library.check_model(mdp)
-    candidates = _Candidates(mdp, trajectories, observed_steps(mdp, trajectories), library, EMCounters())
+    candidates = _Candidates(mdp, trajectories, library, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
     sums = trajectory_feature_expectations(mdp, trajectories)
     streams = _seed_sequence(seed).spawn(top)
@@ -519,9 +521,12 @@ def _m_step(
             continue
         mu = posterior[:, c] @ sums / mass[c]
         if kept is None:
-            result = learn_strategies(candidates.mdp, [(f"cluster-{c}", mu)], candidates.library, epsilon=epsilon,
+            expert = Expert(StrategyKey(candidates.source, f"cluster-{c}"), mu)
+            result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=epsilon,
                                       transfer=transfer, seed=learner_seed + c, step="hull")
-            _count(candidates.counters, result.strategies[0].counters)
+            learned = result.strategies[0].counters
+            assert learned is not None
+            _count(candidates.counters, learned)
             candidates.counters.learned += 1
             # the learner records mu_c as a learned strategy: a transient of this M-step, not kept
             candidates.extend(replace(result.library, strategies=()))

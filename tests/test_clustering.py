@@ -26,8 +26,8 @@ from irlx.clustering import (
 from irlx.errors import DemoError, IrlxError
 from irlx.library import Library
 from irlx.model import MDP
+from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
-from irlx.solvers import evaluate, optimal_policy
 from tests.conftest import dense_policy_matrix, dense_transitions, random_mdp
 
 
