@@ -1,4 +1,4 @@
-"""The Python API over the store: learn strategies into a library, match strategies from it.
+"""The Python API over the store: learn strategies into a library, match strategies from it, cluster demos.
 
 These are what the CLI calls, one function per command, for notebook users as well::
 
@@ -24,6 +24,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from irlx.clustering import DEFAULT_MAX_ITER as DEFAULT_CLUSTER_ITER
+from irlx.clustering import (
+    DEFAULT_MAX_STRATEGIES,
+    DEFAULT_RESTARTS,
+    ClusterProgress,
+    choose_strategies,
+    cluster_demonstrations,
+)
+from irlx.clustering import DEFAULT_TOL as DEFAULT_CLUSTER_TOL
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import HullPoint, closest_point
@@ -31,6 +40,7 @@ from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKe
 from irlx.limits import check_mu, check_seed, check_weights, require_memory
 from irlx.model import MDP
 from irlx.noise import bootstrap_sampler, noise_floor
+from irlx.partitions import ClusteredSet, adjusted_rand_index, labelled_set
 from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
@@ -166,6 +176,68 @@ def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, libr
         final = store.update_library(mdp_name, mdp, library, merge)
     return replace(result, library=final, added_ids=list(range(first, first + len(added))), strategies=reports,
                    mdp_name=mdp_name)
+
+
+def cluster(
+    store: Store,
+    mdp_name: str,
+    demos: str,
+    new: str,
+    *,
+    strategies: int | str,
+    max_strategies: int = DEFAULT_MAX_STRATEGIES,
+    library: str = DEFAULT_LIBRARY,
+    restarts: int = DEFAULT_RESTARTS,
+    max_iter: int = DEFAULT_CLUSTER_ITER,
+    tol: float = DEFAULT_CLUSTER_TOL,
+    epsilon: float = DEFAULT_EPSILON,
+    transfer: bool = True,
+    seed: int = 0,
+    force: bool = False,
+    progress: ClusterProgress | None = None,
+) -> ClusteredSet:
+    """Cluster the trajectories of ``demos`` into ``strategies`` (a number, or ``"auto"``: by BIC) as set ``new``.
+
+    The policies EM adds go into the stored library, merged under its lock as ``learn``
+    merges; ``irlx learn MDP NEW`` then learns the clusters from them.
+    """
+    if strategies != "auto" and isinstance(strategies, (str, bool)):
+        raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}")
+    if store.demos_path(new).exists() and not force:
+        raise IrlxError(f"demo set {new!r} already exists in {store.root} (remove it first, or --force)")
+    mdp = store.load_model(mdp_name)
+    source = load_demos(store, mdp_name, mdp, demos)
+    store.library_path(mdp_name, library)  # refuse a bad library name before the long work
+    snapshot = store.load_or_empty_library(mdp_name, mdp, library)
+    settings = {"restarts": restarts, "max_iter": max_iter, "tol": tol, "epsilon": epsilon, "transfer": transfer,
+                "seed": seed, "source": new, "progress": progress}
+    criterion = None
+    if strategies == "auto":
+        choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies, **settings)
+        fit, criterion = choice.chosen, choice.criterion
+    else:
+        fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies), **settings)
+    added = fit.library.tail(len(snapshot))
+    first = len(snapshot)
+    if len(added):
+        def merge(current: Library) -> Library:
+            nonlocal first
+            first = len(current)
+            return current.with_policies(added)
+
+        store.update_library(mdp_name, mdp, library, merge)
+    # ids the run added move to where the merge put them (others may have added policies meanwhile)
+    moved = [replace(c, policy_id=c.policy_id + (first - len(snapshot) if c.policy_id >= len(snapshot) else 0))
+             for c in fit.clusters]
+    fit = replace(fit, clusters=tuple(moved))
+    params = {"source": demos_source(store, demos), "clustered": {
+        "strategies": strategies, "library": library, "seed": seed, "restarts": restarts,
+        "log_likelihood": fit.log_likelihood, "iterations": fit.iterations}}
+    demo_set, fit = labelled_set(source, fit, params)
+    agreement = adjusted_rand_index(source.strategy, demo_set.strategy) if len(source.labels) > 1 else None
+    store.save_demos(new, demo_set, mdp_name=mdp_name, overwrite=force)
+    return ClusteredSet(new, mdp_name, library, demo_set, fit, list(range(first, first + len(added))), criterion,
+                        agreement)
 
 
 def match(

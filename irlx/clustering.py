@@ -40,6 +40,7 @@ from irlx.boltzmann import (
 from irlx.errors import IrlxError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
+from irlx.partitions import canonical_order, kmeans
 from irlx.planning import Evaluation, evaluate, optimal_policy
 from irlx.projection import StrategyCounters, normalise
 from irlx.sampling import discounts
@@ -50,8 +51,6 @@ DEFAULT_MAX_ITER = 100
 #: EM stops when an iteration raises the log-likelihood by no more than this fraction of its magnitude.
 DEFAULT_TOL = 1e-4
 DEFAULT_MAX_STRATEGIES = 8
-#: Lloyd iterations of the k-means that starts each restart.
-KMEANS_ITERATIONS = 20
 
 #: ``progress(K, restart, iteration, log_likelihood)`` after each EM iteration.
 ClusterProgress = Callable[[int, int, int, float], None]
@@ -271,40 +270,6 @@ def _e_step(log_likelihoods: np.ndarray, shares: np.ndarray) -> tuple[float, np.
     return float(total.sum()), np.exp(joint - total[:, None])
 
 
-def _kmeans(points: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
-    """Hard labels from k-means++ seeding and Lloyd's iterations (a restart's starting partition)."""
-    m = points.shape[0]
-    centres = [points[rng.integers(m)]]
-    for _ in range(1, k):
-        d2 = np.min([((points - c) ** 2).sum(axis=1) for c in centres], axis=0)
-        total = d2.sum()
-        centres.append(points[rng.choice(m, p=d2 / total)] if total > 0 else points[rng.integers(m)])
-    centre_array = np.asarray(centres)
-    labels = np.zeros(m, dtype=np.int64)
-    for _ in range(KMEANS_ITERATIONS):
-        labels = np.argmin(((points[:, None, :] - centre_array[None]) ** 2).sum(axis=2), axis=1)
-        for c in range(k):
-            if np.any(labels == c):
-                centre_array[c] = points[labels == c].mean(axis=0)
-    return labels
-
-
-def canonical_order(posterior: np.ndarray) -> np.ndarray:
-    """A column order that makes the labels a function of the partition alone, not of EM's numbering.
-
-    Clusters are numbered by the first trajectory (in the source set's order) assigned to
-    them; clusters assigned no trajectory follow, by decreasing total posterior.
-    """
-    assignment = np.argmax(posterior, axis=1)
-    m, k = posterior.shape
-    first = np.full(k, m + 1, dtype=np.int64)
-    for c in range(k):
-        members = np.flatnonzero(assignment == c)
-        if members.size:
-            first[c] = members[0]
-    return np.lexsort((-posterior.sum(axis=0), first))
-
-
 @dataclass(frozen=True)
 class _Settings:
     max_iter: int
@@ -406,7 +371,7 @@ def _fit(candidates: _Candidates, sums: np.ndarray, strategies: int, restarts: i
     finals: list[float] = []
     for restart, stream in enumerate(seed.spawn(restarts)):
         start_stream, learner_stream = stream.spawn(2)
-        labels = _kmeans(candidates.visits, strategies, np.random.default_rng(start_stream))
+        labels = kmeans(candidates.visits, strategies, np.random.default_rng(start_stream))
         learner_seed = int(learner_stream.generate_state(1)[0])
         report = None
         if settings.progress is not None:
@@ -576,24 +541,3 @@ def _fit_cluster(candidates: _Candidates, responsibility: np.ndarray, kept: Clus
 def _count(counters: EMCounters, learned: StrategyCounters) -> None:
     for name in ("solves", "skipped_distance", "skipped_lp", "discarded", "policies_added"):
         setattr(counters, name, getattr(counters, name) + getattr(learned, name))
-
-
-def adjusted_rand_index(truth: np.ndarray, labels: np.ndarray) -> float:
-    """Hubert and Arabie's adjusted Rand index of two partitions of the same items (1: identical)."""
-    truth, labels = np.asarray(truth), np.asarray(labels)
-    if truth.shape != labels.shape or truth.ndim != 1:
-        raise IrlxError(f"two labellings of the same items are needed, got shapes {truth.shape} and {labels.shape}")
-    _, t = np.unique(truth, return_inverse=True)
-    _, c = np.unique(labels, return_inverse=True)
-    table = np.zeros((t.max() + 1, c.max() + 1))
-    np.add.at(table, (t, c), 1)
-
-    def pairs(x: np.ndarray) -> float:
-        return float((x * (x - 1) / 2).sum())
-
-    index, rows, cols = pairs(table), pairs(table.sum(axis=1)), pairs(table.sum(axis=0))
-    expected = rows * cols / max(pairs(np.array([truth.size])), 1.0)
-    top = (rows + cols) / 2
-    if top == expected:
-        return 1.0  # both partitions trivial (one cluster, or all singletons) and equal
-    return (index - expected) / (top - expected)

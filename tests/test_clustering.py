@@ -17,15 +17,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from irlx.boltzmann import fit_scaled_weight, lookahead, observed_steps, policy_log_likelihoods
-from irlx.clustering import (
-    adjusted_rand_index,
-    canonical_order,
-    choose_strategies,
-    cluster_demonstrations,
-)
+from irlx.clustering import choose_strategies, cluster_demonstrations
 from irlx.errors import DemoError, IrlxError
 from irlx.library import Library
 from irlx.model import MDP
+from irlx.partitions import adjusted_rand_index, canonical_order
 from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
 from tests.conftest import dense_policy_matrix, dense_transitions, random_mdp

@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from irlx import api
+from irlx.api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL
 from irlx.cli.common import (
     NAME,
     NUMBER,
     TEXT,
+    WORD,
     JsonOpt,
+    LibraryOpt,
     StoreOpt,
     Typer,
     err,
@@ -24,7 +28,11 @@ from irlx.cli.common import (
     print_rows,
     table,
 )
+from irlx.clustering import DEFAULT_MAX_STRATEGIES, DEFAULT_RESTARTS
 from irlx.envs.minigolf.experts import DEFAULT_MAX_CANDIDATES, DEFAULT_MIN_SHARE, DEFAULT_MIN_SINKS
+from irlx.errors import UsageError
+from irlx.library import DEFAULT_LIBRARY
+from irlx.transfer import DEFAULT_EPSILON
 
 app = Typer(help="Generate, import and inspect demonstration sets.")
 
@@ -94,6 +102,104 @@ def demo_export(
     """Write a demo set as the CSV that `demo import` reads (import then export gives the same bytes)."""
     demo_set = api.export_demo_set(open_store(store), name, file)
     out.print(f"exported demo set [bold]{name}[/]: {demo_set.n_trajectories} trajectories to {file}")
+
+
+StrategiesOpt = Annotated[str, typer.Option(
+    "--strategies", "-k", help="Number of strategies K, or 'auto': every K from 1 to --max-strategies, by BIC.",
+    metavar="K|auto")]
+
+
+@app.command("cluster")
+@handled
+def demo_cluster(
+    mdp: ModelArg,
+    demos: Annotated[str, typer.Argument(help="Demo set (name or .csv path) whose labels, if any, are ignored.")],
+    new: NewNameArg,
+    strategies: StrategiesOpt,
+    max_strategies: Annotated[int, typer.Option(help="With --strategies auto: the largest K tried.")]
+        = DEFAULT_MAX_STRATEGIES,
+    library: LibraryOpt = DEFAULT_LIBRARY,
+    restarts: Annotated[int, typer.Option(help="EM restarts per K, each from its own seed; the best is kept.")]
+        = DEFAULT_RESTARTS,
+    max_iter: Annotated[int, typer.Option(help="EM iterations at most per restart.")] = DEFAULT_CLUSTER_ITER,
+    tol: Annotated[float, typer.Option(help="Stop when an iteration raises the log-likelihood by at most this "
+                                            "fraction of it.")] = DEFAULT_CLUSTER_TOL,
+    epsilon: Annotated[float, typer.Option(help="Epsilon of the library's epsilon-better search.")]
+        = DEFAULT_EPSILON,
+    no_transfer: Annotated[bool, typer.Option("--no-transfer", help="Cold solves, every policy stored (baseline).")]
+        = False,
+    seed: Annotated[int, typer.Option(help="Seed of the restarts' starting partitions and the learner.")] = 0,
+    force: ForceOpt = False,
+    store: StoreOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Cluster unlabelled trajectories into strategies by EM; save them as a labelled set (cluster-0, ...).
+
+    Each cluster is a soft (Boltzmann) policy over a library policy's action values; its
+    policies come from, and are added to, the epsilon-better library (docs/clustering.md).
+    `irlx learn MDP NEW` then learns the clusters like any labelled set.
+    """
+    wanted: int | str = strategies.strip().lower()
+    if wanted != "auto":
+        try:
+            wanted = int(str(wanted))
+        except ValueError:
+            raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}") from None
+    with _ClusterProgress(enabled=not as_json, max_iter=max_iter) as progress:
+        outcome = api.cluster(open_store(store), mdp, demos, new, strategies=wanted, max_strategies=max_strategies,
+                              library=library, restarts=restarts, max_iter=max_iter, tol=tol, epsilon=epsilon,
+                              transfer=not no_transfer, seed=seed, force=force, progress=progress)
+    if as_json:
+        print_json(outcome.as_json())
+        return
+    document = outcome.as_json()
+    if outcome.criterion is not None:
+        chosen = outcome.clustering.n_strategies
+        criteria = table(("K", NUMBER), ("BIC", NUMBER), ("", WORD), title="BIC on the trajectory log-likelihood")
+        for k, value in outcome.criterion.items():
+            criteria.add_row(str(k), f"{value:.1f}", "chosen" if k == chosen else "")
+        out.print(criteria)
+    clusters = table(("strategy", NAME), ("episodes", NUMBER), ("weight", NUMBER), ("beta", NUMBER),
+                     ("reward weight", TEXT), title=f"{new} (from {demos} on model {mdp})")
+    for row in document["strategies"]:
+        clusters.add_row(row["name"], str(row["episodes"]), f"{row['weight']:.3f}", f"{row['beta']:.4g}",
+                         fmt(row["reward_weight"], 3))
+    out.print(clusters)
+    fit = outcome.clustering
+    agreement = "" if outcome.source_agreement is None else (
+        f"; adjusted Rand index against the source's labels {outcome.source_agreement:.3f}")
+    out.print(f"log-likelihood {fit.log_likelihood:.2f} after {fit.iterations} iterations, "
+              f"{len(outcome.added_ids)} policies added to library {library!r} in {fit.seconds:.1f} s{agreement}")
+
+
+class _ClusterProgress:
+    """A rich progress bar over each restart's EM iterations, on stderr; a no-op for ``--json``."""
+
+    def __init__(self, *, enabled: bool, max_iter: int) -> None:
+        self.enabled = enabled and err.is_terminal
+        self.max_iter = max_iter
+        self.task: Any = None
+        self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[ll]}"),
+                            TimeElapsedColumn(), console=err, transient=False)
+        self.current: tuple[int, int] | None = None
+
+    def __enter__(self) -> _ClusterProgress | None:
+        if not self.enabled:
+            return None
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.enabled:
+            self.bar.stop()
+
+    def __call__(self, strategies: int, restart: int, iteration: int, log_likelihood: float) -> None:
+        if self.current != (strategies, restart):
+            if self.task is not None:
+                self.bar.update(self.task, completed=self.max_iter)  # converged: the rest of its iterations
+            self.current = (strategies, restart)
+            self.task = self.bar.add_task(f"K={strategies} restart {restart}", total=self.max_iter, ll="")
+        self.bar.update(self.task, completed=iteration, ll=f"log-likelihood {log_likelihood:.2f}")
 
 
 @app.command("list")

@@ -1,0 +1,140 @@
+"""Partitions of trajectories: the k-means that starts EM, canonical cluster numbers, the adjusted Rand index,
+and the labelled demo set a clustering makes (``irlx demo cluster``'s outcome)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from irlx.demos import DemoSet
+from irlx.errors import IrlxError
+
+if TYPE_CHECKING:
+    from irlx.clustering import Clustering
+
+#: Lloyd iterations of :func:`kmeans`.
+KMEANS_ITERATIONS = 20
+
+
+def kmeans(points: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """Hard labels from k-means++ seeding and Lloyd's iterations (a restart's starting partition)."""
+    m = points.shape[0]
+    centres = [points[rng.integers(m)]]
+    for _ in range(1, k):
+        d2 = np.min([((points - c) ** 2).sum(axis=1) for c in centres], axis=0)
+        total = d2.sum()
+        centres.append(points[rng.choice(m, p=d2 / total)] if total > 0 else points[rng.integers(m)])
+    centre_array = np.asarray(centres)
+    labels = np.zeros(m, dtype=np.int64)
+    for _ in range(KMEANS_ITERATIONS):
+        labels = np.argmin(((points[:, None, :] - centre_array[None]) ** 2).sum(axis=2), axis=1)
+        for c in range(k):
+            if np.any(labels == c):
+                centre_array[c] = points[labels == c].mean(axis=0)
+    return labels
+
+
+def canonical_order(posterior: np.ndarray) -> np.ndarray:
+    """A column order that makes the labels a function of the partition alone, not of EM's numbering.
+
+    Clusters are numbered by the first trajectory (in the source set's order) assigned to
+    them; clusters assigned no trajectory follow, by decreasing total posterior.
+    """
+    assignment = np.argmax(posterior, axis=1)
+    m, k = posterior.shape
+    first = np.full(k, m + 1, dtype=np.int64)
+    for c in range(k):
+        members = np.flatnonzero(assignment == c)
+        if members.size:
+            first[c] = members[0]
+    return np.lexsort((-posterior.sum(axis=0), first))
+
+
+def adjusted_rand_index(truth: np.ndarray, labels: np.ndarray) -> float:
+    """Hubert and Arabie's adjusted Rand index of two partitions of the same items (1: identical)."""
+    truth, labels = np.asarray(truth), np.asarray(labels)
+    if truth.shape != labels.shape or truth.ndim != 1:
+        raise IrlxError(f"two labellings of the same items are needed, got shapes {truth.shape} and {labels.shape}")
+    _, t = np.unique(truth, return_inverse=True)
+    _, c = np.unique(labels, return_inverse=True)
+    table = np.zeros((t.max() + 1, c.max() + 1))
+    np.add.at(table, (t, c), 1)
+
+    def pairs(x: np.ndarray) -> float:
+        return float((x * (x - 1) / 2).sum())
+
+    index, rows, cols = pairs(table), pairs(table.sum(axis=1)), pairs(table.sum(axis=0))
+    expected = rows * cols / max(pairs(np.array([truth.size])), 1.0)
+    top = (rows + cols) / 2
+    if top == expected:
+        return 1.0  # both partitions trivial (one cluster, or all singletons) and equal
+    return (index - expected) / (top - expected)
+
+
+@dataclass(frozen=True, eq=False)
+class ClusteredSet:
+    """``irlx demo cluster``'s outcome: the labelled demo set it made and the clustering behind it.
+
+    Attributes:
+        name: the new demo set's name.
+        demos: the labelled set, trajectories in the source's order, with their posteriors.
+        clustering: the chosen fit (its policy ids are those of ``library`` as stored).
+        criterion: BIC per ``K`` when ``K`` was chosen (``--strategies auto``), else None.
+        source_agreement: the adjusted Rand index against the source set's own labels when
+            it had more than one, else None.
+    """
+
+    name: str
+    mdp_name: str
+    library: str
+    demos: DemoSet
+    clustering: Clustering
+    added_ids: list[int]
+    criterion: dict[int, float] | None = None
+    source_agreement: float | None = None
+
+    def as_json(self) -> dict[str, object]:
+        """The outcome as ``demo cluster --json`` prints it (docs/clustering.md)."""
+        counts = np.bincount(self.demos.strategy, minlength=len(self.demos.labels))
+        fit = self.clustering
+        return {
+            "name": self.name,
+            "mdp": self.mdp_name,
+            "library": self.library,
+            "strategies": [
+                {"name": label, "episodes": int(count), "weight": c.share, "policy_id": c.policy_id,
+                 "reward_weight": c.weight.tolist(), "beta": c.beta, "mu": c.mu.tolist()}
+                for label, count, c in zip(self.demos.labels, counts, fit.clusters, strict=True)
+            ],
+            "assignment": [self.demos.labels[i] for i in self.demos.strategy],
+            "log_likelihood": fit.log_likelihood,
+            "iterations": fit.iterations,
+            "bic": fit.bic(),
+            "criterion": None if self.criterion is None else {str(k): v for k, v in self.criterion.items()},
+            "source_agreement": self.source_agreement,
+            "restart_log_likelihoods": list(fit.restart_log_likelihoods),
+            "policies_added": len(self.added_ids),
+            "added_ids": self.added_ids,
+            "solves": fit.counters.solves,
+            "seconds": fit.seconds,
+        }
+
+
+def labelled_set(source: DemoSet, fit: Clustering, params: dict[str, object]) -> tuple[DemoSet, Clustering]:
+    """The source's trajectories labelled ``cluster-0 ...`` by their most probable cluster, posteriors kept.
+
+    A cluster that is no trajectory's most probable one cannot be a strategy of a demo set:
+    it is dropped, with its column of the posteriors (the rest renormalised), and so from
+    the returned clustering.
+    """
+    assignment = fit.assignment
+    kept = np.unique(assignment)  # the canonical order numbers clusters with members first
+    posterior = fit.posterior[:, kept]
+    posterior = posterior / posterior.sum(axis=1, keepdims=True)
+    labels = tuple(f"cluster-{c}" for c in range(kept.size))
+    demos = DemoSet(source.trajectories, np.searchsorted(kept, assignment), labels, source.fingerprint,
+                    params=params, posterior=posterior)
+    clusters = tuple(fit.clusters[c] for c in kept)
+    return demos, replace(fit, posterior=posterior, clusters=clusters)

@@ -1,0 +1,113 @@
+"""``irlx demo cluster`` and ``irlx.api.cluster``: the JSON shape, the stored set, learnability, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from irlx import api
+from irlx.demos import DemoSet
+from irlx.partitions import adjusted_rand_index
+from irlx.store import Store
+
+runner = CliRunner()
+
+CLUSTER_KEYS = {"name", "strategies", "assignment", "log_likelihood", "iterations"}
+CLUSTER_STRATEGY_KEYS = {"name", "episodes", "weight"}
+
+
+def invoke(*args: str, store: Path):
+    from irlx.cli import app
+
+    return runner.invoke(app, [*args, "--store", str(store)])
+
+
+def ok(*args: str, store: Path):
+    result = invoke(*args, store=store)
+    assert result.exit_code == 0, (args, result.output, result.exception)
+    return result
+
+
+def snapshot(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> Path:
+    root = tmp_path / "store"
+    ok("mdp", "create", "gridworld", "g", "--size", "8", "--features", "3", "--seed", "1", store=root)
+    ok("demo", "generate", "g", "d", "--experts", "3", "--demos", "8", "--length", "30", "--seed", "2", store=root)
+    return root
+
+
+def test_cluster_prints_the_documented_json_and_stores_a_learnable_set(store: Path) -> None:
+    document = json.loads(ok("demo", "cluster", "g", "d", "c", "--strategies", "3", "--json", store=store).stdout)
+    assert set(document) >= CLUSTER_KEYS
+    assert document["name"] == "c"
+    assert all(set(s) >= CLUSTER_STRATEGY_KEYS for s in document["strategies"])
+    labels = [s["name"] for s in document["strategies"]]
+    assert labels == [f"cluster-{i}" for i in range(len(labels))]
+    assert sum(s["episodes"] for s in document["strategies"]) == 24 == len(document["assignment"])
+    assert sum(s["weight"] for s in document["strategies"]) == pytest.approx(1.0)
+    assert document["assignment"][0] == "cluster-0"  # clusters are numbered by their first trajectory
+    source, _ = Store.open(store).load_demos("d")
+    clustered, mdp_name = Store.open(store).load_demos("c")
+    assert mdp_name == "g"
+    np.testing.assert_array_equal(clustered.trajectories, source.trajectories)
+    assert [clustered.labels[i] for i in clustered.strategy] == document["assignment"]
+    assert clustered.posterior is not None and clustered.posterior.shape == (24, len(labels))
+    np.testing.assert_array_equal(np.argmax(clustered.posterior, axis=1), clustered.strategy)
+    assert document["source_agreement"] == adjusted_rand_index(source.strategy, clustered.strategy)
+    learned = json.loads(ok("learn", "g", "c", "--json", store=store).stdout)
+    assert [s["name"] for s in learned["strategies"]] == labels
+    library = json.loads(ok("library", "show", "g", "--json", store=store).stdout)
+    assert len(library["policies"]) >= len(document["added_ids"]) > 0
+
+
+def test_cluster_auto_prints_the_criterion_per_k(store: Path) -> None:
+    result = ok("demo", "cluster", "g", "d", "c", "--strategies", "auto", "--max-strategies", "4", store=store)
+    assert "BIC" in result.stdout and "chosen" in result.stdout
+    document = json.loads(ok("demo", "cluster", "g", "d", "c2", "-k", "auto", "--max-strategies", "4", "--json",
+                             store=store).stdout)
+    assert sorted(document["criterion"]) == ["1", "2", "3", "4"]
+    best = min(document["criterion"], key=lambda k: (document["criterion"][k], int(k)))
+    assert int(best) >= len(document["strategies"])  # a chosen cluster no trajectory prefers is dropped
+
+
+def test_the_source_labels_change_nothing(store: Path) -> None:
+    target = Store.open(store)
+    source, _ = target.load_demos("d")
+    # the same trajectories, their labels renamed and permuted
+    relabelled = DemoSet(source.trajectories, (source.strategy + 1) % 3, ("z", "y", "x"), source.fingerprint)
+    target.save_demos("d2", relabelled, mdp_name="g")
+    one = api.cluster(target, "g", "d", "c", strategies=3, library="one", seed=4)
+    two = api.cluster(target, "g", "d2", "c2", strategies=3, library="two", seed=4)
+    np.testing.assert_array_equal(one.demos.strategy, two.demos.strategy)
+    np.testing.assert_array_equal(one.demos.posterior, two.demos.posterior)
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["g", "d", "c", "-k", "0"], "1..24"),
+    (["g", "d", "c", "-k", "25"], "1..24"),
+    (["g", "d", "c", "-k", "two"], "number or 'auto'"),
+    (["g", "nosuch", "c", "-k", "2"], "no demo set 'nosuch'"),
+    (["nosuch", "d", "c", "-k", "2"], "no model 'nosuch'"),
+    (["g", "d", "d", "-k", "2"], "already exists"),
+    (["g", "one", "c", "-k", "1"], "at least two trajectories"),
+    (["g", "d", "c", "-k", "2", "--library", "bad/name"], "library"),
+])
+def test_bad_input_exits_2_with_one_line_and_the_store_unchanged(store: Path, args: list[str], fragment: str) -> None:
+    target = Store.open(store)
+    source, _ = target.load_demos("d")
+    target.save_demos("one", DemoSet(source.trajectories[:1], np.zeros(1, dtype=np.int64), ("a",),
+                                     source.fingerprint), mdp_name="g")
+    before = snapshot(store)
+    result = invoke("demo", "cluster", *args, store=store)
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], result.stderr
+    assert snapshot(store) == before
