@@ -10,6 +10,8 @@ Targets (issue 6), each printed beside its measured median:
   (and, as an extra, the learner's warm Lemma 1 decision against a cold solve);
 - Table I on mini-golf (4 settings x 5 repetitions): learning in <= 60 s on 2 cores, and
   no transfer / epsilon 0.5 at least the paper's 4.3x;
+- EM clustering (docs/clustering.md) with the library's transfer >= 2x faster than with
+  cold solves, side by side;
 - peak resident memory of ``irlx learn`` on mini-golf <= 500 MB, and time and memory per
   stored transition on 100 x 100, 200 x 200 and 300 x 300 grid worlds, by stage (build,
   operator, fill order, solve, evaluate), the growth from the smallest to the largest
@@ -60,6 +62,7 @@ TARGETS: dict[str, tuple[str, float]] = {
     "scale_learn_500_seconds": ("<=", 300.0),
     "scale_learn_500_peak_gb": ("<=", 4.0),
     "scale_mu_bound": ("<=", 1e-10),
+    "clustering_cold_vs_transfer": (">=", 2.0),
 }
 NAMES = {
     "peer_as_called": "peer as called (constructor + run) / irlx",
@@ -83,6 +86,7 @@ NAMES = {
     "scale_learn_500_seconds": "learn 5 strategies 500x500 hull, s",
     "scale_learn_500_peak_gb": "learn 5 strategies 500x500 peak RSS, GB",
     "scale_mu_bound": "scale runs: largest relative error of mu",
+    "clustering_cold_vs_transfer": "EM clustering cold solves / transfer",
 }
 
 
@@ -107,6 +111,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--no-golf", action="store_true", help="skip the mini-golf solver figures")
     parser.add_argument("--no-learner", action="store_true", help="skip Table I")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory figures")
+    parser.add_argument("--no-clustering", action="store_true", help="skip EM clustering, transfer against cold")
     parser.add_argument("--repetitions", type=int, default=5, help="Table I repetitions")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes for Table I")
     parser.add_argument("--scale", action="store_true",
@@ -194,6 +199,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if "no-transfer" in rows and "eps-0.5" in rows:
             ratios["no_transfer_vs_eps_0.5"] = rows["no-transfer"]["cpu_median_seconds"] / rows["eps-0.5"][
                 "cpu_median_seconds"]
+    if not (args.quick or args.no_clustering):
+        from bench.clustering import transfer_against_cold
+
+        result["clustering"] = transfer_against_cold()
+        ratios["clustering_cold_vs_transfer"] = result["clustering"]["ratio"]
     if not (args.quick or args.no_memory):
         from bench import memory
 
@@ -256,6 +266,8 @@ def format_table(result: dict[str, Any]) -> str:
         lines += _learner_lines(result["learner"])
     if "memory" in result:
         lines += _memory_lines(result["memory"])
+    if "clustering" in result:
+        lines += _clustering_lines(result["clustering"])
     header = f"{'figure':<50}{'measured':>11}{'target':>10}  met"
     lines += [header, "-" * len(header)]
     for key, value in result["ratios"].items():
@@ -326,6 +338,17 @@ def _learner_lines(table: dict[str, Any]) -> list[str]:
     lines.append(f"all {runs} runs: learning CPU {table['learning_cpu_seconds']:.1f} s; apart: the units' inputs "
                  f"(model, experts, demos, noise floors) {table['inputs_cpu_seconds']:.1f} s; "
                  f"wall {table['wall_seconds_all']:.1f} s")
+    return [*lines, ""]
+
+
+def _clustering_lines(figures: dict[str, Any]) -> list[str]:
+    size = figures["size"]
+    lines = [f"[clustering] EM, 4 strategies, grid {size} x {size}, {figures['demos_per_expert']} trajectories of "
+             f"{figures['length']} steps per expert; medians of {figures['repeats']}"]
+    for setting in ("transfer", "cold"):
+        row = figures[setting]
+        lines.append(f"{setting:<9} {row['seconds']:8.2f} s  ARI {row['ari']:.3f}  {row['solves']:.0f} solves, "
+                     f"{row['policies']:.0f} policies stored, {row['iterations']:.0f} iterations")
     return [*lines, ""]
 
 
