@@ -14,30 +14,19 @@ import statistics
 import time
 from typing import Any
 
-import numpy as np
-
 from irlx.clustering import cluster_demonstrations
+from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
 from irlx.library import Library
-from irlx.model import MDP
 from irlx.partitions import adjusted_rand_index
-from irlx.planning import optimal_policy
-from irlx.sampling import sample_trajectories
-
-
-def feature_experts(mdp: MDP, demos: int, length: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Trajectories of one expert per feature (``w = e_i``), each from its own stream, and the expert of each."""
-    streams = np.random.default_rng(seed).spawn(mdp.n_features)
-    trajectories = [sample_trajectories(mdp, optimal_policy(mdp, np.eye(mdp.n_features)[i]).policy, demos, length,
-                                        stream) for i, stream in enumerate(streams)]
-    return np.concatenate(trajectories), np.repeat(np.arange(mdp.n_features), demos)
 
 
 def transfer_against_cold(*, size: int = 25, demos: int = 25, length: int = 60, repeats: int = 3,
                           seed: int = 0) -> dict[str, Any]:
     """Median EM seconds with transfer and with cold solves, their ratio, and what each found and stored."""
     mdp = gridworld(size, n_features=4, seed=seed)
-    trajectories, truth = feature_experts(mdp, demos, length, seed)
+    source = feature_expert_demos(mdp, demos=demos, length=length, seed=seed)
+    trajectories, truth = source.trajectories, source.strategy
     runs: dict[str, list[dict[str, float]]] = {"transfer": [], "cold": []}
     for repeat in range(repeats):
         order = ("transfer", "cold") if repeat % 2 == 0 else ("cold", "transfer")
