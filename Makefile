@@ -39,6 +39,7 @@ reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/
 	$(BIN)/irlx experiment run experiments/gridworld.toml --jobs 2
 	$(BIN)/irlx experiment run experiments/minigolf.toml --jobs 2
 	$(BIN)/irlx experiment run experiments/surface.toml
+	$(BIN)/irlx experiment run experiments/clustering.toml
 	$(BIN)/irlx report all results
 
 clean:

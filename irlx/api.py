@@ -625,12 +625,16 @@ def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force
     ``on_start(description, total)`` is called once the runs to do are counted, ``on_record``
     after each run (for a progress bar).
     """
+    from irlx import cluster_experiment
     from irlx.experiments import load_experiment, pending, results_dir
     from irlx.experiments import run_experiment as run
 
-    settings = load_experiment(file, fast=fast)
     if jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {jobs}")
+    if cluster_experiment.is_clustering(file):
+        return ExperimentRun(*cluster_experiment.run_file(file, fast=fast, force=force, results=results,
+                                                          on_start=on_start, on_record=on_record))
+    settings = load_experiment(file, fast=fast)
     total = pending(settings, results, force=force)
     if on_start is not None:
         on_start(f"{settings.name} ({settings.preset})", total)
@@ -640,7 +644,7 @@ def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force
 
 
 def report(which: str, results: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Render a report (``table1``, ``fig3``, ``fig5``, ``surface`` or ``all``) from logged records alone."""
+    """Render a report (``table1``, ``fig3``, ``fig5``, ``surface``, ``clustering`` or ``all``) from logged records."""
     from irlx.report import render
 
     return render(which, results, out_dir)

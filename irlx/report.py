@@ -306,7 +306,7 @@ def _surface(records: list[dict[str, Any]], out_dir: str | Path) -> Path:
 def render(which: str, results: str | Path, out_dir: str | Path | None = None) -> list[Path]:
     """One report, or ``all`` of them (skipping those whose records are absent) plus ``README.md``."""
     out_dir = Path(out_dir or results)
-    makers = {"table1": table1, "fig3": fig3, "fig5": fig5, "surface": surface}
+    makers = {"table1": table1, "fig3": fig3, "fig5": fig5, "surface": surface, "clustering": _clustering}
     if which != "all":
         if which not in makers:
             raise IrlxError(f"unknown report {which!r}; choose one of {', '.join(REPORTS)} or all")
@@ -317,6 +317,8 @@ def render(which: str, results: str | Path, out_dir: str | Path | None = None) -
     made, missing = [], []
     jobs = [("table1", table1), ("grid-world table", grid_tables), ("fig3", fig3), ("fig5", fig5),
             ("surface", surface)]
+    if (Path(results) / "clustering" / "runs.jsonl").exists():  # not one of the paper's: rendered when run
+        jobs.append(("clustering", _clustering))
     for name, job in jobs:
         try:
             made += job(results, out_dir)
@@ -324,6 +326,13 @@ def render(which: str, results: str | Path, out_dir: str | Path | None = None) -
             missing.append(f"{name}: {exc}")
     made.append(write_readme(out_dir, made, missing))
     return made
+
+
+def _clustering(results: str | Path, out_dir: Path) -> list[Path]:
+    """The clustering experiment's table and confusion-matrix figure (docs/clustering.md)."""
+    from irlx.cluster_experiment import report as clustering_report
+
+    return clustering_report(results, out_dir)
 
 
 def write_readme(out_dir: Path, made: list[Path], missing: list[str]) -> Path:

@@ -1,0 +1,237 @@
+"""The clustering experiment (``experiments/clustering.toml``): ARI and errors against demonstrations per expert.
+
+One expert per feature of a grid world (``w = e_i``); for each repetition and each number
+of demonstrations per expert, the pooled trajectories are clustered (docs/clustering.md),
+then both the clustered set and the labelled one are learned from empty libraries. Each run
+logs one JSON record to ``results/clustering/runs.jsonl``; :func:`report` renders the table
+and the confusion-matrix figure from those records alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from irlx.clustering import choose_strategies, cluster_demonstrations
+from irlx.demos import feature_expert_demos
+from irlx.envs.gridworld import gridworld
+from irlx.errors import IrlxError
+from irlx.library import Expert, Library, StrategyKey
+from irlx.model import MDP
+from irlx.partitions import adjusted_rand_index
+from irlx.planning import feature_expectations, optimal_policy
+from irlx.sampling import empirical_feature_expectations
+from irlx.transfer import learn_strategies
+
+KIND = "clustering"
+
+
+def is_clustering(path: str | Path) -> bool:
+    """Whether an experiment file declares ``kind = "clustering"`` (unreadable files are left to the runner)."""
+    try:
+        return tomllib.loads(Path(path).read_text(encoding="utf-8")).get("kind") == KIND
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return False
+
+
+def load(path: str | Path, *, fast: bool = False) -> dict[str, Any]:
+    """The experiment's settings, ``[fast]`` merged in when asked; one clear error for a value it cannot use."""
+    path = Path(path)
+    config = tomllib.loads(path.read_text(encoding="utf-8"))
+    overrides = config.pop("fast", {})
+    if fast:
+        for key, value in overrides.items():
+            config[key] = {**config[key], **value} if isinstance(value, dict) else value
+    counts = config.get("demos", {}).get("counts")
+    if not isinstance(counts, list) or not counts or not all(isinstance(m, int) and m >= 1 for m in counts):
+        raise IrlxError(f"{path}: demos.counts must be a non-empty list of positive integers, got {counts!r}")
+    strategies = config.get("clustering", {}).get("strategies", "auto")
+    if strategies != "auto" and not (isinstance(strategies, int) and strategies >= 1):
+        raise IrlxError(f"{path}: clustering.strategies must be a positive integer or 'auto', got {strategies!r}")
+    if not isinstance(config.get("repetitions"), int) or config["repetitions"] < 1:
+        raise IrlxError(f"{path}: repetitions must be a positive integer")
+    config["preset"] = "fast" if fast else "full"
+    return config
+
+
+def run(config: dict[str, Any], *, root: str | Path = "results", force: bool = False,
+        on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Every (repetition, demonstrations) run not yet logged for this preset; all of the preset's records."""
+    log = Path(root) / str(config["name"]) / "runs.jsonl"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    records = [] if force else [r for r in _read(log) if r.get("config") == _settings_of(config)]
+    done = {(r["repetition"], r["demos"]) for r in records}
+    for repetition in range(int(config["repetitions"])):
+        for demos in config["demos"]["counts"]:
+            if (repetition, demos) in done:
+                continue
+            records.append(run_one(config, repetition, int(demos)))
+            if on_record is not None:
+                on_record(records[-1])
+    others = [r for r in _read(log) if r.get("preset") != config["preset"]]
+    tmp = log.with_name(log.name + ".tmp")
+    tmp.write_text("".join(json.dumps(r) + "\n" for r in others + records), encoding="utf-8")
+    os.replace(tmp, log)
+    return records
+
+
+def run_file(file: str | Path, *, fast: bool, force: bool, results: str | Path,
+             on_start: Callable[[str, int], None] | None,
+             on_record: Callable[[dict[str, Any]], None] | None) -> tuple[str, int, list[dict[str, Any]], Path]:
+    """``irlx experiment run`` of a clustering file: its name, the runs to do, the records and the log."""
+    config = load(file, fast=fast)
+    total = pending(config, results, force=force)
+    if on_start is not None:
+        on_start(f"{config['name']} ({config['preset']})", total)
+    records = run(config, root=results, force=force, on_record=on_record)
+    return config["name"], total, records, Path(results) / config["name"] / "runs.jsonl"
+
+
+def pending(config: dict[str, Any], root: str | Path = "results", *, force: bool = False) -> int:
+    total = int(config["repetitions"]) * len(config["demos"]["counts"])
+    if force:
+        return total
+    log = Path(root) / str(config["name"]) / "runs.jsonl"
+    return total - sum(r.get("config") == _settings_of(config) for r in _read(log))
+
+
+def run_one(config: dict[str, Any], repetition: int, demos: int) -> dict[str, Any]:
+    """One run: model, feature experts' demonstrations, clustering, and both sets learned."""
+    model, cluster_cfg = config["model"], config.get("clustering", {})
+    seed = int(config["seed"]) + 1000 * repetition
+    model_seed, demo_seed, cluster_seed, learn_seed = np.random.SeedSequence(seed).generate_state(4)
+    mdp = gridworld(int(model["size"]), n_features=int(model["features"]), success=float(model.get("success", 0.7)),
+                    gamma=float(model.get("gamma", 0.9)), seed=int(model_seed))
+    source = feature_expert_demos(mdp, demos=demos, length=int(config["demos"]["length"]), seed=int(demo_seed))
+    epsilon = float(cluster_cfg.get("epsilon", 0.1))
+    began = time.perf_counter()
+    settings = {"restarts": int(cluster_cfg.get("restarts", 4)), "epsilon": epsilon, "seed": int(cluster_seed)}
+    strategies = cluster_cfg.get("strategies", "auto")
+    if strategies == "auto":
+        choice = choose_strategies(mdp, source.trajectories, Library.empty("em", mdp),
+                                   max_strategies=int(cluster_cfg.get("max_strategies", 8)), **settings)
+        fit, criterion = choice.chosen, choice.criterion
+    else:
+        fit = cluster_demonstrations(mdp, source.trajectories, Library.empty("em", mdp), strategies=int(strategies),
+                                     **settings)
+        criterion = None
+    seconds = time.perf_counter() - began
+    assignment = fit.assignment
+    confusion = np.zeros((mdp.n_features, fit.n_strategies), dtype=np.int64)
+    np.add.at(confusion, (source.strategy, assignment), 1)
+    exact = {i: feature_expectations(mdp, optimal_policy(mdp, np.eye(mdp.n_features)[i]).policy)
+             for i in range(mdp.n_features)}
+    labelled = _learn(mdp, source.trajectories, source.strategy, exact, source.strategy, epsilon, int(learn_seed))
+    clustered = _learn(mdp, source.trajectories, assignment, exact, source.strategy, epsilon, int(learn_seed))
+    floor = [float(np.linalg.norm(empirical_feature_expectations(mdp, source.trajectories[source.strategy == i])
+                                  - exact[i])) for i in range(mdp.n_features)]
+    return {
+        "experiment": config["name"], "preset": config["preset"], "config": _settings_of(config),
+        "repetition": repetition, "demos": demos, "seed": seed, "trajectories": source.n_trajectories,
+        "strategies": fit.n_strategies, "criterion": None if criterion is None else {str(k): v for k, v in
+                                                                                    criterion.items()},
+        "ari": adjusted_rand_index(source.strategy, assignment), "confusion": confusion.tolist(),
+        "log_likelihood": fit.log_likelihood, "iterations": fit.iterations, "em_seconds": seconds,
+        "em_solves": fit.counters.solves, "em_policies": len(fit.library),
+        "labelled": labelled, "clustered": clustered, "noise_floor": float(np.mean(floor)),
+    }
+
+
+def _learn(mdp: MDP, trajectories: np.ndarray, labels: np.ndarray, exact: dict[int, np.ndarray],
+           truth: np.ndarray, epsilon: float, seed: int) -> dict[str, float]:
+    """Learn one strategy per label from an empty library; mean errors against its demos and its expert."""
+    experts = [Expert(StrategyKey(KIND, str(c)), empirical_feature_expectations(mdp, trajectories[labels == c]))
+               for c in np.unique(labels)]
+    outcome = learn_strategies(mdp, experts, Library.empty("learn", mdp), epsilon=epsilon, seed=seed)
+    demos_errors, expert_errors = [], []
+    for result in outcome.strategies:
+        members = labels == int(result.key.name)
+        expert = int(np.bincount(truth[members]).argmax())  # the expert most of the cluster's demos came from
+        demos_errors.append(result.point.error)
+        expert_errors.append(float(np.linalg.norm(result.point.mu - exact[expert])))
+    return {"error_demos": float(np.mean(demos_errors)), "error_expert": float(np.mean(expert_errors)),
+            "policies": len(outcome.library)}
+
+
+def _settings_of(config: dict[str, Any]) -> str:
+    """What a record depends on, as a string (records of other settings are stale)."""
+    relevant = {k: v for k, v in config.items() if k not in ("repetitions", "demos", "source")}
+    relevant["length"] = config["demos"]["length"]
+    return json.dumps(relevant, sort_keys=True)
+
+
+def _read(log: Path) -> list[dict[str, Any]]:
+    if not log.exists():
+        return []
+    out = []
+    for line in log.read_text(encoding="utf-8").splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def report(results: str | Path, out_dir: str | Path) -> list[Path]:
+    """``clustering.md`` (ARI, K and errors per demonstrations) and ``clustering_confusion.png``, from the log."""
+    results, out_dir = Path(results), Path(out_dir)
+    records = _read(results / KIND / "runs.jsonl") or _read(results / "runs.jsonl")
+    records = [r for r in records if r.get("experiment") == KIND]
+    if not records:
+        raise IrlxError(f"no clustering records under {results} "
+                        "(run `irlx experiment run experiments/clustering.toml`)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    counts = sorted({r["demos"] for r in records})
+    lines = ["## Clustering unlabelled demonstrations (docs/clustering.md)", "",
+             "Feature experts pooled without labels; mean ± std over repetitions. Errors are exact distances of the",
+             "learned mixture's mu to the demonstrations' empirical mu and to the expert's exact mu; the noise floor",
+             "is the demonstrations' own distance to the expert's exact mu.", "",
+             "| demos per expert | ARI | K | clustered: error vs demos | vs expert | labelled: vs demos | vs expert "
+             "| noise floor | EM s |", "|---|---|---|---|---|---|---|---|---|"]
+    for m in counts:
+        rows = [r for r in records if r["demos"] == m]
+
+        def cell(values: list[float]) -> str:
+            return f"{np.mean(values):.3f} ± {np.std(values):.3f}"
+
+        lines.append(f"| {m} | {cell([r['ari'] for r in rows])} | {cell([r['strategies'] for r in rows])} | "
+                     f"{cell([r['clustered']['error_demos'] for r in rows])} | "
+                     f"{cell([r['clustered']['error_expert'] for r in rows])} | "
+                     f"{cell([r['labelled']['error_demos'] for r in rows])} | "
+                     f"{cell([r['labelled']['error_expert'] for r in rows])} | "
+                     f"{cell([r['noise_floor'] for r in rows])} | {cell([r['em_seconds'] for r in rows])} |")
+    figure = _confusion_figure(records, counts, out_dir / "clustering_confusion.png")
+    lines += ["", f"![confusion matrices, summed over repetitions]({figure.name})"]
+    table = out_dir / "clustering.md"
+    table.write_text("\n".join(lines) + "\n")
+    return [table, figure]
+
+
+def _confusion_figure(records: list[dict[str, Any]], counts: list[int], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    figure, axes = plt.subplots(1, len(counts), figsize=(3.2 * len(counts), 3.2), squeeze=False)
+    for ax, m in zip(axes[0], counts, strict=True):
+        rows = [np.asarray(r["confusion"]) for r in records if r["demos"] == m]
+        width = max(c.shape[1] for c in rows)
+        total = sum(np.pad(c, ((0, 0), (0, width - c.shape[1]))) for c in rows)
+        ax.imshow(total, cmap="Blues")
+        for (i, j), value in np.ndenumerate(total):
+            ax.text(j, i, str(value), ha="center", va="center", fontsize=8)
+        ax.set_title(f"{m} demos per expert")
+        ax.set_xlabel("cluster")
+        ax.set_ylabel("true expert")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
