@@ -76,15 +76,10 @@ class ClusterModel:
 
 
 @dataclass
-class EMCounters:
-    """What the M-steps cost: Algorithm 1's solves and the policies it stored."""
+class EMCounters(StrategyCounters):
+    """What the M-steps cost: Algorithm 1's counters summed, feature expectations learned, policies evaluated."""
 
     learned: int = 0
-    solves: int = 0
-    skipped_distance: int = 0
-    skipped_lp: int = 0
-    discarded: int = 0
-    policies_added: int = 0
     evaluations: int = 0
 
 

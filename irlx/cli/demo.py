@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from irlx import api
 from irlx.api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL
@@ -28,6 +27,7 @@ from irlx.cli.common import (
     print_rows,
     table,
 )
+from irlx.cli.learning import _LearnProgress
 from irlx.clustering import DEFAULT_MAX_STRATEGIES, DEFAULT_RESTARTS
 from irlx.envs.minigolf.experts import DEFAULT_MAX_CANDIDATES, DEFAULT_MIN_SHARE, DEFAULT_MIN_SINKS
 from irlx.errors import UsageError
@@ -172,34 +172,21 @@ def demo_cluster(
               f"{len(outcome.added_ids)} policies added to library {library!r} in {fit.seconds:.1f} s{agreement}")
 
 
-class _ClusterProgress:
+class _ClusterProgress(_LearnProgress):
     """A rich progress bar over each restart's EM iterations, on stderr; a no-op for ``--json``."""
 
     def __init__(self, *, enabled: bool, max_iter: int) -> None:
-        self.enabled = enabled and err.is_terminal
-        self.max_iter = max_iter
+        super().__init__(enabled=enabled, max_iter=max_iter)
         self.task: Any = None
-        self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[ll]}"),
-                            TimeElapsedColumn(), console=err, transient=False)
         self.current: tuple[int, int] | None = None
 
-    def __enter__(self) -> _ClusterProgress | None:
-        if not self.enabled:
-            return None
-        self.bar.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.enabled:
-            self.bar.stop()
-
-    def __call__(self, strategies: int, restart: int, iteration: int, log_likelihood: float) -> None:
+    def __call__(self, strategies: int, restart: int, iteration: int, log_likelihood: float) -> None:  # type: ignore[override]
         if self.current != (strategies, restart):
             if self.task is not None:
                 self.bar.update(self.task, completed=self.max_iter)  # converged: the rest of its iterations
             self.current = (strategies, restart)
-            self.task = self.bar.add_task(f"K={strategies} restart {restart}", total=self.max_iter, ll="")
-        self.bar.update(self.task, completed=iteration, ll=f"log-likelihood {log_likelihood:.2f}")
+            self.task = self.bar.add_task(f"K={strategies} restart {restart}", total=self.max_iter, error="")
+        self.bar.update(self.task, completed=iteration, error=f"log-likelihood {log_likelihood:.2f}")
 
 
 @app.command("list")
