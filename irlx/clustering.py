@@ -474,12 +474,14 @@ def _m_step(
     models = []
     for c in range(posterior.shape[1]):
         kept = previous[c] if previous is not None else None
-        if mass[c] <= 0:
+        if mass[c] <= 0 and kept is not None:
             # an emptied cluster keeps its reward; its zero share gives it no trajectory
-            assert kept is not None
             models.append(replace(kept, share=0.0))
             continue
-        mu = posterior[:, c] @ sums / mass[c]
+        # a cluster that starts empty (more clusters than distinct starting points) is fitted to all
+        # trajectories alike and starts with a zero share
+        responsibility = posterior[:, c] if mass[c] > 0 else np.full(posterior.shape[0], 1.0 / posterior.shape[0])
+        mu = responsibility @ sums / responsibility.sum()
         if kept is None:
             expert = Expert(StrategyKey(candidates.source, f"cluster-{c}"), mu)
             result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=epsilon,
@@ -490,7 +492,7 @@ def _m_step(
             candidates.counters.learned += 1
             # the learner records mu_c as a learned strategy: a transient of this M-step, not kept
             candidates.extend(replace(result.library, strategies=()))
-        policy_id, scaled = _fit_cluster(candidates, posterior[:, c], kept, epsilon=epsilon, transfer=transfer,
+        policy_id, scaled = _fit_cluster(candidates, responsibility, kept, epsilon=epsilon, transfer=transfer,
                                          origin=f"cluster-{c}", fit_steps=fit_steps)
         beta = float(np.abs(scaled).sum())
         weight = scaled / beta if beta > 0 else candidates.library.weights[policy_id]

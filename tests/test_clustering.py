@@ -182,6 +182,13 @@ def test_bad_numbers_of_strategies(tiny: MDP, strategies: int, message: str) -> 
         cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=strategies)
 
 
+def test_more_clusters_than_distinct_trajectories(tiny: MDP) -> None:
+    trajectories = np.tile(sample_trajectories(tiny, np.zeros(6, dtype=np.int64), 1, 8, np.random.default_rng(0)),
+                           (3, 1))
+    fit = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3, restarts=1)
+    assert fit.posterior.shape == (3, 3) and np.unique(fit.assignment).size == 1
+
+
 def test_one_trajectory_cannot_be_clustered(tiny: MDP) -> None:
     with pytest.raises(IrlxError, match="at least two trajectories"):
         cluster_demonstrations(tiny, np.zeros((1, 3), dtype=np.int64), Library.empty("x", tiny), strategies=1)
