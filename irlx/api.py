@@ -205,12 +205,22 @@ def cluster(
         raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}")
     if store.demos_path(new).exists() and not force:
         raise IrlxError(f"demo set {new!r} already exists in {store.root} (remove it first, or --force)")
-    mdp = store.load_model(mdp_name)
-    source = load_demos(store, mdp_name, mdp, demos)
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
+    check_seed(seed)
+    with store.using_model(mdp_name) as mdp:
+        source = load_demos(store, mdp_name, mdp, demos)
+        for path in (store.demos_path(new), store.library_path(mdp_name, library)):
+            store.check_writable(path)  # refuse a read-only store before computing
+        return _cluster(store, mdp_name, mdp, source, demos_source(store, demos), new, strategies=strategies,
+                        max_strategies=max_strategies, library=library, force=force,
+                        settings={"restarts": restarts, "max_iter": max_iter, "tol": tol, "epsilon": epsilon,
+                                  "transfer": transfer, "seed": seed, "source": new, "progress": progress})
+
+
+def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name: str, new: str, *,
+             strategies: int | str, max_strategies: int, library: str, force: bool,
+             settings: dict[str, Any]) -> ClusteredSet:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
-    settings = {"restarts": restarts, "max_iter": max_iter, "tol": tol, "epsilon": epsilon, "transfer": transfer,
-                "seed": seed, "source": new, "progress": progress}
     criterion = None
     if strategies == "auto":
         choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies, **settings)
@@ -230,8 +240,8 @@ def cluster(
     moved = [replace(c, policy_id=c.policy_id + (first - len(snapshot) if c.policy_id >= len(snapshot) else 0))
              for c in fit.clusters]
     fit = replace(fit, clusters=tuple(moved))
-    params = {"source": demos_source(store, demos), "clustered": {
-        "strategies": strategies, "library": library, "seed": seed, "restarts": restarts,
+    params = {"source": source_name, "clustered": {
+        "strategies": strategies, "library": library, "seed": settings["seed"], "restarts": settings["restarts"],
         "log_likelihood": fit.log_likelihood, "iterations": fit.iterations}}
     demo_set, fit = labelled_set(source, fit, params)
     agreement = adjusted_rand_index(source.strategy, demo_set.strategy) if len(source.labels) > 1 else None
