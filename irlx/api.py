@@ -24,15 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from irlx.clustering import DEFAULT_MAX_ITER as DEFAULT_CLUSTER_ITER
-from irlx.clustering import (
-    DEFAULT_MAX_STRATEGIES,
-    DEFAULT_RESTARTS,
-    ClusterProgress,
-    choose_strategies,
-    cluster_demonstrations,
-)
-from irlx.clustering import DEFAULT_TOL as DEFAULT_CLUSTER_TOL
+from irlx.cluster_api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL, cluster  # noqa: F401 (the API's)
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import HullPoint, closest_point
@@ -40,7 +32,6 @@ from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKe
 from irlx.limits import check_mu, check_seed, check_weights, require_memory
 from irlx.model import MDP
 from irlx.noise import bootstrap_sampler, noise_floor
-from irlx.partitions import ClusteredSet, adjusted_rand_index, labelled_set
 from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
@@ -176,78 +167,6 @@ def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, libr
         final = store.update_library(mdp_name, mdp, library, merge)
     return replace(result, library=final, added_ids=list(range(first, first + len(added))), strategies=reports,
                    mdp_name=mdp_name)
-
-
-def cluster(
-    store: Store,
-    mdp_name: str,
-    demos: str,
-    new: str,
-    *,
-    strategies: int | str,
-    max_strategies: int = DEFAULT_MAX_STRATEGIES,
-    library: str = DEFAULT_LIBRARY,
-    restarts: int = DEFAULT_RESTARTS,
-    max_iter: int = DEFAULT_CLUSTER_ITER,
-    tol: float = DEFAULT_CLUSTER_TOL,
-    epsilon: float = DEFAULT_EPSILON,
-    transfer: bool = True,
-    seed: int = 0,
-    force: bool = False,
-    progress: ClusterProgress | None = None,
-) -> ClusteredSet:
-    """Cluster the trajectories of ``demos`` into ``strategies`` (a number, or ``"auto"``: by BIC) as set ``new``.
-
-    The policies EM adds go into the stored library, merged under its lock as ``learn``
-    merges; ``irlx learn MDP NEW`` then learns the clusters from them.
-    """
-    if strategies != "auto" and isinstance(strategies, (str, bool)):
-        raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}")
-    if store.demos_path(new).exists() and not force:
-        raise IrlxError(f"demo set {new!r} already exists in {store.root} (remove it first, or --force)")
-    store.library_path(mdp_name, library)  # refuse a bad library name before the long work
-    check_seed(seed)
-    with store.using_model(mdp_name) as mdp:
-        source = load_demos(store, mdp_name, mdp, demos)
-        for path in (store.demos_path(new), store.library_path(mdp_name, library)):
-            store.check_writable(path)  # refuse a read-only store before computing
-        return _cluster(store, mdp_name, mdp, source, demos_source(store, demos), new, strategies=strategies,
-                        max_strategies=max_strategies, library=library, force=force,
-                        settings={"restarts": restarts, "max_iter": max_iter, "tol": tol, "epsilon": epsilon,
-                                  "transfer": transfer, "seed": seed, "source": new, "progress": progress})
-
-
-def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name: str, new: str, *,
-             strategies: int | str, max_strategies: int, library: str, force: bool,
-             settings: dict[str, Any]) -> ClusteredSet:
-    snapshot = store.load_or_empty_library(mdp_name, mdp, library)
-    criterion = None
-    if strategies == "auto":
-        choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies, **settings)
-        fit, criterion = choice.chosen, choice.criterion
-    else:
-        fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies), **settings)
-    added = fit.library.tail(len(snapshot))
-    first = len(snapshot)
-    if len(added):
-        def merge(current: Library) -> Library:
-            nonlocal first
-            first = len(current)
-            return current.with_policies(added)
-
-        store.update_library(mdp_name, mdp, library, merge)
-    # ids the run added move to where the merge put them (others may have added policies meanwhile)
-    moved = [replace(c, policy_id=c.policy_id + (first - len(snapshot) if c.policy_id >= len(snapshot) else 0))
-             for c in fit.clusters]
-    fit = replace(fit, clusters=tuple(moved))
-    params = {"source": source_name, "clustered": {
-        "strategies": strategies, "library": library, "seed": settings["seed"], "restarts": settings["restarts"],
-        "log_likelihood": fit.log_likelihood, "iterations": fit.iterations}}
-    demo_set, fit = labelled_set(source, fit, params)
-    agreement = adjusted_rand_index(source.strategy, demo_set.strategy) if len(source.labels) > 1 else None
-    store.save_demos(new, demo_set, mdp_name=mdp_name, overwrite=force)
-    return ClusteredSet(new, mdp_name, library, demo_set, fit, list(range(first, first + len(added))), criterion,
-                        agreement)
 
 
 def match(

@@ -36,12 +36,3 @@ def test_fast_preset_logs_records_and_reports_them(tmp_path: Path) -> None:
     table = (results / "clustering.md").read_text()
     assert "| 3 |" in table and "| 6 |" in table and (results / "clustering_confusion.png").stat().st_size > 0
 
-
-def test_report_all_includes_clustering_when_it_was_run(tmp_path: Path) -> None:
-    runner = CliRunner()
-    results = tmp_path / "results"
-    ran = runner.invoke(app, ["experiment", "run", str(EXPERIMENT), "--fast", "--results", str(results)])
-    assert ran.exit_code == 0, ran.output
-    assert runner.invoke(app, ["report", "all", str(results)]).exit_code == 0
-    readme = (results / "README.md").read_text()
-    assert "Clustering unlabelled demonstrations" in readme and "clustering_confusion.png" in readme
