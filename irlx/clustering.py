@@ -295,7 +295,7 @@ def cluster_demonstrations(
     from its own ``SeedSequence`` child, and stops when an iteration raises the
     log-likelihood by at most ``tol`` times its magnitude (after a last phase of full
     temperature fits) or after ``max_iter`` iterations. With ``transfer=False`` every policy
-    comes from a cold solve and is stored (the no-transfer baseline of ALGORITHM.md section 4).
+    comes from a cold solve and is stored (the no-transfer baseline, docs/algorithm.md section 3).
     The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
     trajectories = np.asarray(trajectories)
