@@ -37,6 +37,7 @@ StoreOpt = Annotated[
     Path | None,
     typer.Option("--store", envvar="IRLX_STORE", help="Store folder (default ./store).", show_default=False),
 ]
+ModelArg = Annotated[str, typer.Argument(help="Model name.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON document instead of tables.")]
 LibraryOpt = Annotated[str, typer.Option("--library", "-l", help="Library name.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Replace an existing one of that name.")]

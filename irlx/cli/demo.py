@@ -16,6 +16,7 @@ from irlx.cli.common import (
     WORD,
     JsonOpt,
     LibraryOpt,
+    ModelArg,
     StoreOpt,
     Typer,
     err,
@@ -36,7 +37,6 @@ from irlx.transfer import DEFAULT_EPSILON
 
 app = Typer(help="Generate, import and inspect demonstration sets.")
 
-ModelArg = Annotated[str, typer.Argument(help="Model name.")]
 NewNameArg = Annotated[str, typer.Argument(help="Name of the new demo set.")]
 NameArg = Annotated[str, typer.Argument(help="Demo set name.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Replace a demo set of that name.")]

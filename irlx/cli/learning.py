@@ -16,6 +16,7 @@ from irlx.cli.common import (
     WORD,
     JsonOpt,
     LibraryOpt,
+    ModelArg,
     StoreOpt,
     WaitOpt,
     err,
@@ -31,7 +32,6 @@ from irlx.errors import UsageError
 from irlx.library import DEFAULT_LIBRARY, StrategyKey
 from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
 
-ModelArg = Annotated[str, typer.Argument(help="Model name.")]
 MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
 
 

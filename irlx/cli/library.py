@@ -14,6 +14,7 @@ from irlx.cli.common import (
     TEXT,
     JsonOpt,
     LibraryOpt,
+    ModelArg,
     StoreOpt,
     Typer,
     WaitOpt,
@@ -29,7 +30,6 @@ from irlx.library import DEFAULT_LIBRARY
 
 app = Typer(help="Inspect, export and remove policy libraries.")
 
-ModelArg = Annotated[str, typer.Argument(help="Model name.")]
 
 
 @app.command("list")

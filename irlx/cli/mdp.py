@@ -15,6 +15,7 @@ from irlx.cli.common import (
     TEXT,
     WORD,
     JsonOpt,
+    ModelArg,
     StoreOpt,
     Typer,
     WaitOpt,
@@ -32,7 +33,6 @@ app = Typer(help="Create, import, inspect and remove models.")
 create_app = Typer(help="Build a built-in environment into the store.")
 app.add_typer(create_app, name="create")
 
-NameArg = Annotated[str, typer.Argument(help="Model name.")]
 NewNameArg = Annotated[str, typer.Argument(help="Name of the new model.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Replace a model of that name.")]
 GammaOpt = Annotated[float, typer.Option(help="Discount factor.")]
@@ -125,7 +125,7 @@ def mdp_import(
 @app.command("export")
 @handled
 def mdp_export(
-    name: NameArg,
+    name: ModelArg,
     file: Annotated[Path, typer.Argument(help="Output .npz (the arrays `mdp import` reads).")],
     store: StoreOpt = None,
 ) -> None:
@@ -148,7 +148,7 @@ def mdp_list(store: StoreOpt = None, as_json: JsonOpt = False) -> None:
 
 @app.command("show")
 @handled
-def mdp_show(name: NameArg, store: StoreOpt = None, as_json: JsonOpt = False) -> None:
+def mdp_show(name: ModelArg, store: StoreOpt = None, as_json: JsonOpt = False) -> None:
     """A model's size, discount, fingerprint, parameters and libraries."""
     info = api.show_model(open_store(store), name)
     if as_json:
@@ -165,7 +165,7 @@ def mdp_show(name: NameArg, store: StoreOpt = None, as_json: JsonOpt = False) ->
 
 @app.command("remove")
 @handled
-def mdp_remove(name: NameArg, store: StoreOpt = None, wait: WaitOpt = None) -> None:
+def mdp_remove(name: ModelArg, store: StoreOpt = None, wait: WaitOpt = None) -> None:
     """Remove a model (waits for its learners; refused while it still has libraries)."""
     api.remove_model(open_store(store, wait), name)
     out.print(f"removed model {name}")

@@ -8,12 +8,12 @@ from typing import Annotated
 import typer
 
 from irlx import api
-from irlx.cli.common import StoreOpt, handled, open_store, out
+from irlx.cli.common import ModelArg, StoreOpt, handled, open_store, out
 
 
 @handled
 def render(
-    mdp: Annotated[str, typer.Argument(help="Model name.")],
+    mdp: ModelArg,
     out_file: Annotated[Path, typer.Argument(help="Output picture (.png).")],
     library: Annotated[str | None, typer.Option(help="Play a library's learned strategy or policy.")] = None,
     demos: Annotated[str | None, typer.Option(help="Draw trajectories of a demo set.")] = None,
