@@ -223,7 +223,7 @@ PROFILED: dict[str, Callable[..., Any]] = {
     "factor": PolicyFactor.__init__,
     "factor_solve": PolicyFactor.solve,
     "backup": BellmanOperator.backup,
-    "policy_rows": BellmanOperator.policy_rows,
+    "policy_backup": BellmanOperator.policy_backup,
     "greedy": policy_iteration.greedy,
     "first_max": policy_iteration.first_max,
 }
@@ -261,7 +261,7 @@ def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | No
         "sweeps": solution.sweeps,
         "exact_evaluations": {"calls": calls["factor"], "seconds": parts["factor"] + parts["factor_solve"]},
         "full_backups": {"calls": calls["backup"], "seconds": parts["backup"]},
-        "row_extraction": {"calls": calls["policy_rows"], "seconds": parts["policy_rows"]},
+        "row_extraction": {"calls": calls["policy_backup"], "seconds": parts["policy_backup"]},
         "greedy": {"calls": calls["greedy"] + calls["first_max"], "seconds": parts["greedy"] + parts["first_max"]},
         "sweeps_and_rest_seconds": rest,
     }

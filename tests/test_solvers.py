@@ -204,11 +204,34 @@ def test_factored_backup_is_the_dense_backup(seed: int) -> None:
         reward, values = mdp.features @ _weights(seed, mdp.n_features), rng.uniform(-3.0, 3.0, mdp.n_states)
         expected = _dense_q(mdp, reward, values)
         for op in (build_operator(mdp, factor=True), build_operator(mdp, factor=False), bellman_operator(mdp)):
-            q = op.backup(op.reward_base(reward), values).reshape(mdp.n_actions, mdp.n_states)
-            np.testing.assert_allclose(q, expected, rtol=1e-13, atol=1e-13)
+            for passed in (None, reward):  # the factored form's one-pass route when R itself is given
+                q = op.backup(op.reward_base(reward), values, reward=passed).reshape(mdp.n_actions, mdp.n_states)
+                np.testing.assert_allclose(q, expected, rtol=1e-13, atol=1e-13)
         assert build_operator(mdp, factor=True).common is not None
     # where slips are shared by many actions the factoring pays, and is chosen by itself
     assert bellman_operator(_slippery_mdp(seed, n_states=40, n_actions=8)).common is not None
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_policy_backup_is_the_dense_policy_backup(seed: int) -> None:
+    # a policy's own backup, as the sweeps apply it (factored: R + common part, scaled, plus its specific rows),
+    # is the dense self-loop-eliminated Q at the policy's actions; repeated, it is the same map applied repeatedly
+    for mdp in (_slippery_mdp(seed), random_mdp(seed, n_states=6, n_actions=4, sparsity=0.2)):
+        rng = np.random.default_rng(seed)
+        reward, values = mdp.features @ _weights(seed, mdp.n_features), rng.uniform(-3.0, 3.0, mdp.n_states)
+        policy = rng.integers(mdp.n_actions, size=mdp.n_states)
+        states = np.arange(mdp.n_states)
+        once = _dense_q(mdp, reward, values)[policy, states]
+        thrice = values
+        for _ in range(3):
+            thrice = _dense_q(mdp, reward, thrice)[policy, states]
+        for op in (build_operator(mdp, factor=True), build_operator(mdp, factor=False)):
+            backup = op.policy_backup(policy, reward, op.reward_base(reward))
+            np.testing.assert_allclose(backup.apply(values, np.empty_like(values)), once, rtol=1e-13, atol=1e-13)
+            swept = op.evaluate_partially(policy, reward, op.reward_base(reward), values, 3)
+            np.testing.assert_allclose(swept, thrice, rtol=1e-12, atol=1e-12)
+        factored = build_operator(mdp, factor=True)
+        assert factored.policy_backup(policy, reward, factored.reward_base(reward)).common is not None
 
 
 @pytest.mark.parametrize("seed", range(12))

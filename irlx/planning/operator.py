@@ -50,8 +50,13 @@ class BellmanOperator:
         n = reward.shape[0]
         return self.scale * np.tile(reward, self.scale.shape[0] // n)
 
-    def backup(self, base: np.ndarray, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``Q`` over every stacked row, into ``out`` when given (a solve reuses one buffer: no page faults)."""
+    def backup(self, base: np.ndarray, values: np.ndarray, out: np.ndarray | None = None, *,
+               reward: np.ndarray | None = None) -> np.ndarray:
+        """``Q`` over every stacked row, into ``out`` when given (a solve reuses one buffer: no page faults).
+
+        ``reward``, ``R`` itself, lets the factored form compute ``scale * (R + gamma C V)`` in one
+        pass over the stacked rows instead of two.
+        """
         if out is None:
             out = np.empty_like(base)
         if self.common is None or self.specific is None:
@@ -59,11 +64,12 @@ class BellmanOperator:
             np.copyto(out, base)
             csr_matvec_add(self.matrix, values, out)
             return out
-        shared = np.zeros_like(values)
-        csr_matvec_add(self.common, values, shared)
         n = values.shape[0]
+        shared = np.zeros_like(values) if reward is None else reward.copy()
+        csr_matvec_add(self.common, values, shared)
         np.multiply(self.scale.reshape(-1, n), shared, out=out.reshape(-1, n))
-        out += base
+        if reward is None:
+            out += base
         csr_matvec_add(self.specific, values, out)
         return out
 
@@ -78,17 +84,51 @@ class BellmanOperator:
         data[gathered.indices == state] = 0.0  # the self-loop, divided out: a zero adds nothing to a sweep
         return Rows(data=data, indices=gathered.indices, indptr=gathered.indptr, shape=gathered.shape)
 
-    def evaluate_partially(self, policy: np.ndarray, base: np.ndarray, values: np.ndarray, sweeps: int) -> np.ndarray:
-        """``sweeps`` applications of ``policy``'s own backup to ``values``, in two preallocated buffers."""
-        n = values.shape[0]
+    def policy_backup(self, policy: np.ndarray, reward: np.ndarray, base: np.ndarray) -> PolicyBackup:
+        """``policy``'s own backup ``V <- scale_pi R + G_pi V``, for the sweeps of a partial evaluation."""
+        n = policy.shape[0]
         rows = policy * n + np.arange(n)
-        sub = self.policy_rows(rows)
-        sub_base = base[rows]
+        if self.common is None or self.specific is None:
+            return PolicyBackup(rows=self.policy_rows(rows), base=base[rows])
+        # the factored form reads only the policy's specific rows, about one entry a state on the grid
+        return PolicyBackup(rows=gather_rows(self.specific, rows), base=reward, common=self.common,
+                            scale=self.scale[rows])
+
+    def evaluate_partially(self, policy: np.ndarray, reward: np.ndarray, base: np.ndarray, values: np.ndarray,
+                           sweeps: int) -> np.ndarray:
+        """``sweeps`` applications of ``policy``'s own backup to ``values``."""
+        return self.policy_backup(policy, reward, base).sweep(values, sweeps)
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyBackup:
+    """One policy's backup: ``base + rows V`` or, factored, ``scale * (base + common V) + rows V``.
+
+    Plain, ``rows`` are the policy's rows of ``G`` and ``base`` is ``scale_pi R``; factored,
+    ``rows`` are its rows of the specific part, ``base`` is ``R`` and ``scale`` is ``scale_pi``,
+    so that no policy's copy of the model's rows is made (docs/planning.md, "Sweeps").
+    """
+
+    rows: sp.csr_matrix | Rows
+    base: np.ndarray
+    common: sp.csr_matrix | None = None
+    scale: np.ndarray | None = None
+
+    def apply(self, values: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """One backup of ``values`` into ``out`` (not ``values`` itself)."""
+        np.copyto(out, self.base)
+        if self.common is not None:
+            assert self.scale is not None
+            csr_matvec_add(self.common, values, out)
+            np.multiply(out, self.scale, out=out)
+        csr_matvec_add(self.rows, values, out)
+        return out
+
+    def sweep(self, values: np.ndarray, sweeps: int) -> np.ndarray:
+        """``sweeps`` backups of ``values`` (left as it is), in two buffers."""
         current, spare = values.copy(), np.empty_like(values)
         for _ in range(sweeps):
-            np.copyto(spare, sub_base)
-            csr_matvec_add(sub, current, spare)
-            current, spare = spare, current
+            current, spare = self.apply(current, spare), current
         return current
 
 

@@ -217,7 +217,8 @@ class _Search:
 
     def full_backup(self) -> tuple[np.ndarray, np.ndarray]:
         """``Q`` over every action, ``(M, N)``, and its max over actions."""
-        q = self.op.backup(self.base, self.values, out=self.q_buffer).reshape(self.mdp.n_actions, self.mdp.n_states)
+        q = self.op.backup(self.base, self.values, out=self.q_buffer, reward=self.reward)
+        q = q.reshape(self.mdp.n_actions, self.mdp.n_states)
         self.iterations += 1
         return q, q.max(axis=0)
 
@@ -267,7 +268,7 @@ class _Search:
         """Partial evaluation: a few sweeps of the greedy policy's own backup from the backed-up values."""
         self.exact, self.previous = None, policy
         count = EVALUATION_SWEEPS if self.floor is None else FLOOR_SWEEPS
-        self.values = self.op.evaluate_partially(policy, self.base, best, count)
+        self.values = self.op.evaluate_partially(policy, self.reward, self.base, best, count)
         self.sweeps += count
 
     def solution(self) -> Solution:
