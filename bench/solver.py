@@ -30,6 +30,7 @@ from irlx.planning import (
     optimal_policy_above,
     policy_iteration,
 )
+from irlx.planning.krylov import bicgstab
 
 
 def random_weight(rng: np.random.Generator, k: int) -> np.ndarray:
@@ -222,6 +223,7 @@ def warm_against_cold(
 PROFILED: dict[str, Callable[..., Any]] = {
     "factor": PolicyFactor.__init__,
     "factor_solve": PolicyFactor.solve,
+    "krylov": bicgstab,
     "backup": BellmanOperator.backup,
     "policy_backup": BellmanOperator.policy_backup,
     "greedy": policy_iteration.greedy,
@@ -236,7 +238,7 @@ def _code_key(function: Callable[..., Any]) -> tuple[str, int, str]:
 
 
 def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | None = None) -> dict[str, Any]:
-    """Where one solve's time goes: exact evaluations (LU and solves), full backups, row extraction, the rest.
+    """Where one solve's time goes: exact evaluations (LU and solves, BiCGSTAB), full backups, row extraction, rest.
 
     "rest" is mostly the partial-evaluation sweeps, which run inline in ``optimal_policy``.
     """
@@ -259,7 +261,8 @@ def profile_solve(mdp: MDP, w: np.ndarray, *, tol: float, start: Evaluation | No
         "seconds": total,
         "iterations": solution.iterations,
         "sweeps": solution.sweeps,
-        "exact_evaluations": {"calls": calls["factor"], "seconds": parts["factor"] + parts["factor_solve"]},
+        "exact_evaluations": {"calls": calls["factor"] + calls["krylov"],
+                              "seconds": parts["factor"] + parts["factor_solve"] + parts["krylov"]},
         "full_backups": {"calls": calls["backup"], "seconds": parts["backup"]},
         "row_extraction": {"calls": calls["policy_backup"], "seconds": parts["policy_backup"]},
         "greedy": {"calls": calls["greedy"] + calls["first_max"], "seconds": parts["greedy"] + parts["first_max"]},

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -28,17 +30,25 @@ def _assert_within_bound(mdp: MDP, result, tol: float) -> None:
     np.testing.assert_allclose(result.occupancy.sum(), 1.0 / (1.0 - mdp.gamma), rtol=1e-6)
 
 
-@pytest.fixture(params=["lu", "sweeps"])
-def route(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """Run a test on small models as they are (LU first) and as if they were large (certified sweeps first)."""
-    if request.param == "sweeps":
+#: The routes each fixture setting certifies by. Small models as they are try BiCGSTAB, then the LU; a large one
+#: tries BiCGSTAB only where more sweeps are predicted than its iterations cost.
+ROUTES = {"krylov": ("krylov",), "lu": ("lu",), "sweeps": ("sweeps",), "krylov-large": ("krylov", "sweeps")}
+
+
+@pytest.fixture(params=list(ROUTES))
+def route(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> tuple[str, ...]:
+    """Run a test on small models as they are (BiCGSTAB, then the LU), with the LU only, and as if they were large
+    (no LU before the iterative routes fail: certified sweeps alone, or BiCGSTAB then sweeps)."""
+    if request.param in ("sweeps", "krylov-large"):
         monkeypatch.setattr(certified, "DIRECT_MAX_STATES", 0)
-    return request.param
+    if request.param in ("sweeps", "lu"):
+        monkeypatch.setattr(certified, "KRYLOV", False)
+    return ROUTES[request.param]
 
 
 @pytest.mark.parametrize("seed", range(16))
 @pytest.mark.parametrize("tol", TOLERANCES)
-def test_every_solve_is_within_its_bound_and_optimal(seed: int, tol: float, route: str) -> None:
+def test_every_solve_is_within_its_bound_and_optimal(seed: int, tol: float, route: tuple[str, ...]) -> None:
     mdp = random_mdp(seed, n_states=6, n_actions=3, gamma=[0.5, 0.9, 0.95, 0.99][seed % 4])
     w = unit_l1(np.random.default_rng(seed).uniform(-1.0, 1.0, mdp.n_features))
     solution = optimal_policy(mdp, w, mu_tol=tol)
@@ -46,14 +56,14 @@ def test_every_solve_is_within_its_bound_and_optimal(seed: int, tol: float, rout
     brute = brute_force(mdp, w)
     assert solution.value == pytest.approx(brute.best_value, rel=max(tol, 1e-9) * 10)
     np.testing.assert_allclose(dense_state_values(mdp, solution.policy, w), brute.best_state_values, atol=1e-9)
-    if route == "lu" or mdp.gamma <= 0.95:  # at 0.99 the values' rounding allowance sends the search to the LU
-        assert solution.certificate.method == route
+    if route == ("lu",) or mdp.gamma <= 0.95:  # at 0.99 the values' rounding allowance sends the search to the LU
+        assert solution.certificate.method in route
     evaluation = evaluate(mdp, np.random.default_rng(seed).integers(mdp.n_actions, size=mdp.n_states), mu_tol=tol)
     _assert_within_bound(mdp, evaluation, tol)
 
 
 @pytest.mark.parametrize("seed", range(8))
-def test_warm_starts_near_far_and_optimal(seed: int, route: str) -> None:
+def test_warm_starts_near_far_and_optimal(seed: int, route: tuple[str, ...]) -> None:
     mdp = random_mdp(seed, n_states=30, n_actions=4, gamma=0.95, sparsity=0.8)
     rng = np.random.default_rng(seed)
     w = unit_l1(rng.uniform(-1.0, 1.0, mdp.n_features))
@@ -74,14 +84,24 @@ def test_warm_starts_near_far_and_optimal(seed: int, route: str) -> None:
 
 
 @pytest.mark.parametrize(("gamma", "tol"), [(0.999, 1e-10), (0.9999, 1e-9)])
-def test_gamma_near_one(gamma: float, tol: float, route: str) -> None:
+def test_gamma_near_one(gamma: float, tol: float, route: tuple[str, ...]) -> None:
     # a nearly singular system: the sweeps would need too many steps and give way to the LU, still certified
     # (at 0.9999 the rounding of the residual itself, a 1e-10-sized allowance here, sets the floor of a bound)
-    mdp = random_mdp(4, n_states=12, n_actions=3, gamma=gamma, sparsity=0.7)
-    w = unit_l1(np.random.default_rng(4).uniform(-1.0, 1.0, mdp.n_features))
+    mdp, w = _near_one(gamma)
     solution = optimal_policy(mdp, w, mu_tol=tol)
     _assert_within_bound(mdp, solution, tol)
-    assert solution.value == pytest.approx(brute_force(mdp, w).best_value, rel=1e-8)
+    assert solution.value == pytest.approx(_near_one_best(gamma), rel=1e-8)
+
+
+def _near_one(gamma: float) -> tuple[MDP, np.ndarray]:
+    mdp = random_mdp(4, n_states=12, n_actions=3, gamma=gamma, sparsity=0.7)
+    return mdp, unit_l1(np.random.default_rng(4).uniform(-1.0, 1.0, mdp.n_features))
+
+
+@functools.cache
+def _near_one_best(gamma: float) -> float:
+    """The brute-force optimum (3^12 policies), once per gamma for every route."""
+    return brute_force(*_near_one(gamma)).best_value
 
 
 def _systems_case(seed: int = 2) -> tuple[MDP, np.ndarray]:

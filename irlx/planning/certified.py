@@ -6,9 +6,11 @@ A policy's occupancy ``d`` solves ``(I - gamma P_pi^T) d = alpha`` and its value
 ``r = R - (I - gamma P_pi) V``, ``||V - V*||_inf <= ||r||_inf / (1 - gamma)``. So
 ``mu = Phi^T d`` is within ``max_s ||Phi_s||_1 ||d - d*||_1`` of the exact one in L1.
 
-Three routes, the cheapest that applies first, each checked by its residual:
+Four routes, the cheapest that applies first, each checked by its residual:
 
 - the caller's guess (a start policy's occupancy or values), already within the tolerance;
+- BiCGSTAB on the diagonally scaled system from that guess (:mod:`irlx.planning.krylov`),
+  abandoned early where its rate shows it would cost more than the route after it;
 - sweeps of the policy's self-loop-eliminated rows (the Neumann series, preconditioned by
   the diagonal) from that guess: linear in the nonzeros, no factorisation, no fill; stopped
   when the residual certifies the tolerance, abandoned when it stalls or the budget runs out;
@@ -22,6 +24,7 @@ No route returns without its bound; one that cannot meet the tolerance raises
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +32,9 @@ import scipy.sparse as sp
 
 from irlx.errors import SolverError
 from irlx.model import MDP
+from irlx.planning.cache import planning_cache
 from irlx.planning.factor import PolicyFactor
+from irlx.planning.krylov import ScaledSystem, bicgstab
 from irlx.planning.operator import bellman_operator
 from irlx.scipy_private import csr_matvec_add
 
@@ -42,6 +47,20 @@ STALL_SWEEPS = 60
 DIRECT_MAX_STATES = 50_000
 #: Sweeps are tried only when at most this many are predicted (``log(tol / r0) / log(gamma)``).
 MAX_SWEEPS = 3000
+#: False switches BiCGSTAB off (a test comparing the routes; no user setting).
+KRYLOV = True
+#: BiCGSTAB's iterations at most where an LU is the next route (mini-golf certifies in 10-15; docs/planning.md).
+KRYLOV_ITERATIONS = 40
+#: BiCGSTAB stops an occupancy at this fraction of the accuracy mu asks (or ten times the rounding allowance, if
+#: more): a few more iterations where it converges fast keep mu as close to the exact one as an LU's, so no result
+#: moves with the route. The values are asked for a hundredth of the noise width already, and stop at half of it.
+KRYLOV_MARGIN = 1e-3
+#: Sweeps one BiCGSTAB iteration costs (two products with the rows and about ten vector passes), for its budget
+#: where sweeps are the next route.
+KRYLOV_SWEEPS_PER_ITERATION = 2.5
+#: BiCGSTAB is tried on a model whose LU is available until it has been abandoned this many times more than it
+#: succeeded there (its spectrum does not suit it: the grid world).
+KRYLOV_GIVE_UP = 2
 #: Unit roundoff, for the rounding allowance added to every bound.
 _EPS = float(np.finfo(np.float64).eps)
 
@@ -56,13 +75,50 @@ class Certificate:
     """How a solve's answer was obtained and how far from the exact one it can be.
 
     ``bound`` is the certified error (absolute: L1 for an occupancy, sup norm for values),
-    ``method`` one of ``"start"`` (the guess already met it), ``"sweeps"``, ``"lu"``;
-    ``sweeps`` counts the sweeps spent, also on a route later abandoned.
+    ``method`` one of ``"start"`` (the guess already met it), ``"krylov"``, ``"sweeps"``, ``"lu"``;
+    ``sweeps`` counts the sweeps spent and ``iterations`` the BiCGSTAB iterations, also on a route
+    later abandoned.
     """
 
     bound: float
     method: str
     sweeps: int = 0
+    iterations: int = 0
+
+
+@dataclass
+class KrylovRecord:
+    """How BiCGSTAB has fared on one model (kept in its planning cache): whether it is still worth a try."""
+
+    converged: int = 0
+    abandoned: int = 0
+
+    def worth_trying(self) -> bool:
+        return self.abandoned < self.converged + KRYLOV_GIVE_UP
+
+    def note(self, success: bool) -> None:
+        if success:
+            self.converged += 1
+        else:
+            self.abandoned += 1
+
+
+def krylov_record(mdp: MDP, system: str) -> KrylovRecord:
+    """The model's :class:`KrylovRecord` for ``system`` (``"values"`` or ``"occupancy"``), made on first use."""
+    return planning_cache(mdp).get(f"krylov_{system}", KrylovRecord)
+
+
+def krylov_worth_trying(mdp: MDP, system: str) -> bool:
+    """Whether BiCGSTAB is still worth a try on ``system`` of this model.
+
+    The values try it only while the occupancy does too: where the occupancy needs an LU (or
+    sweeps) BiCGSTAB has shown the model's spectrum does not suit it, and a policy whose
+    occupancy needs its LU gets its values from that LU at the cost of one triangular solve.
+    """
+    if not KRYLOV:
+        return False
+    occupancy = krylov_record(mdp, "occupancy").worth_trying()
+    return occupancy if system == "occupancy" else occupancy and krylov_record(mdp, "values").worth_trying()
 
 
 class PolicySystems:
@@ -180,11 +236,15 @@ class PolicySystems:
                   sweeps_first: bool = True) -> tuple[np.ndarray, Certificate]:
         """``d`` whose ``mu = Phi^T d`` is within ``mu_tol`` relative error, by the cheapest certified route.
 
-        The certificate's ``bound`` is mu's relative error bound (see :meth:`mu_relative_bound`).
+        ``sweeps_first`` allows the sweeps (a large model, or a guess worth sweeping from);
+        BiCGSTAB is tried whenever the policy has no LU yet and it has not failed on this model
+        too often (:class:`KrylovRecord`). The certificate's ``bound`` is mu's relative error
+        bound (see :meth:`mu_relative_bound`).
         """
         gamma = self.mdp.gamma
-        spent = 0
-        if sweeps_first:
+        spent = iterations = 0
+        krylov = not self.has_factor() and krylov_worth_trying(self.mdp, "occupancy")
+        if sweeps_first or krylov:
             d = guess if guess is not None else self.mdp.alpha * self.scale
             following, residual = self.occupancy_residual(d)
             bound = residual / (1.0 - gamma) + self.occupancy_rounding(d)
@@ -196,14 +256,49 @@ class PolicySystems:
             mass = float(np.abs(d).sum())
             estimate = float(self.feature_sums @ d) / (mass * (1.0 - gamma)) if mass > 0 else 0.0
             goal = mu_tol * estimate / max(self.feature_rows, 1e-300) / (1.0 + mu_tol)
-            if _predicted_sweeps(bound, goal, gamma) <= MAX_SWEEPS:
+            predicted = _predicted_sweeps(bound, goal, gamma)
+            budget = self._krylov_budget(predicted, sweeps_first) if krylov else 0
+            if budget:
+                # z = d / scale solves (I - G^T) z = alpha with d's own residual
+                found, relative, iterations = self._krylov(
+                    "occupancy", self.mdp.alpha, d / self.scale, measure=_l1,
+                    goal=max(KRYLOV_MARGIN * goal, 10.0 * self.occupancy_rounding(d)) * (1.0 - gamma),
+                    budget=budget, answer=lambda z: z * self.scale, check=lambda d: self.check_occupancy(d)[1],
+                    tol=mu_tol)
+                if found is not None:
+                    return found, Certificate(relative, "krylov", iterations=iterations)
+            if sweeps_first and predicted <= MAX_SWEEPS:
                 found, _, spent = _sweep_occupancy(self, following, residual, mu_tol, goal)
                 if found is not None:
                     relative = self.check_occupancy(found)[1]
                     if relative <= mu_tol:
-                        return found, Certificate(relative, "sweeps", spent)
+                        return found, Certificate(relative, "sweeps", spent, iterations)
         d, relative = self._occupancy_by_lu(mu_tol)
-        return d, Certificate(relative, "lu", spent)
+        return d, Certificate(relative, "lu", spent, iterations)
+
+    def _krylov_budget(self, predicted_sweeps: float, sweeps_next: bool) -> int:
+        """BiCGSTAB's iterations: what the sweeps would cost when they come next, else ``KRYLOV_ITERATIONS``.
+
+        Zero (no try) when a few sweeps finish the work.
+        """
+        if not sweeps_next or not math.isfinite(predicted_sweeps):
+            return KRYLOV_ITERATIONS
+        return int(min(predicted_sweeps, MAX_SWEEPS) / KRYLOV_SWEEPS_PER_ITERATION)
+
+    def _krylov(self, system: str, b: np.ndarray, x0: np.ndarray, *, measure: Callable[[np.ndarray], float],
+                goal: float, budget: int, answer: Callable[[np.ndarray], np.ndarray],
+                check: Callable[[np.ndarray], float], tol: float) -> tuple[np.ndarray | None, float, int]:
+        """BiCGSTAB on the scaled ``system`` (``"values"``: ``I - G``; ``"occupancy"``: ``I - G^T``).
+
+        Returns ``(answer(x), its checked bound, iterations)``, the answer None unless the
+        independent ``check`` certifies it within ``tol``; the outcome goes to the model's record.
+        """
+        rows = self.rows if system == "values" else self.transposed
+        result = bicgstab(ScaledSystem(rows), b, x0, measure=measure, goal=goal, budget=budget)
+        found = None if result.x is None else answer(result.x)
+        bound = math.inf if found is None else check(found)
+        krylov_record(self.mdp, system).note(bound <= tol)
+        return (found if bound <= tol else None), bound, result.iterations
 
     def _occupancy_by_lu(self, mu_tol: float) -> tuple[np.ndarray, float]:
         factor = self.factor()
@@ -227,22 +322,33 @@ class PolicySystems:
 
     def values(self, reward: np.ndarray, tol: float, *, guess: np.ndarray | None = None,
                sweeps_first: bool = True) -> tuple[np.ndarray, Certificate]:
-        """``V`` with ``||V - V*||_inf <= tol``, by the cheapest route that certifies it."""
+        """``V`` with ``||V - V*||_inf <= tol``, by the cheapest route that certifies it (as :meth:`occupancy`)."""
         gamma = self.mdp.gamma
         base = self.scale * reward
-        spent = 0
+        spent = iterations = 0
         rounding = self.value_rounding(reward)
-        if guess is not None and sweeps_first:
+        krylov = not self.has_factor() and krylov_worth_trying(self.mdp, "values")
+        if guess is not None and (sweeps_first or krylov):
             following, residual = self.value_residual(base, guess)
             bound = residual / (1.0 - gamma) + rounding
             if bound <= tol:
                 return guess, Certificate(bound, "start")
-            if _predicted_sweeps(bound, tol, gamma) <= MAX_SWEEPS:
+            predicted = _predicted_sweeps(bound, tol, gamma)
+            budget = self._krylov_budget(predicted, sweeps_first) if krylov and tol > rounding else 0
+            if budget:
+                found, bound, iterations = self._krylov(
+                    "values", base, guess, measure=self._value_measure,
+                    goal=0.5 * (tol - rounding) * (1.0 - gamma),
+                    budget=budget, answer=lambda values: values,
+                    check=lambda values: self.check_values(reward, values)[1], tol=tol)
+                if found is not None:
+                    return found, Certificate(bound, "krylov", iterations=iterations)
+            if sweeps_first and predicted <= MAX_SWEEPS:
                 found, _, spent = _sweep_values(self, base, following, residual, tol, rounding)
                 if found is not None:
                     bound = self.check_values(reward, found)[1]
                     if bound <= tol:
-                        return found, Certificate(bound, "sweeps", spent)
+                        return found, Certificate(bound, "sweeps", spent, iterations)
         factor = self.factor()
         values = factor.solve(reward, values=True)
         best = (math.inf, values)
@@ -254,7 +360,15 @@ class PolicySystems:
             values = values + factor.solve(r, values=True)
         # an LU's values are as exact as this arithmetic allows even where the rounding allowance exceeds tol
         # (gamma near 1); the optimality test has always worked to that rounding, so they are kept with their bound
-        return best[1], Certificate(best[0], "lu", spent)
+        return best[1], Certificate(best[0], "lu", spent, iterations)
+
+    def _value_measure(self, r: np.ndarray) -> float:
+        """``||r||_inf`` in the original value system of a residual ``r`` of the scaled one."""
+        return float(np.max(np.abs(r) / self.scale, initial=0.0))
+
+
+def _l1(r: np.ndarray) -> float:
+    return float(np.abs(r).sum())
 
 
 def _predicted_sweeps(bound: float, tol: float, gamma: float) -> float:

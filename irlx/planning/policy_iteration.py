@@ -143,14 +143,13 @@ class _Exact:
     @classmethod
     def of(cls, mdp: MDP, policy: np.ndarray | Evaluation, reward: np.ndarray, w: np.ndarray, *,
            tol: float, guess: np.ndarray | None) -> _Exact:
-        """``policy``'s values within ``tol`` (sup norm): an LU on small models, certified sweeps from ``guess``."""
+        """``policy``'s values within ``tol`` (sup norm), certified: BiCGSTAB or sweeps from ``guess``, or an LU."""
         if isinstance(policy, Evaluation):
             return cls(policy=policy.policy, values=policy.state_mu @ w, evaluation=policy)
         systems = PolicySystems(mdp, policy)
-        swept = sweeps_first(mdp)
-        if swept and guess is None:
+        if guess is None:
             guess = np.full(mdp.n_states, float(reward.mean()) / (1.0 - mdp.gamma))
-        values, _ = systems.values(reward, tol, guess=guess, sweeps_first=swept)
+        values, _ = systems.values(reward, tol, guess=guess, sweeps_first=sweeps_first(mdp))
         return cls(policy=policy, values=values, systems=systems)
 
 
