@@ -10,6 +10,7 @@ strategies and returns the grown library with a report; it never touches the dis
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -204,8 +205,8 @@ def learn_strategies(
     (:mod:`irlx.streams`), never from the streams that drew the demonstrations.
     """
     library.check_model(mdp)
-    if transfer and not epsilon > 0:
-        raise IrlxError(f"epsilon must be positive, got {epsilon}")
+    if transfer and not 0 < epsilon < math.inf:  # an infinite epsilon would be recorded as no epsilon (null)
+        raise IrlxError(f"epsilon must be positive and finite, got {epsilon}")
     if max_iter < 1:
         raise IrlxError(f"max-iter must be at least 1, got {max_iter}")
     if step not in ("segment", "hull"):

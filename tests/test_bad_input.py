@@ -208,6 +208,8 @@ CASES = [
     Case("weights-wrong-length", _args("solve", "m", "--weights", "1,2"), ("weights must have 3",)),
     Case("learn-without-strategies", _args("learn", "m"), ("give a demo set",)),
     Case("epsilon-negative", _args("learn", "m", "--mu", MU, "--epsilon", "-1"), ("epsilon must be positive",)),
+    # an infinite epsilon would be recorded as null, which docs/cli.md gives to --no-transfer
+    Case("epsilon-infinite", _args("learn", "m", "--mu", MU, "--epsilon", "inf"), ("positive and finite", "inf")),
     # names
     Case("unknown-model", _args("mdp", "show", "nope"), ("no model 'nope'",)),
     Case("unknown-model-learn", _args("learn", "nope", "--mu", MU), ("no model 'nope'",)),

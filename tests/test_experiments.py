@@ -239,6 +239,12 @@ MALFORMED = [
     pytest.param(GRID.replace(GRID_SETTINGS, "settings = [true]"),
                  "True", id="boolean-setting"),
     pytest.param(GRID.replace(GRID_SETTINGS, 'settings = ["hull:x"]'), "hull step", id="bad-hull-setting"),
+    # JSON has no infinity: the record would carry "epsilon": Infinity, which strict readers refuse
+    pytest.param(GRID.replace(GRID_SETTINGS, "settings = [inf]"), "inf", id="infinite-epsilon"),
+    pytest.param(GRID.replace(GRID_SETTINGS, 'settings = ["hull:inf"]'), "'hull:inf'", id="infinite-hull-epsilon"),
+    pytest.param(GRID.replace("tol = 1e-3", "tol = nan"), "learning.tol must be a finite number", id="nan-tol"),
+    pytest.param(GRID.replace("tol = 1e-3", "tol = -1e-3"), "learning.tol must be non-negative", id="negative-tol"),
+    pytest.param(GRID.replace("gamma = 0.9", "gamma = nan"), "model.gamma must be a finite number", id="nan-gamma"),
     pytest.param(GRID.replace(GRID_SETTINGS, "settings = [0.1, 0.1]"),
                  "more than once", id="repeated-setting"),
     pytest.param(GRID.replace("seed = 2013", 'seed = "x"'), "seed", id="seed-not-an-integer"),

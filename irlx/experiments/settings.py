@@ -13,6 +13,7 @@ import copy
 import dataclasses
 import hashlib
 import json
+import math
 import tomllib
 import types
 import typing
@@ -178,6 +179,8 @@ def _parse(config: dict[str, Any], path: Path, preset: str) -> ExperimentSetting
         raise UsageError(f"{where}: demos.length and learning.max_iter must be positive, rollout_length >= 0")
     if min(evaluation.rollouts, evaluation.test_mixtures, evaluation.noise_draws, evaluation.goal_strategies) < 0:
         raise UsageError(f"{where}: evaluation counts must be non-negative")
+    if parsed["learning"].tol < 0:
+        raise UsageError(f"{where}: learning.tol must be non-negative, got {parsed['learning'].tol!r}")
     env.check(parsed["model"], parsed["experts"], path.parent, where)
     return ExperimentSettings(name=top["name"], environment=top["environment"],
                               settings=_settings(config["settings"], where), repetitions=top["repetitions"],
@@ -189,8 +192,8 @@ def _settings(values: Any, where: str) -> tuple[str, ...]:
         raise UsageError(f"{where}: settings must be a non-empty list of {NO_TRANSFER!r} and epsilons, got {values!r}")
     for setting in values:
         if not _valid_setting(setting):
-            raise UsageError(f"{where}: a setting is {NO_TRANSFER!r}, a positive epsilon, or {HULL_PREFIX!r} and an"
-                             f" epsilon (the hull step), got {setting!r}")
+            raise UsageError(f"{where}: a setting is {NO_TRANSFER!r}, a positive finite epsilon, or {HULL_PREFIX!r}"
+                             f" and one (the hull step), got {setting!r}")
     names = tuple(setting_name(s) for s in values)
     if len(set(names)) != len(names):
         raise UsageError(f"{where}: a setting appears more than once in {values!r}")
@@ -202,10 +205,15 @@ def _valid_setting(setting: Any) -> bool:
         return True
     if isinstance(setting, str) and setting.startswith(HULL_PREFIX):
         try:
-            return float(setting.removeprefix(HULL_PREFIX)) > 0
+            return _positive_finite(float(setting.removeprefix(HULL_PREFIX)))
         except ValueError:
             return False
-    return isinstance(setting, (int, float)) and not isinstance(setting, bool) and setting > 0
+    return isinstance(setting, (int, float)) and not isinstance(setting, bool) and _positive_finite(setting)
+
+
+def _positive_finite(epsilon: float) -> bool:
+    """An epsilon a run can use and its record can carry (JSON has no infinity)."""
+    return math.isfinite(epsilon) and epsilon > 0
 
 
 def _table(cls: type, values: Any, table: str, where: str) -> Any:
@@ -232,6 +240,8 @@ def _typed(value: Any, hint: Any, key: str, where: str) -> Any:
             except UsageError:
                 continue
     elif hint is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):  # TOML's nan and inf: no setting means either
+            raise UsageError(f"{where}: {key} must be a finite number, got {value!r}")
         return float(value)
     elif ((hint is int and not isinstance(value, bool)) or hint in (bool, str)) and isinstance(value, hint):
         return value
