@@ -26,7 +26,6 @@ from irlx.experiments import NO_TRANSFER, parse_setting, read_records
 from irlx.experiments.paper import PAPER_TABLE1, PAPER_TABLE1_ENVIRONMENT
 
 SETTING_ORDER = [NO_TRANSFER, "eps-0.1", "eps-0.2", "eps-0.5"]
-REPORTS = ("table1", "fig3", "fig5", "surface")
 #: environments of the records of experiments logged before records named theirs
 LEGACY_ENVIRONMENTS = {"minigolf": "minigolf", "gridworld": "gridworld", "surface": "gridworld"}
 #: the experiment whose report keeps the paper's file name (``table1.md``); others get ``-NAME``
@@ -309,7 +308,7 @@ def render(which: str, results: str | Path, out_dir: str | Path | None = None) -
     makers = {"table1": table1, "fig3": fig3, "fig5": fig5, "surface": surface, "clustering": _clustering}
     if which != "all":
         if which not in makers:
-            raise IrlxError(f"unknown report {which!r}; choose one of {', '.join(REPORTS)} or all")
+            raise IrlxError(f"unknown report {which!r}; choose one of {', '.join(makers)} or all")
         return makers[which](results, out_dir)
     if not experiments_under(results):
         raise NotFoundError(f"nothing to render under {results}: no experiment records (<experiment>/runs.jsonl);"

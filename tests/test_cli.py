@@ -96,6 +96,14 @@ def test_mdp_commands(store: Path, tmp_path: Path) -> None:
     assert [m["name"] for m in ok_json("mdp", "list", store=store)] == ["g"]
 
 
+@pytest.mark.parametrize("gamma", ["0.9999999", "0.95", "0.123456789"])
+def test_mdp_list_prints_gamma_as_stored(tmp_path: Path, gamma: str) -> None:
+    """The table shows the discount the model has: 0.9999999 is not 1, which no model may have."""
+    ok("mdp", "create", "gridworld", "g", "--size", "2", "--features", "1", "--gamma", gamma, store=tmp_path)
+    row = next(line for line in ok("mdp", "list", store=tmp_path).stdout.splitlines() if line.startswith("g "))
+    assert row.split()[5] == gamma, row
+
+
 def test_demo_commands(store: Path, tmp_path: Path) -> None:
     assert [d["name"] for d in ok_json("demo", "list", store=store)] == ["d"]
     shown = ok_json("demo", "show", "d", store=store)

@@ -143,7 +143,7 @@ def mdp_list(store: StoreOpt = None, as_json: JsonOpt = False) -> None:
                columns=(("name", NAME), ("kind", WORD), ("states", NUMBER), ("actions", NUMBER),
                         ("features", NUMBER), ("gamma", NUMBER), ("nnz", NUMBER), ("fingerprint", WORD)),
                cells=lambda m: (m["name"], m["kind"], str(m["states"]), str(m["actions"]), str(m["features"]),
-                                f"{m['gamma']:g}", str(m["nnz"]), m["fingerprint"]))
+                                str(m["gamma"]), str(m["nnz"]), m["fingerprint"]))
 
 
 @app.command("show")
