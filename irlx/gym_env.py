@@ -161,6 +161,7 @@ def run_episodes(env: gymnasium.Env, policy: MixedPolicy, *, episodes: int, leng
     """
     if episodes < 1 or length < 1:
         raise IrlxError(f"need at least one episode of one step, got {episodes} x {length}")
+    _check_spaces(env, policy)
     env_seed, component_seed = np.random.SeedSequence(seed).spawn(2)
     rng = np.random.default_rng(component_seed)
     states = np.full((episodes, length), -1, dtype=np.int64)
@@ -180,3 +181,14 @@ def run_episodes(env: gymnasium.Env, policy: MixedPolicy, *, episodes: int, leng
             if truncated:
                 break
     return states
+
+
+def _check_spaces(env: gymnasium.Env, policy: MixedPolicy) -> None:
+    """Refuse an env whose states or actions are not the policy's: indexing would fail mid-run, or pass silently."""
+    n_states, used = policy.policies.shape[1], int(policy.policies.max()) + 1
+    observations, actions = env.observation_space, env.action_space
+    if not isinstance(observations, spaces.Discrete) or observations.n != n_states or observations.start != 0:
+        raise IrlxError(f"the policy is over {n_states} states but the env observes {observations}:"
+                        " drive the env the policy's model was made from")
+    if not isinstance(actions, spaces.Discrete) or actions.n < used or actions.start != 0:
+        raise IrlxError(f"the policy takes actions 0..{used - 1} but the env's actions are {actions}")

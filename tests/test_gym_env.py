@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -153,6 +154,18 @@ def test_one_policy_per_episode_not_per_step() -> None:
     moved = np.all(states[:, 1:] == 1, axis=1)  # swap to 1, then policy [1, 0] stays there
     assert np.all(stayed | moved)
     assert 0.4 < stayed.mean() < 0.6
+
+
+@pytest.mark.parametrize(("states", "actions", "fragment"), [
+    (7, 3, "over 6 states but the env observes Discrete(7)"),  # more states: would run on, reading wrong rows
+    (40, 3, "over 6 states but the env observes Discrete(40)"),  # a state past the policy's: an IndexError
+    (6, 2, "actions 0..2 but the env's actions are Discrete(2)"),
+])
+def test_an_env_of_another_size_than_the_policy_is_refused(states: int, actions: int, fragment: str) -> None:
+    policy = MixedPolicy(np.tile(np.arange(6) % 3, (2, 1)), np.array([0.5, 0.5]), np.zeros(2))
+    env = ModelEnv(mdp=random_mdp(5, n_states=states, n_actions=actions, n_features=2))
+    with pytest.raises(IrlxError, match=re.escape(fragment)):
+        run_episodes(env, policy, episodes=5, length=50, seed=0)
 
 
 def test_a_strategy_learned_on_frozen_lake_drives_the_real_env_to_its_mu() -> None:
