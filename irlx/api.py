@@ -527,6 +527,7 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
                 wanted = f" {strategy!r}" if strategy else ""
                 raise NotFoundError(f"library {library!r} has no learned strategy{wanted}")
             ids, mixture, title = learned.policy_ids, learned.mixture, title + f": {learned.key.name} from {library}"
+        require_memory(16.0 * episodes * (length + 2), f"--episodes {episodes} of {length} steps")
         rng = stream(seed, RENDER)
         trajectories = list(sample_mixture(model, lib.policies[ids], mixture, episodes, length + 1, rng)[0])
     return render(model, out, trajectories, title=title)

@@ -246,6 +246,9 @@ CASES = [
     Case("demos-huge", _args("demo", "generate", "m", "big", "--demos", "100000000"),
          ("demonstrations of 125 steps", "of memory")),
     Case("rollouts-huge", _args("match", "m", "--mu", MU, "--rollouts", "100000000"), ("--rollouts", "of memory")),
+    Case("render-episodes-huge", lambda tmp, store: ["render", "m", str(tmp / "x.png"), "--library", "default",
+                                                     "--episodes", "100000000", "--length", "100000000"],
+         ("--episodes 100000000 of 100000000 steps", "of memory")),
     Case("npz-zero-states", _import("zero.npz", P=np.zeros((3, 0, 0)), phi=np.zeros((0, 3)), alpha=np.zeros(0)),
          ("zero.npz", "non-empty")),
     # outputs: exactly the path given, the format from its extension
