@@ -221,3 +221,38 @@ def test_a_format_2_group_of_another_type_is_refused(store_v2: Store) -> None:
         f["policies"].attrs["encoding-version"] = "9"
     with pytest.raises(StoreError, match=re.escape("group /policies is 'irlx.policy_set' version '9'")):
         store_v2.load_library("grid")
+
+
+@pytest.mark.parametrize("data", [DATA, DATA_V2], ids=["format-1", "format-2"])
+def test_another_stores_model_file_imports_as_that_model(data: Path, tmp_path: Path) -> None:
+    """``mdp import NAME other-store/mdp/grid.h5``: the model itself, its kind and parameters kept."""
+    original = Store.open(data).load_model("grid")
+    imported = run_cli(["mdp", "import", "copy", data / "mdp" / "grid.h5"], tmp_path)
+    assert imported.exit_code == 0, imported.stderr
+    copy = Store.open(tmp_path).load_model("copy")
+    assert copy.fingerprint == original.fingerprint == FINGERPRINT
+    assert (copy.kind, copy.params) == (original.kind, original.params)
+    # the copy is usable with a library learned elsewhere on the same model: the fingerprint is what binds them
+    shutil.copytree(data / "libraries" / "grid", tmp_path / "libraries" / "copy")
+    matched = run_cli(["match", "copy", "--mu", ",".join(["1"] * copy.n_features)], tmp_path)
+    assert matched.exit_code == 0, matched.stderr
+
+
+@pytest.mark.parametrize(("relative", "fragment"), [
+    ("libraries/grid/default.h5", "holds an irlx library, not a mdp"),
+    ("demos/experts.h5", "holds an irlx demos, not a mdp"),
+])
+def test_another_stores_other_files_are_refused_by_mdp_import(relative: str, fragment: str, tmp_path: Path) -> None:
+    refused = run_cli(["mdp", "import", "copy", DATA_V2 / relative], tmp_path / "store")
+    assert refused.exit_code == 2 and fragment in refused.stderr, refused.stderr
+    assert not (tmp_path / "store").exists()
+
+
+def test_a_damaged_store_model_file_is_refused_by_mdp_import(tmp_path: Path) -> None:
+    damaged = tmp_path / "grid.h5"
+    data = bytearray((DATA_V2 / "mdp" / "grid.h5").read_bytes())
+    data[USER_BLOCK + 1000] ^= 0xFF
+    damaged.write_bytes(bytes(data))
+    refused = run_cli(["mdp", "import", "copy", damaged], tmp_path / "store")
+    assert refused.exit_code == 2 and "do not match the checksum" in refused.stderr, refused.stderr
+    assert not (tmp_path / "store").exists()

@@ -19,7 +19,8 @@ from irlx.errors import IrlxError, ModelError
 from irlx.library import Library
 from irlx.limits import require_memory
 from irlx.model import MDP
-from irlx.store.files import atomic_write, atomic_write_bytes, read_file
+from irlx.store import codec
+from irlx.store.files import MAGIC, atomic_write, atomic_write_bytes, read_file
 
 _MODEL_KEYS = ("P", "phi", "alpha", "gamma")
 _CSR_KEYS = ("P_data", "P_indices", "P_indptr", "P_shape")
@@ -27,7 +28,7 @@ _CSR_KEYS = ("P_data", "P_indices", "P_indptr", "P_shape")
 
 def read_model_file(path: str | Path, *, kind: str = "imported") -> MDP:
     """An MDP from a user's ``.npz`` or ``.h5``: ``P`` (dense ``(A, S, S)`` or CSR parts), ``phi``, ``alpha``,
-    ``gamma``.
+    ``gamma``; or a store's own model file (``mdp/NAME.h5`` of any store), checked as the store checks it.
 
     CSR parts are ``P_data``, ``P_indices``, ``P_indptr``, ``P_shape`` in an npz, or a group
     ``P`` with ``data``/``indices``/``indptr`` and a ``shape`` attribute in HDF5; the
@@ -43,7 +44,11 @@ def read_model_file(path: str | Path, *, kind: str = "imported") -> MDP:
         if suffix == ".npz":
             arrays = _read_npz(path)
         elif suffix in (".h5", ".hdf5"):
-            arrays = read_file(path, lambda f: _read_model_h5(f, path), store_file=False)
+            with open(path, "rb") as handle:
+                sealed = handle.read(len(MAGIC)) == MAGIC
+            arrays = read_file(path, lambda f: _read_model_h5(f, path), store_file=sealed)
+            if isinstance(arrays, MDP):  # another store's model file: the model itself, kind and params kept
+                return arrays
         else:
             raise IrlxError(f"{path}: model files must be .npz or .h5, not {suffix or 'extensionless'}")
         return MDP.from_arrays(arrays["P"], arrays["phi"], arrays["alpha"], arrays["gamma"], kind=kind,
@@ -118,7 +123,9 @@ def _read_npz(path: Path) -> dict[str, Any]:
     return _require(out, path)
 
 
-def _read_model_h5(f: h5py.File, path: Path) -> dict[str, Any]:
+def _read_model_h5(f: h5py.File, path: Path) -> dict[str, Any] | MDP:
+    if "irlx_type" in f.attrs:  # a store's file (``mdp/NAME.h5``), copied from another store or machine
+        return codec.read_model(codec.Reader(f, path, "mdp"))
     out: dict[str, Any] = {}
     for key in ("phi", "alpha", "gamma"):
         if key in f:
