@@ -337,17 +337,27 @@ def remove_model(store: Store, name: str) -> None:
 
 
 # ---- demonstrations ----------------------------------------------------------------------
-def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int = 10, demos: int = 100,
-                      length: int | None = None, hole_experts: bool = False, candidates: int = 100, seed: int = 0,
-                      force: bool = False, announce: Announce = _quiet, min_sinks: float | None = None,
+def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | None = None, demos: int = 100,
+                      length: int | None = None, hole_experts: bool = False, candidates: int | None = None,
+                      seed: int = 0, force: bool = False, announce: Announce = _quiet, min_sinks: float | None = None,
                       min_share: float | None = None, max_candidates: int | None = None) -> DemoSet:
     """Random experts' demonstrations (or mini-golf's hole experts) stored as ``name``.
 
-    ``length`` defaults to 125 steps (50 with ``hole_experts``), as in the paper's experiments.
-    ``min_sinks``, ``min_share`` and ``max_candidates`` are the hole experts' minimum
-    (:func:`irlx.envs.minigolf.experts.hole_experts`); None takes its default.
+    ``experts`` defaults to 10 random experts; ``hole_experts`` instead picks one expert per hole
+    from ``candidates`` (default 100) random weights. ``length`` defaults to 125 steps (50 with
+    ``hole_experts``), as in the paper's experiments. ``min_sinks``, ``min_share`` and
+    ``max_candidates`` are the hole experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`);
+    None takes its default. An option of the other kind of experts is refused, not ignored.
     """
     store.demos_path(name)
+    hole_only = {"--candidates": candidates, "--min-sinks": min_sinks, "--min-share": min_share,
+                 "--max-candidates": max_candidates}
+    given = [option for option, value in hole_only.items() if value is not None]
+    if hole_experts and experts is not None:
+        raise UsageError("--experts counts random experts; --hole-experts makes one expert per hole: give one of them")
+    if not hole_experts and given:
+        raise UsageError(f"{', '.join(given)}: only for mini-golf's hole experts; give --hole-experts too")
+    experts, candidates = (10 if experts is None else experts), (100 if candidates is None else candidates)
     check_seed(seed)
     episodes = (candidates if hole_experts else experts) * demos
     require_memory(24.0 * episodes * ((length or 125) + 1), f"{episodes} demonstrations of {length or 125} steps")

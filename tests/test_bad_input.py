@@ -246,6 +246,13 @@ CASES = [
     Case("demos-huge", _args("demo", "generate", "m", "big", "--demos", "100000000"),
          ("demonstrations of 125 steps", "of memory")),
     Case("rollouts-huge", _args("match", "m", "--mu", MU, "--rollouts", "100000000"), ("--rollouts", "of memory")),
+    # options of the other kind of experts were ignored, their values unchecked
+    Case("hole-option-without-hole-experts", _args("demo", "generate", "m", "new", "--min-share", "2"),
+         ("--min-share: only for mini-golf's hole experts", "give --hole-experts too")),
+    Case("candidates-without-hole-experts", _args("demo", "generate", "m", "new", "--candidates", "5",
+                                                  "--max-candidates", "5"), ("--candidates, --max-candidates",)),
+    Case("experts-with-hole-experts", _args("demo", "generate", "m", "new", "--hole-experts", "--experts", "3"),
+         ("--experts counts random experts",)),
     Case("render-episodes-huge", lambda tmp, store: ["render", "m", str(tmp / "x.png"), "--library", "default",
                                                      "--episodes", "100000000", "--length", "100000000"],
          ("--episodes 100000000 of 100000000 steps", "of memory")),

@@ -47,19 +47,23 @@ ForceOpt = Annotated[bool, typer.Option("--force", help="Replace a demo set of t
 def demo_generate(
     mdp: ModelArg,
     name: NewNameArg,
-    experts: Annotated[int, typer.Option(help="Number of random experts (weights uniform in [-1, 1]^k).")] = 10,
+    experts: Annotated[int | None, typer.Option(
+        help="Number of random experts (weights uniform in [-1, 1]^k) [10].", show_default=False)] = None,
     demos: Annotated[int, typer.Option(help="Trajectories per expert.")] = 100,
     length: Annotated[int | None, typer.Option(help="Steps per trajectory [125; 50 with --hole-experts].",
                                                show_default=False)] = None,
     hole_experts: Annotated[bool, typer.Option("--hole-experts", help="Mini-golf: the best policy per hole.")] = False,
-    candidates: Annotated[int, typer.Option(help="With --hole-experts: random weights to choose from.")] = 100,
-    min_sinks: Annotated[float, typer.Option(
-        help="With --hole-experts: an expert's least sinks in its hole per selection episode.")] = DEFAULT_MIN_SINKS,
-    min_share: Annotated[float, typer.Option(
-        help="With --hole-experts: the least share of an expert's sinks in its own hole.")] = DEFAULT_MIN_SHARE,
-    max_candidates: Annotated[int, typer.Option(
-        help="With --hole-experts: random weights tried before a hole without an expert is refused.")
-    ] = DEFAULT_MAX_CANDIDATES,
+    candidates: Annotated[int | None, typer.Option(
+        help="With --hole-experts: random weights to choose from [100].", show_default=False)] = None,
+    min_sinks: Annotated[float | None, typer.Option(
+        help=f"With --hole-experts: an expert's least sinks in its hole per selection episode [{DEFAULT_MIN_SINKS}].",
+        show_default=False)] = None,
+    min_share: Annotated[float | None, typer.Option(
+        help=f"With --hole-experts: the least share of an expert's sinks in its own hole [{DEFAULT_MIN_SHARE}].",
+        show_default=False)] = None,
+    max_candidates: Annotated[int | None, typer.Option(
+        help="With --hole-experts: random weights tried before a hole without an expert is refused"
+             f" [{DEFAULT_MAX_CANDIDATES}].", show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Seed of the weights and the sampling.")] = 0,
     force: ForceOpt = False,
     store: StoreOpt = None,
