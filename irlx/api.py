@@ -26,11 +26,11 @@ import numpy as np
 
 from irlx.cluster_api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL, cluster  # noqa: F401 (the API's)
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
-from irlx.errors import IrlxError, NotFoundError, UsageError
+from irlx.errors import IrlxError, ModelError, NotFoundError, UsageError
 from irlx.hull import HullPoint, closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
 from irlx.limits import check_mu, check_seed, check_weights, require_memory
-from irlx.model import MDP
+from irlx.model import MDP, check_policy
 from irlx.noise import bootstrap_sampler, noise_floor
 from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
@@ -446,9 +446,16 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
     start_policy = None
     if start is not None:
         try:
-            start_policy = np.load(start, allow_pickle=False)
+            loaded = np.load(start, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise IrlxError(f"{start}: cannot read a policy (.npy of actions): {exc}") from None
+        if not isinstance(loaded, np.ndarray):  # an .npz
+            loaded.close()
+            raise IrlxError(f"{start}: not a policy: --start reads an .npy of actions, as --out writes")
+        try:
+            start_policy = check_policy(model, loaded)
+        except ModelError as exc:
+            raise ModelError(f"{start}: {exc}") from None
     if not tol > 0:
         raise UsageError(f"--tol must be positive, got {tol}")
     w = np.asarray(weights, dtype=np.float64)

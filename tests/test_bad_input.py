@@ -134,6 +134,19 @@ def _library_on_other_model(store: Path) -> None:
     shutil.copy(store / "libraries" / "m" / "default.h5", target / "default.h5")
 
 
+def _start(array: np.ndarray, file_name: str = "start.npy") -> Callable[[Path, Path], list[str]]:
+    """``solve --start`` of a file holding ``array`` (an .npz when ``file_name`` says so)."""
+    def make(tmp: Path, store: Path) -> list[str]:
+        path = tmp / file_name
+        if path.suffix == ".npz":
+            np.savez(path, policy=array)
+        else:
+            np.save(path, array)
+        return ["solve", "m", "--weights", "1,0,0", "--start", str(path)]
+
+    return make
+
+
 def _args(*args: str) -> Callable[[Path, Path], list[str]]:
     return lambda tmp, store: list(args)
 
@@ -253,6 +266,13 @@ CASES = [
                                                   "--max-candidates", "5"), ("--candidates, --max-candidates",)),
     Case("experts-with-hole-experts", _args("demo", "generate", "m", "new", "--hole-experts", "--experts", "3"),
          ("--experts counts random experts",)),
+    # solve --start: a policy of this model, checked before it indexes anything
+    Case("start-too-short", _start(np.zeros(2, dtype=np.int64)), ("start.npy", "must have 5 entries")),
+    Case("start-action-too-large", _start(np.full(5, 7)), ("start.npy", "actions must lie in [0, 3)")),
+    Case("start-action-negative", _start(np.full(5, -1)), ("start.npy", "got [-1, -1]")),  # indexed from the end
+    Case("start-fractional", _start(np.full(5, 0.5)), ("start.npy", "integer action indices")),
+    Case("start-two-dimensional", _start(np.zeros((2, 5), dtype=np.int64)), ("start.npy", "got shape (2, 5)")),
+    Case("start-npz", _start(np.zeros(5, dtype=np.int64), "start.npz"), ("start.npz", "an .npy of actions")),
     Case("render-episodes-huge", lambda tmp, store: ["render", "m", str(tmp / "x.png"), "--library", "default",
                                                      "--episodes", "100000000", "--length", "100000000"],
          ("--episodes 100000000 of 100000000 steps", "of memory")),
