@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import irlx.planning.operator as operator_module
 from irlx.model import MDP
 from irlx.planning import (
     bellman_operator,
@@ -213,9 +214,12 @@ def test_factored_backup_is_the_dense_backup(seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", range(12))
-def test_policy_backup_is_the_dense_policy_backup(seed: int) -> None:
-    # a policy's own backup, as the sweeps apply it (factored: R + common part, scaled, plus its specific rows),
-    # is the dense self-loop-eliminated Q at the policy's actions; repeated, it is the same map applied repeatedly
+@pytest.mark.parametrize("pad", [True, False])
+def test_policy_backup_is_the_dense_policy_backup(seed: int, pad: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    # a policy's own backup, as the sweeps apply it (factored: R + common part, scaled, plus its specific rows,
+    # padded to one width or not), is the dense self-loop-eliminated Q at the policy's actions; repeated, it is
+    # the same map applied repeatedly
+    monkeypatch.setattr(operator_module, "PAD_MAX_FRACTION", 1e9 if pad else -1.0)
     for mdp in (_slippery_mdp(seed), random_mdp(seed, n_states=6, n_actions=4, sparsity=0.2)):
         rng = np.random.default_rng(seed)
         reward, values = mdp.features @ _weights(seed, mdp.n_features), rng.uniform(-3.0, 3.0, mdp.n_states)
@@ -232,6 +236,10 @@ def test_policy_backup_is_the_dense_policy_backup(seed: int) -> None:
             np.testing.assert_allclose(swept, thrice, rtol=1e-12, atol=1e-12)
         factored = build_operator(mdp, factor=True)
         assert factored.policy_backup(policy, reward, factored.reward_base(reward)).common is not None
+        assert (factored.specific_width is not None) == pad
+        # the padded part's full backup is the dense one too
+        q = factored.backup(factored.reward_base(reward), values).reshape(mdp.n_actions, mdp.n_states)
+        np.testing.assert_allclose(q, _dense_q(mdp, reward, values), rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize("seed", range(12))

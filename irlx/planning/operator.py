@@ -20,6 +20,9 @@ from irlx.scipy_private import Rows, csr_matvec_add, gather_rows
 #: A full backup is factored into common and specific parts only when that reads at most this fraction of the
 #: entries (docs/planning.md, "Factored backups").
 FACTOR_MAX_FRACTION = 0.6
+#: The specific part is stored with every row padded to the same width when that adds at most this fraction of
+#: its entries: a policy's rows are then two gathers of N entries each (docs/planning.md, "A policy's backup").
+PAD_MAX_FRACTION = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,6 +47,7 @@ class BellmanOperator:
     specific: sp.csr_matrix | None = None
     transitions: sp.csr_matrix | None = None
     row_factor: np.ndarray | None = None  # gamma * scale, the factor of every stacked row of G
+    specific_width: int | None = None  # every row of ``specific`` holds exactly this many entries (zeros padded)
 
     def reward_base(self, reward: np.ndarray) -> np.ndarray:
         """``scale * R`` over every stacked row."""
@@ -91,8 +95,18 @@ class BellmanOperator:
         if self.common is None or self.specific is None:
             return PolicyBackup(rows=self.policy_rows(rows), base=base[rows])
         # the factored form reads only the policy's specific rows, about one entry a state on the grid
-        return PolicyBackup(rows=gather_rows(self.specific, rows), base=reward, common=self.common,
-                            scale=self.scale[rows])
+        return PolicyBackup(rows=self.specific_rows(rows), base=reward, common=self.common, scale=self.scale[rows])
+
+    def specific_rows(self, rows: np.ndarray) -> sp.csr_matrix | Rows:
+        """The stacked rows ``rows`` of the specific part: padded to one width, two gathers and no index arithmetic."""
+        assert self.specific is not None
+        if self.specific_width is None:
+            return gather_rows(self.specific, rows)
+        width, specific = self.specific_width, self.specific
+        indptr = np.arange(0, (rows.shape[0] + 1) * width, width, dtype=specific.indptr.dtype)
+        data = specific.data.reshape(-1, width)[rows].ravel()
+        indices = specific.indices.reshape(-1, width)[rows].ravel()
+        return Rows(data=data, indices=indices, indptr=indptr, shape=(rows.shape[0], specific.shape[1]))
 
     def evaluate_partially(self, policy: np.ndarray, reward: np.ndarray, base: np.ndarray, values: np.ndarray,
                            sweeps: int) -> np.ndarray:
@@ -169,8 +183,30 @@ def build_operator(mdp: MDP, *, factor: bool | None = None) -> BellmanOperator:
     off_diagonal = P.nnz - sum(int(np.count_nonzero(diagonal)) for diagonal in diagonals)  # G's entries
     if factor is None and common.nnz + specific.nnz + 2 * P.shape[0] > FACTOR_MAX_FRACTION * off_diagonal:
         return plain()
+    specific, width = _padded(specific)
     return BellmanOperator(matrix=None, scale=scale, common=sp.csr_matrix(mdp.gamma * common), specific=specific,
-                           transitions=P, row_factor=mdp.gamma * scale)
+                           transitions=P, row_factor=mdp.gamma * scale, specific_width=width)
+
+
+def _padded(matrix: sp.csr_matrix) -> tuple[sp.csr_matrix, int | None]:
+    """``matrix`` with every row padded by explicit zeros to its widest row's length, and that length.
+
+    Unchanged, with None, when padding would add more than ``PAD_MAX_FRACTION`` of its entries.
+    A padded entry's column is its row's own state (``row mod N``), within the matrix.
+    """
+    counts = np.diff(matrix.indptr)
+    width = int(np.max(counts, initial=0))
+    rows, n = matrix.shape
+    if width == 0 or rows * width > (1.0 + PAD_MAX_FRACTION) * matrix.nnz:
+        return matrix, None
+    row = np.repeat(np.arange(rows), counts)
+    slot = row * width + (np.arange(matrix.nnz) - matrix.indptr[row])
+    data = np.zeros(rows * width)
+    data[slot] = matrix.data
+    indices = np.repeat((np.arange(rows) % n).astype(matrix.indices.dtype), width)
+    indices[slot] = matrix.indices
+    indptr = np.arange(0, (rows + 1) * width, width, dtype=matrix.indptr.dtype)
+    return sp.csr_matrix((data, indices, indptr), shape=matrix.shape, copy=False), width
 
 
 def action_block(P: sp.csr_matrix, a: int, n: int) -> sp.csr_matrix:
