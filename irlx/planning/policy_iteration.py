@@ -175,9 +175,13 @@ class _Search:
         self.noise = NOISE_TOL * float(np.max(np.abs(self.reward))) / (1.0 - mdp.gamma)
         self.value_tol = VALUE_TOL * self.noise
         self.exact: _Exact | None = None
-        if start is None:
-            # min R / (1 - gamma) lies below every value, so the iterates rise monotonically
+        if start is None and floor is not None:
+            # min R / (1 - gamma) lies below every value, so the iterates rise monotonically (Lemma 1's bounds)
             self.values = np.full(mdp.n_states, self.reward.min() / (1.0 - mdp.gamma))
+        elif start is None:
+            # each state's own reward forever: nearer V* than any constant where the reward varies smoothly, and
+            # modified policy iteration converges from any start (docs/planning.md, "The starting values")
+            self.values = self.reward / (1.0 - mdp.gamma)
         else:
             self.exact = self.evaluated(start, guess=None)
             self.values = self.exact.values
