@@ -221,6 +221,11 @@ CASES = [
     Case("weights-wrong-length", _args("solve", "m", "--weights", "1,2"), ("weights must have 3",)),
     Case("learn-without-strategies", _args("learn", "m"), ("give a demo set",)),
     Case("epsilon-negative", _args("learn", "m", "--mu", MU, "--epsilon", "-1"), ("epsilon must be positive",)),
+    # the baseline has no epsilon and no step: either given with it was ignored
+    Case("epsilon-with-no-transfer", _args("learn", "m", "--mu", MU, "--no-transfer", "--epsilon", "0.5"),
+         ("--epsilon belongs to Algorithm 1's transfer",)),
+    Case("hull-step-with-no-transfer", _args("learn", "m", "--mu", MU, "--no-transfer", "--step", "hull"),
+         ("--step hull belongs to Algorithm 1's transfer",)),
     # an infinite epsilon would be recorded as null, which docs/cli.md gives to --no-transfer
     Case("epsilon-infinite", _args("learn", "m", "--mu", MU, "--epsilon", "inf"), ("positive and finite", "inf")),
     # names

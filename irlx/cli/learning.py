@@ -62,7 +62,8 @@ def learn(
     mdp: ModelArg,
     demos: Annotated[str | None, typer.Argument(help="Demo set name or .csv path (one strategy per label).")] = None,
     mu: MuOpt = None,
-    epsilon: Annotated[float, typer.Option(help="Store a policy only if epsilon-better.")] = DEFAULT_EPSILON,
+    epsilon: Annotated[float | None, typer.Option(
+        help=f"Store a policy only if epsilon-better [{DEFAULT_EPSILON}].", show_default=False)] = None,
     no_transfer: Annotated[bool, typer.Option("--no-transfer", help="The baseline: from scratch, keep all.")] = False,
     library: LibraryOpt = DEFAULT_LIBRARY,
     max_iter: Annotated[int, typer.Option(help="Projection iterations per strategy.")] = DEFAULT_MAX_ITER,
@@ -83,10 +84,13 @@ def learn(
     """
     if step not in ("segment", "hull"):
         raise UsageError(f"--step must be segment or hull, got {step!r}")
+    if no_transfer and (epsilon is not None or step != "segment"):  # the baseline has neither: refused, not ignored
+        given = "--epsilon" if epsilon is not None else f"--step {step}"
+        raise UsageError(f"{given} belongs to Algorithm 1's transfer; --no-transfer learns without it: give one")
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
-        outcome = api.learn(open_store(store, wait), mdp, demos=demos, mus=mus, library=library, epsilon=epsilon,
-                            transfer=not no_transfer, max_iter=max_iter, tol=tol, seed=seed, relearn=relearn,
+        outcome = api.learn(open_store(store, wait), mdp, demos=demos, mus=mus, library=library,
+                            epsilon=DEFAULT_EPSILON if epsilon is None else epsilon, transfer=not no_transfer, max_iter=max_iter, tol=tol, seed=seed, relearn=relearn,
                             step=step, progress=progress)
     if as_json:
         print_json(outcome.as_json())
