@@ -90,8 +90,8 @@ def learn(
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
         outcome = api.learn(open_store(store, wait), mdp, demos=demos, mus=mus, library=library,
-                            epsilon=DEFAULT_EPSILON if epsilon is None else epsilon, transfer=not no_transfer, max_iter=max_iter, tol=tol, seed=seed, relearn=relearn,
-                            step=step, progress=progress)
+                            epsilon=DEFAULT_EPSILON if epsilon is None else epsilon, transfer=not no_transfer,
+                            max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
     if as_json:
         print_json(outcome.as_json())
         return
