@@ -26,16 +26,25 @@ import numpy as np
 
 from irlx.cluster_api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL, cluster  # noqa: F401 (the API's)
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
-from irlx.errors import IrlxError, ModelError, NotFoundError, UsageError
+from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import HullPoint, closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
 from irlx.limits import check_mu, check_seed, check_weights, require_memory
-from irlx.model import MDP, check_policy
+from irlx.model import MDP
 from irlx.noise import bootstrap_sampler, noise_floor
 from irlx.planning import Solution, optimal_policy
 from irlx.projection import Progress
 from irlx.sampling import empirical_feature_expectations, sample_mixture
-from irlx.store import Store, output_path, read_model_file, write_library_npz, write_model_npz, write_output
+from irlx.store import (
+    Store,
+    output_path,
+    read_model_file,
+    read_policy_file,
+    write_library_npz,
+    write_model_npz,
+    write_output,
+    write_policy_file,
+)
 from irlx.streams import EVALUATION, NOISE_FLOOR, RENDER, Seed, stream
 from irlx.transfer import (
     DEFAULT_EPSILON,
@@ -443,19 +452,7 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
     if out is not None:
         output_path(out, (".npy",), "the policy")
     model = store.load_model(mdp_name)
-    start_policy = None
-    if start is not None:
-        try:
-            loaded = np.load(start, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise IrlxError(f"{start}: cannot read a policy (.npy of actions): {exc}") from None
-        if not isinstance(loaded, np.ndarray):  # an .npz
-            loaded.close()
-            raise IrlxError(f"{start}: not a policy: --start reads an .npy of actions, as --out writes")
-        try:
-            start_policy = check_policy(model, loaded)
-        except ModelError as exc:
-            raise ModelError(f"{start}: {exc}") from None
+    start_policy = None if start is None else read_policy_file(start, model)
     if not tol > 0:
         raise UsageError(f"--tol must be positive, got {tol}")
     w = np.asarray(weights, dtype=np.float64)
@@ -464,13 +461,8 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
     if scale > 0:
         solution = replace(solution, value=float(w @ solution.mu))
     if out is not None:
-        write_output(out, lambda tmp: _save_npy(tmp, solution.policy), suffixes=(".npy",), what="the policy")
+        write_policy_file(out, solution.policy)
     return solution
-
-
-def _save_npy(path: Path, array: np.ndarray) -> None:
-    with open(path, "wb") as handle:  # a handle: np.save given a name would append ".npy" to it
-        np.save(handle, array)
 
 
 # ---- libraries ---------------------------------------------------------------------------

@@ -15,7 +15,16 @@ model files users bring and the npz exports. docs/store-format.md documents the 
 
 from irlx.store.core import DEFAULT_STORE, NAME_RULE, STORE_ENV, Store, check_name
 from irlx.store.files import FORMAT_VERSION
-from irlx.store.imports import output_path, read_model_file, write_library_npz, write_model_npz, write_output
+from irlx.store.imports import (
+    output_path,
+    read_model_file,
+    read_policy_file,
+    write_library_npz,
+    write_model_npz,
+    write_output,
+    write_policy_file,
+)
 
 __all__ = ["DEFAULT_STORE", "FORMAT_VERSION", "NAME_RULE", "STORE_ENV", "Store", "check_name", "output_path",
-           "read_model_file", "write_library_npz", "write_model_npz", "write_output"]
+           "read_model_file", "read_policy_file", "write_library_npz", "write_model_npz", "write_output",
+           "write_policy_file"]

@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from irlx.errors import IrlxError, ModelError
 from irlx.library import Library
 from irlx.limits import require_memory
-from irlx.model import MDP
+from irlx.model import MDP, check_policy
 from irlx.store import codec
 from irlx.store.files import MAGIC, atomic_write, atomic_write_bytes, read_file
 
@@ -89,6 +89,32 @@ def write_model_npz(path: str | Path, mdp: MDP) -> Path:
     P = mdp.transitions
     return _write_npz(path, P_data=P.data, P_indices=P.indices, P_indptr=P.indptr, P_shape=np.array(P.shape),
                       phi=mdp.features, alpha=mdp.alpha, gamma=np.float64(mdp.gamma))
+
+
+def read_policy_file(path: str | Path, mdp: MDP) -> np.ndarray:
+    """A policy of ``mdp`` from an ``.npy`` of actions (as :func:`write_policy_file` writes), checked against it."""
+    try:
+        loaded = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise IrlxError(f"{path}: cannot read a policy (.npy of actions): {exc}") from None
+    if not isinstance(loaded, np.ndarray):  # an .npz
+        loaded.close()
+        raise IrlxError(f"{path}: not a policy: --start reads an .npy of actions, as --out writes")
+    try:
+        return check_policy(mdp, loaded)
+    except ModelError as exc:
+        raise ModelError(f"{path}: {exc}") from None
+
+
+def write_policy_file(path: str | Path, policy: np.ndarray) -> Path:
+    """A policy's actions as an ``.npy`` written exactly at ``path``, atomically."""
+    # a handle: np.save given a name would append ".npy" to it
+    return write_output(path, lambda tmp: _save_npy(tmp, policy), suffixes=(".npy",), what="the policy")
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    with open(path, "wb") as handle:
+        np.save(handle, array)
 
 
 def write_library_npz(path: str | Path, library: Library) -> Path:
