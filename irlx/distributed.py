@@ -22,6 +22,20 @@ from irlx.errors import IrlxError
 CONNECT_TIMEOUT = 30.0
 
 
+def check_address(address: str) -> None:
+    """Refuse what is no scheduler address before connecting (Dask's own refusal prints a traceback at exit)."""
+    try:
+        from distributed.comm import parse_address, parse_host_port
+    except ImportError:
+        raise IrlxError("--scheduler needs Dask's distributed scheduler: pip install 'irlx[dask]'") from None
+    try:
+        scheme, location = parse_address(address)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except ValueError as exc:
+        raise IrlxError(f"--scheduler {address!r} is not a scheduler address such as tcp://HOST:8786 ({exc})") from None
+
+
 def run_on_cluster(
     address: str,
     function: Callable[..., Any],
@@ -42,6 +56,7 @@ def run_on_cluster(
         raise IrlxError("--scheduler needs Dask's distributed scheduler: pip install 'irlx[dask]'") from None
     if not units:
         return
+    check_address(address)
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT if timeout is None else timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:

@@ -161,3 +161,34 @@ def test_the_local_pool_needs_no_dask(tmp_path: Path) -> None:
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("address", ["bogus", "tcp://host-without-port"])
+def test_a_malformed_scheduler_address_is_one_line_in_a_real_process(tmp_path: Path, address: str) -> None:
+    """Refused before Dask's Client is made: a failed Client prints a traceback from its __del__ at exit."""
+    experiment = str(ROOT / "experiments" / "gridworld.toml")
+    done = subprocess.run([sys.executable, "-m", "irlx", "experiment", "run", experiment,
+                           "--fast", "--scheduler", address, "--results", str(tmp_path / "r")],
+                          capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [done.stderr.strip()], done.stderr
+    assert "is not a scheduler address such as tcp://HOST:8786" in done.stderr
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(("experiment", "options", "fragment"), [
+    ("gridworld", ["--jobs", "2", "--scheduler", "tcp://127.0.0.1:9"], "give --jobs or --scheduler"),
+    ("clustering", ["--jobs", "2"], "--jobs and --scheduler do not apply to it"),
+    ("clustering", ["--scheduler", "tcp://127.0.0.1:9"], "--jobs and --scheduler do not apply to it"),
+])
+def test_options_an_experiment_would_ignore_are_refused(tmp_path: Path, experiment: str, options: list[str],
+                                                        fragment: str) -> None:
+    from typer.testing import CliRunner
+
+    from irlx.cli import app
+
+    result = CliRunner().invoke(app, ["experiment", "run", str(ROOT / "experiments" / f"{experiment}.toml"), "--fast",
+                                      *options, "--results", str(tmp_path / "r")])
+    assert result.exit_code == 2, (result.output, result.exception)
+    assert fragment in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert not (tmp_path / "r").exists()
