@@ -285,10 +285,13 @@ def create_minigolf(store: Store, name: str, *, field: str | Path | None = None,
                     force: bool = False, announce: Announce = _quiet) -> tuple[MDP, Path]:
     """Build the mini-golf model (Sec. IV-B) of a field file (default: the paper's) into the store as ``name``."""
     from irlx.envs.minigolf import PAPER_FIELD, build_minigolf, load_field
+    from irlx.envs.minigolf.model import build_bytes
 
     store.model_path(name)
     check_seed(seed)
     loaded = load_field(PAPER_FIELD if field is None else field)
+    require_memory(build_bytes(loaded), f"{loaded.source}: {loaded.width} x {loaded.height} cells with"
+                   f" {loaded.physics.noise_samples} noise samples per shot")
     store.check_writable(store.model_path(name))
     with announce(f"simulating every shot on {loaded.width} x {loaded.height} cells"):
         mdp = build_minigolf(loaded, gamma=gamma, seed=seed)

@@ -147,6 +147,18 @@ def _start(array: np.ndarray, file_name: str = "start.npy") -> Callable[[Path, P
     return make
 
 
+def _field(*edits: tuple[str, str]) -> Callable[[Path, Path], list[str]]:
+    """``mdp create minigolf`` of the paper's field with each ``(old, new)`` text edit applied."""
+    from irlx.envs.minigolf import PAPER_FIELD
+
+    text = Path(PAPER_FIELD).read_text(encoding="utf-8")
+    for old, new in edits:
+        assert old in text
+        text = text.replace(old, new)
+    return _bytes_file("field.toml", text.encode(), lambda path: ["mdp", "create", "minigolf", "golf", "--field",
+                                                                   str(path)])
+
+
 def _args(*args: str) -> Callable[[Path, Path], list[str]]:
     return lambda tmp, store: list(args)
 
@@ -278,6 +290,11 @@ CASES = [
     Case("start-fractional", _start(np.full(5, 0.5)), ("start.npy", "integer action indices")),
     Case("start-two-dimensional", _start(np.zeros((2, 5), dtype=np.int64)), ("start.npy", "got shape (2, 5)")),
     Case("start-npz", _start(np.zeros(5, dtype=np.int64), "start.npz"), ("start.npz", "an .npy of actions")),
+    # a field whose shots would not fit in memory: numpy's MemoryError traceback before
+    Case("field-huge-grid", _field(("width = 81", "width = 100000"), ("height = 56", "height = 100000")),
+         ("field.toml: 100000 x 100000 cells", "of memory, more than")),
+    Case("field-huge-noise-samples", _field(("noise_samples = 16 ", "noise_samples = 100000000 ")),
+         ("field.toml: 81 x 56 cells with 100000000 noise samples", "of memory")),
     Case("render-episodes-huge", lambda tmp, store: ["render", "m", str(tmp / "x.png"), "--library", "default",
                                                      "--episodes", "100000000", "--length", "100000000"],
          ("--episodes 100000000 of 100000000 steps", "of memory")),

@@ -132,6 +132,16 @@ def noise_draws(field: Field, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return speed_factor, np.deg2rad(phys.direction_noise_deg) * normal[1]
 
 
+#: Bytes per simulated ball (one per action, cell and noise sample) while :func:`transition_matrix`
+#: runs: peak memory measured at 71-77 bytes on the paper's field with 16 and 64 samples, rounded up.
+SHOT_BYTES = 96
+
+
+def build_bytes(field: Field) -> float:
+    """The memory :func:`build_minigolf` needs for ``field``, to refuse a field too large before building it."""
+    return SHOT_BYTES * len(DIRECTIONS) * len(field.physics.speeds) * float(field.n_cells) * field.physics.noise_samples
+
+
 def transition_matrix(field: Field, *, seed: int = 0) -> sp.csr_matrix:
     """Stacked ``(M*N, N)`` CSR, row ``a*N + s`` = ``P(. | s, a)``: every shot of a direction simulated together."""
     n, n_speeds = field.n_cells, len(field.physics.speeds)
