@@ -57,6 +57,15 @@ def all_commands() -> list[tuple[str, ...]]:
     return list(walk(get_command(app), ()))
 
 
+def test_version_is_the_packages() -> None:
+    """``irlx --version`` prints the version pyproject.toml declares, and nothing else."""
+    import tomllib
+
+    declared = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["version"]
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.stdout == f"irlx {declared}\n", result.output
+
+
 def test_every_command_has_help() -> None:
     commands = all_commands()
     assert set(commands) >= EXPECTED_COMMANDS

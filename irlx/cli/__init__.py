@@ -10,7 +10,11 @@ Only this package imports typer and prints. docs/cli.md is the reference.
 from __future__ import annotations
 
 import sys
+from typing import Annotated
 
+import typer
+
+import irlx
 from irlx.cli import demo, experiment, learning, library, mdp, render
 from irlx.cli.common import INTERRUPTED, Typer, say
 
@@ -20,6 +24,22 @@ app = Typer(
     pretty_exceptions_enable=False,
     add_completion=False,
 )
+
+
+def _print_version(wanted: bool) -> None:
+    if wanted:
+        typer.echo(f"irlx {irlx.__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[bool, typer.Option("--version", help="Print irlx's version and exit.", is_eager=True,
+                                          callback=_print_version)] = False,
+) -> None:
+    pass
+
+
 app.add_typer(mdp.app, name="mdp")
 app.add_typer(demo.app, name="demo")
 app.add_typer(library.app, name="library")
