@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import tempfile
 from dataclasses import replace
 from pathlib import Path
@@ -19,7 +20,7 @@ from irlx.library import MU_SOURCE, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 from irlx.store import Store, read_model_file, write_model_npz
 from tests.conftest import dense_transitions, random_mdp
-from tests.helpers_reliability import edit_store_file
+from tests.helpers_reliability import edit_store_file, run_cli
 
 
 @pytest.fixture
@@ -181,6 +182,22 @@ def test_names_listing_and_removal(store: Store) -> None:
     with pytest.raises(IrlxError, match="invalid model name"):
         store.save_model("../evil", mdp)
     assert not _leftovers(store.root)
+
+
+def test_listings_skip_files_whose_names_irlx_never_writes(store: Store) -> None:
+    """A browser's ``grid (1).h5`` copied into the store made ``mdp list`` refuse the whole store."""
+    mdp = random_mdp(1)
+    store.save_model("g", mdp)
+    store.save_library("g", Library.empty("default", mdp))
+    for folder in ("mdp", "demos", "libraries/g"):
+        (store.root / folder).mkdir(parents=True, exist_ok=True)
+        for stray in ("grid (1).h5", "ümlaut.h5", "-dash.h5"):
+            (store.root / folder / stray).write_bytes(b"not ours")
+    assert store.model_names() == ["g"] and store.library_names("g") == ["default"] and store.demo_names() == []
+    for args in (["mdp", "list"], ["library", "list", "g"], ["demo", "list"]):
+        listed = run_cli(args, store.root)
+        assert listed.exit_code == 0, (args, listed.stderr)
+    assert [m["name"] for m in json.loads(run_cli(["mdp", "list", "--json"], store.root).stdout)] == ["g"]
 
 
 def _dense_model_arrays(seed: int = 3) -> tuple[MDP, dict[str, np.ndarray]]:

@@ -38,6 +38,11 @@ def check_name(name: str, what: str) -> str:
     return name
 
 
+def _stored_names(folder: Path) -> list[str]:
+    """The names of a store folder's files; a file whose name irlx never writes (``grid (1).h5``) is not one."""
+    return [name for name in names_in(folder) if _NAME.fullmatch(name)]
+
+
 def _why(name: object) -> str:
     if not isinstance(name, str) or not name:
         return "empty"
@@ -146,7 +151,7 @@ class Store:
         return read_file(path, lambda f: codec.read_model(codec.Reader(f, path, "mdp")))
 
     def model_names(self) -> list[str]:
-        return names_in(self.root / "mdp")
+        return _stored_names(self.root / "mdp")
 
     def model_info(self, name: str) -> dict[str, Any]:
         """What ``mdp list``/``show`` print, read from attributes without building the model."""
@@ -179,14 +184,14 @@ class Store:
         return read_file(path, lambda f: codec.read_demos(codec.Reader(f, path, "demos")))
 
     def demo_names(self) -> list[str]:
-        return names_in(self.root / "demos")
+        return _stored_names(self.root / "demos")
 
     def remove_demos(self, name: str) -> None:
         _unlink(self._require(self.demos_path(name), "demo set", name, "irlx demo list"))
 
     # ---- libraries ---------------------------------------------------------------------
     def library_names(self, mdp_name: str) -> list[str]:
-        return names_in(self.root / "libraries" / check_name(mdp_name, "model"))
+        return _stored_names(self.root / "libraries" / check_name(mdp_name, "model"))
 
     def load_library(self, mdp_name: str, name: str = DEFAULT_LIBRARY, *, mdp: MDP | None = None) -> Library:
         """The stored library, checked against ``mdp`` (fingerprint, action range) when given."""
