@@ -61,7 +61,11 @@ if TYPE_CHECKING:
 
 
 def _is_demo_file(store: Store, demos: str) -> bool:
-    return demos.lower().endswith(".csv") or (Path(demos).is_file() and demos not in store.demo_names())
+    """A path to a demo CSV rather than a stored set's name (which may end in .csv too); both at once is refused."""
+    stored = demos in store.demo_names()
+    if stored and Path(demos).is_file():
+        raise UsageError(f"{demos!r} is a stored demo set and a file here: give ./{demos} for the file")
+    return not stored and (demos.lower().endswith(".csv") or Path(demos).is_file())
 
 
 def demos_source(store: Store, demos: str) -> str:
@@ -355,11 +359,10 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
                       min_share: float | None = None, max_candidates: int | None = None) -> DemoSet:
     """Random experts' demonstrations (or mini-golf's hole experts) stored as ``name``.
 
-    ``experts`` defaults to 10 random experts; ``hole_experts`` instead picks one expert per hole
-    from ``candidates`` (default 100) random weights. ``length`` defaults to 125 steps (50 with
-    ``hole_experts``), as in the paper's experiments. ``min_sinks``, ``min_share`` and
-    ``max_candidates`` are the hole experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`);
-    None takes its default. An option of the other kind of experts is refused, not ignored.
+    ``experts`` random experts (10), or with ``hole_experts`` one per hole of ``candidates`` (100) weights;
+    ``length`` 125 steps (50 with ``hole_experts``), as in the paper. ``min_sinks``, ``min_share``,
+    ``max_candidates``: the hole experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`),
+    None for its default. An option of the other kind of experts is refused, not ignored.
     """
     store.demos_path(name)
     hole_only = {"--candidates": candidates, "--min-sinks": min_sinks, "--min-share": min_share,
@@ -573,10 +576,6 @@ def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force
 
     if jobs < 1 or (scheduler is not None and jobs != 1):
         raise UsageError(f"--jobs must be at least 1, got {jobs}" if jobs < 1 else "give --jobs or --scheduler")
-    if scheduler is not None:
-        from irlx.distributed import check_address
-
-        check_address(scheduler)
     if cluster_experiment.is_clustering(file):
         if jobs != 1 or scheduler is not None:  # its EM runs share one library: one process
             raise UsageError(f"{file}: the clustering experiment runs in this process; --jobs and --scheduler do not"

@@ -196,3 +196,18 @@ def test_a_library_without_policy_sources_loads_and_grows(tmp_path: Path) -> Non
     after = json.loads(ok(root, "library", "show", "g", "--json"))["policies"]
     assert [p["source"] for p in after[: len(before)]] == [None] * len(before)
     assert len(after) > len(before) and all(p["source"] == "b" for p in after[len(before):])
+
+
+def test_a_stored_set_named_like_a_csv_is_the_stored_set_and_a_file_beside_it_is_refused(
+        store: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Names may end in .csv: such a set was unreachable (always read as a file, which may not exist)."""
+    monkeypatch.chdir(tmp_path)
+    ok(store, "demo", "export", "b", str(tmp_path / "b.csv"))
+    ok(store, "demo", "import", "g", "x.csv", str(tmp_path / "b.csv"))
+    learned = json.loads(ok(store, "learn", "g", "x.csv", "--max-iter", "5", "--library", "l", "--json"))
+    assert {s["source"] for s in learned["strategies"]} == {"x.csv"}  # the stored set, not a path
+    (tmp_path / "x.csv").write_bytes((tmp_path / "b.csv").read_bytes())
+    refused = invoke(store, "match", "g", "x.csv", "--library", "l")
+    assert refused.exit_code == 2 and "give ./x.csv for the file" in refused.stderr, refused.output
+    matched = json.loads(ok(store, "match", "g", "./x.csv", "--library", "l", "--json"))
+    assert {s["source"] for s in matched["strategies"]} == {str(tmp_path / "x.csv")}

@@ -99,6 +99,10 @@ def run_experiment(
     """
     from irlx.experiments.unit import run_unit
 
+    if scheduler is not None:  # refused before the results folder is made
+        from irlx.distributed import check_address
+
+        check_address(scheduler)
     out_dir = results_dir(settings, root)
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "runs.jsonl"
