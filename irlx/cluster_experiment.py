@@ -28,6 +28,7 @@ from irlx.model import MDP
 from irlx.partitions import adjusted_rand_index
 from irlx.planning import feature_expectations, optimal_policy
 from irlx.sampling import empirical_feature_expectations
+from irlx.store.files import check_writable, make_folder
 from irlx.transfer import learn_strategies
 
 KIND = "clustering"
@@ -65,7 +66,8 @@ def run(config: dict[str, Any], *, root: str | Path = "results", force: bool = F
         on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Every (repetition, demonstrations) run not yet logged for this preset; all of the preset's records."""
     log = Path(root) / str(config["name"]) / "runs.jsonl"
-    log.parent.mkdir(parents=True, exist_ok=True)
+    check_writable(log.parent)
+    make_folder(log.parent)
     records = [] if force else [r for r in _read(log) if r.get("config") == _settings_of(config)]
     done = {(r["repetition"], r["demos"]) for r in records}
     for repetition in range(int(config["repetitions"])):
@@ -187,7 +189,7 @@ def report(results: str | Path, out_dir: str | Path) -> list[Path]:
     if not records:
         raise IrlxError(f"no clustering records under {results} "
                         "(run `irlx experiment run experiments/clustering.toml`)")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     counts = sorted({r["demos"] for r in records})
     lines = ["## Clustering unlabelled demonstrations (docs/clustering.md)", "",
              "Feature experts pooled without labels; mean ± std over repetitions. Errors are exact distances of the",

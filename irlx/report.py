@@ -24,6 +24,7 @@ import numpy as np
 from irlx.errors import IrlxError, NotFoundError
 from irlx.experiments import NO_TRANSFER, parse_setting, read_records
 from irlx.experiments.paper import PAPER_TABLE1, PAPER_TABLE1_ENVIRONMENT
+from irlx.store.files import check_writable, make_folder
 
 SETTING_ORDER = [NO_TRANSFER, "eps-0.1", "eps-0.2", "eps-0.5"]
 #: environments of the records of experiments logged before records named theirs
@@ -128,7 +129,7 @@ def _table(records: list[dict[str, Any]], out_dir: str | Path, report: str) -> P
         row["paper"] = PAPER_TABLE1.get(setting) if environment == PAPER_TABLE1_ENVIRONMENT else None
         rows.append(row)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     name = stem(report, experiment)
     (out_dir / f"{name}.json").write_text(json.dumps({"experiment": experiment, "environment": environment,
                                                       "rows": rows}, indent=2) + "\n")
@@ -305,6 +306,7 @@ def _surface(records: list[dict[str, Any]], out_dir: str | Path) -> Path:
 def render(which: str, results: str | Path, out_dir: str | Path | None = None) -> list[Path]:
     """One report, or ``all`` of them (skipping those whose records are absent) plus ``README.md``."""
     out_dir = Path(out_dir or results)
+    check_writable(out_dir)  # a file in the way, or a folder irlx may not write in: one line before any work
     makers = {"table1": table1, "fig3": fig3, "fig5": fig5, "surface": surface, "clustering": _clustering}
     if which != "all":
         if which not in makers:
@@ -344,7 +346,7 @@ def write_readme(out_dir: Path, made: list[Path], missing: list[str]) -> Path:
             lines += [f"![{path.stem}]({path.name})", ""]
     if missing:
         lines += ["Not rendered:", ""] + [f"- {m}" for m in missing] + [""]
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     path = out_dir / "README.md"
     path.write_text("\n".join(lines))
     return path
@@ -360,7 +362,7 @@ def _pyplot() -> Any:
 
 
 def _save(figure: Any, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_folder(path.parent)
     figure.savefig(path, dpi=110)
     import matplotlib.pyplot as plt
 

@@ -21,6 +21,7 @@ from irlx.experiments.paper import PAPER_TABLE1
 from irlx.report import table1
 from tests.helpers_experiments import assert_picture, irlx
 
+ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ("minigolf", "gridworld", "surface")
 FAST_MINIGOLF_SETTINGS = [NO_TRANSFER, "eps-0.1", "eps-0.5"]  # experiments/minigolf.toml [fast]
 STAT_KEYS = ("cpu_seconds", "stored_policies", "solves", "skipped_distance", "skipped_lp", "discarded",
@@ -181,3 +182,20 @@ def test_any_experiment_is_reported_by_its_environment(bare: Path, tmp_path: Pat
     table = json.loads((tmp_path / "out" / "table1-my-field.json").read_text())
     assert table["environment"] == "minigolf" and table["rows"][0]["paper"] is not None
     assert "Table I (my-field, 2 repetitions" in (tmp_path / "out" / "table1-my-field.md").read_text()
+
+
+@pytest.mark.parametrize("command", ["report", "experiment"])
+def test_an_output_folder_that_is_a_file_exits_3_with_one_line(bare: Path, tmp_path: Path, command: str) -> None:
+    """--out or --results naming a file (or a path under one) was a FileExistsError traceback."""
+    in_the_way = tmp_path / "taken"
+    in_the_way.write_text("a file")
+    if command == "report":
+        args = ["report", "all", str(bare / "results"), "--out", str(in_the_way)]
+    else:
+        args = ["experiment", "run", str(ROOT / "experiments" / "gridworld.toml"), "--fast", "--results",
+                str(in_the_way)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 3, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "a file of that name is in the way" in lines[0], result.stderr
+    assert in_the_way.read_text() == "a file"

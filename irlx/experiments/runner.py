@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from irlx.experiments.settings import ExperimentSettings
+from irlx.store.files import check_writable, make_folder
 
 RECORD_VERSION = 2
 
@@ -104,7 +105,8 @@ def run_experiment(
 
         check_address(scheduler)
     out_dir = results_dir(settings, root)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_writable(out_dir)
+    make_folder(out_dir)
     log = out_dir / "runs.jsonl"
     if log.exists() and not log.read_bytes().endswith(b"\n") and log.stat().st_size:
         _rewrite(log, read_records(log))  # drop a torn last line, or the next record would be glued onto it
