@@ -66,6 +66,16 @@ def test_a_slow_rate_is_abandoned_early() -> None:
     assert result.x is None and result.status == "slow" and result.iterations == krylov.PREDICT_FROM
 
 
+def test_falling_behind_a_rival_pace_is_abandoned() -> None:
+    # the same solve converges unhindered, but not at 1e-3 per iteration: behind that pace it gives up
+    K = _contraction(2)
+    b = np.random.default_rng(2).random(K.shape[0])
+    free = bicgstab(ScaledSystem(K), b, np.zeros_like(b), measure=_sup, goal=1e-12, budget=200)
+    assert free.status == "converged" and free.iterations > krylov.PREDICT_FROM
+    paced = bicgstab(ScaledSystem(K), b, np.zeros_like(b), measure=_sup, goal=1e-12, budget=200, pace=1e-3)
+    assert paced.x is None and paced.status == "slow" and paced.iterations == krylov.PREDICT_FROM
+
+
 def test_a_broken_system_is_a_breakdown_not_an_answer() -> None:
     K = sp.csr_matrix(np.full((5, 5), np.nan))
     result = bicgstab(ScaledSystem(K), np.ones(5), np.zeros(5), measure=_sup, goal=1e-12, budget=50)

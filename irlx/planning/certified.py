@@ -51,13 +51,17 @@ MAX_SWEEPS = 3000
 KRYLOV = True
 #: BiCGSTAB's iterations at most where an LU is the next route (mini-golf certifies in 10-15; docs/planning.md).
 KRYLOV_ITERATIONS = 40
-#: BiCGSTAB stops an occupancy at this fraction of the accuracy mu asks (or ten times the rounding allowance, if
-#: more): a few more iterations where it converges fast keep mu as close to the exact one as an LU's, so no result
-#: moves with the route. The values are asked for a hundredth of the noise width already, and stop at half of it.
+#: Where an LU is the next route, BiCGSTAB stops an occupancy at this fraction of the accuracy mu asks (or ten
+#: times the rounding allowance, if more): a few more iterations where it converges fast keep mu as close to the
+#: exact one as an LU's, so no result moves with the route. Where sweeps come next it stops where they would, at
+#: half the accuracy asked; so do the values, asked for a hundredth of the noise width already.
 KRYLOV_MARGIN = 1e-3
 #: Sweeps one BiCGSTAB iteration costs (two products with the rows and about ten vector passes), for its budget
 #: where sweeps are the next route.
 KRYLOV_SWEEPS_PER_ITERATION = 2.5
+#: Where sweeps come next, BiCGSTAB must shrink its residual this many times faster (in orders of magnitude per
+#: work) than they would: on the grid world it only keeps level with them, and trying it is then a loss.
+KRYLOV_AHEAD = 2.0
 #: BiCGSTAB is tried on a model whose LU is available until it has been abandoned this many times more than it
 #: succeeded there (its spectrum does not suit it: the grid world).
 KRYLOV_GIVE_UP = 2
@@ -262,9 +266,9 @@ class PolicySystems:
                 # z = d / scale solves (I - G^T) z = alpha with d's own residual
                 found, relative, iterations = self._krylov(
                     "occupancy", self.mdp.alpha, d / self.scale, measure=_l1,
-                    goal=max(KRYLOV_MARGIN * goal, 10.0 * self.occupancy_rounding(d)) * (1.0 - gamma),
+                    goal=self._krylov_goal(goal, d, sweeps_first) * (1.0 - gamma),
                     budget=budget, answer=lambda z: z * self.scale, check=lambda d: self.check_occupancy(d)[1],
-                    tol=mu_tol)
+                    tol=mu_tol, pace=self._sweeps_pace(sweeps_first))
                 if found is not None:
                     return found, Certificate(relative, "krylov", iterations=iterations)
             if sweeps_first and predicted <= MAX_SWEEPS:
@@ -285,16 +289,26 @@ class PolicySystems:
             return KRYLOV_ITERATIONS
         return int(min(predicted_sweeps, MAX_SWEEPS) / KRYLOV_SWEEPS_PER_ITERATION)
 
+    def _sweeps_pace(self, sweeps_next: bool) -> float | None:
+        """The pace BiCGSTAB must keep when sweeps come next: ``KRYLOV_AHEAD`` times their rate for its work."""
+        return self.mdp.gamma ** (KRYLOV_AHEAD * KRYLOV_SWEEPS_PER_ITERATION) if sweeps_next else None
+
+    def _krylov_goal(self, goal: float, d: np.ndarray, sweeps_next: bool) -> float:
+        """The L1 accuracy BiCGSTAB aims ``d`` at: ``KRYLOV_MARGIN`` of ``goal`` before an LU, half before sweeps."""
+        return 0.5 * goal if sweeps_next else max(KRYLOV_MARGIN * goal, 10.0 * self.occupancy_rounding(d))
+
     def _krylov(self, system: str, b: np.ndarray, x0: np.ndarray, *, measure: Callable[[np.ndarray], float],
                 goal: float, budget: int, answer: Callable[[np.ndarray], np.ndarray],
-                check: Callable[[np.ndarray], float], tol: float) -> tuple[np.ndarray | None, float, int]:
+                check: Callable[[np.ndarray], float], tol: float,
+                pace: float | None) -> tuple[np.ndarray | None, float, int]:
         """BiCGSTAB on the scaled ``system`` (``"values"``: ``I - G``; ``"occupancy"``: ``I - G^T``).
 
+        ``pace``: the sweeps' reduction for one iteration's work, when they are the next route.
         Returns ``(answer(x), its checked bound, iterations)``, the answer None unless the
         independent ``check`` certifies it within ``tol``; the outcome goes to the model's record.
         """
         rows = self.rows if system == "values" else self.transposed
-        result = bicgstab(ScaledSystem(rows), b, x0, measure=measure, goal=goal, budget=budget)
+        result = bicgstab(ScaledSystem(rows), b, x0, measure=measure, goal=goal, budget=budget, pace=pace)
         found = None if result.x is None else answer(result.x)
         bound = math.inf if found is None else check(found)
         krylov_record(self.mdp, system).note(bound <= tol)
@@ -327,7 +341,10 @@ class PolicySystems:
         base = self.scale * reward
         spent = iterations = 0
         rounding = self.value_rounding(reward)
-        krylov = not self.has_factor() and krylov_worth_trying(self.mdp, "values")
+        # before sweeps (a large model) only once the occupancy has shown BiCGSTAB suits the model: the sweeps
+        # from the search's values are few, and a try that fails would cost a good part of them
+        krylov = not self.has_factor() and krylov_worth_trying(self.mdp, "values") and (
+            not sweeps_first or krylov_record(self.mdp, "occupancy").converged > 0)
         if guess is not None and (sweeps_first or krylov):
             following, residual = self.value_residual(base, guess)
             bound = residual / (1.0 - gamma) + rounding
@@ -340,7 +357,8 @@ class PolicySystems:
                     "values", base, guess, measure=self._value_measure,
                     goal=0.5 * (tol - rounding) * (1.0 - gamma),
                     budget=budget, answer=lambda values: values,
-                    check=lambda values: self.check_values(reward, values)[1], tol=tol)
+                    check=lambda values: self.check_values(reward, values)[1], tol=tol,
+                    pace=self._sweeps_pace(sweeps_first))
                 if found is not None:
                     return found, Certificate(bound, "krylov", iterations=iterations)
             if sweeps_first and predicted <= MAX_SWEEPS:

@@ -39,8 +39,8 @@ class KrylovResult:
     """``x`` (None when BiCGSTAB gave up), the iterations spent and why it ended.
 
     ``status`` is one of ``"converged"``, ``"breakdown"``, ``"stall"``, ``"slow"`` (the rate
-    predicted more than the budget), ``"budget"``, ``"drift"`` (the true residual failed where
-    the recursive one passed, after every restart).
+    predicted more than the budget, or fell behind the rival's pace), ``"budget"``, ``"drift"``
+    (the true residual failed where the recursive one passed, after every restart).
     """
 
     x: np.ndarray | None
@@ -67,12 +67,14 @@ class ScaledSystem:
 
 
 def bicgstab(system: ScaledSystem, b: np.ndarray, x0: np.ndarray, *, measure: Callable[[np.ndarray], float],
-             goal: float, budget: int) -> KrylovResult:
+             goal: float, budget: int, pace: float | None = None) -> KrylovResult:
     """BiCGSTAB for ``system``'s ``A x = b`` from ``x0`` until ``measure(r) <= goal`` for the residual ``r``.
 
     The test is made on the recursive residual, then on the true one ``b - A x``; if that fails,
     BiCGSTAB restarts from ``x`` (at most ``RESTARTS`` times). ``budget`` bounds the iterations
-    over every restart.
+    over every restart. ``pace``, when given, is the reduction per iteration a rival route
+    achieves for the same work: from ``PREDICT_FROM`` iterations on, BiCGSTAB gives up as soon as
+    it is behind it.
     """
     x = np.array(x0, dtype=np.float64, copy=True)
     spent = 0
@@ -83,7 +85,7 @@ def bicgstab(system: ScaledSystem, b: np.ndarray, x0: np.ndarray, *, measure: Ca
             return KrylovResult(None, spent, "breakdown")
         if value <= goal:
             return KrylovResult(x, spent, "converged")
-        status, spent = _iterate(system, x, r, measure, goal, budget, spent)
+        status, spent = _iterate(system, x, r, measure, goal, budget, spent, pace)
         if status != "converged":
             return KrylovResult(None, spent, status)
     r = b - system.apply(x, np.empty_like(x))
@@ -121,7 +123,7 @@ def _shadow(r: np.ndarray) -> np.ndarray:
 
 
 def _iterate(system: ScaledSystem, x: np.ndarray, r: np.ndarray, measure: Callable[[np.ndarray], float],
-             goal: float, budget: int, spent: int) -> tuple[str, int]:
+             goal: float, budget: int, spent: int, pace: float | None) -> tuple[str, int]:
     """One BiCGSTAB run from ``x`` (updated in place) and its residual ``r``: ``(status, iterations so far)``."""
     shadow = _shadow(r)
     products = _Products(r)
@@ -173,7 +175,8 @@ def _iterate(system: ScaledSystem, x: np.ndarray, r: np.ndarray, measure: Callab
         if len(history) > STALL_ITERATIONS and not best < 0.5 * min(history[:-STALL_ITERATIONS]):
             return "stall", spent
         done = spent - began
-        if done >= PREDICT_FROM and _predicted(first, best, goal, done) > budget - began:
+        if done >= PREDICT_FROM and (_predicted(first, best, goal, done) > budget - began
+                                     or (pace is not None and best > first * pace**done)):
             return "slow", spent
     return "budget", spent
 
