@@ -199,11 +199,16 @@ def _padded(matrix: sp.csr_matrix) -> tuple[sp.csr_matrix, int | None]:
     rows, n = matrix.shape
     if width == 0 or rows * width > (1.0 + PAD_MAX_FRACTION) * matrix.nnz:
         return matrix, None
-    row = np.repeat(np.arange(rows), counts)
-    slot = row * width + (np.arange(matrix.nnz) - matrix.indptr[row])
+    # 32-bit positions where they fit: at 4 x 10^6 states the part has 3.6 x 10^7 rows
+    index = np.int32 if rows * width < np.iinfo(np.int32).max else np.int64
+    row = np.repeat(np.arange(rows, dtype=index), counts.astype(index, copy=False))
+    slot = np.arange(matrix.nnz, dtype=index)
+    slot -= matrix.indptr[row].astype(index, copy=False)  # the entry's place within its row
+    slot += row * index(width)
+    del row
     data = np.zeros(rows * width)
     data[slot] = matrix.data
-    indices = np.repeat((np.arange(rows) % n).astype(matrix.indices.dtype), width)
+    indices = np.repeat(np.tile(np.arange(n, dtype=matrix.indices.dtype), rows // n), width)
     indices[slot] = matrix.indices
     indptr = np.arange(0, (rows + 1) * width, width, dtype=matrix.indptr.dtype)
     return sp.csr_matrix((data, indices, indptr), shape=matrix.shape, copy=False), width
