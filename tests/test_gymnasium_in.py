@@ -9,7 +9,7 @@ import scipy.sparse as sp
 from gymnasium import spaces
 
 from irlx.envs.gymnasium import gymnasium_model, model_from_env, parse_env_kwargs
-from irlx.errors import ModelError
+from irlx.errors import IrlxError, ModelError
 
 
 class ChainEnv(gymnasium.Env):
@@ -89,6 +89,12 @@ def test_alpha_of_an_env_without_initial_distribution_is_estimated_from_seeded_r
     # the two 0.25 entries of the same successor are one 0.5; the goal absorbs every action
     assert mdp.action_matrix(0)[1, 2] == pytest.approx(0.5)
     assert mdp.action_matrix(0)[2, 2] == 1.0 and mdp.action_matrix(1)[2, 2] == 1.0
+
+
+def test_resets_that_would_not_fit_in_memory_are_refused_before_any_reset() -> None:
+    """--resets 10^11 allocated every reset's seed word at once: numpy's MemoryError traceback."""
+    with pytest.raises(IrlxError, match=r"--resets 100000000000 .* of memory, more than"):
+        gymnasium_model("irlxtest/Chain-v0", resets=100_000_000_000)
 
 
 def test_tiles_are_one_indicator_per_map_letter() -> None:
