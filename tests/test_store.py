@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import irlx.store as store_module
 from irlx.demos import DemoSet
-from irlx.errors import IrlxError, ModelError, NotFoundError, StoreError
+from irlx.errors import IrlxError, ModelError, NotFoundError, StorageError, StoreError
 from irlx.library import MU_SOURCE, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 from irlx.store import Store, read_model_file, write_model_npz
@@ -200,6 +200,15 @@ def test_listings_skip_files_whose_names_irlx_never_writes(store: Store) -> None
     assert [m["name"] for m in json.loads(run_cli(["mdp", "list", "--json"], store.root).stdout)] == ["g"]
 
 
+@pytest.mark.parametrize("args", [["mdp", "list"], ["mdp", "create", "gridworld", "g", "--size", "2"]])
+def test_a_store_that_is_a_file_is_the_surroundings_refusal(tmp_path: Path, args: list[str]) -> None:
+    """docs/cli.md: a file where a folder belongs is exit 3, as it already was for the store's sub-folders."""
+    (tmp_path / "store").write_text("a file")
+    refused = run_cli(args, tmp_path / "store")
+    assert refused.exit_code == 3, refused.stderr
+    assert refused.stderr.strip() == f"irlx: error: {tmp_path / 'store'}: a file where the store's folder belongs"
+
+
 def _dense_model_arrays(seed: int = 3) -> tuple[MDP, dict[str, np.ndarray]]:
     mdp = random_mdp(seed)
     return mdp, {"P": dense_transitions(mdp), "phi": np.asarray(mdp.features), "alpha": np.asarray(mdp.alpha),
@@ -347,5 +356,5 @@ def test_store_open_uses_the_environment(tmp_path: Path, monkeypatch: pytest.Mon
     assert Store.open().root == tmp_path / "env-store"
     assert Store.open(tmp_path / "given").root == tmp_path / "given"
     (tmp_path / "file").write_text("x")
-    with pytest.raises(StoreError, match="not a folder"):
+    with pytest.raises(StorageError, match="a file where the store's folder belongs"):
         Store.open(tmp_path / "file")

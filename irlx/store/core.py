@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from irlx.demos import DemoSet
-from irlx.errors import ExistsError, FingerprintError, IrlxError, NotFoundError, StoreError
+from irlx.errors import ExistsError, FingerprintError, IrlxError, NotFoundError, StorageError, StoreError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.model import MDP
 from irlx.store import codec
@@ -73,7 +73,7 @@ class Store:
         chosen = root if root is not None else os.environ.get(STORE_ENV) or DEFAULT_STORE
         path = Path(chosen)
         if path.exists() and not path.is_dir():
-            raise StoreError(f"store {path} exists and is not a folder")
+            raise StorageError(f"{path}: a file where the store's folder belongs")  # as for its sub-folders
         if wait is not None and not wait >= 0:
             raise IrlxError(f"--wait must be a number of seconds >= 0, got {wait}")
         return cls(path, wait, on_wait)
