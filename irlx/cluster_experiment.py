@@ -10,6 +10,7 @@ and the confusion-matrix figure from those records alone.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 import tomllib
@@ -22,7 +23,7 @@ import numpy as np
 from irlx.clustering import choose_strategies, cluster_demonstrations
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
-from irlx.errors import IrlxError
+from irlx.errors import IrlxError, UsageError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.partitions import adjusted_rand_index
@@ -42,24 +43,97 @@ def is_clustering(path: str | Path) -> bool:
         return False
 
 
+#: Every key the file may hold, with its type; the tables' keys have the defaults :func:`_run_one` uses.
+SCHEMA: dict[str, Any] = {
+    "name": str, "kind": str, "repetitions": int, "seed": int,
+    "model": {"size": int, "features": int, "success": float, "gamma": float},
+    "demos": {"counts": list, "length": int},
+    "clustering": {"strategies": (int, str), "restarts": int, "epsilon": float, "max_strategies": int},
+}
+REQUIRED = ("name", "repetitions", "seed", "model", "demos")
+
+
 def load(path: str | Path, *, fast: bool = False) -> dict[str, Any]:
-    """The experiment's settings, ``[fast]`` merged in when asked; one clear error for a value it cannot use."""
+    """The experiment's settings, ``[fast]`` merged in when asked; one clear error for a value it cannot use.
+
+    Both presets are checked either way, as for the other experiments: an unknown key, a
+    value of the wrong type or out of range is refused naming the key and the file.
+    """
     path = Path(path)
-    config = tomllib.loads(path.read_text(encoding="utf-8"))
+    try:
+        config = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise IrlxError(f"{path}: cannot read experiment file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"{path}: not valid TOML: {exc}") from None
+    if fast and "fast" not in config:
+        raise UsageError(f"{path}: no [fast] table, which --fast would use")
     overrides = config.pop("fast", {})
-    if fast:
-        for key, value in overrides.items():
-            config[key] = {**config[key], **value} if isinstance(value, dict) else value
-    counts = config.get("demos", {}).get("counts")
-    if not isinstance(counts, list) or not counts or not all(isinstance(m, int) and m >= 1 for m in counts):
-        raise IrlxError(f"{path}: demos.counts must be a non-empty list of positive integers, got {counts!r}")
-    strategies = config.get("clustering", {}).get("strategies", "auto")
-    if strategies != "auto" and not (isinstance(strategies, int) and strategies >= 1):
-        raise IrlxError(f"{path}: clustering.strategies must be a positive integer or 'auto', got {strategies!r}")
-    if not isinstance(config.get("repetitions"), int) or config["repetitions"] < 1:
-        raise IrlxError(f"{path}: repetitions must be a positive integer")
-    config["preset"] = "fast" if fast else "full"
-    return config
+    if not isinstance(overrides, dict):
+        raise UsageError(f"{path}: [fast] must be a table of overrides, got {overrides!r}")
+    quick = dict(config)
+    for key, value in overrides.items():
+        quick[key] = {**quick.get(key, {}), **value} if isinstance(value, dict) else value
+    _check(config, f"{path}")
+    _check(quick, f"{path} [fast]")
+    chosen = quick if fast else config
+    chosen["preset"] = "fast" if fast else "full"
+    return chosen
+
+
+def _check(config: dict[str, Any], where: str) -> None:
+    missing = [key for key in REQUIRED if key not in config]
+    if missing:
+        raise UsageError(f"{where}: missing required key {missing[0]!r}")
+    for key, value in config.items():
+        hint = SCHEMA.get(key)
+        if hint is None:
+            raise UsageError(f"{where}: unknown key {key!r} (known: {', '.join(SCHEMA)}, fast)")
+        if isinstance(hint, dict):
+            if not isinstance(value, dict):
+                raise UsageError(f"{where}: [{key}] must be a table, got {value!r}")
+            for inner, item in value.items():
+                if inner not in hint:
+                    raise UsageError(f"{where}: unknown key {key}.{inner} (known: {', '.join(hint)})")
+                _typed(item, hint[inner], f"{key}.{inner}", where)
+        else:
+            _typed(value, hint, key, where)
+    model, demos, cluster = config["model"], config["demos"], config.get("clustering", {})
+    counts, strategies = demos.get("counts"), cluster.get("strategies", "auto")
+    problems = [
+        (config["repetitions"] >= 1, "repetitions must be a positive integer"),
+        (config["seed"] >= 0, "seed must be a non-negative integer"),
+        (str(config["name"]) and "/" not in config["name"] and not config["name"].startswith("."),
+         "name must be a plain folder name"),
+        (min(model.get("size", 1), model.get("features", 1)) >= 1, "model.size and model.features must be positive"),
+        (0 <= model.get("success", 0.7) <= 1 and 0 < model.get("gamma", 0.9) < 1,
+         "model.success must lie in [0, 1] and model.gamma in (0, 1)"),
+        (isinstance(counts, list) and counts and all(isinstance(m, int) and not isinstance(m, bool) and m >= 1
+                                                     for m in counts) and len(set(counts)) == len(counts),
+         f"demos.counts must be a non-empty list of distinct positive integers, got {counts!r}"),
+        (demos.get("length", 1) >= 1, "demos.length must be positive"),
+        (strategies == "auto" or (isinstance(strategies, int) and strategies >= 1),
+         f"clustering.strategies must be a positive integer or 'auto', got {strategies!r}"),
+        (min(cluster.get("restarts", 1), cluster.get("max_strategies", 1)) >= 1,
+         "clustering.restarts and clustering.max_strategies must be positive"),
+        (0 < cluster.get("epsilon", 0.1) < math.inf, "clustering.epsilon must be positive and finite"),
+    ]
+    for holds, message in problems:
+        if not holds:
+            raise UsageError(f"{where}: {message}")
+
+
+_KINDS = {int: "an integer", float: "a number", str: "a string", list: "a list"}
+
+
+def _typed(value: Any, hint: Any, key: str, where: str) -> None:
+    kinds = hint if isinstance(hint, tuple) else (hint,)
+    accepted = set(kinds) | ({int} if float in kinds else set())  # an integer is a number too
+    if isinstance(value, bool) or not isinstance(value, tuple(accepted)):
+        names = " or ".join(_KINDS[k] for k in kinds)
+        raise UsageError(f"{where}: {key} must be {names}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise UsageError(f"{where}: {key} must be a finite number, got {value!r}")
 
 
 def run(config: dict[str, Any], *, root: str | Path = "results", force: bool = False,

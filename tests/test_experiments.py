@@ -284,6 +284,39 @@ def test_a_malformed_experiment_file_exits_2_with_one_line(tmp_path: Path, text:
     assert not (tmp_path / "r").exists()
 
 
+CLUSTERING = (EXPERIMENTS / "clustering.toml").read_text(encoding="utf-8")
+MALFORMED_CLUSTERING = [  # each was a traceback, ran anyway, or refused without the file's name
+    pytest.param(CLUSTERING.replace("size = 25 ", 'size = "big" '), "model.size must be an integer", id="wrong-type"),
+    pytest.param(CLUSTERING.replace("seed = 2011", "seed = -5"), "seed must be a non-negative", id="negative-seed"),
+    pytest.param(CLUSTERING.replace("[model]", "[modle]"), "missing required key 'model'", id="missing-table"),
+    pytest.param(CLUSTERING.replace("model = { size = 10, features = 3 }", "bogus = { a = 1 }"),
+                 "[fast]: unknown key 'bogus'", id="unknown-fast-key"),
+    pytest.param(CLUSTERING.replace("restarts = 4", "restarts = 4\nrestart = 2"), "unknown key clustering.restart",
+                 id="unknown-key"),
+    pytest.param(CLUSTERING.replace("gamma = 0.9", "gamma = 2.0"), "model.gamma in (0, 1)", id="gamma"),
+    pytest.param(CLUSTERING.replace("epsilon = 0.1", "epsilon = inf"), "clustering.epsilon must be a finite number",
+                 id="infinite-epsilon"),
+    pytest.param(CLUSTERING.replace("repetitions = 1", 'repetitions = "x"'), "[fast]: repetitions must be an integer",
+                 id="fast-wrong-type"),
+    pytest.param(CLUSTERING.replace("counts = [2, 5, 10, 25]", "counts = [2, 2]"), "distinct", id="repeated-count"),
+    pytest.param(CLUSTERING.replace("[model]", "[model"), "not valid TOML", id="toml-error"),
+    pytest.param(CLUSTERING[:CLUSTERING.index("[fast]")], "no [fast] table", id="no-fast-table"),
+    pytest.param(GRID[:GRID.index("# --fast")], "no [fast] table", id="grid-no-fast-table"),
+]
+
+
+@pytest.mark.parametrize(("text", "fragment"), MALFORMED_CLUSTERING)
+def test_a_malformed_clustering_experiment_exits_2_with_one_line(tmp_path: Path, text: str, fragment: str) -> None:
+    path = tmp_path / "broken.toml"
+    path.write_text(text, encoding="utf-8")
+    result = CliRunner().invoke(app, ["experiment", "run", str(path), "--fast", "--results", str(tmp_path / "r")])
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("irlx: error: ") and "broken.toml" in lines[0] and fragment in lines[0], lines[0]
+    assert not (tmp_path / "r").exists()
+
+
 def test_a_missing_experiment_file_exits_2(tmp_path: Path) -> None:
     outcome = irlx(["experiment", "run", tmp_path / "nowhere.toml"], tmp_path)
     assert outcome.returncode == 2

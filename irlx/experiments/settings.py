@@ -144,6 +144,8 @@ def load_experiment(path: str | Path, *, fast: bool = False) -> ExperimentSettin
         raise IrlxError(f"{path}: cannot read experiment file: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"{path}: not valid TOML: {exc}") from None
+    if fast and "fast" not in config:  # else --fast would run the whole experiment, labelled fast
+        raise UsageError(f"{path}: no [fast] table, which --fast would use")
     overrides = config.pop("fast", {})
     for key in REQUIRED_KEYS:  # the full experiment is complete on its own; [fast] only overrides
         if key not in config:
