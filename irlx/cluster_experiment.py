@@ -24,6 +24,7 @@ from irlx.clustering import choose_strategies, cluster_demonstrations
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
 from irlx.errors import IrlxError, UsageError
+from irlx.experiments.settings import read_experiment_file
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.partitions import adjusted_rand_index
@@ -60,14 +61,7 @@ def load(path: str | Path, *, fast: bool = False) -> dict[str, Any]:
     value of the wrong type or out of range is refused naming the key and the file.
     """
     path = Path(path)
-    try:
-        config = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise IrlxError(f"{path}: cannot read experiment file: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UsageError(f"{path}: not valid TOML: {exc}") from None
-    if fast and "fast" not in config:
-        raise UsageError(f"{path}: no [fast] table, which --fast would use")
+    config = read_experiment_file(path, fast=fast)
     overrides = config.pop("fast", {})
     if not isinstance(overrides, dict):
         raise UsageError(f"{path}: [fast] must be a table of overrides, got {overrides!r}")

@@ -271,19 +271,6 @@ MALFORMED += [
 ]
 
 
-@pytest.mark.parametrize(("text", "fragment"), MALFORMED)
-def test_a_malformed_experiment_file_exits_2_with_one_line(tmp_path: Path, text: str, fragment: str) -> None:
-    path = tmp_path / "broken.toml"
-    path.write_text(text, encoding="utf-8")
-    result = CliRunner().invoke(app, ["experiment", "run", str(path), "--fast", "--results", str(tmp_path / "r")])
-    assert result.exit_code == 2, (result.output, result.exception)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("irlx: error: ") and "broken.toml" in lines[0] and fragment in lines[0], lines[0]
-    assert result.stdout == ""
-    assert not (tmp_path / "r").exists()
-
-
 CLUSTERING = (EXPERIMENTS / "clustering.toml").read_text(encoding="utf-8")
 MALFORMED_CLUSTERING = [  # each was a traceback, ran anyway, or refused without the file's name
     pytest.param(CLUSTERING.replace("size = 25 ", 'size = "big" '), "model.size must be an integer", id="wrong-type"),
@@ -305,8 +292,8 @@ MALFORMED_CLUSTERING = [  # each was a traceback, ran anyway, or refused without
 ]
 
 
-@pytest.mark.parametrize(("text", "fragment"), MALFORMED_CLUSTERING)
-def test_a_malformed_clustering_experiment_exits_2_with_one_line(tmp_path: Path, text: str, fragment: str) -> None:
+@pytest.mark.parametrize(("text", "fragment"), MALFORMED + MALFORMED_CLUSTERING)
+def test_a_malformed_experiment_file_exits_2_with_one_line(tmp_path: Path, text: str, fragment: str) -> None:
     path = tmp_path / "broken.toml"
     path.write_text(text, encoding="utf-8")
     result = CliRunner().invoke(app, ["experiment", "run", str(path), "--fast", "--results", str(tmp_path / "r")])
@@ -314,6 +301,7 @@ def test_a_malformed_clustering_experiment_exits_2_with_one_line(tmp_path: Path,
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
     assert lines[0].startswith("irlx: error: ") and "broken.toml" in lines[0] and fragment in lines[0], lines[0]
+    assert result.stdout == ""
     assert not (tmp_path / "r").exists()
 
 

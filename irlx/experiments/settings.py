@@ -135,9 +135,8 @@ def parse_setting(name: str) -> tuple[bool, float, str]:
     return True, float(name.removeprefix("eps-").removesuffix("-hull")), step
 
 
-def load_experiment(path: str | Path, *, fast: bool = False) -> ExperimentSettings:
-    """Read an experiment file; ``fast`` applies its ``[fast]`` overrides. Both presets are checked either way."""
-    path = Path(path)
+def read_experiment_file(path: Path, *, fast: bool) -> dict[str, Any]:
+    """An experiment file's TOML; one line for a file unreadable, not TOML, or without the ``[fast]`` --fast needs."""
     try:
         config = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
@@ -146,6 +145,13 @@ def load_experiment(path: str | Path, *, fast: bool = False) -> ExperimentSettin
         raise UsageError(f"{path}: not valid TOML: {exc}") from None
     if fast and "fast" not in config:  # else --fast would run the whole experiment, labelled fast
         raise UsageError(f"{path}: no [fast] table, which --fast would use")
+    return config
+
+
+def load_experiment(path: str | Path, *, fast: bool = False) -> ExperimentSettings:
+    """Read an experiment file; ``fast`` applies its ``[fast]`` overrides. Both presets are checked either way."""
+    path = Path(path)
+    config = read_experiment_file(path, fast=fast)
     overrides = config.pop("fast", {})
     for key in REQUIRED_KEYS:  # the full experiment is complete on its own; [fast] only overrides
         if key not in config:
