@@ -189,11 +189,13 @@ class _Candidates:
         self.library = library
         tables = []
         for i in range(first, len(library)):
-            if state_mu is None or i != len(library) - 1:
-                state_mu = evaluate(self.mdp, library.policies[i]).state_mu
+            if state_mu is not None and i == len(library) - 1:
+                psi = state_mu
+            else:
+                psi = evaluate(self.mdp, library.policies[i]).state_mu
                 self.counters.evaluations += 1
-            self.state_mu.append(state_mu)
-            ahead = lookahead(self.mdp, state_mu @ library.weights[i], self.steps)
+            self.state_mu.append(psi)
+            ahead = lookahead(self.mdp, psi @ library.weights[i], self.steps)
             tables.append(trajectory_log_likelihoods(ahead, self.steps, BETA_GRID))
         if tables:
             self.tables = np.concatenate([self.tables, np.asarray(tables)])

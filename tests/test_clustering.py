@@ -25,6 +25,7 @@ from irlx.partitions import adjusted_rand_index, canonical_order
 from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
 from tests.conftest import dense_policy_matrix, dense_transitions, random_mdp
+from tests.helpers_experiments import library_of
 
 
 def hand_log_likelihood(mdp: MDP, policy: np.ndarray, scaled: np.ndarray, trajectory: np.ndarray) -> float:
@@ -110,6 +111,23 @@ def test_a_planted_mixture_is_recovered_with_the_bayes_posterior(tiny: MDP) -> N
     assert fit.log_likelihood == pytest.approx(np.logaddexp.reduce(joint, axis=1).sum(), rel=1e-9)
     assert sum(c.share for c in fit.clusters) == pytest.approx(1.0)
     np.testing.assert_allclose([c.share for c in fit.clusters], fit.posterior.mean(axis=0), atol=1e-9)
+
+
+def test_a_library_given_whole_scores_each_policy_by_its_own_values(tiny: MDP) -> None:
+    """Several policies taken in at once (a stored library; an M-step adding more than one): the Bayes posterior."""
+    weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0])]
+    trajectories, truth = planted(tiny, weights, 12, 25, seed=2)
+    # an epsilon this large adds no policy by Algorithm 1: the clusters draw on these three
+    library = library_of(tiny, [np.array([0.0, 1.0, -1.0]), weights[1], weights[0]])
+    fit = cluster_demonstrations(tiny, trajectories, library, strategies=2, seed=0, restarts=2, epsilon=1e3)
+    assert adjusted_rand_index(truth, fit.assignment) == 1.0
+    with np.errstate(divide="ignore"):  # a greedy cluster can give another's trajectory probability 0
+        joint = np.array([[np.log(c.share) + hand_log_likelihood(tiny, fit.library.policies[c.policy_id],
+                                                                  c.beta * c.weight, t) for c in fit.clusters]
+                          for t in trajectories])
+    np.testing.assert_allclose(fit.posterior, np.exp(joint - np.logaddexp.reduce(joint, axis=1)[:, None]),
+                               atol=1e-9)
+    assert fit.log_likelihood == pytest.approx(np.logaddexp.reduce(joint, axis=1).sum(), rel=1e-9)
 
 
 @settings(max_examples=6, deadline=None)
