@@ -14,12 +14,24 @@ from irlx.errors import IrlxError
 if TYPE_CHECKING:
     from irlx.clustering import Clustering
 
-#: Lloyd iterations of :func:`kmeans`.
-KMEANS_ITERATIONS = 20
+#: Lloyd iterations of each k-means run, and the k-means++ seedings of which :func:`kmeans` keeps the best.
+KMEANS_ITERATIONS, KMEANS_SEEDINGS = 20, 10
 
 
 def kmeans(points: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
-    """Hard labels from k-means++ seeding and Lloyd's iterations (a restart's starting partition)."""
+    """Hard labels of the lowest within-cluster sum of squares of ``KMEANS_SEEDINGS`` k-means runs.
+
+    Each run is k-means++ seeding (Arthur and Vassilvitskii 2007) and Lloyd's iterations. One
+    run puts two seeds in one group and one between two others often enough (about one run in
+    five on the grid world of docs/clustering.md) that EM restarts from single runs all
+    inherited the merged pair on some seeds; the best of several runs is the usual remedy.
+    """
+    runs = [_lloyd(points, k, rng) for _ in range(KMEANS_SEEDINGS)]
+    return min(runs, key=lambda run: run[1])[0]
+
+
+def _lloyd(points: np.ndarray, k: int, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """One k-means++ seeding and Lloyd's iterations: the labels and their within-cluster sum of squares."""
     m = points.shape[0]
     centres = [points[rng.integers(m)]]
     for _ in range(1, k):
@@ -33,7 +45,8 @@ def kmeans(points: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
         for c in range(k):
             if np.any(labels == c):
                 centre_array[c] = points[labels == c].mean(axis=0)
-    return labels
+    labels = np.argmin(((points[:, None, :] - centre_array[None]) ** 2).sum(axis=2), axis=1)
+    return labels, float(((points - centre_array[labels]) ** 2).sum())
 
 
 def canonical_order(posterior: np.ndarray) -> np.ndarray:

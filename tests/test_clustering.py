@@ -21,7 +21,7 @@ from irlx.clustering import choose_strategies, cluster_demonstrations
 from irlx.errors import DemoError, IrlxError
 from irlx.library import Library
 from irlx.model import MDP
-from irlx.partitions import adjusted_rand_index, canonical_order
+from irlx.partitions import adjusted_rand_index, canonical_order, kmeans
 from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
 from tests.conftest import dense_policy_matrix, dense_transitions, random_mdp
@@ -155,6 +155,17 @@ def test_the_result_is_seeded_and_its_labels_do_not_depend_on_cluster_numbering(
     for permutation in itertools.permutations(range(3)):
         shuffled = one.posterior[:, list(permutation)]
         np.testing.assert_array_equal(shuffled[:, canonical_order(shuffled)], one.posterior)
+
+
+def test_kmeans_finds_well_separated_groups_whatever_the_seed() -> None:
+    # two pairs of tight groups, the pairs far apart: a single k-means++ seeding puts two centres in one group
+    # about one time in eight (two groups then share one), the best of several runs every time
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.0, 0.0], [0.6, 0.0], [5.0, 0.0], [5.6, 0.0]])
+    points = np.repeat(centres, 25, axis=0) + rng.normal(0.0, 0.1, (100, 2))
+    truth = np.repeat(np.arange(4), 25)
+    for seed in range(50):
+        assert adjusted_rand_index(truth, kmeans(points, 4, np.random.default_rng(seed))) == 1.0
 
 
 def pair_counting_ari(truth: np.ndarray, labels: np.ndarray) -> float:
