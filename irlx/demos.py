@@ -140,15 +140,15 @@ def generate_demos(
 def feature_expert_demos(mdp: MDP, *, demos: int, length: int, seed: int = 0) -> DemoSet:
     """One expert per feature, each optimal for that feature alone (``w = e_i``), labelled ``feature-i``.
 
-    Each expert samples ``demos`` trajectories of ``length`` steps from its own child stream.
-    The clustering targets' and experiment's experts (docs/clustering.md).
+    Expert ``i`` samples ``demos`` trajectories of ``length`` steps from child ``i`` of ``seed``'s
+    demos stream (:mod:`irlx.streams`), as :func:`generate_demos` does. The clustering targets'
+    and experiment's experts (docs/clustering.md).
     """
     if demos < 1 or length < 1:
         raise DemoError(f"need at least one demo and step, got {demos} and {length}")
     k = mdp.n_features
-    streams = np.random.default_rng(seed).spawn(k)
-    trajectories = [sample_trajectories(mdp, optimal_policy(mdp, np.eye(k)[i]).policy, demos, length, stream)
-                    for i, stream in enumerate(streams)]
+    trajectories = [sample_trajectories(mdp, optimal_policy(mdp, np.eye(k)[i]).policy, demos, length,
+                                        stream(seed, DEMOS, i)) for i in range(k)]
     labels = tuple(f"feature-{i}" for i in range(k))
     return DemoSet(np.concatenate(trajectories), np.repeat(np.arange(k), demos), labels, mdp.fingerprint,
                    expert_weights=np.eye(k),

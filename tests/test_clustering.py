@@ -18,12 +18,14 @@ from hypothesis import strategies as st
 
 from irlx.boltzmann import fit_scaled_weight, lookahead, observed_steps, policy_log_likelihoods
 from irlx.clustering import choose_strategies, cluster_demonstrations
+from irlx.demos import feature_expert_demos
 from irlx.errors import DemoError, IrlxError
 from irlx.library import Library
 from irlx.model import MDP
 from irlx.partitions import adjusted_rand_index, canonical_order, kmeans
 from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
+from irlx.streams import DEMOS, stream
 from tests.conftest import dense_policy_matrix, dense_transitions, random_mdp
 from tests.helpers_experiments import library_of
 
@@ -166,6 +168,18 @@ def test_kmeans_finds_well_separated_groups_whatever_the_seed() -> None:
     truth = np.repeat(np.arange(4), 25)
     for seed in range(50):
         assert adjusted_rand_index(truth, kmeans(points, 4, np.random.default_rng(seed))) == 1.0
+
+
+def test_feature_experts_draw_from_the_demos_stream() -> None:
+    # not from SeedSequence(seed)'s own children, which EM's restarts at the same seed spawn
+    mdp = random_mdp(1, n_states=6, n_actions=3, n_features=3)
+    source = feature_expert_demos(mdp, demos=4, length=7, seed=9)
+    for i in range(3):
+        expected = sample_trajectories(mdp, optimal_policy(mdp, np.eye(3)[i]).policy, 4, 7, stream(9, DEMOS, i))
+        np.testing.assert_array_equal(source.trajectories[source.strategy == i], expected)
+    restart = sample_trajectories(mdp, optimal_policy(mdp, np.eye(3)[0]).policy, 4, 7,
+                                  np.random.default_rng(np.random.SeedSequence(9).spawn(1)[0]))
+    assert not np.array_equal(source.trajectories[source.strategy == 0], restart)
 
 
 def pair_counting_ari(truth: np.ndarray, labels: np.ndarray) -> float:
