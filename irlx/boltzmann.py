@@ -27,10 +27,12 @@ import scipy.sparse as sp
 from irlx.errors import DemoError
 from irlx.model import MDP
 
-#: The inverse temperatures ``beta`` of the grid search (0, then log-spaced); a fit refines the best
-#: between its two neighbours. Advantages of an L1-normalised weight lie within ``1 / (1 - gamma)``,
-#: so ``beta = 1e4`` already makes any visible preference between actions deterministic.
-BETA_GRID = np.concatenate([[0.0], np.geomspace(1e-2, 1e4, 43)])
+#: The inverse temperatures ``beta`` of the grid search (0, then log-spaced, 7 a decade); a fit
+#: refines the best between its two neighbours, and no component of ``beta w`` exceeds the top. Advantages
+#: of an L1-normalised weight lie within ``1 / (1 - gamma)`` but can be tiny where the rewarded features
+#: vanish: far from a grid world's RBF centre 5% of states have action gaps below 4e-6, which ``beta = 1e4``
+#: left nearly uniform though the expert acts on them (docs/clustering.md).
+BETA_GRID = np.concatenate([[0.0], np.geomspace(1e-2, 1e6, 58)])
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,8 +16,14 @@ temperature ``beta_c`` (:mod:`irlx.boltzmann`).
   M-step lowers the expected complete log-likelihood and the log-likelihood never falls
   (generalised EM).
 
-The library is the hypothesis space and grows where the clusters need it; every restart
-and every ``K`` of :func:`choose_strategies` reuses what the others added.
+The kept restart ends with an exact phase: each cluster may also take the exact optimal
+policy of its fitted weight (:meth:`Candidates.exact_fit`), so that each fit is the
+maximum of the model it states, which the choice of ``K`` compares (BIC; each ``K`` also
+started from the fit of ``K + 1`` less its weakest cluster).
+
+The library is the hypothesis space (:mod:`irlx.cluster_candidates`) and grows where the
+clusters need it; every restart and every ``K`` of :func:`choose_strategies` reuses what
+the others added.
 """
 
 from __future__ import annotations
@@ -29,22 +35,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.special import logsumexp
 
-from irlx.boltzmann import (
-    BETA_GRID,
-    fit_scaled_weight,
-    lookahead,
-    observed_steps,
-    policy_log_likelihoods,
-    trajectory_log_likelihoods,
-)
+from irlx.cluster_candidates import Candidates, EMCounters, add_counts
 from irlx.errors import IrlxError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
-from irlx.partitions import canonical_order, kmeans
-from irlx.planning import Evaluation, evaluate, optimal_policy
-from irlx.projection import StrategyCounters, normalise
+from irlx.partitions import canonical_order, kmeans_starts
+from irlx.projection import normalise
 from irlx.sampling import discounts
-from irlx.transfer import DEFAULT_EPSILON, epsilon_better_policy, learn_strategies
+from irlx.transfer import DEFAULT_EPSILON, learn_strategies
 
 DEFAULT_RESTARTS = 4
 DEFAULT_MAX_ITER = 100
@@ -73,14 +71,6 @@ class ClusterModel:
     weight: np.ndarray
     beta: float
     mu: np.ndarray
-
-
-@dataclass
-class EMCounters(StrategyCounters):
-    """What the M-steps cost: Algorithm 1's counters summed, feature expectations learned, policies evaluated."""
-
-    learned: int = 0
-    evaluations: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,112 +143,6 @@ def trajectory_feature_expectations(mdp: MDP, trajectories: np.ndarray) -> np.nd
     return np.einsum("it,itk->ik", weights, mdp.features[np.maximum(trajectories, 0)])
 
 
-def mean_features(mdp: MDP, trajectories: np.ndarray) -> np.ndarray:
-    """``(m, k)`` each trajectory's undiscounted mean feature vector: where it spends its time.
-
-    What k-means starts each restart from: a strategy shows in where its trajectories go
-    and stay, which the discounted sums, dominated by the first states, hide.
-    """
-    trajectories = np.asarray(trajectories)
-    valid = trajectories >= 0
-    totals = np.einsum("it,itk->ik", valid.astype(np.float64), mdp.features[np.maximum(trajectories, 0)])
-    return totals / valid.sum(axis=1, keepdims=True)
-
-
-class _Candidates:
-    """The library as EM's hypothesis space: each policy's ``Psi`` and log-likelihood table, computed once.
-
-    ``tables[i, b, n]`` is trajectory ``n``'s log-likelihood under the soft policy of
-    policy ``i``'s own weight at ``BETA_GRID[b]``, so an M-step's search over the whole
-    library is one product with the responsibilities.
-    """
-
-    def __init__(self, mdp: MDP, trajectories: np.ndarray, library: Library, source: str | None) -> None:
-        self.mdp, self.source, self.counters = mdp, source, EMCounters()
-        self.steps = steps = observed_steps(mdp, trajectories)
-        self.library = library.tail(len(library))
-        self.state_mu: list[np.ndarray] = []
-        self.searched: list[np.ndarray] = []
-        self.visits = mean_features(mdp, trajectories)
-        self.tables = np.zeros((0, BETA_GRID.size, steps.n_trajectories))
-        self.extend(library)
-
-    def extend(self, library: Library, state_mu: np.ndarray | None = None) -> None:
-        """Take in the policies of ``library`` beyond those already known (ids stay those of ``library``)."""
-        first = len(self.library)
-        self.library = library
-        tables = []
-        for i in range(first, len(library)):
-            if state_mu is not None and i == len(library) - 1:
-                psi = state_mu
-            else:
-                psi = evaluate(self.mdp, library.policies[i]).state_mu
-                self.counters.evaluations += 1
-            self.state_mu.append(psi)
-            ahead = lookahead(self.mdp, psi @ library.weights[i], self.steps)
-            tables.append(trajectory_log_likelihoods(ahead, self.steps, BETA_GRID))
-        if tables:
-            self.tables = np.concatenate([self.tables, np.asarray(tables)])
-
-    def add(self, policy: np.ndarray, w_hat: np.ndarray, mu: np.ndarray, state_mu: np.ndarray, *,
-            origin: str, epsilon: float) -> int:
-        """Store one solved policy (optimal for ``w_hat``) in the library; its id."""
-        one = replace(self.library.tail(len(self.library)), policies=policy[None, :].astype(np.int64),
-                      weights=w_hat[None, :], mu=mu[None, :], values=np.array([w_hat @ mu]),
-                      epsilon=np.array([epsilon]), added_by=(StrategyKey(self.source, origin),),
-                      iteration=np.zeros(1, dtype=np.int64), added_at=np.array([time.time()]))
-        self.extend(self.library.with_policies(one), state_mu)
-        self.counters.policies_added += 1
-        return len(self.library) - 1
-
-    def evaluation(self, policy_id: int) -> Evaluation:
-        return Evaluation(self.library.policies[policy_id], self.state_mu[policy_id], self.library.mu[policy_id])
-
-    def log_likelihoods(self, policy_id: int, scaled: np.ndarray) -> np.ndarray:
-        """``(m,)`` every trajectory's log-likelihood under Boltzmann over ``Q^pi`` of ``scaled = beta w``."""
-        return policy_log_likelihoods(self.mdp, self.state_mu[policy_id] @ scaled, self.steps)
-
-    def table_best(self, responsibility: np.ndarray, count: int = 1) -> list[tuple[int, np.ndarray]]:
-        """The ``count`` library policies of the highest ``sum_n r_n log p(tau_n)`` at their own weights.
-
-        Each comes with ``beta w`` for its best ``beta`` of ``BETA_GRID``; best first.
-        """
-        scores = self.tables @ responsibility
-        best_beta = np.argmax(scores, axis=1)
-        order = np.argsort(-scores[np.arange(scores.shape[0]), best_beta], kind="stable")[:count]
-        return [(int(i), BETA_GRID[best_beta[i]] * self.library.weights[i]) for i in order]
-
-    def fit(self, policy_id: int, start: np.ndarray, step_weights: np.ndarray, steps: int) -> tuple[np.ndarray, float]:
-        """The maximum-likelihood ``beta w`` for one policy's ``Q^pi`` (:func:`fit_scaled_weight`)."""
-        features = lookahead(self.mdp, self.state_mu[policy_id], self.steps)
-        return fit_scaled_weight(features, self.steps.log_transition, step_weights, start, max_iter=steps)
-
-    def policy_for(self, w_hat: np.ndarray, *, epsilon: float, transfer: bool, origin: str) -> int:
-        """The library's policy for ``w_hat``: drawn by the epsilon-better search, or a cold solve stored.
-
-        A weight within eq. (10)'s radius of one searched before needs no new search: that
-        search found the library's policy within epsilon of the optimum, and the library has
-        only grown since, so ``pi_init`` (eq. 3) is drawn at once.
-        """
-        radius = epsilon * (1.0 - self.mdp.gamma) / np.sqrt(self.mdp.n_features)
-        if transfer and self.searched and np.min(np.linalg.norm(np.asarray(self.searched) - w_hat, axis=1)) < radius:
-            self.counters.skipped_distance += 1
-            return int(np.argmax(self.library.mu @ w_hat))
-        self.searched.append(w_hat)
-        if transfer:
-            found = StrategyCounters()
-            init, solution = epsilon_better_policy(self.mdp, self.library.mu, self.library.weights, w_hat,
-                                                   epsilon=epsilon, start=self.evaluation, counters=found)
-            _count(self.counters, found)
-            if solution is None:
-                return init
-        else:
-            solution = optimal_policy(self.mdp, w_hat)
-            self.counters.solves += 1
-        return self.add(solution.policy, w_hat, solution.mu, solution.state_mu, origin=origin,
-                        epsilon=epsilon if transfer else float("nan"))
-
-
 def _e_step(log_likelihoods: np.ndarray, shares: np.ndarray) -> tuple[float, np.ndarray]:
     """The log-likelihood and the ``(m, K)`` posteriors, from ``(m, K)`` per-cluster log-likelihoods."""
     with np.errstate(divide="ignore"):
@@ -293,20 +177,22 @@ def cluster_demonstrations(
 ) -> Clustering:
     """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``restarts`` kept.
 
-    Each restart starts from k-means on the trajectories' mean features (:func:`mean_features`), drawn
-    from its own ``SeedSequence`` child, and stops when an iteration raises the
+    Each restart starts from another of the best distinct k-means partitions of the trajectories'
+    mean features (:func:`~irlx.partitions.kmeans_starts`), and stops when an iteration raises the
     log-likelihood by at most ``tol`` times its magnitude (after a last phase of full
-    temperature fits) or after ``max_iter`` iterations. With ``transfer=False`` every policy
+    temperature fits) or after ``max_iter`` iterations; the kept restart then runs the exact
+    phase (docs/clustering.md, "The exact phase"). With ``transfer=False`` every policy
     comes from a cold solve and is stored (the no-transfer baseline, docs/algorithm.md section 3).
     The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
     trajectories = np.asarray(trajectories)
     _check_settings(trajectories, strategies, restarts, max_iter, tol)
     library.check_model(mdp)
-    candidates = _Candidates(mdp, trajectories, library, source)
+    candidates = Candidates(mdp, trajectories, library, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    return _fit(candidates, trajectory_feature_expectations(mdp, trajectories), strategies, restarts, settings,
-                _seed_sequence(seed))
+    sums = trajectory_feature_expectations(mdp, trajectories)
+    return _refine(candidates, sums, _fit(candidates, sums, strategies, restarts, settings, _seed_sequence(seed)),
+                   settings)
 
 
 def choose_strategies(
@@ -326,9 +212,10 @@ def choose_strategies(
 ) -> StrategyChoice:
     """Cluster for every ``K`` from 1 to ``min(max_strategies, m)`` and choose by BIC (:meth:`Clustering.bic`).
 
-    Each ``K`` draws from its own ``SeedSequence`` child, and starts from the library the
-    smaller ``K`` grew. Once all are fitted, every fit is refined over the final library, so
-    that the log-likelihoods the criterion compares are maxima over the same policies.
+    Each ``K`` draws from its own ``SeedSequence`` child, starts from the library the
+    smaller ``K`` grew and ends with the exact phase. Then, from the largest ``K`` down, the
+    fit of ``K + 1`` less its weakest cluster starts ``K`` again (:func:`_without_weakest`);
+    the better fit of ``K`` is kept.
     """
     trajectories = np.asarray(trajectories)
     if max_strategies < 1:
@@ -336,13 +223,17 @@ def choose_strategies(
     top = min(max_strategies, trajectories.shape[0])
     _check_settings(trajectories, top, restarts, max_iter, tol)
     library.check_model(mdp)
-    candidates = _Candidates(mdp, trajectories, library, source)
+    candidates = Candidates(mdp, trajectories, library, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
     sums = trajectory_feature_expectations(mdp, trajectories)
     streams = _seed_sequence(seed).spawn(top)
-    fits = [_fit(candidates, sums, k, restarts, settings, stream)
+    fits = [_refine(candidates, sums, _fit(candidates, sums, k, restarts, settings, stream), settings)
             for k, stream in zip(range(1, top + 1), streams, strict=True)]
-    return StrategyChoice(tuple(_refine(candidates, sums, fit, settings) for fit in fits))
+    for smaller in range(top - 2, -1, -1):
+        reduced = _without_weakest(candidates, sums, fits[smaller + 1], settings)
+        if reduced.log_likelihood > fits[smaller].log_likelihood:
+            fits[smaller] = reduced
+    return StrategyChoice(tuple(fits))
 
 
 def _check_settings(trajectories: np.ndarray, strategies: int, restarts: int, max_iter: int, tol: float) -> None:
@@ -361,15 +252,15 @@ def _seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence
     return seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
 
 
-def _fit(candidates: _Candidates, sums: np.ndarray, strategies: int, restarts: int, settings: _Settings,
+def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: int, settings: _Settings,
          seed: np.random.SeedSequence) -> Clustering:
     began = time.perf_counter()
     best: tuple[float, int, np.ndarray, list[ClusterModel], list[float]] | None = None
     finals: list[float] = []
-    for restart, stream in enumerate(seed.spawn(restarts)):
-        start_stream, learner_stream = stream.spawn(2)
-        labels = kmeans(candidates.visits, strategies, np.random.default_rng(start_stream))
-        learner_seed = int(learner_stream.generate_state(1)[0])
+    start_stream, *restart_streams = seed.spawn(restarts + 1)
+    starts = kmeans_starts(candidates.visits, strategies, restarts, np.random.default_rng(start_stream))
+    for restart, (labels, stream) in enumerate(zip(starts, restart_streams, strict=False)):
+        learner_seed = int(stream.generate_state(1)[0])
         report = None
         if settings.progress is not None:
             def report(iteration: int, log_likelihood: float, r: int = restart) -> None:
@@ -385,7 +276,7 @@ def _fit(candidates: _Candidates, sums: np.ndarray, strategies: int, restarts: i
                    seconds=time.perf_counter() - began)
 
 
-def _result(candidates: _Candidates, posterior: np.ndarray, models: list[ClusterModel], trace: list[float], *,
+def _result(candidates: Candidates, posterior: np.ndarray, models: list[ClusterModel], trace: list[float], *,
             restart: int, finals: tuple[float, ...], seconds: float) -> Clustering:
     order = canonical_order(posterior)
     return Clustering(
@@ -401,16 +292,45 @@ def _result(candidates: _Candidates, posterior: np.ndarray, models: list[Cluster
     )
 
 
-def _refine(candidates: _Candidates, sums: np.ndarray, fit: Clustering, settings: _Settings) -> Clustering:
-    """Full temperature fits over the final library from where ``fit`` ended, until the tolerance holds again."""
+def _refine(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: _Settings) -> Clustering:
+    """The exact phase from where ``fit`` ended: full fits and exact solves, until the tolerance holds again."""
     began = time.perf_counter()
-    models, trace = _em(candidates, sums, fit.posterior, list(fit.clusters), settings, 0, None, polishing=True)
+    models, trace = _em(candidates, sums, fit.posterior, list(fit.clusters), settings, 0, None, polishing=True,
+                        exact=True)
     _, posterior = _posterior(candidates, models)
     return _result(candidates, posterior, models, list(fit.trace) + trace, restart=fit.restart,
                    finals=fit.restart_log_likelihoods, seconds=fit.seconds + time.perf_counter() - began)
 
 
-def _posterior(candidates: _Candidates, models: list[ClusterModel]) -> tuple[float, np.ndarray]:
+def _without_weakest(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: _Settings) -> Clustering:
+    """``fit`` less the cluster whose removal costs the least log-likelihood, then the exact phase.
+
+    Removing cluster ``b`` leaves the mixture of the others with their shares renormalised;
+    its log-likelihood ``sum_n log sum_{c != b} pi_c / (1 - pi_b) p(tau_n | c)`` is exact from
+    the clusters' likelihoods, so every ``b`` is tried and the best kept, its posterior the
+    start of EM for one cluster fewer (component annihilation, as in Figueiredo and Jain 2002).
+    """
+    began = time.perf_counter()
+    models = list(fit.clusters)
+    per_cluster = np.stack([candidates.log_likelihoods(c.policy_id, c.beta * c.weight) for c in models], axis=1)
+    best: tuple[float, int, np.ndarray] | None = None
+    for removed in range(len(models)):
+        rest = np.delete(np.array([c.share for c in models]), removed)
+        rest = rest / rest.sum() if rest.sum() > 0 else np.full(rest.size, 1.0 / rest.size)
+        log_likelihood, posterior = _e_step(np.delete(per_cluster, removed, axis=1), rest)
+        if best is None or log_likelihood > best[0]:
+            best = (log_likelihood, removed, posterior)
+    assert best is not None
+    _, removed, posterior = best
+    kept = [replace(c, share=float(share)) for c, share in
+            zip(models[:removed] + models[removed + 1:], posterior.mean(axis=0), strict=True)]
+    kept, trace = _em(candidates, sums, posterior, kept, settings, 0, None, polishing=True, exact=True)
+    _, posterior = _posterior(candidates, kept)
+    return _result(candidates, posterior, kept, trace, restart=fit.restart, finals=fit.restart_log_likelihoods,
+                   seconds=fit.seconds + time.perf_counter() - began)
+
+
+def _posterior(candidates: Candidates, models: list[ClusterModel]) -> tuple[float, np.ndarray]:
     per_cluster = np.stack([candidates.log_likelihoods(c.policy_id, c.beta * c.weight) for c in models], axis=1)
     return _e_step(per_cluster, np.array([c.share for c in models]))
 
@@ -419,10 +339,8 @@ def _posterior(candidates: _Candidates, models: list[ClusterModel]) -> tuple[flo
 FIT_STEPS, POLISH_STEPS = 15, 200
 #: Library policies (best at their own weights) whose fits the final phase tries beside the kept one.
 POLISH_CANDIDATES = 3
-
-
 def _em(
-    candidates: _Candidates,
+    candidates: Candidates,
     sums: np.ndarray,
     posterior: np.ndarray,
     models: list[ClusterModel] | None,
@@ -431,6 +349,7 @@ def _em(
     report: Callable[[int, float], None] | None,
     *,
     polishing: bool = False,
+    exact: bool = False,
 ) -> tuple[list[ClusterModel], list[float]]:
     """Alternate M- and E-steps from a posterior; the models and the log-likelihood after each iteration.
 
@@ -441,7 +360,8 @@ def _em(
     trace: list[float] = []
     for iteration in range(1, settings.max_iter + 1):
         models = _m_step(candidates, sums, posterior, models, epsilon=settings.epsilon, transfer=settings.transfer,
-                         learner_seed=learner_seed + iteration, fit_steps=POLISH_STEPS if polishing else FIT_STEPS)
+                         learner_seed=learner_seed + iteration, fit_steps=POLISH_STEPS if polishing else FIT_STEPS,
+                         exact=exact)
         log_likelihood, posterior = _posterior(candidates, models)
         trace.append(log_likelihood)
         if report is not None:
@@ -455,7 +375,7 @@ def _em(
 
 
 def _m_step(
-    candidates: _Candidates,
+    candidates: Candidates,
     sums: np.ndarray,
     posterior: np.ndarray,
     previous: list[ClusterModel] | None,
@@ -464,6 +384,7 @@ def _m_step(
     transfer: bool,
     learner_seed: int,
     fit_steps: int,
+    exact: bool = False,
 ) -> list[ClusterModel]:
     """Shares, then per cluster its ``mu_c`` and the reward, policy and temperature of the highest likelihood.
 
@@ -490,26 +411,28 @@ def _m_step(
                                       transfer=transfer, seed=learner_seed + c, step="hull")
             learned = result.strategies[0].counters
             assert learned is not None
-            _count(candidates.counters, learned)
+            add_counts(candidates.counters, learned)
             candidates.counters.learned += 1
             # the learner records mu_c as a learned strategy: a transient of this M-step, not kept
             candidates.extend(replace(result.library, strategies=()))
         policy_id, scaled = _fit_cluster(candidates, responsibility, kept, epsilon=epsilon, transfer=transfer,
-                                         origin=f"cluster-{c}", fit_steps=fit_steps)
+                                         origin=f"cluster-{c}", fit_steps=fit_steps, exact=exact)
         beta = float(np.abs(scaled).sum())
         weight = scaled / beta if beta > 0 else candidates.library.weights[policy_id]
         models.append(ClusterModel(float(shares[c]), policy_id, weight, beta, mu))
     return models
 
 
-def _fit_cluster(candidates: _Candidates, responsibility: np.ndarray, kept: ClusterModel | None, *,
-                 epsilon: float, transfer: bool, origin: str, fit_steps: int) -> tuple[int, np.ndarray]:
+def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: ClusterModel | None, *,
+                 epsilon: float, transfer: bool, origin: str, fit_steps: int,
+                 exact: bool = False) -> tuple[int, np.ndarray]:
     """One cluster's ``(policy_id, beta w)``: never of a lower weighted log-likelihood than ``kept``'s.
 
     Fits start from ``kept`` and from the library's best policies at their own weights
     (one while the partition settles, ``POLISH_CANDIDATES`` in the final phase); the best
     fit's weight then draws the library's policy for it (eq. 3 and the epsilon-better
-    search), which is fitted too.
+    search), which is fitted too. In the exact phase (``exact``) the exact optimal policy
+    of that weight is tried instead (:meth:`Candidates.exact_fit`), stored if it is kept.
     """
     step_weights = candidates.steps.counts.T @ responsibility
     starts = candidates.table_best(responsibility, POLISH_CANDIDATES if fit_steps == POLISH_STEPS else 1)
@@ -529,14 +452,17 @@ def _fit_cluster(candidates: _Candidates, responsibility: np.ndarray, kept: Clus
 
     for candidate, start in starts:
         consider(candidate, start)
+    if exact:
+        solved = candidates.exact_fit(best[0], best[1], responsibility, step_weights, transfer=transfer,
+                                      fit_steps=fit_steps, origin=origin)
+        if solved is not None and solved[3] > best[2]:
+            solution, w_hat, scaled, value, stored = solved
+            policy_id = stored if stored is not None else candidates.adopt(solution, w_hat, origin=origin)
+            best = (policy_id, scaled, value)
+        return best[0], best[1]
     w_hat = normalise(best[1])
     if w_hat is not None:
         drawn = candidates.policy_for(w_hat, epsilon=epsilon, transfer=transfer, origin=origin)
         if drawn != best[0]:
             consider(drawn, best[1])
     return best[0], best[1]
-
-
-def _count(counters: EMCounters, learned: StrategyCounters) -> None:
-    for name in ("solves", "skipped_distance", "skipped_lp", "discarded", "policies_added"):
-        setattr(counters, name, getattr(counters, name) + getattr(learned, name))

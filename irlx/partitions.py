@@ -14,20 +14,34 @@ from irlx.errors import IrlxError
 if TYPE_CHECKING:
     from irlx.clustering import Clustering
 
-#: Lloyd iterations of each k-means run, and the k-means++ seedings of which :func:`kmeans` keeps the best.
+#: Lloyd iterations of each k-means run, and k-means++ seedings per start asked of :func:`kmeans_starts`.
 KMEANS_ITERATIONS, KMEANS_SEEDINGS = 20, 10
 
 
-def kmeans(points: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
-    """Hard labels of the lowest within-cluster sum of squares of ``KMEANS_SEEDINGS`` k-means runs.
+def kmeans_starts(points: np.ndarray, k: int, count: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Up to ``count`` distinct k-means partitions of ``points``, lowest within-cluster sum of squares first.
 
-    Each run is k-means++ seeding (Arthur and Vassilvitskii 2007) and Lloyd's iterations. One
-    run puts two seeds in one group and one between two others often enough (about one run in
-    five on the grid world of docs/clustering.md) that EM restarts from single runs all
-    inherited the merged pair on some seeds; the best of several runs is the usual remedy.
+    ``KMEANS_SEEDINGS * count`` runs of k-means++ seeding (Arthur and Vassilvitskii 2007) and
+    Lloyd's iterations; runs that end in a partition already found (whatever its cluster
+    numbers) count once. A single run puts two seeds in one group often enough (about one
+    run in five on the grid world of docs/clustering.md) that EM restarts from single runs
+    all inherited a merged pair on some seeds; the best of many runs alone would give every
+    restart the same start, which with few trajectories per strategy is often not the
+    strategies' partition. Distinct local optima, best first, give both.
     """
-    runs = [_lloyd(points, k, rng) for _ in range(KMEANS_SEEDINGS)]
-    return min(runs, key=lambda run: run[1])[0]
+    found: dict[tuple[int, ...], tuple[float, np.ndarray]] = {}
+    for _ in range(KMEANS_SEEDINGS * count):
+        labels, inertia = _lloyd(points, k, rng)
+        key = partition_key(labels)
+        if key not in found or inertia < found[key][0]:
+            found[key] = (inertia, labels)
+    return [labels for _, labels in sorted(found.values(), key=lambda run: run[0])[:count]]
+
+
+def partition_key(labels: np.ndarray) -> tuple[int, ...]:
+    """The partition ``labels`` makes, whatever its cluster numbers: each label renumbered by first appearance."""
+    numbers: dict[int, int] = {}
+    return tuple(numbers.setdefault(int(label), len(numbers)) for label in labels)
 
 
 def _lloyd(points: np.ndarray, k: int, rng: np.random.Generator) -> tuple[np.ndarray, float]:

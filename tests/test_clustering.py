@@ -17,12 +17,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from irlx.boltzmann import fit_scaled_weight, lookahead, observed_steps, policy_log_likelihoods
-from irlx.clustering import choose_strategies, cluster_demonstrations
+from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
 from irlx.demos import feature_expert_demos
 from irlx.errors import DemoError, IrlxError
 from irlx.library import Library
 from irlx.model import MDP
-from irlx.partitions import adjusted_rand_index, canonical_order, kmeans
+from irlx.partitions import adjusted_rand_index, canonical_order, kmeans_starts, partition_key
 from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
 from irlx.streams import DEMOS, stream
@@ -43,6 +43,22 @@ def hand_log_likelihood(mdp: MDP, policy: np.ndarray, scaled: np.ndarray, trajec
         pi /= pi.sum()
         total += np.log(pi @ P[:, s, s_next])
     return total
+
+
+def hand_joint(mdp: MDP, fit: Clustering, trajectories: np.ndarray) -> np.ndarray:
+    """``(m, K)`` ``log pi_c + log p(tau_n | c)`` from the fitted clusters, each likelihood multiplied out densely."""
+    with np.errstate(divide="ignore"):  # a greedy cluster can give another's trajectory probability 0
+        return np.array([[np.log(c.share) + hand_log_likelihood(mdp, fit.library.policies[c.policy_id],
+                                                                c.beta * c.weight, t) for c in fit.clusters]
+                         for t in trajectories])
+
+
+def assert_bayes_posterior(mdp: MDP, fit: Clustering, trajectories: np.ndarray) -> None:
+    """The E-step by hand from the fitted clusters: shares times dense likelihoods, normalised."""
+    joint = hand_joint(mdp, fit, trajectories)
+    np.testing.assert_allclose(fit.posterior, np.exp(joint - np.logaddexp.reduce(joint, axis=1)[:, None]),
+                               atol=1e-9)
+    assert fit.log_likelihood == pytest.approx(np.logaddexp.reduce(joint, axis=1).sum(), rel=1e-9)
 
 
 def planted(mdp: MDP, weights: list[np.ndarray], per_expert: int, length: int, seed: int
@@ -104,13 +120,7 @@ def test_a_planted_mixture_is_recovered_with_the_bayes_posterior(tiny: MDP) -> N
     trajectories, truth = planted(tiny, weights, 12, 25, seed=2)
     fit = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2, seed=0)
     assert adjusted_rand_index(truth, fit.assignment) == 1.0
-    # the E-step by hand from the fitted clusters: shares times dense likelihoods, normalised
-    joint = np.array([[np.log(c.share) + hand_log_likelihood(tiny, fit.library.policies[c.policy_id],
-                                                              c.beta * c.weight, t) for c in fit.clusters]
-                      for t in trajectories])
-    np.testing.assert_allclose(fit.posterior, np.exp(joint - np.logaddexp.reduce(joint, axis=1)[:, None]),
-                               atol=1e-9)
-    assert fit.log_likelihood == pytest.approx(np.logaddexp.reduce(joint, axis=1).sum(), rel=1e-9)
+    assert_bayes_posterior(tiny, fit, trajectories)
     assert sum(c.share for c in fit.clusters) == pytest.approx(1.0)
     np.testing.assert_allclose([c.share for c in fit.clusters], fit.posterior.mean(axis=0), atol=1e-9)
 
@@ -123,13 +133,7 @@ def test_a_library_given_whole_scores_each_policy_by_its_own_values(tiny: MDP) -
     library = library_of(tiny, [np.array([0.0, 1.0, -1.0]), weights[1], weights[0]])
     fit = cluster_demonstrations(tiny, trajectories, library, strategies=2, seed=0, restarts=2, epsilon=1e3)
     assert adjusted_rand_index(truth, fit.assignment) == 1.0
-    with np.errstate(divide="ignore"):  # a greedy cluster can give another's trajectory probability 0
-        joint = np.array([[np.log(c.share) + hand_log_likelihood(tiny, fit.library.policies[c.policy_id],
-                                                                  c.beta * c.weight, t) for c in fit.clusters]
-                          for t in trajectories])
-    np.testing.assert_allclose(fit.posterior, np.exp(joint - np.logaddexp.reduce(joint, axis=1)[:, None]),
-                               atol=1e-9)
-    assert fit.log_likelihood == pytest.approx(np.logaddexp.reduce(joint, axis=1).sum(), rel=1e-9)
+    assert_bayes_posterior(tiny, fit, trajectories)
 
 
 @settings(max_examples=6, deadline=None)
@@ -142,7 +146,9 @@ def test_the_log_likelihood_never_decreases(seed: int, k: int) -> None:
     fit = cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=k, seed=seed, restarts=2)
     trace = np.asarray(fit.trace)
     assert np.all(np.diff(trace) >= -1e-9 * np.abs(trace[1:]))
-    assert fit.log_likelihood == max(fit.restart_log_likelihoods)
+    # the best restart is kept, and the exact phase after it only raises its log-likelihood
+    assert fit.restart_log_likelihoods[fit.restart] == max(fit.restart_log_likelihoods)
+    assert fit.log_likelihood >= max(fit.restart_log_likelihoods) * (1 + 1e-12)  # to rounding (LL < 0)
 
 
 def test_the_result_is_seeded_and_its_labels_do_not_depend_on_cluster_numbering(tiny: MDP) -> None:
@@ -159,15 +165,21 @@ def test_the_result_is_seeded_and_its_labels_do_not_depend_on_cluster_numbering(
         np.testing.assert_array_equal(shuffled[:, canonical_order(shuffled)], one.posterior)
 
 
-def test_kmeans_finds_well_separated_groups_whatever_the_seed() -> None:
+def test_kmeans_starts_are_distinct_partitions_the_best_first() -> None:
     # two pairs of tight groups, the pairs far apart: a single k-means++ seeding puts two centres in one group
-    # about one time in eight (two groups then share one), the best of several runs every time
+    # in about one run of six (two groups then share one); the best of the runs is theirs every time
     rng = np.random.default_rng(0)
     centres = np.array([[0.0, 0.0], [0.6, 0.0], [5.0, 0.0], [5.6, 0.0]])
     points = np.repeat(centres, 25, axis=0) + rng.normal(0.0, 0.1, (100, 2))
     truth = np.repeat(np.arange(4), 25)
-    for seed in range(50):
-        assert adjusted_rand_index(truth, kmeans(points, 4, np.random.default_rng(seed))) == 1.0
+    for seed in range(30):
+        starts = kmeans_starts(points, 4, 3, np.random.default_rng(seed))
+        assert adjusted_rand_index(truth, starts[0]) == 1.0
+        assert len({partition_key(labels) for labels in starts}) == len(starts)
+        inertia = [sum(((points[labels == c] - points[labels == c].mean(axis=0)) ** 2).sum() for c in range(4))
+                   for labels in starts]
+        assert inertia == sorted(inertia)
+    assert partition_key(np.array([2, 2, 0, 1])) == partition_key(np.array([0, 0, 1, 2])) == (0, 0, 1, 2)
 
 
 def test_feature_experts_draw_from_the_demos_stream() -> None:
