@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -14,7 +15,7 @@ from typer.main import get_command
 from typer.testing import CliRunner
 
 from irlx.cli import app
-from tests.helpers_learn import cli_command, cli_env
+from tests.helpers_learn import cli_command, cli_env, run_cli
 
 runner = CliRunner()
 
@@ -349,3 +350,18 @@ def test_result_tables_fit_80_columns(tmp_path: Path) -> None:
     for args in (["mdp", "list"], ["mdp", "show", "g"], ["demo", "list"], ["demo", "show", "d"],
                  ["library", "list", "g"], ["library", "show", "g"]):
         wide_run(args, stores["table"])
+
+
+@pytest.mark.parametrize("json_flag", [[], ["--json"]])
+def test_a_reader_that_goes_away_ends_the_command_quietly_with_sigpipes_status(tmp_path: Path, json_flag) -> None:
+    """``irlx mdp list | head -1`` where head has gone: status 141 (128 + SIGPIPE), no traceback, not 1 (a bug)."""
+    run_cli(["mdp", "create", "gridworld", "g", "--size", "3"], tmp_path)
+    reader, writer = os.pipe()
+    os.close(reader)  # the reader has gone before irlx writes its first line
+    try:
+        done = subprocess.run(cli_command(["mdp", "list", *json_flag], tmp_path), env=cli_env(), stdout=writer,
+                              stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(writer)
+    assert done.returncode == 141, done.stderr
+    assert done.stderr == ""

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -28,8 +29,20 @@ from typer.core import TyperArgument, TyperCommand, TyperGroup
 from irlx.errors import IrlxError, UsageError
 from irlx.store import Store
 
-out = Console(soft_wrap=True)
-err = Console(stderr=True)
+#: The status when the reader of stdout went away (``irlx library show g | head -1``): 128 + SIGPIPE, what a
+#: shell reports for a program that signal ends (docs/cli.md, "Exit statuses").
+BROKEN_PIPE = 141
+
+
+class _Console(Console):
+    """rich's console, whose closed-pipe exit is irlx's (rich's own exits 1, the status of a bug)."""
+
+    def on_broken_pipe(self) -> None:
+        raise BrokenPipeError
+
+
+out = _Console(soft_wrap=True)
+err = _Console(stderr=True)
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -63,6 +76,10 @@ def handled(command: F) -> F:
         except KeyboardInterrupt:
             say(INTERRUPTED)
             raise typer.Exit(130) from None
+        except BrokenPipeError:
+            # nothing more can reach the reader; stdout goes to /dev/null so the exit's own flush stays quiet
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise typer.Exit(BROKEN_PIPE) from None
 
     return wrapper  # type: ignore[return-value]
 
