@@ -22,8 +22,13 @@ from irlx.planning.operator import bellman_operator
 
 #: Evaluation sweeps between two policy improvements (docs/planning.md, "Sweeps").
 EVALUATION_SWEEPS = 12
-#: The same under a floor (Lemma 1), where the policy, not the evaluation, limits how fast the bound closes.
+#: The same under a floor (Lemma 1) from a cold start, where the policy, not the evaluation, limits how fast the
+#: bound closes.
 FLOOR_SWEEPS = 10
+#: Sweeps between improvements while a warm-started search under a floor is undecided (its lower bound below the
+#: floor): the upper bound that decides "discard" closes with each full backup far more than with sweeps
+#: (docs/planning.md, "Lemma 1's decision").
+DECIDING_SWEEPS = 2
 #: Relative width within which actions count as tied; ties go to the lowest action index.
 TIE_TOL = 1e-12
 #: Actions within this of the best, relative to the value scale ``max |R| / (1 - gamma)``, are tied too: the
@@ -175,6 +180,7 @@ class _Search:
         self.noise = NOISE_TOL * float(np.max(np.abs(self.reward))) / (1.0 - mdp.gamma)
         self.value_tol = VALUE_TOL * self.noise
         self.exact: _Exact | None = None
+        self.warm = start is not None
         if start is None and floor is not None:
             # min R / (1 - gamma) lies below every value, so the iterates rise monotonically (Lemma 1's bounds)
             self.values = np.full(mdp.n_states, self.reward.min() / (1.0 - mdp.gamma))
@@ -270,7 +276,12 @@ class _Search:
     def sweep(self, policy: np.ndarray, best: np.ndarray) -> None:
         """Partial evaluation: a few sweeps of the greedy policy's own backup from the backed-up values."""
         self.exact, self.previous = None, policy
-        count = EVALUATION_SWEEPS if self.floor is None else FLOOR_SWEEPS
+        if self.floor is None:
+            count = EVALUATION_SWEEPS
+        elif not self.warm:
+            count = FLOOR_SWEEPS
+        else:  # a warm start's Lemma 1 decision: few sweeps until the lower bound clears the floor ("keep")
+            count = DECIDING_SWEEPS if self.mdp.alpha @ best < self.floor else EVALUATION_SWEEPS
         self.values = self.op.evaluate_partially(policy, self.reward, self.base, best, count)
         self.sweeps += count
 
