@@ -153,8 +153,8 @@ def labelled_set(source: DemoSet, fit: Clustering, params: dict[str, object]) ->
     """The source's trajectories labelled ``cluster-0 ...`` by their most probable cluster, posteriors kept.
 
     A cluster that is no trajectory's most probable one cannot be a strategy of a demo set:
-    it is dropped, with its column of the posteriors (the rest renormalised), and so from
-    the returned clustering.
+    it is dropped, with its column of the posteriors and its share (the rest renormalised, so
+    the shares still sum to 1), and so from the returned clustering.
     """
     assignment = fit.assignment
     kept = np.unique(assignment)  # the canonical order numbers clusters with members first
@@ -163,5 +163,7 @@ def labelled_set(source: DemoSet, fit: Clustering, params: dict[str, object]) ->
     labels = tuple(f"cluster-{c}" for c in range(kept.size))
     demos = DemoSet(source.trajectories, np.searchsorted(kept, assignment), labels, source.fingerprint,
                     params=params, posterior=posterior)
-    clusters = tuple(fit.clusters[c] for c in kept)
+    total = float(sum(fit.clusters[c].share for c in kept))
+    clusters = tuple(replace(fit.clusters[c], share=fit.clusters[c].share / total if total > 0 else 1.0 / kept.size)
+                     for c in kept)
     return demos, replace(fit, posterior=posterior, clusters=clusters)

@@ -26,6 +26,7 @@ from irlx.cli.common import (
     out,
     print_json,
     print_rows,
+    say,
     table,
 )
 from irlx.cli.learning import _LearnProgress
@@ -153,6 +154,10 @@ def demo_cluster(
         outcome = api.cluster(open_store(store), mdp, demos, new, strategies=wanted, max_strategies=max_strategies,
                               library=library, restarts=restarts, max_iter=max_iter, tol=tol, epsilon=epsilon,
                               transfer=not no_transfer, seed=seed, force=force, progress=progress)
+    kept = outcome.clustering.n_strategies
+    if isinstance(wanted, int) and kept < wanted:
+        say(f"irlx: {wanted - kept} of the {wanted} clusters asked for were no trajectory's most probable and "
+            f"were dropped; {kept} remain, their weights renormalised")
     if as_json:
         print_json(outcome.as_json())
         return
