@@ -164,3 +164,13 @@ def test_a_broken_lu_is_refused_not_returned(monkeypatch: pytest.MonkeyPatch) ->
 def test_bad_mu_tolerance_is_refused(tiny_mdp: MDP) -> None:
     with pytest.raises(ValueError, match="mu_tol"):
         optimal_policy(tiny_mdp, np.ones(tiny_mdp.n_features), mu_tol=0.0)
+
+
+def test_a_gamma_whose_rounding_alone_exceeds_the_tolerance_is_refused_saying_so() -> None:
+    """At gamma 0.99999 the occupancy check's rounding allowance (|d|_1 = 1e5) exceeds 1e-10: the error says why."""
+    from irlx.envs.gridworld import gridworld
+
+    mdp = gridworld(10, gamma=0.99999, seed=0)
+    with pytest.raises(SolverError, match="rounding of double precision alone"):
+        optimal_policy(mdp, np.array([1.0, 0, 0, 0, 0]))
+    assert optimal_policy(mdp, np.array([1.0, 0, 0, 0, 0]), mu_tol=1e-8).mu_bound <= 1e-8

@@ -324,7 +324,10 @@ class PolicySystems:
             if relative <= mu_tol:
                 return d, relative
             d = d + factor.solve(r, values=False)
-        raise SolverError(f"mu cannot be certified to a relative error of {mu_tol:.3g}: the LU reached {best:.3g}")
+        floor = self.mu_relative_bound(d, self.occupancy_rounding(d))
+        why = (f"; at gamma {self.mdp.gamma:.10g} the rounding of double precision alone allows {floor:.3g}, so a "
+               "smaller gamma (or a looser mu_tol in irlx.planning) is needed") if floor > 0.5 * mu_tol else ""
+        raise SolverError(f"mu cannot be certified to a relative error of {mu_tol:.3g}: the LU reached {best:.3g}{why}")
 
     # -- the values ----------------------------------------------------------------------------------------
 
