@@ -185,12 +185,8 @@ def cluster_demonstrations(
     comes from a cold solve and is stored (the no-transfer baseline, docs/algorithm.md section 3).
     The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
-    trajectories = np.asarray(trajectories)
-    _check_settings(trajectories, strategies, restarts, max_iter, tol)
-    library.check_model(mdp)
-    candidates = Candidates(mdp, trajectories, library, source)
+    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, restarts, max_iter, tol, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    sums = trajectory_feature_expectations(mdp, trajectories)
     return _refine(candidates, sums, _fit(candidates, sums, strategies, restarts, settings, _seed_sequence(seed)),
                    settings)
 
@@ -221,11 +217,8 @@ def choose_strategies(
     if max_strategies < 1:
         raise IrlxError(f"the most strategies to try must be at least 1, got {max_strategies}")
     top = min(max_strategies, trajectories.shape[0])
-    _check_settings(trajectories, top, restarts, max_iter, tol)
-    library.check_model(mdp)
-    candidates = Candidates(mdp, trajectories, library, source)
+    candidates, sums = _prepare(mdp, trajectories, library, top, restarts, max_iter, tol, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    sums = trajectory_feature_expectations(mdp, trajectories)
     streams = _seed_sequence(seed).spawn(top)
     fits = [_refine(candidates, sums, _fit(candidates, sums, k, restarts, settings, stream), settings)
             for k, stream in zip(range(1, top + 1), streams, strict=True)]
@@ -234,6 +227,14 @@ def choose_strategies(
         if reduced.log_likelihood > fits[smaller].log_likelihood:
             fits[smaller] = reduced
     return StrategyChoice(tuple(fits))
+
+
+def _prepare(mdp: MDP, trajectories: np.ndarray, library: Library, strategies: int, restarts: int, max_iter: int,
+             tol: float, source: str | None) -> tuple[Candidates, np.ndarray]:
+    """What every fit starts from, once the input is checked: the candidates and each trajectory's feature sums."""
+    _check_settings(trajectories, strategies, restarts, max_iter, tol)
+    library.check_model(mdp)
+    return Candidates(mdp, trajectories, library, source), trajectory_feature_expectations(mdp, trajectories)
 
 
 def _check_settings(trajectories: np.ndarray, strategies: int, restarts: int, max_iter: int, tol: float) -> None:
