@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from irlx.cluster_api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL, cluster  # noqa: F401 (the API's)
+from irlx.cluster_api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL, cluster, fitted_strategies  # noqa: F401
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import HullPoint, closest_point

@@ -5,10 +5,13 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from irlx.clustering import DEFAULT_MAX_ITER as DEFAULT_CLUSTER_ITER
 from irlx.clustering import (
     DEFAULT_MAX_STRATEGIES,
     DEFAULT_RESTARTS,
+    Clustering,
     ClusterProgress,
     choose_strategies,
     cluster_demonstrations,
@@ -25,7 +28,7 @@ from irlx.transfer import DEFAULT_EPSILON
 if TYPE_CHECKING:
     from irlx.store import Store
 
-__all__ = ["DEFAULT_CLUSTER_ITER", "DEFAULT_CLUSTER_TOL", "cluster"]
+__all__ = ["DEFAULT_CLUSTER_ITER", "DEFAULT_CLUSTER_TOL", "cluster", "fitted_strategies", "kept_log_likelihood"]
 
 
 def cluster(
@@ -91,12 +94,34 @@ def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name
     # ids the run added move to where the merge put them (others may have added policies meanwhile)
     moved = [replace(c, policy_id=c.policy_id + (first - len(snapshot) if c.policy_id >= len(snapshot) else 0))
              for c in fit.clusters]
-    fit = replace(fit, clusters=tuple(moved))
+    fitted = len(moved)
+    fit = replace(fit, clusters=tuple(moved), log_likelihood=kept_log_likelihood(fit))
     params = {"source": source_name, "clustered": {
-        "strategies": strategies, "library": library, "seed": settings["seed"], "restarts": settings["restarts"],
-        "log_likelihood": fit.log_likelihood, "iterations": fit.iterations}}
+        "strategies": strategies, "fitted_strategies": fitted, "library": library, "seed": settings["seed"],
+        "restarts": settings["restarts"], "log_likelihood": fit.log_likelihood, "iterations": fit.iterations}}
     demo_set, fit = labelled_set(source, fit, params)
     agreement = adjusted_rand_index(source.strategy, demo_set.strategy) if len(source.labels) > 1 else None
     store.save_demos(new, demo_set, mdp_name=mdp_name, overwrite=force)
     return ClusteredSet(new, mdp_name, library, demo_set, fit, list(range(first, first + len(added))), criterion,
                         agreement)
+
+
+def kept_log_likelihood(fit: Clustering) -> float:
+    """The log-likelihood of the mixture the labelled set keeps: ``fit``'s without the clusters no trajectory prefers.
+
+    With ``r_nc = pi_c p(tau_n | c) / Z_n`` the posterior and ``T`` the kept clusters' total share,
+    the kept mixture's ``sum_n log sum_{c kept} (pi_c / T) p(tau_n | c)`` is
+    ``log_likelihood + sum_n log sum_{c kept} r_nc - m log T``: exact from the posterior, and
+    ``fit.log_likelihood`` itself when every cluster is some trajectory's most probable.
+    """
+    kept = np.unique(fit.assignment)
+    if kept.size == fit.n_strategies:
+        return fit.log_likelihood
+    total = sum(fit.clusters[c].share for c in kept)
+    kept_posterior = fit.posterior[:, kept].sum(axis=1)  # at least 1/K: each trajectory's argmax is kept
+    return float(fit.log_likelihood + np.log(kept_posterior).sum() - fit.posterior.shape[0] * np.log(total))
+
+
+def fitted_strategies(outcome: ClusteredSet) -> int:
+    """How many clusters the written set's fit had before those no trajectory prefers were dropped."""
+    return int(outcome.demos.params["clustered"]["fitted_strategies"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +12,10 @@ from typer.testing import CliRunner
 
 from irlx import api
 from irlx.demos import DemoSet
+from irlx.library import Library
 from irlx.partitions import adjusted_rand_index
 from irlx.store import Store
+from tests.conftest import random_mdp
 
 runner = CliRunner()
 
@@ -129,3 +132,67 @@ def test_clusters_that_no_trajectory_prefers_are_dropped_with_the_kept_weights_s
     assert sum(s["weight"] for s in strategies) == pytest.approx(1.0)
     if len(strategies) < 2:
         assert "dropped" in result.stderr
+
+
+def two_trajectories(tmp_path: Path) -> Path:
+    """A store whose two trajectories both prefer one cluster of a K = 2 fit (one of them is a single state)."""
+    root = tmp_path / "store"
+    ok("mdp", "create", "gridworld", "g", "--size", "3", "--features", "2", store=root)
+    csv = tmp_path / "two.csv"
+    csv.write_text("strategy,episode,t,state\na,0,0,0\na,0,1,1\nb,0,0,2\n")
+    ok("demo", "import", "g", "two", str(csv), store=root)
+    return root
+
+
+def test_auto_says_what_it_dropped_and_marks_the_k_it_fitted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A BIC choice with a cluster no trajectory prefers: said on stderr as for a fixed K, its row marked."""
+    from irlx import cluster_api
+    from irlx.clustering import StrategyChoice, cluster_demonstrations
+
+    root = two_trajectories(tmp_path)
+    target = Store.open(root)
+    mdp, (source, _) = target.load_model("g"), target.load_demos("two")
+    library = target.load_or_empty_library("g", mdp, "default")
+    one, two = (cluster_demonstrations(mdp, source.trajectories, library, strategies=k) for k in (1, 2))
+    assert len(set(two.assignment)) == 1  # the case: one of the two clusters is no trajectory's most probable
+    two = replace(two, log_likelihood=one.log_likelihood + 10.0)  # BIC's choice, whatever the fits' own numbers
+    monkeypatch.setattr(cluster_api, "choose_strategies", lambda *args, **kwargs: StrategyChoice((one, two)))
+    result = invoke("demo", "cluster", "g", "two", "c", "-k", "auto", "--max-strategies", "2", store=root)
+    assert result.exit_code == 0, result.output
+    assert "1 of the 2 clusters BIC chose was no trajectory's most probable and was dropped" in result.stderr
+    rows = {line.split()[0]: line.split()[2:] for line in result.stdout.splitlines() if line[:1] in ("1", "2")}
+    assert rows == {"1": [], "2": ["chosen;", "1", "dropped,", "1", "written"]}
+    assert Store.open(root).load_demos("c")[0].labels == ("cluster-0",)
+
+
+def test_the_written_log_likelihood_is_that_of_the_clusters_kept() -> None:
+    """Dropping a cluster: the kept mixture's log-likelihood from the posterior equals the sum over its clusters."""
+    from irlx.cluster_api import kept_log_likelihood
+    from irlx.clustering import Clustering, ClusterModel
+
+    rng = np.random.default_rng(0)
+    likelihoods = rng.uniform(0.1, 1.0, size=(6, 3))
+    likelihoods[:, 2] *= 0.01  # the third cluster is no trajectory's most probable
+    shares = np.array([0.5, 0.3, 0.2])
+    joint = likelihoods * shares
+    posterior = joint / joint.sum(axis=1, keepdims=True)
+    clusters = tuple(ClusterModel(float(p), 0, np.ones(2) / 2, 1.0, np.zeros(2)) for p in shares)
+    fit = Clustering(posterior, clusters, float(np.log(joint.sum(axis=1)).sum()), (), 0, (),
+                     Library.empty("x", random_mdp(0, n_states=3, n_actions=2, n_features=2)))
+    kept = shares[:2] / shares[:2].sum()
+    assert kept_log_likelihood(fit) == pytest.approx(float(np.log(likelihoods[:, :2] @ kept).sum()), rel=1e-12)
+    assert kept_log_likelihood(replace(fit, posterior=posterior[:, :2] / posterior[:, :2].sum(1, keepdims=True),
+                                       clusters=clusters[:2])) == fit.log_likelihood  # nothing dropped: unchanged
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["-k", "2", "--no-transfer", "--epsilon", "0.2"], "--epsilon"),
+    (["-k", "2", "--max-strategies", "3"], "--max-strategies"),
+])
+def test_options_that_do_not_apply_are_refused(store: Path, args: list[str], fragment: str) -> None:
+    before = snapshot(store)
+    result = invoke("demo", "cluster", "g", "d", "c", *args, store=store)
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0] and "give one" in lines[0], result.stderr
+    assert snapshot(store) == before

@@ -13,7 +13,6 @@ from irlx.cli.common import (
     NAME,
     NUMBER,
     TEXT,
-    WORD,
     JsonOpt,
     LibraryOpt,
     ModelArg,
@@ -121,16 +120,16 @@ def demo_cluster(
     demos: Annotated[str, typer.Argument(help="Demo set (name or .csv path) whose labels, if any, are ignored.")],
     new: NewNameArg,
     strategies: StrategiesOpt,
-    max_strategies: Annotated[int, typer.Option(help="With --strategies auto: the largest K tried.")]
-        = DEFAULT_MAX_STRATEGIES,
+    max_strategies: Annotated[int | None, typer.Option(
+        help=f"With --strategies auto: the largest K tried [{DEFAULT_MAX_STRATEGIES}].", show_default=False)] = None,
     library: LibraryOpt = DEFAULT_LIBRARY,
     restarts: Annotated[int, typer.Option(help="EM restarts per K, each from its own seed; the best is kept.")]
         = DEFAULT_RESTARTS,
     max_iter: Annotated[int, typer.Option(help="EM iterations at most per restart.")] = DEFAULT_CLUSTER_ITER,
     tol: Annotated[float, typer.Option(help="Stop when an iteration raises the log-likelihood by at most this "
                                             "fraction of it.")] = DEFAULT_CLUSTER_TOL,
-    epsilon: Annotated[float, typer.Option(help="Epsilon of the library's epsilon-better search.")]
-        = DEFAULT_EPSILON,
+    epsilon: Annotated[float | None, typer.Option(
+        help=f"Epsilon of the library's epsilon-better search [{DEFAULT_EPSILON}].", show_default=False)] = None,
     no_transfer: Annotated[bool, typer.Option("--no-transfer", help="Cold solves, every policy stored (baseline).")]
         = False,
     seed: Annotated[int, typer.Option(help="Seed of the restarts' starting partitions and the learner.")] = 0,
@@ -150,23 +149,34 @@ def demo_cluster(
             wanted = int(str(wanted))
         except ValueError:
             raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}") from None
+    # options that do not apply are refused, not ignored, as `irlx learn` refuses them
+    if no_transfer and epsilon is not None:
+        raise UsageError("--epsilon belongs to the library's epsilon-better search; --no-transfer solves every "
+                         "policy cold and keeps it: give one")
+    if wanted != "auto" and max_strategies is not None:
+        raise UsageError(f"--max-strategies bounds the K that --strategies auto tries; --strategies {wanted} "
+                         "fixes K: give one")
     with _ClusterProgress(enabled=not as_json, max_iter=max_iter) as progress:
-        outcome = api.cluster(open_store(store), mdp, demos, new, strategies=wanted, max_strategies=max_strategies,
-                              library=library, restarts=restarts, max_iter=max_iter, tol=tol, epsilon=epsilon,
+        outcome = api.cluster(open_store(store), mdp, demos, new, strategies=wanted,
+                              max_strategies=DEFAULT_MAX_STRATEGIES if max_strategies is None else max_strategies,
+                              library=library, restarts=restarts, max_iter=max_iter, tol=tol,
+                              epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
                               transfer=not no_transfer, seed=seed, force=force, progress=progress)
-    kept = outcome.clustering.n_strategies
-    if isinstance(wanted, int) and kept < wanted:
-        say(f"irlx: {wanted - kept} of the {wanted} clusters asked for were no trajectory's most probable and "
-            f"were dropped; {kept} remain, their weights renormalised")
+    fitted, kept = api.fitted_strategies(outcome), outcome.clustering.n_strategies
+    if kept < fitted:
+        dropped, which = fitted - kept, "asked for" if wanted != "auto" else "BIC chose"
+        were = "was" if dropped == 1 else "were"
+        say(f"irlx: {dropped} of the {fitted} clusters {which} {were} no trajectory's most probable and {were} "
+            f"dropped; {kept} written, {'its weight' if kept == 1 else 'their weights'} renormalised")
     if as_json:
         print_json(outcome.as_json())
         return
     document = outcome.as_json()
     if outcome.criterion is not None:
-        chosen = outcome.clustering.n_strategies
-        criteria = table(("K", NUMBER), ("BIC", NUMBER), ("", WORD), title="BIC on the trajectory log-likelihood")
+        criteria = table(("K", NUMBER), ("BIC", NUMBER), ("", TEXT), title="BIC on the trajectory log-likelihood")
+        mark = "chosen" if kept == fitted else f"chosen; {fitted - kept} dropped, {kept} written"
         for k, value in outcome.criterion.items():
-            criteria.add_row(str(k), f"{value:.1f}", "chosen" if k == chosen else "")
+            criteria.add_row(str(k), f"{value:.1f}", mark if k == fitted else "")
         out.print(criteria)
     clusters = table(("strategy", NAME), ("episodes", NUMBER), ("weight", NUMBER), ("beta", NUMBER),
                      ("reward weight", TEXT), title=f"{new} (from {demos} on model {mdp})")
