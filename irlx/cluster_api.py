@@ -23,6 +23,7 @@ from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.limits import check_seed
 from irlx.model import MDP
 from irlx.partitions import ClusteredSet, adjusted_rand_index, labelled_set
+from irlx.streams import EM, seed_sequence
 from irlx.transfer import DEFAULT_EPSILON
 
 if TYPE_CHECKING:
@@ -52,7 +53,8 @@ def cluster(
     """Cluster the trajectories of ``demos`` into ``strategies`` (a number, or ``"auto"``: by BIC) as set ``new``.
 
     The policies EM adds go into the stored library, merged under its lock as ``learn``
-    merges; ``irlx learn MDP NEW`` then learns the clusters from them.
+    merges; ``irlx learn MDP NEW`` then learns the clusters from them. EM draws from ``seed``'s
+    own ``em`` stream (:mod:`irlx.streams`), unrelated to ``demo generate``'s or ``learn``'s.
     """
     if strategies != "auto" and isinstance(strategies, (str, bool)):
         raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}")
@@ -67,13 +69,14 @@ def cluster(
         for path in (store.demos_path(new), store.library_path(mdp_name, library)):
             store.check_writable(path)  # refuse a read-only store before computing
         return _cluster(store, mdp_name, mdp, source, demos_source(store, demos), new, strategies=strategies,
-                        max_strategies=max_strategies, library=library, force=force,
+                        max_strategies=max_strategies, library=library, force=force, seed=seed,
                         settings={"restarts": restarts, "max_iter": max_iter, "tol": tol, "epsilon": epsilon,
-                                  "transfer": transfer, "seed": seed, "source": new, "progress": progress})
+                                  "transfer": transfer, "seed": seed_sequence(seed, EM), "source": new,
+                                  "progress": progress})
 
 
 def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name: str, new: str, *,
-             strategies: int | str, max_strategies: int, library: str, force: bool,
+             strategies: int | str, max_strategies: int, library: str, force: bool, seed: int,
              settings: dict[str, Any]) -> ClusteredSet:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     criterion = None
@@ -97,7 +100,7 @@ def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name
     fitted = len(moved)
     fit = replace(fit, clusters=tuple(moved), log_likelihood=kept_log_likelihood(fit))
     params = {"source": source_name, "clustered": {
-        "strategies": strategies, "fitted_strategies": fitted, "library": library, "seed": settings["seed"],
+        "strategies": strategies, "fitted_strategies": fitted, "library": library, "seed": seed,
         "restarts": settings["restarts"], "log_likelihood": fit.log_likelihood, "iterations": fit.iterations}}
     demo_set, fit = labelled_set(source, fit, params)
     agreement = adjusted_rand_index(source.strategy, demo_set.strategy) if len(source.labels) > 1 else None

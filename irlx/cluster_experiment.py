@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from irlx import streams
 from irlx.clustering import choose_strategies, cluster_demonstrations
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
@@ -34,6 +35,8 @@ from irlx.store.files import check_writable, make_folder
 from irlx.transfer import learn_strategies
 
 KIND = "clustering"
+#: Which random draws a record was made with: 2, the purpose streams of :mod:`irlx.streams` (docs/clustering.md).
+RANDOM_STREAMS = 2
 
 
 def is_clustering(path: str | Path) -> bool:
@@ -175,14 +178,17 @@ def pending(config: dict[str, Any], root: str | Path = "results", *, force: bool
 def run_one(config: dict[str, Any], repetition: int, demos: int) -> dict[str, Any]:
     """One run: model, feature experts' demonstrations, clustering, and both sets learned."""
     model, cluster_cfg = config["model"], config.get("clustering", {})
-    seed = int(config["seed"]) + 1000 * repetition
-    model_seed, demo_seed, cluster_seed, learn_seed = np.random.SeedSequence(seed).generate_state(4)
+    # the purpose streams of the other experiments (docs/experiments.md, "Random streams"): the model of
+    # repetition r is built with seed + r, unit (r, demos) is the root of its demos, EM and learner streams
+    seed = int(config["seed"])
+    unit_root = streams.root(seed, repetition, demos)
     mdp = gridworld(int(model["size"]), n_features=int(model["features"]), success=float(model.get("success", 0.7)),
-                    gamma=float(model.get("gamma", 0.9)), seed=int(model_seed))
-    source = feature_expert_demos(mdp, demos=demos, length=int(config["demos"]["length"]), seed=int(demo_seed))
+                    gamma=float(model.get("gamma", 0.9)), seed=seed + repetition)
+    source = feature_expert_demos(mdp, demos=demos, length=int(config["demos"]["length"]), seed=unit_root)
     epsilon = float(cluster_cfg.get("epsilon", 0.1))
     began = time.perf_counter()
-    settings = {"restarts": int(cluster_cfg.get("restarts", 4)), "epsilon": epsilon, "seed": int(cluster_seed)}
+    settings = {"restarts": int(cluster_cfg.get("restarts", 4)), "epsilon": epsilon,
+                "seed": streams.seed_sequence(unit_root, streams.EM)}
     strategies = cluster_cfg.get("strategies", "auto")
     if strategies == "auto":
         choice = choose_strategies(mdp, source.trajectories, Library.empty("em", mdp),
@@ -198,13 +204,14 @@ def run_one(config: dict[str, Any], repetition: int, demos: int) -> dict[str, An
     np.add.at(confusion, (source.strategy, assignment), 1)
     exact = {i: feature_expectations(mdp, optimal_policy(mdp, np.eye(mdp.n_features)[i]).policy)
              for i in range(mdp.n_features)}
-    labelled = _learn(mdp, source.trajectories, source.strategy, exact, source.strategy, epsilon, int(learn_seed))
-    clustered = _learn(mdp, source.trajectories, assignment, exact, source.strategy, epsilon, int(learn_seed))
+    labelled = _learn(mdp, source.trajectories, source.strategy, exact, source.strategy, epsilon, unit_root)
+    clustered = _learn(mdp, source.trajectories, assignment, exact, source.strategy, epsilon, unit_root)
     floor = [float(np.linalg.norm(empirical_feature_expectations(mdp, source.trajectories[source.strategy == i])
                                   - exact[i])) for i in range(mdp.n_features)]
     return {
         "experiment": config["name"], "preset": config["preset"], "config": _settings_of(config),
-        "repetition": repetition, "demos": demos, "seed": seed, "trajectories": source.n_trajectories,
+        "repetition": repetition, "demos": demos, "seed": seed, "model_seed": seed + repetition,
+        "trajectories": source.n_trajectories,
         "strategies": fit.n_strategies, "criterion": None if criterion is None else {str(k): v for k, v in
                                                                                     criterion.items()},
         "ari": adjusted_rand_index(source.strategy, assignment), "confusion": confusion.tolist(),
@@ -215,7 +222,7 @@ def run_one(config: dict[str, Any], repetition: int, demos: int) -> dict[str, An
 
 
 def _learn(mdp: MDP, trajectories: np.ndarray, labels: np.ndarray, exact: dict[int, np.ndarray],
-           truth: np.ndarray, epsilon: float, seed: int) -> dict[str, float]:
+           truth: np.ndarray, epsilon: float, seed: streams.Seed) -> dict[str, float]:
     """Learn one strategy per label from an empty library; mean errors against its demos and its expert."""
     experts = [Expert(StrategyKey(KIND, str(c)), empirical_feature_expectations(mdp, trajectories[labels == c]))
                for c in np.unique(labels)]
@@ -234,6 +241,7 @@ def _settings_of(config: dict[str, Any]) -> str:
     """What a record depends on, as a string (records of other settings are stale)."""
     relevant = {k: v for k, v in config.items() if k not in ("repetitions", "demos", "source")}
     relevant["length"] = config["demos"]["length"]
+    relevant["streams"] = RANDOM_STREAMS  # records of the earlier draws are stale too
     return json.dumps(relevant, sort_keys=True)
 
 

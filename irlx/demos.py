@@ -19,7 +19,7 @@ from irlx.errors import DemoError, FingerprintError
 from irlx.model import MDP
 from irlx.planning import optimal_policy
 from irlx.sampling import empirical_feature_expectations, sample_trajectories
-from irlx.streams import DEMOS, EXPERTS, stream
+from irlx.streams import DEMOS, EXPERTS, Seed, stream
 
 CSV_COLUMNS = ("strategy", "episode", "t", "state")
 
@@ -137,7 +137,7 @@ def generate_demos(
     )
 
 
-def feature_expert_demos(mdp: MDP, *, demos: int, length: int, seed: int = 0) -> DemoSet:
+def feature_expert_demos(mdp: MDP, *, demos: int, length: int, seed: Seed = 0) -> DemoSet:
     """One expert per feature, each optimal for that feature alone (``w = e_i``), labelled ``feature-i``.
 
     Expert ``i`` samples ``demos`` trajectories of ``length`` steps from child ``i`` of ``seed``'s
@@ -152,7 +152,15 @@ def feature_expert_demos(mdp: MDP, *, demos: int, length: int, seed: int = 0) ->
     labels = tuple(f"feature-{i}" for i in range(k))
     return DemoSet(np.concatenate(trajectories), np.repeat(np.arange(k), demos), labels, mdp.fingerprint,
                    expert_weights=np.eye(k),
-                   params={"experts": k, "demos": demos, "length": length, "seed": seed, "source": "feature-experts"})
+                   params={"experts": k, "demos": demos, "length": length, "seed": _seed_record(seed),
+                           "source": "feature-experts"})
+
+
+def _seed_record(seed: Seed) -> int | dict[str, Any]:
+    """A seed as JSON: the number, or a ``SeedSequence``'s entropy and spawn key (an experiment unit's root)."""
+    if isinstance(seed, np.random.SeedSequence):
+        return {"entropy": seed.entropy, "spawn_key": list(seed.spawn_key)}
+    return int(seed)
 
 
 def random_expert_weights(mdp: MDP, experts: int, rng: np.random.Generator) -> np.ndarray:

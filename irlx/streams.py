@@ -39,8 +39,10 @@ NOISE_FLOOR = "noise-floor"
 HOLE_COUNTS = "hole-counts"
 #: episodes drawn by ``irlx render``
 RENDER = "render"
+#: EM clustering's draws: the restarts' k-means starts and the library search inside its M-steps
+EM = "em"
 
-PURPOSES = (MODEL, EXPERTS, DEMOS, LEARNER, EVALUATION, TEST_MIXTURES, NOISE_FLOOR, HOLE_COUNTS, RENDER)
+PURPOSES = (MODEL, EXPERTS, DEMOS, LEARNER, EVALUATION, TEST_MIXTURES, NOISE_FLOOR, HOLE_COUNTS, RENDER, EM)
 
 
 Seed = int | np.random.SeedSequence

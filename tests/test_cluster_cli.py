@@ -196,3 +196,19 @@ def test_options_that_do_not_apply_are_refused(store: Path, args: list[str], fra
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0] and "give one" in lines[0], result.stderr
     assert snapshot(store) == before
+
+
+def test_em_draws_from_the_seeds_own_em_stream(store: Path) -> None:
+    """``--seed S`` seeds EM with S's ``em`` purpose stream, not the seed's root that other purposes spawn from."""
+    from irlx.clustering import cluster_demonstrations
+    from irlx.streams import EM, seed_sequence
+
+    target = Store.open(store)
+    mdp, (source, _) = target.load_model("g"), target.load_demos("d")
+    outcome = api.cluster(target, "g", "d", "c", strategies=3, library="fresh", seed=7)
+    fit = cluster_demonstrations(mdp, source.trajectories, Library.empty("x", mdp), strategies=3,
+                                 seed=seed_sequence(7, EM), source="c")
+    np.testing.assert_array_equal(outcome.demos.strategy, fit.assignment)
+    np.testing.assert_allclose(outcome.clustering.posterior, fit.posterior, rtol=1e-12, atol=1e-15)
+    assert [c.beta for c in outcome.clustering.clusters] == [c.beta for c in fit.clusters]
+    assert outcome.demos.params["clustered"]["seed"] == 7

@@ -36,3 +36,45 @@ def test_fast_preset_logs_records_and_reports_them(tmp_path: Path) -> None:
     table = (results / "clustering.md").read_text()
     assert "| 3 |" in table and "| 6 |" in table and (results / "clustering_confusion.png").stat().st_size > 0
 
+
+
+def test_a_run_draws_its_model_demos_and_em_from_the_units_purpose_streams(monkeypatch) -> None:
+    """As the other experiments: model seed + r, demos and EM from unit (r, m)'s own streams (docs/experiments.md)."""
+    from irlx import cluster_experiment, streams
+    from irlx.demos import feature_expert_demos
+    from irlx.envs.gridworld import gridworld
+
+    seen = {}
+    real = cluster_experiment.cluster_demonstrations
+
+    def spy(mdp, trajectories, library, **settings):
+        seen.update(mdp=mdp, trajectories=trajectories, seed=settings["seed"])
+        return real(mdp, trajectories, library, **settings)
+
+    monkeypatch.setattr(cluster_experiment, "cluster_demonstrations", spy)
+    config = load(EXPERIMENT, fast=True)
+    model, seed = config["model"], config["seed"]
+    record = cluster_experiment.run_one(config, 1, 3)
+    rebuilt = gridworld(model["size"], n_features=model["features"], seed=seed + 1)  # `mdp create --seed` rebuilds it
+    assert seen["mdp"].fingerprint == rebuilt.fingerprint and record["model_seed"] == seed + 1
+    unit = streams.root(seed, 1, 3)
+    demos = feature_expert_demos(rebuilt, demos=3, length=config["demos"]["length"], seed=unit)
+    np.testing.assert_array_equal(seen["trajectories"], demos.trajectories)
+    em = streams.seed_sequence(unit, streams.EM)
+    assert (seen["seed"].entropy, seen["seed"].spawn_key) == (em.entropy, em.spawn_key)
+
+
+def test_records_of_the_earlier_random_draws_are_rerun(tmp_path: Path) -> None:
+    """A record logged before the purpose streams (its config without ``streams``) is not taken as done."""
+    from irlx.cluster_experiment import _settings_of, pending
+
+    config = load(EXPERIMENT, fast=True)
+    earlier = json.loads(_settings_of(config))
+    del earlier["streams"]
+    log = tmp_path / config["name"] / "runs.jsonl"
+    log.parent.mkdir()
+    log.write_text("".join(json.dumps({"config": json.dumps(c, sort_keys=True), "demos": m}) + "\n"
+                           for c in (earlier,) for m in config["demos"]["counts"]))
+    assert pending(config, tmp_path) == len(config["demos"]["counts"])  # the earlier records: all to run again
+    log.write_text(json.dumps({"config": _settings_of(config), "demos": 3}) + "\n")
+    assert pending(config, tmp_path) == len(config["demos"]["counts"]) - 1
