@@ -27,6 +27,7 @@ from rich.table import Table
 from typer.core import TyperArgument, TyperCommand, TyperGroup
 
 from irlx.errors import IrlxError, UsageError
+from irlx.planning import MU_TOL
 from irlx.store import Store
 
 #: The status when the reader of stdout went away (``irlx library show g | head -1``): 128 + SIGPIPE, what a
@@ -58,6 +59,11 @@ WaitOpt = Annotated[float | None, typer.Option(
     "--wait", metavar="SECONDS", show_default=False,
     help="Give up after SECONDS waiting for another irlx process to release the model or library "
          "(default: wait as long as it takes).")]
+
+MuTolOpt = Annotated[float | None, typer.Option(
+    "--mu-tol", envvar="IRLX_MU_TOL", metavar="REL", show_default=False,
+    help=f"The relative error every solve certifies mu to [{MU_TOL:g}]; gamma near 1 needs a looser one "
+         "(`irlx mdp create` says when).")]
 
 
 INTERRUPTED = "irlx: interrupted; the store is unchanged by the unfinished command"
@@ -94,9 +100,9 @@ def say(line: str) -> None:
     sys.stderr.flush()
 
 
-def open_store(store: Path | None, wait: float | None = None) -> Store:
-    """The store, telling stderr when a lock has been waited on for a second."""
-    return Store.open(store, wait=wait, on_wait=lambda message: say(f"irlx: {message}"))
+def open_store(store: Path | None, wait: float | None = None, mu_tol: float | None = None) -> Store:
+    """The store, telling stderr when a lock has been waited on for a second; its models' solves to ``mu_tol``."""
+    return Store.open(store, wait=wait, on_wait=lambda message: say(f"irlx: {message}"), mu_tol=mu_tol)
 
 
 def vector(text: str, what: str) -> list[float]:

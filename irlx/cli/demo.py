@@ -16,6 +16,7 @@ from irlx.cli.common import (
     JsonOpt,
     LibraryOpt,
     ModelArg,
+    MuTolOpt,
     StoreOpt,
     Typer,
     err,
@@ -66,12 +67,13 @@ def demo_generate(
              f" [{DEFAULT_MAX_CANDIDATES}].", show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Seed of the weights and the sampling.")] = 0,
     force: ForceOpt = False,
+    mu_tol: MuTolOpt = None,
     store: StoreOpt = None,
 ) -> None:
     """Random experts, each demonstrating trajectories from its optimal policy (or mini-golf's hole experts)."""
-    demo_set = api.generate_demo_set(open_store(store), mdp, name, experts=experts, demos=demos, length=length,
-                                     hole_experts=hole_experts, candidates=candidates, seed=seed, force=force,
-                                     announce=err.status, min_sinks=min_sinks, min_share=min_share,
+    demo_set = api.generate_demo_set(open_store(store, mu_tol=mu_tol), mdp, name, experts=experts, demos=demos,
+                                     length=length, hole_experts=hole_experts, candidates=candidates, seed=seed,
+                                     force=force, announce=err.status, min_sinks=min_sinks, min_share=min_share,
                                      max_candidates=max_candidates)
     out.print(f"generated demo set [bold]{name}[/]: {len(demo_set.labels)} strategies x {demos} trajectories "
               f"of {demo_set.trajectories.shape[1]} steps on model {mdp}")
@@ -134,6 +136,7 @@ def demo_cluster(
         = False,
     seed: Annotated[int, typer.Option(help="Seed of the restarts' starting partitions and the learner.")] = 0,
     force: ForceOpt = False,
+    mu_tol: MuTolOpt = None,
     store: StoreOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -157,7 +160,7 @@ def demo_cluster(
         raise UsageError(f"--max-strategies bounds the K that --strategies auto tries; --strategies {wanted} "
                          "fixes K: give one")
     with _ClusterProgress(enabled=not as_json, max_iter=max_iter) as progress:
-        outcome = api.cluster(open_store(store), mdp, demos, new, strategies=wanted,
+        outcome = api.cluster(open_store(store, mu_tol=mu_tol), mdp, demos, new, strategies=wanted,
                               max_strategies=DEFAULT_MAX_STRATEGIES if max_strategies is None else max_strategies,
                               library=library, restarts=restarts, max_iter=max_iter, tol=tol,
                               epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,

@@ -17,6 +17,7 @@ from irlx.cli.common import (
     JsonOpt,
     LibraryOpt,
     ModelArg,
+    MuTolOpt,
     StoreOpt,
     WaitOpt,
     err,
@@ -42,11 +43,13 @@ def solve(
     start: Annotated[Path | None, typer.Option(help="Warm start from this policy (.npy of actions).")] = None,
     out_file: Annotated[Path | None, typer.Option("--out", help="Save the optimal policy (.npy).")] = None,
     tol: Annotated[float, typer.Option(help="Value tolerance before the exact optimality test.")] = 1e-8,
+    mu_tol: MuTolOpt = None,
     store: StoreOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The optimal policy for one reward, with its exact value and feature expectation."""
-    solution = api.solve(open_store(store), mdp, vector(weights, "--weights"), start=start, out=out_file, tol=tol)
+    solution = api.solve(open_store(store, mu_tol=mu_tol), mdp, vector(weights, "--weights"), start=start,
+                         out=out_file, tol=tol)
     if as_json:
         print_json({"policy": solution.policy.tolist(), "value": solution.value, "mu": solution.mu.tolist(),
                     "mu_bound": solution.mu_bound, "iterations": solution.iterations, "sweeps": solution.sweeps,
@@ -74,6 +77,7 @@ def learn(
         metavar="[segment|hull]",
         help="segment: Algorithm 1's projection; hull: move to the closest library point each iteration (far fewer "
              "solves).")] = "segment",
+    mu_tol: MuTolOpt = None,
     store: StoreOpt = None,
     as_json: JsonOpt = False,
     wait: WaitOpt = None,
@@ -89,7 +93,7 @@ def learn(
         raise UsageError(f"{given} belongs to Algorithm 1's transfer; --no-transfer learns without it: give one")
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
-        outcome = api.learn(open_store(store, wait), mdp, demos=demos, mus=mus, library=library,
+        outcome = api.learn(open_store(store, wait, mu_tol), mdp, demos=demos, mus=mus, library=library,
                             epsilon=DEFAULT_EPSILON if epsilon is None else epsilon, transfer=not no_transfer,
                             max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
     if as_json:

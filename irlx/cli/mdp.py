@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -25,9 +26,12 @@ from irlx.cli.common import (
     out,
     print_json,
     print_rows,
+    say,
     table,
 )
 from irlx.model import MDP
+from irlx.planning import MU_TOL, mu_rounding_floor
+from irlx.planning.certified import looser_mu_tol
 
 app = Typer(help="Create, import, inspect and remove models.")
 create_app = Typer(help="Build a built-in environment into the store.")
@@ -35,7 +39,16 @@ app.add_typer(create_app, name="create")
 
 NewNameArg = Annotated[str, typer.Argument(help="Name of the new model.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Replace a model of that name.")]
-GammaOpt = Annotated[float, typer.Option(help="Discount factor.")]
+GammaOpt = Annotated[float, typer.Option(help="Discount factor in (0, 1); near 1, solves need a looser --mu-tol.")]
+
+
+def _tolerance_notice(mdp: MDP) -> None:
+    """Say on stderr when this gamma leaves double precision too little room to certify mu to the default."""
+    floor = mu_rounding_floor(mdp)
+    if math.isfinite(floor) and floor > 0.5 * MU_TOL:
+        say(f"irlx: warning: at gamma {mdp.gamma:.10g} double precision certifies mu to a relative error of about "
+            f"{floor:.2g} at best, too near the default {MU_TOL:g} for solves to reach it: give solve, learn, "
+            f"demo generate and demo cluster --mu-tol {looser_mu_tol(floor)} (or set IRLX_MU_TOL)")
 
 
 def _summary(mdp: MDP, *, transitions: bool = False) -> str:
@@ -61,6 +74,7 @@ def create_gridworld(
     mdp, path = api.create_gridworld(open_store(store, wait), name, size=size, features=features, success=success,
                                      gamma=gamma, seed=seed, force=force)
     out.print(f"created model [bold]{name}[/]: {_summary(mdp)} ({path})")
+    _tolerance_notice(mdp)
 
 
 @create_app.command("minigolf")
@@ -79,6 +93,7 @@ def create_minigolf(
     mdp, path = api.create_minigolf(open_store(store, wait), name, field=field, gamma=gamma, seed=seed, force=force,
                                     announce=err.status)
     out.print(f"created model [bold]{name}[/]: {_summary(mdp, transitions=True)} ({path})")
+    _tolerance_notice(mdp)
 
 
 @create_app.command("gymnasium")
@@ -106,6 +121,7 @@ def create_gymnasium(
     alpha = ("estimated from seeded resets" if mdp.params["alpha"] == "estimated"
              else "the env's initial_state_distrib")
     out.print(f"created model [bold]{name}[/] from {env}: {_summary(mdp, transitions=True)}, alpha {alpha} ({path})")
+    _tolerance_notice(mdp)
 
 
 @app.command("import")
@@ -120,6 +136,7 @@ def mdp_import(
     """Import a model: P dense (A, S, S) or CSR parts of the stacked (A*S, S) matrix, phi, alpha, gamma."""
     mdp = api.import_model(open_store(store, wait), name, file, force=force)
     out.print(f"imported model [bold]{name}[/]: {_summary(mdp)}")
+    _tolerance_notice(mdp)
 
 
 @app.command("export")

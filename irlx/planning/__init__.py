@@ -11,7 +11,7 @@
 """
 
 from irlx.planning.cache import PlanningCache, planning_cache
-from irlx.planning.certified import MU_TOL, Certificate, PolicySystems
+from irlx.planning.certified import MU_TOL, Certificate, PolicySystems, model_mu_tol, mu_rounding_floor, use_mu_tol
 from irlx.planning.evaluation import (
     Evaluation,
     evaluate,
@@ -41,10 +41,13 @@ __all__ = [
     "feature_expectations",
     "fill_order",
     "mixture_feature_expectations",
+    "model_mu_tol",
+    "mu_rounding_floor",
     "occupancy",
     "optimal_policy",
     "optimal_policy_above",
     "ordered_systems",
     "planning_cache",
     "policy_value",
+    "use_mu_tol",
 ]

@@ -69,6 +69,43 @@ KRYLOV_GIVE_UP = 2
 _EPS = float(np.finfo(np.float64).eps)
 
 
+def use_mu_tol(mdp: MDP, mu_tol: float) -> None:
+    """Make ``mu_tol`` the tolerance of ``mdp``'s solves that ask for none (``--mu-tol``; :func:`model_mu_tol`).
+
+    Kept in the model's planning cache, so it lasts as long as this model object and touches no other.
+    """
+    if not (math.isfinite(mu_tol) and 0.0 < mu_tol < 1.0):
+        raise ValueError(f"mu_tol must be a relative error between 0 and 1, got {mu_tol}")
+    planning_cache(mdp).put("mu_tol", float(mu_tol))
+
+
+def model_mu_tol(mdp: MDP, mu_tol: float | None = None) -> float:
+    """``mu_tol`` if given, else the tolerance :func:`use_mu_tol` set for ``mdp``, else ``MU_TOL``."""
+    return mu_tol if mu_tol is not None else planning_cache(mdp).get("mu_tol", lambda: MU_TOL)
+
+
+def mu_rounding_floor(mdp: MDP) -> float:
+    """About the least relative error of mu that double precision lets a residual certify on ``mdp``.
+
+    :meth:`PolicySystems.occupancy_rounding` for an occupancy of mass ``1 / (1 - gamma)``, with
+    every state that some action reaches ``s'`` from counted in column ``s'`` (a bound over
+    policies), relative to the mu of an occupancy spread evenly over the states. It grows as
+    ``1 / (1 - gamma)``: about ``5e-10`` at gamma 0.99999 on the grid world, above the default
+    ``MU_TOL``; a solve that cannot reach its tolerance says so with the policy's own figure.
+    """
+    gamma = mdp.gamma
+    n = mdp.n_states
+    stacked = mdp.transitions.tocoo()  # row a*N + s, column s'
+    pairs = np.unique((stacked.row.astype(np.int64) % n) * n + stacked.col)  # each (s, s') once, whatever a
+    width = int(np.max(np.bincount(pairs % n, minlength=n), initial=0)) + 2
+    n_u = width * _EPS
+    mass = 1.0 / (1.0 - gamma)
+    absolute = n_u / (1.0 - n_u) * (1.0 + (1.0 + gamma) * mass) / (1.0 - gamma)
+    rows = mdp.features.sum(axis=1)
+    mean = float(rows.mean()) * mass
+    return float(rows.max()) * absolute / mean if mean > 0 else math.inf
+
+
 def sweeps_first(mdp: MDP) -> bool:
     """Whether ``mdp`` is evaluated by certified sweeps before any LU (more than ``DIRECT_MAX_STATES`` states)."""
     return mdp.n_states > DIRECT_MAX_STATES
@@ -325,8 +362,9 @@ class PolicySystems:
                 return d, relative
             d = d + factor.solve(r, values=False)
         floor = self.mu_relative_bound(d, self.occupancy_rounding(d))
-        why = (f"; at gamma {self.mdp.gamma:.10g} the rounding of double precision alone allows {floor:.3g}, so a "
-               "smaller gamma (or a looser mu_tol in irlx.planning) is needed") if floor > 0.5 * mu_tol else ""
+        why = "" if floor <= 0.5 * mu_tol else (
+            f"; at gamma {self.mdp.gamma:.10g} the rounding of double precision alone allows {floor:.3g}, so a "
+            f"looser tolerance (--mu-tol {looser_mu_tol(floor)}) or a smaller gamma is needed")
         raise SolverError(f"mu cannot be certified to a relative error of {mu_tol:.3g}: the LU reached {best:.3g}{why}")
 
     # -- the values ----------------------------------------------------------------------------------------
@@ -386,6 +424,11 @@ class PolicySystems:
     def _value_measure(self, r: np.ndarray) -> float:
         """``||r||_inf`` in the original value system of a residual ``r`` of the scaled one."""
         return float(np.max(np.abs(r) / self.scale, initial=0.0))
+
+
+def looser_mu_tol(floor: float) -> str:
+    """A tolerance a solve can certify where rounding allows ``floor``: the power of ten at least ten times it."""
+    return f"1e{math.ceil(math.log10(10.0 * floor))}"
 
 
 def _l1(r: np.ndarray) -> float:

@@ -16,7 +16,7 @@ import numpy as np
 
 from irlx.errors import SolverError
 from irlx.model import MDP, check_weights
-from irlx.planning.certified import MU_TOL, Certificate, PolicySystems, sweeps_first
+from irlx.planning.certified import Certificate, PolicySystems, model_mu_tol, sweeps_first
 from irlx.planning.evaluation import Evaluation, certified_mu, state_mu_of
 from irlx.planning.operator import bellman_operator
 
@@ -86,7 +86,7 @@ def optimal_policy(
     *,
     start: Start = None,
     tol: float = 1e-8,
-    mu_tol: float = MU_TOL,
+    mu_tol: float | None = None,
     max_iterations: int = 10_000,
 ) -> Solution:
     """The optimal deterministic policy for ``R = Phi w``, verified exactly.
@@ -97,7 +97,8 @@ def optimal_policy(
     LU) and accepted only if it is greedy for its own exact value (the policy-iteration
     optimality test); otherwise policy iteration goes on from there. The returned policy
     is thus optimal up to the tie width (``TIE_TOL``, ``NOISE_TOL``), and its ``mu`` certified:
-    its relative error is at most ``mu_tol``, bounded by the residual of the occupancy system
+    its relative error is at most ``mu_tol`` (None: the model's, :func:`~irlx.planning.use_mu_tol`), bounded by
+    the residual of the occupancy system
     (``Solution.mu_bound``). On large models the exact evaluations are certified sweeps
     rather than LUs (docs/planning.md, "Certified evaluation").
 
@@ -106,7 +107,7 @@ def optimal_policy(
     iteration starting from pi_init"; its occupancy is the first guess of the new policy's.
     Ties break towards the lowest action index.
     """
-    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=mu_tol, floor=None).run(max_iterations)
+    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=model_mu_tol(mdp, mu_tol), floor=None).run(max_iterations)
     assert solution is not None  # no floor: the search always ends with a solution
     return solution
 
@@ -118,7 +119,7 @@ def optimal_policy_above(
     *,
     start: Start = None,
     tol: float = 1e-8,
-    mu_tol: float = MU_TOL,
+    mu_tol: float | None = None,
     max_iterations: int = 10_000,
 ) -> Solution | None:
     """:func:`optimal_policy` if its value reaches ``floor``, else None: Lemma 1's decision.
@@ -132,7 +133,8 @@ def optimal_policy_above(
     decides Lemma 1 (eq. 4) for ``floor = V_init + epsilon``, at the cost of a few sweeps
     when the answer is "discard".
     """
-    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=mu_tol, floor=float(floor)).run(max_iterations)
+    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=model_mu_tol(mdp, mu_tol),
+                       floor=float(floor)).run(max_iterations)
     return None if solution is None or solution.value < floor else solution
 
 

@@ -11,6 +11,7 @@ Creating a name that exists fails atomically (a hard link, not a check then a re
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import re
 from collections.abc import Callable, Iterator
@@ -22,6 +23,7 @@ from irlx.demos import DemoSet
 from irlx.errors import ExistsError, FingerprintError, IrlxError, NotFoundError, StorageError, StoreError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.model import MDP
+from irlx.planning import use_mu_tol
 from irlx.store import codec
 from irlx.store.files import check_writable, locked, names_in, read_file, unlink_lock, write_store_file
 
@@ -59,16 +61,19 @@ class Store:
     """A store folder. Methods raise :class:`NotFoundError` for unknown names.
 
     ``wait`` bounds how long an operation waits for another process's lock (None: as long
-    as it takes); ``on_wait`` is told, once, when a wait has lasted a second.
+    as it takes); ``on_wait`` is told, once, when a wait has lasted a second. ``mu_tol``,
+    when given, is the relative error every solve on a model this store loads certifies mu
+    to (``--mu-tol``; :func:`irlx.planning.use_mu_tol`), instead of ``irlx.planning.MU_TOL``.
     """
 
     root: Path
     wait: float | None = None
     on_wait: Callable[[str], None] | None = None
+    mu_tol: float | None = None
 
     @classmethod
     def open(cls, root: str | Path | None = None, *, wait: float | None = None,
-             on_wait: Callable[[str], None] | None = None) -> Store:
+             on_wait: Callable[[str], None] | None = None, mu_tol: float | None = None) -> Store:
         """``root``, else ``$IRLX_STORE``, else ``./store``; created on first write, not here."""
         chosen = root if root is not None else os.environ.get(STORE_ENV) or DEFAULT_STORE
         path = Path(chosen)
@@ -76,7 +81,9 @@ class Store:
             raise StorageError(f"{path}: a file where the store's folder belongs")  # as for its sub-folders
         if wait is not None and not wait >= 0:
             raise IrlxError(f"--wait must be a number of seconds >= 0, got {wait}")
-        return cls(path, wait, on_wait)
+        if mu_tol is not None and not (math.isfinite(mu_tol) and 0.0 < mu_tol < 1.0):
+            raise IrlxError(f"--mu-tol must be a relative error between 0 and 1, got {mu_tol}")
+        return cls(path, wait, on_wait, mu_tol)
 
     # ---- paths and locks ---------------------------------------------------------------
     def model_path(self, name: str) -> Path:
@@ -148,7 +155,10 @@ class Store:
 
     def load_model(self, name: str) -> MDP:
         path = self._require(self.model_path(name), "model", name, "irlx mdp list")
-        return read_file(path, lambda f: codec.read_model(codec.Reader(f, path, "mdp")))
+        mdp = read_file(path, lambda f: codec.read_model(codec.Reader(f, path, "mdp")))
+        if self.mu_tol is not None:
+            use_mu_tol(mdp, self.mu_tol)
+        return mdp
 
     def model_names(self) -> list[str]:
         return _stored_names(self.root / "mdp")

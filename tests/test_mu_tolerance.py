@@ -1,0 +1,79 @@
+"""``--mu-tol``: a gamma near 1 is named at create time, and the commands that solve can loosen the tolerance.
+
+The reference is a dense solve of the occupancy system refined with residuals in extended
+precision (``np.longdouble``), which shares nothing with the certified routes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from irlx.cli import app
+from irlx.envs.gridworld import gridworld
+from irlx.planning import MU_TOL, evaluate, model_mu_tol, mu_rounding_floor, use_mu_tol
+from irlx.store import Store
+from tests.conftest import dense_policy_matrix
+
+runner = CliRunner()
+NEAR_ONE = 0.99999  # double precision certifies mu to about 5e-10 here, above MU_TOL = 1e-10
+
+
+def invoke(store: Path, *args: str, env: dict[str, str] | None = None):
+    return runner.invoke(app, [*args, "--store", str(store)], env=env)
+
+
+def exact_mu(mdp, policy: np.ndarray) -> np.ndarray:
+    """mu by a dense solve in double, refined with residuals in extended precision (classic mixed refinement)."""
+    A = np.eye(mdp.n_states) - mdp.gamma * dense_policy_matrix(mdp, policy).T
+    wide = A.astype(np.longdouble)
+    d = np.linalg.solve(A, mdp.alpha).astype(np.longdouble)
+    for _ in range(5):
+        residual = mdp.alpha.astype(np.longdouble) - wide @ d
+        d = d + np.linalg.solve(A, residual.astype(np.float64))
+    return np.asarray(mdp.features.T.astype(np.longdouble) @ d, dtype=np.float64)
+
+
+def test_create_names_the_limit_and_the_suggested_tolerance_certifies(tmp_path: Path) -> None:
+    created = invoke(tmp_path, "mdp", "create", "gridworld", "g", "--size", "6", "--features", "3",
+                     "--gamma", str(NEAR_ONE))
+    assert created.exit_code == 0, created.output
+    warning = created.stderr.strip().splitlines()
+    assert len(warning) == 1 and "--mu-tol 1e-8" in warning[0] and "0.99999" in warning[0], created.stderr
+    refused = invoke(tmp_path, "solve", "g", "-w", "1,0,0")
+    lines = refused.stderr.strip().splitlines()
+    assert refused.exit_code == 2 and len(lines) == 1 and "--mu-tol 1e-8" in lines[0], refused.stderr
+    for args, env in ((["--mu-tol", "1e-8"], None), ([], {"IRLX_MU_TOL": "1e-8"})):
+        solved = invoke(tmp_path, "solve", "g", "-w", "1,0,0", "--json", *args, env=env)
+        assert solved.exit_code == 0, solved.output
+        document = json.loads(solved.stdout)
+        assert document["mu_bound"] <= 1e-8
+        mu = np.asarray(document["mu"])
+        reference = exact_mu(Store.open(tmp_path).load_model("g"), np.asarray(document["policy"]))
+        assert np.abs(mu - reference).sum() <= 1e-8 * np.abs(reference).sum()
+
+
+def test_a_usual_gamma_creates_without_a_word_and_bad_tolerances_are_refused(tmp_path: Path) -> None:
+    created = invoke(tmp_path, "mdp", "create", "gridworld", "g", "--size", "6", "--features", "3")
+    assert created.exit_code == 0 and created.stderr == "", created.stderr
+    for value in ("0", "1", "nan", "-1e-8"):
+        refused = invoke(tmp_path, "solve", "g", "-w", "1,0,0", "--mu-tol", value)
+        assert refused.exit_code == 2 and "--mu-tol" in refused.stderr, (value, refused.output)
+
+
+def test_the_estimate_is_what_a_policy_meets_and_a_tolerance_is_per_model() -> None:
+    mdp = gridworld(6, n_features=3, gamma=NEAR_ONE)
+    floor = mu_rounding_floor(mdp)
+    assert 0.5 * MU_TOL < floor < 1e-8
+    assert mu_rounding_floor(gridworld(6, n_features=3, gamma=0.9)) < 1e-12
+    with pytest.raises(Exception, match="cannot be certified"):
+        evaluate(mdp, np.zeros(mdp.n_states, dtype=np.int64))
+    use_mu_tol(mdp, 1e-8)
+    evaluation = evaluate(mdp, np.zeros(mdp.n_states, dtype=np.int64))  # the model's tolerance, not MU_TOL
+    assert floor / 3 < evaluation.mu_bound <= 1e-8  # what the policy met is of the estimate's order
+    other = gridworld(6, n_features=3, gamma=NEAR_ONE)
+    assert model_mu_tol(mdp) == 1e-8 and model_mu_tol(other) == MU_TOL
