@@ -116,13 +116,19 @@ def test_bad_input_exits_2_with_one_line_and_the_store_unchanged(store: Path, ar
     assert snapshot(store) == before
 
 
-def test_clusters_that_no_trajectory_prefers_are_dropped_with_the_kept_weights_summing_to_one(tmp_path: Path) -> None:
-    """Two trajectories, K = 2: a dropped cluster is said on stderr, and the kept shares are a distribution."""
+def two_trajectories(tmp_path: Path) -> Path:
+    """A store whose two trajectories both prefer one cluster of a K = 2 fit (one of them is a single state)."""
     root = tmp_path / "store"
     ok("mdp", "create", "gridworld", "g", "--size", "3", "--features", "2", store=root)
     csv = tmp_path / "two.csv"
     csv.write_text("strategy,episode,t,state\na,0,0,0\na,0,1,1\nb,0,0,2\n")
     ok("demo", "import", "g", "two", str(csv), store=root)
+    return root
+
+
+def test_clusters_that_no_trajectory_prefers_are_dropped_with_the_kept_weights_summing_to_one(tmp_path: Path) -> None:
+    """Two trajectories, K = 2: a dropped cluster is said on stderr, and the kept shares are a distribution."""
+    root = two_trajectories(tmp_path)
     result = invoke("demo", "cluster", "g", "two", "c", "--strategies", "2", "--json", store=root)
     assert result.exit_code == 0, result.output
     document = json.loads(result.stdout)
@@ -132,16 +138,6 @@ def test_clusters_that_no_trajectory_prefers_are_dropped_with_the_kept_weights_s
     assert sum(s["weight"] for s in strategies) == pytest.approx(1.0)
     if len(strategies) < 2:
         assert "dropped" in result.stderr
-
-
-def two_trajectories(tmp_path: Path) -> Path:
-    """A store whose two trajectories both prefer one cluster of a K = 2 fit (one of them is a single state)."""
-    root = tmp_path / "store"
-    ok("mdp", "create", "gridworld", "g", "--size", "3", "--features", "2", store=root)
-    csv = tmp_path / "two.csv"
-    csv.write_text("strategy,episode,t,state\na,0,0,0\na,0,1,1\nb,0,0,2\n")
-    ok("demo", "import", "g", "two", str(csv), store=root)
-    return root
 
 
 def test_auto_says_what_it_dropped_and_marks_the_k_it_fitted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
