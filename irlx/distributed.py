@@ -12,11 +12,12 @@ only its one finished result reaches the client. Dask is an optional extra
 
 from __future__ import annotations
 
+import contextlib
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from irlx.errors import IrlxError
+from irlx.errors import IrlxError, UnreachableError
 
 #: seconds to wait for the scheduler before giving up
 CONNECT_TIMEOUT = 30.0
@@ -36,35 +37,47 @@ def check_address(address: str) -> None:
         raise IrlxError(f"--scheduler {address!r} is not a scheduler address such as tcp://HOST:8786 ({exc})") from None
 
 
-def run_on_cluster(
-    address: str,
-    function: Callable[..., Any],
-    units: Sequence[tuple[str, tuple[Any, ...]]],
-    *,
-    timeout: float | None = None,
-) -> Iterator[Any]:
-    """``function(*args)`` of every ``(name, args)`` unit on the cluster at ``address``, yielded as each finishes.
+@contextlib.contextmanager
+def connect(address: str, *, timeout: float | None = None) -> Iterator[Any]:
+    """A ``distributed.Client`` of the scheduler at ``address``, closed after the block.
 
-    ``name`` identifies the unit in Dask's dashboard and in errors. Leaving the iterator
-    early (an error, Ctrl-C) cancels the units not yet finished.
+    Raises :class:`~irlx.errors.UnreachableError` (exit 3) when no scheduler answers there
+    within ``timeout`` (``CONNECT_TIMEOUT``), so a caller connects before it writes anything.
     """
     try:
-        from distributed import Client, as_completed
-        from distributed.client import FutureCancelledError
-        from distributed.scheduler import KilledWorker
+        from distributed import Client
     except ImportError:
         raise IrlxError("--scheduler needs Dask's distributed scheduler: pip install 'irlx[dask]'") from None
-    if not units:
-        return
     check_address(address)
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT if timeout is None else timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise IrlxError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
-    run = uuid.uuid4().hex[:8]  # unique keys: another client's run of the same units is not ours
+        raise UnreachableError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
     try:
-        futures = {client.submit(function, *args, key=f"irlx-{name}-{run}", pure=False): name
-                   for name, args in units}
+        yield client
+    finally:
+        client.close()
+
+
+def run_on_cluster(
+    client: Any,
+    function: Callable[..., Any],
+    units: Sequence[tuple[str, tuple[Any, ...]]],
+    *,
+    address: str,
+) -> Iterator[Any]:
+    """``function(*args)`` of every ``(name, args)`` unit on the connected ``client``'s cluster, as each finishes.
+
+    ``name`` identifies the unit in Dask's dashboard and in errors. Leaving the iterator
+    early (an error, Ctrl-C) cancels the units not yet finished.
+    """
+    from distributed import as_completed
+    from distributed.client import FutureCancelledError
+    from distributed.scheduler import KilledWorker
+
+    run = uuid.uuid4().hex[:8]  # unique keys: another client's run of the same units is not ours
+    futures = {client.submit(function, *args, key=f"irlx-{name}-{run}", pure=False): name for name, args in units}
+    try:
         for future in as_completed(list(futures), loop=client.loop):
             name = futures.pop(future)
             try:
@@ -77,4 +90,4 @@ def run_on_cluster(
             future.release()
             yield result
     finally:
-        client.close()
+        client.cancel(list(futures))  # the units not yet finished, when the caller stops early

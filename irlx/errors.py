@@ -2,7 +2,8 @@
 
 The CLI turns every :class:`IrlxError` into one line on stderr and the error's
 ``exit_status``: 2 for what the user gave (the default), 3 when the surroundings refuse
-(a full disk, a read-only or forbidden folder, a folder where a file belongs), 4 when a
+(a full disk, a read-only or forbidden folder, a folder where a file belongs, a Dask
+scheduler that does not answer), 4 when a
 ``--wait`` limit ran out on another process's lock; an interrupt exits 130. Anything
 else escaping the library is a bug (docs/store-format.md, "Failures").
 """
@@ -46,6 +47,12 @@ class ExistsError(IrlxError):
 
 class StorageError(IrlxError):
     """The operating system refused a read or write: no space, read-only, permission, a folder in the way."""
+
+    exit_status = 3
+
+
+class UnreachableError(IrlxError):
+    """A service irlx was pointed at did not answer (a Dask scheduler at a well-formed address)."""
 
     exit_status = 3
 

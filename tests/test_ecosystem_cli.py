@@ -144,8 +144,18 @@ def test_experiment_run_with_an_unreachable_scheduler_is_one_line(tmp_path: Path
     pytest.importorskip("distributed")
     monkeypatch.setattr("irlx.distributed.CONNECT_TIMEOUT", 2.0)
     root = Path(__file__).resolve().parents[1]
+    results = tmp_path / "results"
     outcome = CliRunner().invoke(app, ["experiment", "run", str(root / "experiments" / "gridworld.toml"), "--fast",
-                                       "--results", str(tmp_path / "results"), "--scheduler", "tcp://127.0.0.1:9"])
-    assert outcome.exit_code == 2
+                                       "--results", str(results), "--scheduler", "tcp://127.0.0.1:9"])
+    assert outcome.exit_code == 3  # the surroundings refused, as a full disk does (docs/cli.md)
     assert outcome.stderr.strip().splitlines() == [outcome.stderr.strip()]
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in outcome.stderr
+    assert not results.exists()  # nothing is written before the scheduler answers
+    log = results / "gridworld" / "runs.jsonl"
+    log.parent.mkdir(parents=True)
+    log.write_text('{"preset": "fast", "config_hash": "stale"}\n{"torn', encoding="utf-8")
+    before = log.read_bytes()
+    again = CliRunner().invoke(app, ["experiment", "run", str(root / "experiments" / "gridworld.toml"), "--fast",
+                                     "--results", str(results), "--scheduler", "tcp://127.0.0.1:9"])
+    assert again.exit_code == 3 and log.read_bytes() == before  # neither the stale record nor the torn line went
+    assert sorted(p.name for p in log.parent.iterdir()) == ["runs.jsonl"]

@@ -10,6 +10,7 @@ arrives, so a killed run loses only its unfinished units.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -106,32 +107,28 @@ def run_experiment(
         check_address(scheduler)
     out_dir = results_dir(settings, root)
     check_writable(out_dir)
-    make_folder(out_dir)
     log = out_dir / "runs.jsonl"
-    if log.exists() and not log.read_bytes().endswith(b"\n") and log.stat().st_size:
-        _rewrite(log, read_records(log))  # drop a torn last line, or the next record would be glued onto it
     records = read_records(log)
     current = settings.config_hash()
     # records of this preset made under other settings are stale: a rerun replaces them
     kept = [r for r in records if r.get("preset") != settings.preset
             or (not force and r.get("config_hash") == current)]
-    if len(kept) != len(records):
-        _rewrite(log, kept)
     work = [(settings, unit) for unit in todo(settings, kept, force=force)]
-    if scheduler is not None:
-        run = _cluster(scheduler)
-        # a worker has none of the experiment's files: the settings carry them in
-        work = [(settings.portable(), unit) for _, unit in work]
-    else:
-        run = executor or (_local if jobs <= 1 or len(work) <= 1 else _pool(jobs))
-    with open(log, "a", encoding="utf-8") as handle:
-        for unit_records in run(run_unit, work):
-            for record in unit_records:
-                handle.write(json.dumps(record) + "\n")
-                handle.flush()
-                os.fsync(handle.fileno())
-                if on_record is not None:
-                    on_record(record)
+    with _executor(work, jobs=jobs, scheduler=scheduler, executor=executor) as (run, units):
+        # only now, with a scheduler that answered, is anything written
+        make_folder(out_dir)
+        if log.exists() and not log.read_bytes().endswith(b"\n") and log.stat().st_size:
+            _rewrite(log, read_records(log))  # drop a torn last line, or the next record would be glued onto it
+        if len(kept) != len(records):
+            _rewrite(log, kept)
+        with open(log, "a", encoding="utf-8") as handle:
+            for unit_records in run(run_unit, units):
+                for record in unit_records:
+                    handle.write(json.dumps(record) + "\n")
+                    handle.flush()
+                    os.fsync(handle.fileno())
+                    if on_record is not None:
+                        on_record(record)
     return [r for r in read_records(log) if r.get("preset") == settings.preset]
 
 
@@ -152,14 +149,23 @@ def _pool(jobs: int) -> Executor:
     return run
 
 
-def _cluster(address: str) -> Executor:
-    def run(function: Callable[..., list[dict[str, Any]]],
-            work: Sequence[tuple[ExperimentSettings, Unit]]) -> Iterator[list[dict[str, Any]]]:
-        from irlx.distributed import run_on_cluster
+@contextlib.contextmanager
+def _executor(work: list[tuple[ExperimentSettings, Unit]], *, jobs: int, scheduler: str | None,
+              executor: Executor | None) -> Iterator[tuple[Executor, list[tuple[ExperimentSettings, Unit]]]]:
+    """What runs the units, and the units as it takes them: with a scheduler, connected before the block."""
+    if scheduler is None or not work:
+        yield executor or (_local if jobs <= 1 or len(work) <= 1 else _pool(jobs)), work
+        return
+    from irlx.distributed import connect, run_on_cluster
 
-        yield from run_on_cluster(address, function, [(f"{s.name}-{u.key}", (s, u)) for s, u in work])
+    with connect(scheduler) as client:
+        def run(function: Callable[..., list[dict[str, Any]]],
+                units: Sequence[tuple[ExperimentSettings, Unit]]) -> Iterator[list[dict[str, Any]]]:
+            yield from run_on_cluster(client, function, [(f"{s.name}-{u.key}", (s, u)) for s, u in units],
+                                      address=scheduler)
 
-    return run
+        # a worker has none of the experiment's files: the settings carry them in
+        yield run, [(settings.portable(), unit) for settings, unit in work]
 
 
 def _rewrite(log: Path, records: list[dict[str, Any]]) -> None:
