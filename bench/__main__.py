@@ -307,9 +307,10 @@ def _model_lines(label: str, figures: dict[str, Any]) -> list[str]:
     lines.append(f"warm start (Evaluation):  {warm['warm_median_seconds'] * 1e3:9.1f} ms  vs cold "
                  f"{warm['cold_median_seconds'] * 1e3:.1f} ms; from a bare policy "
                  f"{warm['warm_from_policy_median_seconds'] * 1e3:.1f} ms; same optimum: {warm['same_optimum']}")
-    lines.append(f"exact evaluation alone:   {warm['exact_evaluation_median_seconds'] * 1e3:9.1f} ms  (a solve whose "
-                 "optimum is not its start ends with one: no such start makes it more than "
-                 f"{warm['bound_cold_vs_exact_evaluation']:.2f}x faster)")
+    lines.append(f"exact evaluation alone:   {warm['exact_evaluation_median_seconds'] * 1e3:9.1f} ms  "
+                 f"({warm['exact_evaluation_route']}, this model's route; a solve whose optimum is not its start "
+                 f"ends with one: no such start makes it more than {warm['bound_cold_vs_exact_evaluation']:.2f}x "
+                 "faster)")
     decision = figures["warm_decision"]
     lines.append(f"warm Lemma 1 decision:    {decision['decision_median_seconds'] * 1e3:9.1f} ms  vs cold "
                  f"{decision['cold_median_seconds'] * 1e3:.1f} ms ({decision['discarded']}/{decision['repeats']} "

@@ -30,6 +30,8 @@ from irlx.planning import (
     optimal_policy_above,
     policy_iteration,
 )
+from irlx.planning.certified import MU_TOL, PolicySystems, sweeps_first
+from irlx.planning.evaluation import certified_mu
 from irlx.planning.krylov import bicgstab
 
 
@@ -173,12 +175,13 @@ def warm_against_cold(
     Each repetition draws a fresh nearby weight; its optimal policy and exact evaluation
     are prepared untimed (the learner has them from its library). Timed: a cold solve,
     a warm solve from the :class:`Evaluation` (a free start) and one from the bare policy
-    (which pays one exact evaluation first). Also timed: the exact evaluation of the optimum
-    alone (its LU, value and occupancy solves), which every solve ends with unless its start is
-    already the optimum; ``cold / exact`` is therefore the most a start that is not the optimum
-    can gain while ``mu`` stays exact.
+    (which pays one exact evaluation first). Also timed: the certified evaluation of the optimum
+    alone (:func:`ending_evaluation`, by the route the model's solves take), which every solve
+    ends with unless its start is already the optimum; ``cold / exact`` is therefore the most a
+    start that is not the optimum can gain while ``mu`` stays exact.
     """
     cold, warm, warm_policy, exact, checks, bounds = [], [], [], [], [], []
+    routes: set[str] = set()
     iterations: dict[str, list[int]] = {"cold": [], "warm": []}
     for _ in range(repeats):
         start = evaluate(mdp, optimal_policy(mdp, nearby_weight(w, rng, noise), tol=tol).policy)
@@ -191,11 +194,9 @@ def warm_against_cold(
         began = time.perf_counter()
         p = optimal_policy(mdp, w, tol=tol, start=start.policy)
         warm_policy.append(time.perf_counter() - began)
-        began = time.perf_counter()
-        factor = PolicyFactor(mdp, c.policy)
-        factor.solve(mdp.features @ w, values=True)
-        factor.solve(mdp.alpha, values=False)
-        exact.append(time.perf_counter() - began)
+        seconds, route = ending_evaluation(mdp, w, c.policy, start)
+        exact.append(seconds)
+        routes.add(route)
         iterations["cold"].append(c.iterations)
         iterations["warm"].append(h.iterations)
         checks.append(bool(np.array_equal(c.policy, h.policy) and np.array_equal(c.policy, p.policy)))
@@ -206,6 +207,7 @@ def warm_against_cold(
     return {
         "noise": noise,
         "exact_evaluation_median_seconds": exact_m,
+        "exact_evaluation_route": " / ".join(sorted(routes)),
         "bound_cold_vs_exact_evaluation": cold_m / exact_m,
         "cold_median_seconds": cold_m,
         "warm_median_seconds": warm_m,
@@ -217,6 +219,25 @@ def warm_against_cold(
         "same_optimum": all(checks),
         "mu_bound_max": max(bounds),
     }
+
+
+def ending_evaluation(mdp: MDP, w: np.ndarray, policy: np.ndarray, start: Evaluation) -> tuple[float, str]:
+    """The seconds and route of the certified evaluation a warm solve from ``start`` ends with at ``policy``.
+
+    What :func:`~irlx.planning.optimal_policy` runs there: the optimum's own systems, its values
+    certified to the search's value tolerance from the start's values and its occupancy to
+    ``MU_TOL`` from the start's occupancy, each by the first route that certifies (a sparse LU,
+    BiCGSTAB or sweeps, docs/planning.md, "Certified evaluation"). The route is
+    ``"values-ROUTE + occupancy-ROUTE"``.
+    """
+    reward = mdp.features @ w
+    noise = policy_iteration.NOISE_TOL * float(np.max(np.abs(reward))) / (1.0 - mdp.gamma)
+    began = time.perf_counter()
+    systems = PolicySystems(mdp, policy)
+    _, values = systems.values(reward, policy_iteration.VALUE_TOL * noise, guess=start.state_mu @ w,
+                               sweeps_first=sweeps_first(mdp))
+    _, _, occupancy = certified_mu(mdp, systems, MU_TOL, guess=start.occupancy)
+    return time.perf_counter() - began, f"values-{values.method} + occupancy-{occupancy.method}"
 
 
 #: The functions a solve's profile is split by, found in cProfile's table by their code objects.

@@ -43,3 +43,25 @@ def test_peer_comparison_on_a_tiny_grid(tmp_path: Path) -> None:
     comparison = result["models"]["grid"]["peer"]["comparison"]
     assert abs(comparison["value_gap"]) <= 1e-6
     assert result["ratios"]["grid.peer_run"] is not None
+
+
+@pytest.mark.parametrize("model", ["grid", "golf"])
+def test_the_timed_evaluation_takes_the_route_the_solver_ends_on(model: str, request: pytest.FixtureRequest) -> None:
+    """"exact evaluation alone" times what a warm solve ends with: mini-golf by BiCGSTAB, the grid world by LU."""
+    import numpy as np
+
+    from bench.solver import ending_evaluation, nearby_weight
+    from irlx.envs.gridworld import gridworld
+    from irlx.planning import evaluate, optimal_policy
+
+    mdp = gridworld(30, n_features=4, seed=1) if model == "grid" else request.getfixturevalue("paper_golf")
+    rng = np.random.default_rng(3)
+    w = rng.uniform(-1, 1, mdp.n_features)
+    routes = []
+    for _ in range(3):  # each model's record of BiCGSTAB's successes settles as in the bench's earlier parts
+        start = evaluate(mdp, optimal_policy(mdp, nearby_weight(w, rng, 0.02)).policy)
+        solved = optimal_policy(mdp, w, start=start)
+        if not np.array_equal(solved.policy, start.policy):
+            routes.append(ending_evaluation(mdp, w, solved.policy, start)[1])
+            assert routes[-1].endswith(f"occupancy-{solved.certificate.method}")
+    assert routes and routes[-1].startswith("values-lu" if model == "grid" else "values-krylov"), routes
