@@ -312,13 +312,14 @@ def render(which: str, results: str | Path, out_dir: str | Path | None = None) -
         if which not in makers:
             raise IrlxError(f"unknown report {which!r}; choose one of {', '.join(makers)} or all")
         return makers[which](results, out_dir)
-    if not experiments_under(results):
+    clustered = (Path(results) / "clustering" / "runs.jsonl").exists()  # not one of the paper's: rendered when run
+    if not clustered and not experiments_under(results):
         raise NotFoundError(f"nothing to render under {results}: no experiment records (<experiment>/runs.jsonl);"
                             " run `irlx experiment run FILE` first")
     made, missing = [], []
     jobs = [("table1", table1), ("grid-world table", grid_tables), ("fig3", fig3), ("fig5", fig5),
             ("surface", surface)]
-    if (Path(results) / "clustering" / "runs.jsonl").exists():  # not one of the paper's: rendered when run
+    if clustered:
         jobs.append(("clustering", _clustering))
     for name, job in jobs:
         try:

@@ -35,6 +35,10 @@ def test_fast_preset_logs_records_and_reports_them(tmp_path: Path) -> None:
     assert reported.exit_code == 0, reported.output
     table = (results / "clustering.md").read_text()
     assert "| 3 |" in table and "| 6 |" in table and (results / "clustering_confusion.png").stat().st_size > 0
+    everything = runner.invoke(app, ["report", "all", str(results), "--out", str(tmp_path / "all")])
+    assert everything.exit_code == 0, everything.output  # the clustering records alone are something to render
+    assert (tmp_path / "all" / "clustering.md").read_text() == table
+    assert "clustering.md" in (tmp_path / "all" / "README.md").read_text()
 
 
 
