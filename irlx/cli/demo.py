@@ -123,7 +123,8 @@ def demo_cluster(
     new: NewNameArg,
     strategies: StrategiesOpt,
     max_strategies: Annotated[int | None, typer.Option(
-        help=f"With --strategies auto: the largest K tried [{DEFAULT_MAX_STRATEGIES}].", show_default=False)] = None,
+        help=f"With --strategies auto (only): the largest K tried [{DEFAULT_MAX_STRATEGIES}].",
+        show_default=False)] = None,
     library: LibraryOpt = DEFAULT_LIBRARY,
     restarts: Annotated[int, typer.Option(help="EM restarts per K, each from its own seed; the best is kept.")]
         = DEFAULT_RESTARTS,
@@ -131,7 +132,8 @@ def demo_cluster(
     tol: Annotated[float, typer.Option(help="Stop when an iteration raises the log-likelihood by at most this "
                                             "fraction of it.")] = DEFAULT_CLUSTER_TOL,
     epsilon: Annotated[float | None, typer.Option(
-        help=f"Epsilon of the library's epsilon-better search [{DEFAULT_EPSILON}].", show_default=False)] = None,
+        help=f"Epsilon of the library's epsilon-better search (not with --no-transfer) [{DEFAULT_EPSILON}].",
+        show_default=False)] = None,
     no_transfer: Annotated[bool, typer.Option("--no-transfer", help="Cold solves, every policy stored (baseline).")]
         = False,
     seed: Annotated[int, typer.Option(help="Seed of the restarts' starting partitions and the learner.")] = 0,
