@@ -31,6 +31,8 @@ from irlx.transfer import epsilon_better_policy
 
 #: Rounds of exact solve and fit per cluster and M-step of the exact phase (:meth:`Candidates.exact_fit`).
 EXACT_ROUNDS = 8
+#: Inverse temperatures along a fit's direction that the exact phase's fits also start from.
+SPREAD_BETAS = (1e1, 1e3, 1e5)
 
 
 @dataclass
@@ -121,14 +123,26 @@ class Candidates:
         order = np.argsort(-scores[np.arange(scores.shape[0]), best_beta], kind="stable")[:count]
         return [(int(i), BETA_GRID[best_beta[i]] * self.library.weights[i]) for i in order]
 
-    def fit(self, policy_id: int, start: np.ndarray, step_weights: np.ndarray, steps: int) -> tuple[np.ndarray, float]:
-        """The maximum-likelihood ``beta w`` for one policy's ``Q^pi`` (:func:`fit_scaled_weight`)."""
-        return self._fit(self.state_mu[policy_id], start, step_weights, steps)
+    def fit(self, policy_id: int, start: np.ndarray, step_weights: np.ndarray, steps: int, *,
+            spread: bool = False) -> tuple[np.ndarray, float]:
+        """The maximum-likelihood ``beta w`` for one policy's ``Q^pi`` (:func:`fit_scaled_weight`).
+
+        With ``spread``, the ascent also starts from ``start``'s direction at each of
+        ``SPREAD_BETAS`` and the best end is kept: for a fixed policy the likelihood is not
+        concave in ``beta w`` and its ascents end on distinct maxima (docs/clustering.md).
+        """
+        return self._fit(self.state_mu[policy_id], start, step_weights, steps, spread=spread)
 
     def _fit(self, state_mu: np.ndarray, start: np.ndarray, step_weights: np.ndarray,
-             steps: int) -> tuple[np.ndarray, float]:
+             steps: int, *, spread: bool = False) -> tuple[np.ndarray, float]:
         features = lookahead(self.mdp, state_mu, self.steps)
-        return fit_scaled_weight(features, self.steps.log_transition, step_weights, start, max_iter=steps)
+        starts = [np.asarray(start, dtype=np.float64)]
+        direction = normalise(starts[0])
+        if spread and direction is not None:
+            starts.extend(beta * direction for beta in SPREAD_BETAS)
+        fits = [fit_scaled_weight(features, self.steps.log_transition, step_weights, s, max_iter=steps)
+                for s in starts]
+        return max(fits, key=lambda fit: fit[1])
 
     def exact_fit(self, policy_id: int, scaled: np.ndarray, responsibility: np.ndarray, step_weights: np.ndarray,
                   *, transfer: bool, fit_steps: int, origin: str) -> tuple[Solution, np.ndarray, np.ndarray, float,
@@ -155,7 +169,7 @@ class Candidates:
                                                     origin=origin, epsilon=float("nan"))
             if np.array_equal(solution.policy, current.policy):
                 break
-            scaled, _ = self._fit(solution.state_mu, scaled, step_weights, fit_steps)
+            scaled, _ = self._fit(solution.state_mu, scaled, step_weights, fit_steps, spread=True)
             value = float(responsibility @ policy_log_likelihoods(self.mdp, solution.state_mu @ scaled, self.steps))
             if best is None or value > best[3]:
                 best = (solution, w_hat, scaled, value, stored)

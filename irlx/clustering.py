@@ -50,7 +50,8 @@ DEFAULT_MAX_ITER = 100
 DEFAULT_TOL = 1e-4
 DEFAULT_MAX_STRATEGIES = 8
 
-#: ``progress(K, restart, iteration, log_likelihood)`` after each EM iteration.
+#: ``progress(K, restart, iteration, log_likelihood)`` after each EM iteration; ``restart`` counts on
+#: from ``restarts`` for the split-and-merge moves that follow the restarts.
 ClusterProgress = Callable[[int, int, int, float], None]
 
 
@@ -82,7 +83,9 @@ class Clustering:
         clusters: the ``K`` cluster models, in the posterior's column order.
         log_likelihood: ``sum_n log sum_c pi_c p(tau_n | c)``, each trajectory given its first state.
         trace: the log-likelihood after each iteration of the kept restart (non-decreasing).
-        restart_log_likelihoods: the final log-likelihood of every restart.
+        restart: the index in ``restart_log_likelihoods`` of the kept run.
+        restart_log_likelihoods: the final log-likelihood of every restart, then of every
+            split-and-merge move (docs/clustering.md, "Split and merge").
         library: the library with every policy the M-steps added.
     """
 
@@ -258,23 +261,85 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
     began = time.perf_counter()
     best: tuple[float, int, np.ndarray, list[ClusterModel], list[float]] | None = None
     finals: list[float] = []
-    start_stream, *restart_streams = seed.spawn(restarts + 1)
+    start_stream, *restart_streams, split_stream = seed.spawn(restarts + 2)
     starts = kmeans_starts(candidates.visits, strategies, restarts, np.random.default_rng(start_stream))
-    for restart, (labels, stream) in enumerate(zip(starts, restart_streams, strict=False)):
-        learner_seed = int(stream.generate_state(1)[0])
+
+    def run(labels: np.ndarray, shown: int, learner_seed: int) -> None:
+        nonlocal best
+        restart = len(finals)
         report = None
         if settings.progress is not None:
-            def report(iteration: int, log_likelihood: float, r: int = restart) -> None:
-                settings.progress(strategies, r, iteration, log_likelihood)
+            def report(iteration: int, log_likelihood: float) -> None:
+                settings.progress(strategies, shown, iteration, log_likelihood)
         models, trace = _em(candidates, sums, np.eye(strategies)[labels], None, settings, learner_seed, report)
         log_likelihood, posterior = _posterior(candidates, models)
         finals.append(log_likelihood)
         if best is None or log_likelihood > best[0]:
             best = (log_likelihood, restart, posterior, models, trace)
+
+    for restart, (labels, stream) in enumerate(zip(starts, restart_streams, strict=False)):
+        run(labels, restart, int(stream.generate_state(1)[0]))
     assert best is not None
-    log_likelihood, restart, posterior, models, trace = best
+    split_rng = np.random.default_rng(split_stream)
+    moves = 0
+    for _ in range(SPLIT_ROUNDS):
+        held = best[0]
+        for labels in _split_merge_starts(candidates, best[2], best[3], split_rng):
+            run(labels, restarts + moves, int(split_rng.integers(2**31)))
+            moves += 1
+            if best[0] > held:
+                break
+        if best[0] <= held:
+            break
+    _, restart, posterior, models, trace = best
     return _result(candidates, posterior, models, trace, restart=restart, finals=tuple(finals),
                    seconds=time.perf_counter() - began)
+
+
+#: Rounds of split-and-merge moves after the restarts, and the clusters each round tries to split.
+SPLIT_ROUNDS, SPLIT_TRIES = 3, 2
+
+
+def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: list[ClusterModel],
+                        rng: np.random.Generator) -> list[np.ndarray]:
+    """Starts for EM that split a poorly fitted cluster in two and merge away the cheapest other one.
+
+    A split-and-merge move (Ueda et al. 2000, "SMEM algorithm for mixture models"): EM
+    started from k-means partitions can keep two strategies in one cluster (their
+    trajectories visit the same features) while spending another cluster on a fine split
+    of one strategy; no restart of the same starts leaves that optimum. The clusters of
+    the lowest mean per-step log-likelihood are split first, each by 2-means on its
+    trajectories' visits; the cluster dropped to make room is the one whose removal costs
+    the least exact log-likelihood, its trajectories going to their next most probable
+    cluster (docs/clustering.md, "Split and merge").
+    """
+    strategies = posterior.shape[1]
+    if strategies < 2:
+        return []
+    per_cluster = np.stack([candidates.log_likelihoods(c.policy_id, c.beta * c.weight) for c in models], axis=1)
+    shares = np.array([c.share for c in models])
+    assignment = np.argmax(posterior, axis=1)
+    lengths = np.asarray(candidates.steps.counts.sum(axis=1)).ravel()
+    fitness = [float(per_cluster[assignment == c, c].sum() / max(lengths[assignment == c].sum(), 1.0))
+               if np.count_nonzero(assignment == c) >= 2 else np.inf for c in range(strategies)]
+    starts = []
+    for split in [int(c) for c in np.argsort(fitness, kind="stable") if np.isfinite(fitness[c])][:SPLIT_TRIES]:
+        costs = []
+        for dropped in range(strategies):
+            rest = np.delete(shares, dropped)
+            rest = rest / rest.sum() if rest.sum() > 0 else np.full(rest.size, 1.0 / rest.size)
+            costs.append(-_e_step(np.delete(per_cluster, dropped, axis=1), rest)[0] if dropped != split else np.inf)
+        dropped = int(np.argmin(costs))
+        joint = per_cluster + np.log(np.maximum(shares, 1e-300))[None, :]
+        joint[:, dropped] = -np.inf
+        labels = np.argmax(joint, axis=1)
+        members = np.flatnonzero(labels == split)
+        if members.size < 2:
+            continue
+        halves = kmeans_starts(candidates.visits[members], 2, 1, rng)[0]
+        labels[members[halves == 1]] = dropped
+        starts.append(labels)
+    return starts
 
 
 def _result(candidates: Candidates, posterior: np.ndarray, models: list[ClusterModel], trace: list[float], *,
@@ -432,8 +497,9 @@ def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: Clust
     Fits start from ``kept`` and from the library's best policies at their own weights
     (one while the partition settles, ``POLISH_CANDIDATES`` in the final phase); the best
     fit's weight then draws the library's policy for it (eq. 3 and the epsilon-better
-    search), which is fitted too. In the exact phase (``exact``) the exact optimal policy
-    of that weight is tried instead (:meth:`Candidates.exact_fit`), stored if it is kept.
+    search), which is fitted too. In the exact phase (``exact``) the best fit is spread
+    (:meth:`Candidates.fit`) and the exact optimal policy of its weight is tried instead
+    (:meth:`Candidates.exact_fit`), stored if it is kept.
     """
     step_weights = candidates.steps.counts.T @ responsibility
     starts = candidates.table_best(responsibility, POLISH_CANDIDATES if fit_steps == POLISH_STEPS else 1)
@@ -441,12 +507,12 @@ def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: Clust
         starts.insert(0, (kept.policy_id, kept.beta * kept.weight))
     best: tuple[int, np.ndarray, float] = (starts[0][0], starts[0][1], -np.inf)
 
-    def consider(candidate: int, start: np.ndarray) -> None:
+    def consider(candidate: int, start: np.ndarray, spread: bool = False) -> None:
         """Fit ``beta w`` for one policy; keep it if its exact weighted log-likelihood is higher."""
         nonlocal best
-        if candidate == best[0] and best[2] > -np.inf and np.array_equal(start, best[1]):
+        if not spread and candidate == best[0] and best[2] > -np.inf and np.array_equal(start, best[1]):
             return
-        fitted, _ = candidates.fit(candidate, start, step_weights, fit_steps)
+        fitted, _ = candidates.fit(candidate, start, step_weights, fit_steps, spread=spread)
         value = float(responsibility @ candidates.log_likelihoods(candidate, fitted))
         if value > best[2]:
             best = (candidate, fitted, value)
@@ -454,6 +520,7 @@ def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: Clust
     for candidate, start in starts:
         consider(candidate, start)
     if exact:
+        consider(best[0], best[1], spread=True)  # the best policy's other maxima (docs/clustering.md, "Spread fits")
         solved = candidates.exact_fit(best[0], best[1], responsibility, step_weights, transfer=transfer,
                                       fit_steps=fit_steps, origin=origin)
         if solved is not None and solved[3] > best[2]:

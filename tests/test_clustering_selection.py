@@ -15,12 +15,21 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from irlx.clustering import choose_strategies, cluster_demonstrations
+from irlx import clustering
+from irlx.cluster_candidates import Candidates
+from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
 from irlx.library import Library
 from irlx.model import MDP
 from irlx.partitions import adjusted_rand_index
 from irlx.planning import optimal_policy
-from tests.conftest import brute_force, dense_state_values, dense_transitions, random_mdp, unit_l1
+from tests.conftest import (
+    brute_force,
+    dense_policy_matrix,
+    dense_state_values,
+    dense_transitions,
+    random_mdp,
+    unit_l1,
+)
 from tests.helpers_experiments import library_of
 from tests.test_clustering import hand_joint, planted
 
@@ -120,3 +129,76 @@ def test_the_chosen_fit_is_seeded() -> None:
     two = choose_strategies(mdp, trajectories, Library.empty("x", mdp), max_strategies=3, seed=2, restarts=2)
     assert one.criterion == two.criterion
     np.testing.assert_array_equal(one.chosen.posterior, two.chosen.posterior)
+
+
+THREE = [unit_l1(np.array(w)) for w in ([1.0, -0.3], [-0.4, 1.0], [-1.0, -0.6])]
+
+
+@pytest.mark.parametrize("model_seed", [2, 5, 7])
+def test_split_and_merge_leaves_a_start_that_merges_two_strategies(model_seed: int, monkeypatch) -> None:
+    mdp = random_mdp(model_seed, n_states=6, n_actions=3, n_features=2)
+    assert len({optimal_policy(mdp, w).policy.tobytes() for w in THREE}) == 3
+    trajectories, truth = planted(mdp, THREE, 10, 30, seed=model_seed)
+    # the only start: experts 0 and 1 in one cluster, expert 2 split over the other two
+    merged = np.where(truth == 1, 0, truth)
+    merged[np.flatnonzero(truth == 2)[::2]] = 1
+    real = clustering.kmeans_starts
+    monkeypatch.setattr(clustering, "kmeans_starts",
+                        lambda points, k, count, rng: [merged] if k == 3 else real(points, k, count, rng))
+    # any labelling bounds the mixture's maximum from below: the truth's, each expert's group at its
+    # brute-force soft-optimal maximum and its true share
+    bound = sum(soft_optimal_maximum(mdp, trajectories[truth == e]) + np.sum(truth == e) * np.log(np.mean(truth == e))
+                for e in range(3))
+
+    def fit() -> Clustering:
+        return cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=3, restarts=1, seed=0)
+
+    found = fit()
+    assert found.log_likelihood >= bound - 1e-6 * abs(bound)
+    assert adjusted_rand_index(truth, found.assignment) == 1.0
+    # EM from that start alone stays far below it: the moves are what reach it
+    monkeypatch.setattr(clustering, "SPLIT_ROUNDS", 0)
+    assert fit().log_likelihood < bound - 10.0
+
+
+def fixed_policy_maximum(mdp: MDP, policy: np.ndarray, trajectories: np.ndarray) -> float:
+    """``max_{w, beta}`` of the trajectories' log-likelihood under Boltzmann over ``Q^pi`` of ``beta w``, densely.
+
+    ``Q^pi`` of ``beta w`` is ``beta`` times that of ``w``: one dense solve per direction.
+    """
+    P = dense_transitions(mdp)
+    counts = np.zeros((mdp.n_states, mdp.n_states))
+    for trajectory in trajectories:
+        states = trajectory[trajectory >= 0]
+        np.add.at(counts, (states[:-1], states[1:]), 1.0)
+    solve = np.linalg.inv(np.eye(mdp.n_states) - mdp.gamma * dense_policy_matrix(mdp, policy))
+    best = -np.inf
+    for w in l1_circle(720):
+        reward = mdp.features @ w
+        q = reward[None, :] + mdp.gamma * P @ (solve @ reward)  # (M, N)
+        for beta in np.geomspace(0.05, 1e3, 120):
+            pi = np.exp(beta * (q - q.max(axis=0)))
+            pi /= pi.sum(axis=0)
+            with np.errstate(divide="ignore"):
+                best = max(best, float((np.where(counts > 0, np.log(np.einsum("as,ast->st", pi, P)), 0.0)
+                                        * counts).sum()))
+    return best
+
+
+@pytest.mark.parametrize("model_seed", [0, 3, 7])
+def test_a_spread_fit_leaves_a_saturated_start_for_the_brute_force_maximum(model_seed: int) -> None:
+    mdp = random_mdp(model_seed, n_states=6, n_actions=3, n_features=2)
+    trajectories, _ = planted(mdp, EXPERTS, 10, 30, seed=model_seed)
+    candidates = Candidates(mdp, trajectories, library_of(mdp, [unit_l1(np.array([0.5, 0.5]))]), None)
+    responsibility = np.ones(trajectories.shape[0])
+    step_weights = candidates.steps.counts.T @ responsibility
+    # the fixed policy's likelihood over every direction of the L1 circle and every temperature of a grid,
+    # each likelihood multiplied out by hand
+    grid = fixed_policy_maximum(mdp, candidates.library.policies[0], trajectories)
+    # a start so greedy that the demonstrations' steps have vanishing gradients: the ascent alone stalls
+    start = 1e4 * unit_l1(np.array([1.0, 1.0]))
+    stalled = candidates.fit(0, start, step_weights, 200)[1]
+    assert stalled < grid - 100.0
+    fitted, value = candidates.fit(0, start, step_weights, 200, spread=True)
+    assert value >= grid - 1e-6 * abs(grid)
+    assert float(responsibility @ candidates.log_likelihoods(0, fitted)) == pytest.approx(value, rel=1e-9)

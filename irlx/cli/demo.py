@@ -161,7 +161,7 @@ def demo_cluster(
     if wanted != "auto" and max_strategies is not None:
         raise UsageError(f"--max-strategies bounds the K that --strategies auto tries; --strategies {wanted} "
                          "fixes K: give one")
-    with _ClusterProgress(enabled=not as_json, max_iter=max_iter) as progress:
+    with _ClusterProgress(enabled=not as_json, max_iter=max_iter, restarts=restarts) as progress:
         outcome = api.cluster(open_store(store, mu_tol=mu_tol), mdp, demos, new, strategies=wanted,
                               max_strategies=DEFAULT_MAX_STRATEGIES if max_strategies is None else max_strategies,
                               library=library, restarts=restarts, max_iter=max_iter, tol=tol,
@@ -199,8 +199,9 @@ def demo_cluster(
 class _ClusterProgress(_LearnProgress):
     """A rich progress bar over each restart's EM iterations, on stderr; a no-op for ``--json``."""
 
-    def __init__(self, *, enabled: bool, max_iter: int) -> None:
+    def __init__(self, *, enabled: bool, max_iter: int, restarts: int) -> None:
         super().__init__(enabled=enabled, max_iter=max_iter)
+        self.restarts = restarts
         self.task: Any = None
         self.current: tuple[int, int] | None = None
 
@@ -209,7 +210,9 @@ class _ClusterProgress(_LearnProgress):
             if self.task is not None:
                 self.bar.update(self.task, completed=self.max_iter)  # converged: the rest of its iterations
             self.current = (strategies, restart)
-            self.task = self.bar.add_task(f"K={strategies} restart {restart}", total=self.max_iter, error="")
+            run = (f"restart {restart}" if restart < self.restarts
+                   else f"split-merge move {restart - self.restarts + 1}")  # docs/clustering.md, "Split and merge"
+            self.task = self.bar.add_task(f"K={strategies} {run}", total=self.max_iter, error="")
         self.bar.update(self.task, completed=iteration, error=f"log-likelihood {log_likelihood:.2f}")
 
 
