@@ -19,14 +19,8 @@ from irlx.transfer import learn_strategies
 pytestmark = pytest.mark.slow
 
 
-# every grid seed docs/clustering.md reports (model seed = demo seed = EM seed); two are known misses of auto,
-# strict so the test says so the day they pass
-AUTO_MISSES = {8: "auto picks 4 clusters, but its 4-cluster fit's partition is at ARI 0.86",
-               9: "auto picks 5: the 5-cluster fit is 44 nats above the 4-cluster one, BIC's penalty is 11.5"}
-
-
-@pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.xfail(strict=True, reason=AUTO_MISSES[s]))
-                                  if s in AUTO_MISSES else s for s in range(10)])
+# every grid seed docs/clustering.md reports (model seed = demo seed = EM seed)
+@pytest.mark.parametrize("seed", range(10))
 def test_grid_world_four_feature_experts(seed: int) -> None:
     mdp = gridworld(25, n_features=4, seed=seed)
     source = feature_expert_demos(mdp, demos=25, length=60, seed=seed)
