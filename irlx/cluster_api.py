@@ -18,7 +18,7 @@ from irlx.clustering import (
 )
 from irlx.clustering import DEFAULT_TOL as DEFAULT_CLUSTER_TOL
 from irlx.demos import DemoSet
-from irlx.errors import IrlxError, UsageError
+from irlx.errors import DemoError, IrlxError, UsageError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.limits import check_seed
 from irlx.model import MDP
@@ -66,6 +66,9 @@ def cluster(
         from irlx.api import demos_source, load_demos  # irlx.api re-exports this module's function
 
         source = load_demos(store, mdp_name, mdp, demos)
+        if not np.any(source.trajectories[:, 1:] >= 0):  # the likelihoods are of steps: without one, nothing to fit
+            raise DemoError(f"demo set {demos!r}: every trajectory is a single state, so none makes a step that EM "
+                            "could tell strategies apart by")
         for path in (store.demos_path(new), store.library_path(mdp_name, library)):
             store.check_writable(path)  # refuse a read-only store before computing
         return _cluster(store, mdp_name, mdp, source, demos_source(store, demos), new, strategies=strategies,

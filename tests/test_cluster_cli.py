@@ -208,3 +208,17 @@ def test_em_draws_from_the_seeds_own_em_stream(store: Path) -> None:
     np.testing.assert_allclose(outcome.clustering.posterior, fit.posterior, rtol=1e-12, atol=1e-15)
     assert [c.beta for c in outcome.clustering.clusters] == [c.beta for c in fit.clusters]
     assert outcome.demos.params["clustered"]["seed"] == 7
+
+
+def test_a_set_of_single_states_is_refused_in_one_line(tmp_path: Path) -> None:
+    """No trajectory makes a step: no likelihood to fit (a traceback before), exit 2, nothing written."""
+    root = tmp_path / "store"
+    ok("mdp", "create", "gridworld", "g", "--size", "3", "--features", "2", store=root)
+    csv = tmp_path / "ones.csv"
+    csv.write_text("strategy,episode,t,state\na,0,0,0\na,1,0,5\nb,0,0,7\n")
+    before = snapshot(root)
+    for k in ("2", "auto"):
+        result = invoke("demo", "cluster", "g", str(csv), "c", "-k", k, store=root)
+        lines = result.stderr.strip().splitlines()
+        assert result.exit_code == 2 and len(lines) == 1 and "single state" in lines[0], result.output
+    assert snapshot(root) == before
