@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -83,11 +84,13 @@ def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name
              settings: dict[str, Any]) -> ClusteredSet:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     criterion = None
+    began = time.perf_counter()
     if strategies == "auto":
         choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies, **settings)
         fit, criterion = choice.chosen, choice.criterion
     else:
         fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies), **settings)
+    fit = replace(fit, seconds=time.perf_counter() - began)  # EM's time in all: under auto, every K's fits
     added = fit.library.tail(len(snapshot))
     first = len(snapshot)
     if len(added):

@@ -222,3 +222,15 @@ def test_a_set_of_single_states_is_refused_in_one_line(tmp_path: Path) -> None:
         lines = result.stderr.strip().splitlines()
         assert result.exit_code == 2 and len(lines) == 1 and "single state" in lines[0], result.output
     assert snapshot(root) == before
+
+
+def test_seconds_are_the_whole_em_under_auto(store: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``seconds`` (and the summary's "in X s") is EM's time in all, every K's fits, not the chosen fit's alone."""
+    from types import SimpleNamespace
+
+    from irlx import cluster_api
+
+    ticks = iter([100.0, 250.0])
+    monkeypatch.setattr(cluster_api, "time", SimpleNamespace(perf_counter=lambda: next(ticks)))
+    outcome = api.cluster(Store.open(store), "g", "d", "c", strategies="auto", max_strategies=3)
+    assert outcome.clustering.seconds == 150.0 == outcome.as_json()["seconds"]
