@@ -136,6 +136,7 @@ def test_clusters_that_no_trajectory_prefers_are_dropped_with_the_kept_weights_s
     assert sum(s["episodes"] for s in strategies) == 2
     assert all(s["episodes"] >= 1 for s in strategies)
     assert sum(s["weight"] for s in strategies) == pytest.approx(1.0)
+    assert document["fitted_strategies"] == 2
     if len(strategies) < 2:
         assert "dropped" in result.stderr
 

@@ -174,7 +174,7 @@ def demo_cluster(
         say(f"irlx: {dropped} of the {fitted} clusters {which} {were} no trajectory's most probable and {were} "
             f"dropped; {kept} written, {'its weight' if kept == 1 else 'their weights'} renormalised")
     if as_json:
-        print_json(outcome.as_json())
+        print_json({**outcome.as_json(), "fitted_strategies": fitted})  # more than written: some were dropped
         return
     document = outcome.as_json()
     if outcome.criterion is not None:
