@@ -102,6 +102,7 @@ def test_the_source_labels_change_nothing(store: Path) -> None:
     (["g", "d", "d", "-k", "2"], "already exists"),
     (["g", "one", "c", "-k", "1"], "at least two trajectories"),
     (["g", "d", "c", "-k", "2", "--library", "bad/name"], "library"),
+    (["g", "d", "c", "-k", "auto", "--max-strategies", "0"], "--max-strategies must be at least 1"),
 ])
 def test_bad_input_exits_2_with_one_line_and_the_store_unchanged(store: Path, args: list[str], fragment: str) -> None:
     target = Store.open(store)

@@ -161,6 +161,8 @@ def demo_cluster(
     if wanted != "auto" and max_strategies is not None:
         raise UsageError(f"--max-strategies bounds the K that --strategies auto tries; --strategies {wanted} "
                          "fixes K: give one")
+    if max_strategies is not None and max_strategies < 1:
+        raise UsageError(f"--max-strategies must be at least 1, got {max_strategies}")
     with _ClusterProgress(enabled=not as_json, max_iter=max_iter, restarts=restarts) as progress:
         outcome = api.cluster(open_store(store, mu_tol=mu_tol), mdp, demos, new, strategies=wanted,
                               max_strategies=DEFAULT_MAX_STRATEGIES if max_strategies is None else max_strategies,
