@@ -46,7 +46,16 @@ def closest_point(mus: np.ndarray, target: np.ndarray) -> HullPoint:
     target = np.asarray(target, dtype=np.float64)
     if mus.ndim != 2 or mus.shape[0] == 0 or mus.shape[1] != target.shape[0]:
         raise SolverError(f"hull QP needs a non-empty (T, {target.shape[0]}) array of feature expectations")
-    weights = np.ones(1) if mus.shape[0] == 1 else _polish(mus, target, _solve_lifted_qp(mus, target))
+    # eq. (2)'s weights are those of the points and the target moved and scaled together: solved with the
+    # points' centroid at 0 and their spread 1, PIQP's tolerances mean the same at every scale. (On the raw
+    # points, feature expectations of 1e6 at gamma 0.999999, it stopped 75 away from an optimum at 3e-10.)
+    centre = mus.mean(axis=0)
+    spread = float(np.abs(mus - centre).max())
+    if mus.shape[0] == 1 or spread == 0.0:
+        weights = np.eye(mus.shape[0])[0]  # one point, or all the same: every mixture is that point
+    else:
+        moved, goal = (mus - centre) / spread, (target - centre) / spread
+        weights = _polish(moved, goal, _solve_lifted_qp(moved, goal, largest=float(np.abs(mus).max())))
     weights = np.where(weights < LAMBDA_FLOOR, 0.0, weights)
     if weights.sum() <= 0:
         raise SolverError("hull QP returned no positive weight")
@@ -57,7 +66,8 @@ def closest_point(mus: np.ndarray, target: np.ndarray) -> HullPoint:
     return HullPoint(policy_ids=ids, mixture=mixture, mu=mu, error=float(np.linalg.norm(mu - target)))
 
 
-def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
+def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray, *, largest: float) -> np.ndarray:
+    """PIQP on the lifted QP; ``largest``, the raw points' largest entry, is named if it fails."""
     n_points, k = mus.shape
     n_vars = n_points + k
     P, A = _lifted_matrices(mus)
@@ -67,7 +77,7 @@ def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray) -> np.ndarray:
     problem = qpsolvers.Problem(P, q, A=A, b=b, lb=lb)
     solution = qpsolvers.solve_problem(problem, solver="piqp", eps_abs=1e-10, eps_rel=1e-10)
     if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
-        raise SolverError(f"hull QP (eq. 2) failed in PIQP: {_piqp_failure(solution.extras.get('info'), mus)}")
+        raise SolverError(f"hull QP (eq. 2) failed in PIQP: {_piqp_failure(solution.extras.get('info'), largest)}")
     return np.clip(solution.x[:n_points], 0.0, None)
 
 
@@ -81,13 +91,13 @@ _PIQP_STATUS = {
 }
 
 
-def _piqp_failure(info: object, mus: np.ndarray) -> str:
+def _piqp_failure(info: object, largest: float) -> str:
     """PIQP's status in words, with the scale of the points (a discount near 1 makes them huge)."""
     status = getattr(getattr(info, "status", None), "name", None)
     words = _PIQP_STATUS.get(str(status), "no solution found")
     iterations = getattr(info, "iter", None)
     after = f" after {iterations} iterations" if isinstance(iterations, int) else ""
-    return f"{words}{after} (feature expectations up to {np.abs(mus).max():.3g}; a discount very close to 1 makes" \
+    return f"{words}{after} (feature expectations up to {largest:.3g}; a discount very close to 1 makes" \
            " the problem ill-conditioned)"
 
 

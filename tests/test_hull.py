@@ -161,3 +161,20 @@ def test_lp_direct_highs_decides_as_linprog(n_stored: int, k: int, seed: int, ma
     direct = highs_feasible(A_ub, b_ub, 10.0)
     assert (expected, direct) in ((0, True), (2, False))
     assert epsilon_better_possible(w_hat, mu_init, weights, mus, epsilon, 10.0) is direct
+
+
+@pytest.mark.parametrize("scale", [1e3, 1e6])
+def test_closest_point_moves_with_its_points(scale: float) -> None:
+    """Eq. (2) is affine-equivariant: points and target moved and scaled give the same weights, the error scaled.
+
+    At gamma 0.999999 feature expectations reach 1e6; the raw QP then stopped 75 away from an optimum at 3e-10.
+    """
+    rng = np.random.default_rng(7)
+    mus = rng.uniform(0.0, 1.0, size=(6, 3))
+    for target in (rng.dirichlet(np.ones(6)) @ mus, rng.uniform(-0.5, 1.5, size=3)):
+        small = closest_point(mus, target)
+        shift = rng.uniform(0.0, 1.0, size=3) * scale
+        large = closest_point(mus * scale + shift, target * scale + shift)
+        np.testing.assert_allclose(large.mu, small.mu * scale + shift, rtol=0, atol=1e-6 * scale)
+        assert large.error == pytest.approx(small.error * scale, abs=1e-6 * scale)
+        np.testing.assert_allclose(large.mu, nnls_closest(mus, target) * scale + shift, rtol=0, atol=1e-5 * scale)
