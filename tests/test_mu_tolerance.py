@@ -44,6 +44,9 @@ def test_create_names_the_limit_and_the_suggested_tolerance_certifies(tmp_path: 
     assert created.exit_code == 0, created.output
     warning = created.stderr.strip().splitlines()
     assert len(warning) == 1 and "--mu-tol 1e-8" in warning[0] and "0.99999" in warning[0], created.stderr
+    limit = float(warning[0].split("holds up to gamma about ")[1].split(")")[0])
+    assert 0.999 < limit < NEAR_ONE
+    assert mu_rounding_floor(gridworld(6, n_features=3, gamma=limit)) == pytest.approx(0.5 * MU_TOL, rel=0.05)
     refused = invoke(tmp_path, "solve", "g", "-w", "1,0,0")
     lines = refused.stderr.strip().splitlines()
     assert refused.exit_code == 2 and len(lines) == 1 and "--mu-tol 1e-8" in lines[0], refused.stderr
@@ -77,3 +80,10 @@ def test_the_estimate_is_what_a_policy_meets_and_a_tolerance_is_per_model() -> N
     assert floor / 3 < evaluation.mu_bound <= 1e-8  # what the policy met is of the estimate's order
     other = gridworld(6, n_features=3, gamma=NEAR_ONE)
     assert model_mu_tol(mdp) == 1e-8 and model_mu_tol(other) == MU_TOL
+
+
+def test_a_gamma_no_tolerance_serves_is_said_so(tmp_path: Path) -> None:
+    created = invoke(tmp_path, "mdp", "create", "gridworld", "g", "--size", "6", "--features", "3",
+                     "--gamma", "0.9999999999999")
+    assert created.exit_code == 0 and "0.9999999999999 " in created.stderr, created.stderr
+    assert "a smaller gamma is needed" in created.stderr and "--mu-tol" not in created.stderr.split("):")[-1]

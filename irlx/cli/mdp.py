@@ -45,10 +45,15 @@ GammaOpt = Annotated[float, typer.Option(help="Discount factor in (0, 1); near 1
 def _tolerance_notice(mdp: MDP) -> None:
     """Say on stderr when this gamma leaves double precision too little room to certify mu to the default."""
     floor = mu_rounding_floor(mdp)
-    if math.isfinite(floor) and floor > 0.5 * MU_TOL:
-        say(f"irlx: warning: at gamma {mdp.gamma:.10g} double precision certifies mu to a relative error of about "
-            f"{floor:.2g} at best, too near the default {MU_TOL:g} for solves to reach it: give solve, learn, "
-            f"demo generate and demo cluster --mu-tol {looser_mu_tol(floor)} (or set IRLX_MU_TOL)")
+    if not (math.isfinite(floor) and floor > 0.5 * MU_TOL):
+        return
+    # the floor grows as 1 / (1 - gamma): the default holds up to the gamma whose floor is half of it
+    limit = 1.0 - (1.0 - mdp.gamma) * floor / (0.5 * MU_TOL)
+    what = (f"give solve, learn, demo generate and demo cluster --mu-tol {looser_mu_tol(floor)} (or set IRLX_MU_TOL)"
+            if floor < 1e-3 else "no useful tolerance can be certified, so a smaller gamma is needed")
+    say(f"irlx: warning: at gamma {mdp.gamma:.15g} double precision certifies mu to a relative error of about "
+        f"{floor:.2g} at best, which leaves solves no room to reach the default {MU_TOL:g} (it holds up to gamma about "
+        f"{limit:.6g}): {what}")
 
 
 def _summary(mdp: MDP, *, transitions: bool = False) -> str:
