@@ -36,7 +36,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from irlx.cluster_candidates import Candidates, EMCounters, add_counts
-from irlx.errors import IrlxError
+from irlx.errors import DemoError, IrlxError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.partitions import canonical_order, kmeans_starts
@@ -244,6 +244,9 @@ def _check_settings(trajectories: np.ndarray, strategies: int, restarts: int, ma
     m = trajectories.shape[0] if trajectories.ndim == 2 else 0
     if m < 2:
         raise IrlxError(f"clustering needs at least two trajectories, the demo set has {m}")
+    if not np.any(trajectories[:, 1:] >= 0):  # the likelihoods are of steps: without one, nothing to fit
+        raise DemoError("every trajectory is a single state, so none makes a step that EM could tell strategies "
+                        "apart by")
     if not 1 <= strategies <= m:
         raise IrlxError(f"the number of strategies must lie in 1..{m} (one per trajectory at most), got {strategies}")
     if restarts < 1 or max_iter < 1:

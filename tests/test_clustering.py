@@ -271,3 +271,12 @@ def test_transfer_and_cold_solves_find_the_same_partition(tiny: MDP) -> None:
     assert adjusted_rand_index(truth, warm.assignment) == adjusted_rand_index(truth, cold.assignment) == 1.0
     assert cold.counters.solves > warm.counters.solves
     assert np.isnan(cold.library.epsilon).any() and not np.isnan(warm.library.epsilon).any()
+
+
+def test_single_state_trajectories_cannot_be_clustered(tiny: MDP) -> None:
+    """No trajectory makes a step: no likelihood to fit, refused before EM (a library call, not only the CLI)."""
+    singles = np.array([[0, -1, -1], [3, -1, -1], [5, -1, -1]])
+    with pytest.raises(DemoError, match="single state"):
+        cluster_demonstrations(tiny, singles, Library.empty("x", tiny), strategies=2)
+    with pytest.raises(DemoError, match="single state"):
+        choose_strategies(tiny, singles, Library.empty("x", tiny))
