@@ -127,6 +127,23 @@ def trajectory_log_likelihoods(ahead: np.ndarray, steps: ObservedSteps, betas: n
     return np.asarray(steps.counts @ per_step.T).T
 
 
+def trajectory_scores(features: np.ndarray, log_transition: np.ndarray, counts: sp.csr_matrix,
+                      scaled: np.ndarray) -> np.ndarray:
+    """``(m, k)`` each trajectory's gradient of its log-likelihood in ``v = beta w``, for one fixed policy.
+
+    ``features`` is the ``(U, M, k)`` lookahead of the policy's ``Psi``. A step's gradient is the
+    difference of the feature means under ``softmax(scores + log P)`` and ``softmax(scores)``
+    (as in :func:`fit_scaled_weight`); a trajectory's is the sum over its steps. At a cluster's
+    fitted ``v`` the responsibility-weighted gradients cancel, and each trajectory's says in
+    which direction of reward it would pull the cluster.
+    """
+    n_steps, n_actions, k = features.shape
+    scores = (features.reshape(-1, k) @ scaled).reshape(n_steps, n_actions)
+    _, moved = _log_sum_exp(scores + log_transition)
+    _, chosen = _log_sum_exp(scores)
+    return np.asarray(counts @ np.einsum("ua,uak->uk", moved - chosen, features))
+
+
 def fit_scaled_weight(
     features: np.ndarray, log_transition: np.ndarray, step_weights: np.ndarray, start: np.ndarray,
     *, max_iter: int = 15, negligible: float = 1e-6,

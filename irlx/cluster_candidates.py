@@ -22,6 +22,7 @@ from irlx.boltzmann import (
     observed_steps,
     policy_log_likelihoods,
     trajectory_log_likelihoods,
+    trajectory_scores,
 )
 from irlx.library import Library, StrategyKey
 from irlx.model import MDP
@@ -112,6 +113,11 @@ class Candidates:
     def log_likelihoods(self, policy_id: int, scaled: np.ndarray) -> np.ndarray:
         """``(m,)`` every trajectory's log-likelihood under Boltzmann over ``Q^pi`` of ``scaled = beta w``."""
         return policy_log_likelihoods(self.mdp, self.state_mu[policy_id] @ scaled, self.steps)
+
+    def scores(self, policy_id: int, scaled: np.ndarray) -> np.ndarray:
+        """``(m, k)`` every trajectory's gradient of its log-likelihood in ``beta w`` (:func:`trajectory_scores`)."""
+        features = lookahead(self.mdp, self.state_mu[policy_id], self.steps)
+        return trajectory_scores(features, self.steps.log_transition, self.steps.counts, scaled)
 
     def table_best(self, responsibility: np.ndarray, count: int = 1) -> list[tuple[int, np.ndarray]]:
         """The ``count`` library policies of the highest ``sum_n r_n log p(tau_n)`` at their own weights.

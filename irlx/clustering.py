@@ -39,7 +39,7 @@ from irlx.cluster_candidates import Candidates, EMCounters, add_counts
 from irlx.errors import DemoError, IrlxError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
-from irlx.partitions import canonical_order, kmeans_starts
+from irlx.partitions import canonical_order, kmeans_starts, partition_key
 from irlx.projection import normalise
 from irlx.sampling import discounts
 from irlx.transfer import DEFAULT_EPSILON, learn_strategies
@@ -190,8 +190,7 @@ def cluster_demonstrations(
     """
     candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, restarts, max_iter, tol, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    return _refine(candidates, sums, _fit(candidates, sums, strategies, restarts, settings, _seed_sequence(seed)),
-                   settings)
+    return _fit(candidates, sums, strategies, restarts, settings, _seed_sequence(seed))
 
 
 def choose_strategies(
@@ -223,7 +222,7 @@ def choose_strategies(
     candidates, sums = _prepare(mdp, trajectories, library, top, restarts, max_iter, tol, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
     streams = _seed_sequence(seed).spawn(top)
-    fits = [_refine(candidates, sums, _fit(candidates, sums, k, restarts, settings, stream), settings)
+    fits = [_fit(candidates, sums, k, restarts, settings, stream)
             for k, stream in zip(range(1, top + 1), streams, strict=True)]
     for smaller in range(top - 2, -1, -1):
         reduced = _without_weakest(candidates, sums, fits[smaller + 1], settings)
@@ -261,36 +260,41 @@ def _seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence
 
 def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: int, settings: _Settings,
          seed: np.random.SeedSequence) -> Clustering:
+    """The restarts, the exact phase of the best, then split-and-merge moves judged after their own exact phase."""
     began = time.perf_counter()
     best: tuple[float, int, np.ndarray, list[ClusterModel], list[float]] | None = None
     finals: list[float] = []
     start_stream, *restart_streams, split_stream = seed.spawn(restarts + 2)
     starts = kmeans_starts(candidates.visits, strategies, restarts, np.random.default_rng(start_stream))
 
-    def run(labels: np.ndarray, shown: int, learner_seed: int) -> None:
-        nonlocal best
-        restart = len(finals)
-        report = None
-        if settings.progress is not None:
-            def report(iteration: int, log_likelihood: float) -> None:
-                settings.progress(strategies, shown, iteration, log_likelihood)
-        models, trace = _em(candidates, sums, np.eye(strategies)[labels], None, settings, learner_seed, report)
+    def reporter(shown: int) -> Callable[[int, float], None] | None:
+        if settings.progress is None:
+            return None
+        progress = settings.progress
+        return lambda iteration, log_likelihood: progress(strategies, shown, iteration, log_likelihood)
+
+    for restart, (labels, stream) in enumerate(zip(starts, restart_streams, strict=False)):
+        models, trace = _em(candidates, sums, np.eye(strategies)[labels], None, settings,
+                            int(stream.generate_state(1)[0]), reporter(restart))
         log_likelihood, posterior = _posterior(candidates, models)
         finals.append(log_likelihood)
         if best is None or log_likelihood > best[0]:
             best = (log_likelihood, restart, posterior, models, trace)
-
-    for restart, (labels, stream) in enumerate(zip(starts, restart_streams, strict=False)):
-        run(labels, restart, int(stream.generate_state(1)[0]))
     assert best is not None
+    _, restart, posterior, models, trace = best
+    refined = _refine(candidates, sums, _result(candidates, posterior, models, trace, restart=restart,
+                                                finals=tuple(finals), seconds=0.0), settings)
+    best = (refined.log_likelihood, restart, refined.posterior, list(refined.clusters), list(refined.trace))
     split_rng = np.random.default_rng(split_stream)
-    moves = 0
     for _ in range(SPLIT_ROUNDS):
         held = best[0]
-        for labels in _split_merge_starts(candidates, best[2], best[3], split_rng):
-            run(labels, restarts + moves, int(split_rng.integers(2**31)))
-            moves += 1
-            if best[0] > held:
+        for labels, models in _split_merge_starts(candidates, best[2], best[3], split_rng):
+            models, trace = _em(candidates, sums, np.eye(strategies)[labels], models, settings, 0,
+                                reporter(len(finals)), polishing=True, exact=True)
+            log_likelihood, posterior = _posterior(candidates, models)
+            finals.append(log_likelihood)
+            if log_likelihood > best[0]:
+                best = (log_likelihood, len(finals) - 1, posterior, models, trace)
                 break
         if best[0] <= held:
             break
@@ -304,7 +308,7 @@ SPLIT_ROUNDS, SPLIT_TRIES = 3, 2
 
 
 def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: list[ClusterModel],
-                        rng: np.random.Generator) -> list[np.ndarray]:
+                        rng: np.random.Generator) -> list[tuple[np.ndarray, list[ClusterModel]]]:
     """Starts for EM that split a poorly fitted cluster in two and merge away the cheapest other one.
 
     A split-and-merge move (Ueda et al. 2000, "SMEM algorithm for mixture models"): EM
@@ -325,7 +329,7 @@ def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: l
     lengths = np.asarray(candidates.steps.counts.sum(axis=1)).ravel()
     fitness = [float(per_cluster[assignment == c, c].sum() / max(lengths[assignment == c].sum(), 1.0))
                if np.count_nonzero(assignment == c) >= 2 else np.inf for c in range(strategies)]
-    starts = []
+    starts: list[tuple[np.ndarray, list[ClusterModel]]] = []
     for split in [int(c) for c in np.argsort(fitness, kind="stable") if np.isfinite(fitness[c])][:SPLIT_TRIES]:
         costs = []
         for dropped in range(strategies):
@@ -339,9 +343,15 @@ def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: l
         members = np.flatnonzero(labels == split)
         if members.size < 2:
             continue
-        halves = kmeans_starts(candidates.visits[members], 2, 1, rng)[0]
-        labels[members[halves == 1]] = dropped
-        starts.append(labels)
+        model = models[split]
+        pulls = candidates.scores(model.policy_id, model.beta * model.weight)[members]
+        for points in (pulls / np.maximum(lengths[members], 1.0)[:, None], candidates.visits[members]):
+            halves = kmeans_starts(points, 2, 1, rng)[0]
+            moved = labels.copy()
+            moved[members[halves == 1]] = dropped
+            if all(partition_key(moved) != partition_key(start) for start, _ in starts):
+                # both halves start from the split cluster's model; EM's exact phase then fits each
+                starts.append((moved, [models[split] if c == dropped else model for c, model in enumerate(models)]))
     return starts
 
 

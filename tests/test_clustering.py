@@ -16,7 +16,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irlx.boltzmann import fit_scaled_weight, lookahead, observed_steps, policy_log_likelihoods
+from irlx.boltzmann import (
+    fit_scaled_weight,
+    lookahead,
+    observed_steps,
+    policy_log_likelihoods,
+    trajectory_scores,
+)
 from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
 from irlx.demos import feature_expert_demos
 from irlx.errors import DemoError, IrlxError
@@ -112,6 +118,22 @@ def test_the_fitted_weight_is_a_local_maximum_of_the_hand_likelihood(tiny: MDP) 
     for direction in np.eye(3):
         for h in (1e-2, -1e-2):
             assert objective(scaled + h * direction) <= value + 1e-7 * abs(value)
+
+
+def test_each_trajectory_s_score_is_the_central_difference_of_its_hand_likelihood(tiny: MDP) -> None:
+    rng = np.random.default_rng(4)
+    trajectories = sample_trajectories(tiny, rng.integers(3, size=6), 5, 10, rng)
+    trajectories[2, 6:] = -1  # a shorter episode
+    steps = observed_steps(tiny, trajectories)
+    policy = rng.integers(3, size=6)
+    features = lookahead(tiny, evaluate(tiny, policy).state_mu, steps)
+    for scaled in (np.zeros(3), np.array([2.0, -1.0, 0.5]), np.array([8.0, 3.0, -6.0])):
+        got = trajectory_scores(features, steps.log_transition, steps.counts, scaled)
+        h = 1e-5
+        want = [[(hand_log_likelihood(tiny, policy, scaled + h * e, t) - hand_log_likelihood(tiny, policy,
+                                                                                            scaled - h * e, t))
+                 / (2 * h) for e in np.eye(3)] for t in trajectories]
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
 
 
 def test_a_planted_mixture_is_recovered_with_the_bayes_posterior(tiny: MDP) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from irlx import clustering
+from irlx import cluster_candidates, clustering
 from irlx.cluster_candidates import Candidates
 from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
 from irlx.library import Library
@@ -202,3 +202,26 @@ def test_a_spread_fit_leaves_a_saturated_start_for_the_brute_force_maximum(model
     fitted, value = candidates.fit(0, start, step_weights, 200, spread=True)
     assert value >= grid - 1e-6 * abs(grid)
     assert float(responsibility @ candidates.log_likelihoods(0, fitted)) == pytest.approx(value, rel=1e-9)
+
+
+@pytest.mark.parametrize("model_seed", [2, 5, 7])
+def test_split_moves_by_score_separate_strategies_whose_visits_look_alike(model_seed: int, monkeypatch) -> None:
+    mdp = random_mdp(model_seed, n_states=6, n_actions=3, n_features=2)
+    trajectories, truth = planted(mdp, THREE, 10, 30, seed=model_seed)
+    # visits that tell the trajectories apart not at all: k-means starts every restart with all of them in one
+    # cluster, and a split by visits moves none, so only the split by each trajectory's score can part them
+    monkeypatch.setattr(cluster_candidates, "mean_features",
+                        lambda mdp, trajectories: np.zeros((np.asarray(trajectories).shape[0], mdp.n_features)))
+    bound = sum(soft_optimal_maximum(mdp, trajectories[truth == e]) + np.sum(truth == e) * np.log(np.mean(truth == e))
+                for e in range(3))
+
+    def fit() -> Clustering:
+        return cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=3, restarts=2, seed=0)
+
+    found = fit()
+    assert found.log_likelihood >= bound - 1e-6 * abs(bound)
+    assert adjusted_rand_index(truth, found.assignment) == 1.0
+    # without the scores the moves have nothing to split by, and the fit stays one cluster far below
+    monkeypatch.setattr(Candidates, "scores", lambda self, policy_id, scaled: np.zeros((self.steps.n_trajectories, 2)))
+    alone = fit()
+    assert alone.log_likelihood < bound - 10.0 and np.unique(alone.assignment).size == 1
