@@ -287,17 +287,24 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
     best = (refined.log_likelihood, restart, refined.posterior, list(refined.clusters), list(refined.trace))
     split_rng = np.random.default_rng(split_stream)
     for _ in range(SPLIT_ROUNDS):
-        held = best[0]
+        # each move's EM runs as a restart's does (the library now holds the exact policies of the fit it
+        # would replace); the exact phase of the round's most likely move then judges it
+        screened = []
         for labels, models in _split_merge_starts(candidates, best[2], best[3], split_rng):
             models, trace = _em(candidates, sums, np.eye(strategies)[labels], models, settings, 0,
-                                reporter(len(finals)), polishing=True, exact=True)
+                                reporter(len(finals)))
             log_likelihood, posterior = _posterior(candidates, models)
             finals.append(log_likelihood)
-            if log_likelihood > best[0]:
-                best = (log_likelihood, len(finals) - 1, posterior, models, trace)
-                break
-        if best[0] <= held:
+            screened.append((log_likelihood, len(finals) - 1, posterior, models, trace))
+        if not screened:
             break
+        _, move, posterior, models, trace = max(screened, key=lambda run: run[0])
+        models, polished = _em(candidates, sums, posterior, models, settings, 0, None, polishing=True, exact=True)
+        log_likelihood, posterior = _posterior(candidates, models)
+        finals[move] = log_likelihood
+        if log_likelihood <= best[0]:
+            break
+        best = (log_likelihood, move, posterior, models, trace + polished)
     _, restart, posterior, models, trace = best
     return _result(candidates, posterior, models, trace, restart=restart, finals=tuple(finals),
                    seconds=time.perf_counter() - began)
