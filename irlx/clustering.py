@@ -292,7 +292,7 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
         screened = []
         for labels, models in _split_merge_starts(candidates, best[2], best[3], split_rng):
             models, trace = _em(candidates, sums, np.eye(strategies)[labels], models, settings, 0,
-                                reporter(len(finals)))
+                                reporter(len(finals)), polishing=True)
             log_likelihood, posterior = _posterior(candidates, models)
             finals.append(log_likelihood)
             screened.append((log_likelihood, len(finals) - 1, posterior, models, trace))
@@ -302,7 +302,7 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
         models, polished = _em(candidates, sums, posterior, models, settings, 0, None, polishing=True, exact=True)
         log_likelihood, posterior = _posterior(candidates, models)
         finals[move] = log_likelihood
-        if log_likelihood <= best[0]:
+        if log_likelihood - best[0] <= settings.tol * abs(best[0]):
             break
         best = (log_likelihood, move, posterior, models, trace + polished)
     _, restart, posterior, models, trace = best
