@@ -84,8 +84,9 @@ class Clustering:
         log_likelihood: ``sum_n log sum_c pi_c p(tau_n | c)``, each trajectory given its first state.
         trace: the log-likelihood after each iteration of the kept restart (non-decreasing).
         restart: the index in ``restart_log_likelihoods`` of the kept run.
-        restart_log_likelihoods: the final log-likelihood of every restart, then of every
-            split-and-merge move (docs/clustering.md, "Split and merge").
+        restart_log_likelihoods: the final log-likelihood of every restart (the kept one's after
+            its exact phase), then of every split-and-merge move (after the exact phase for the
+            move each round judged; docs/clustering.md, "Split and merge").
         library: the library with every policy the M-steps added.
     """
 
@@ -284,6 +285,7 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
     _, restart, posterior, models, trace = best
     refined = _refine(candidates, sums, _result(candidates, posterior, models, trace, restart=restart,
                                                 finals=tuple(finals), seconds=0.0), settings)
+    finals[restart] = refined.log_likelihood  # what the moves are judged against
     best = (refined.log_likelihood, restart, refined.posterior, list(refined.clusters), list(refined.trace))
     split_rng = np.random.default_rng(split_stream)
     for _ in range(SPLIT_ROUNDS):
@@ -302,9 +304,11 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
         models, polished = _em(candidates, sums, posterior, models, settings, 0, None, polishing=True, exact=True)
         log_likelihood, posterior = _posterior(candidates, models)
         finals[move] = log_likelihood
-        if log_likelihood - best[0] <= settings.tol * abs(best[0]):
-            break
-        best = (log_likelihood, move, posterior, models, trace + polished)
+        held = best[0]
+        if log_likelihood > held:
+            best = (log_likelihood, move, posterior, models, trace + polished)
+        if log_likelihood - held <= settings.tol * abs(held):
+            break  # no gain beyond EM's own tolerance: another round would find the same moves
     _, restart, posterior, models, trace = best
     return _result(candidates, posterior, models, trace, restart=restart, finals=tuple(finals),
                    seconds=time.perf_counter() - began)

@@ -168,7 +168,7 @@ def test_the_log_likelihood_never_decreases(seed: int, k: int) -> None:
     fit = cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=k, seed=seed, restarts=2)
     trace = np.asarray(fit.trace)
     assert np.all(np.diff(trace) >= -1e-9 * np.abs(trace[1:]))
-    # the best restart is kept, and the exact phase after it only raises its log-likelihood
+    # the most likely run is kept: the restarts, the kept one after its exact phase, then the moves judged by theirs
     assert fit.restart_log_likelihoods[fit.restart] == max(fit.restart_log_likelihoods)
     assert fit.log_likelihood >= max(fit.restart_log_likelihoods) * (1 + 1e-12)  # to rounding (LL < 0)
 
