@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from irlx.boltzmann import (
+    ObservedSteps,
     fit_scaled_weight,
     lookahead,
     observed_steps,
@@ -81,12 +82,16 @@ def tiny() -> MDP:
     return random_mdp(3, n_states=6, n_actions=3, n_features=3)
 
 
-def test_trajectory_likelihoods_match_the_dense_product(tiny: MDP) -> None:
-    rng = np.random.default_rng(0)
-    trajectories = sample_trajectories(tiny, rng.integers(3, size=6), 4, 9, rng)
+def random_episodes(mdp: MDP, seed: int) -> tuple[np.ndarray, ObservedSteps, np.ndarray]:
+    """Trajectories of one random policy, one of them cut short, their steps, and another random policy."""
+    rng = np.random.default_rng(seed)
+    trajectories = sample_trajectories(mdp, rng.integers(mdp.n_actions, size=mdp.n_states), 5, 9, rng)
     trajectories[1, 5:] = -1  # a shorter episode
-    steps = observed_steps(tiny, trajectories)
-    policy = rng.integers(3, size=6)
+    return trajectories, observed_steps(mdp, trajectories), rng.integers(mdp.n_actions, size=mdp.n_states)
+
+
+def test_trajectory_likelihoods_match_the_dense_product(tiny: MDP) -> None:
+    trajectories, steps, policy = random_episodes(tiny, 0)
     for scaled in (np.zeros(3), np.array([2.0, -1.0, 0.5]), np.array([40.0, 10.0, -30.0])):
         got = policy_log_likelihoods(tiny, evaluate(tiny, policy).state_mu @ scaled, steps)
         want = [hand_log_likelihood(tiny, policy, scaled, t) for t in trajectories]
@@ -121,11 +126,7 @@ def test_the_fitted_weight_is_a_local_maximum_of_the_hand_likelihood(tiny: MDP) 
 
 
 def test_each_trajectory_s_score_is_the_central_difference_of_its_hand_likelihood(tiny: MDP) -> None:
-    rng = np.random.default_rng(4)
-    trajectories = sample_trajectories(tiny, rng.integers(3, size=6), 5, 10, rng)
-    trajectories[2, 6:] = -1  # a shorter episode
-    steps = observed_steps(tiny, trajectories)
-    policy = rng.integers(3, size=6)
+    trajectories, steps, policy = random_episodes(tiny, 4)
     features = lookahead(tiny, evaluate(tiny, policy).state_mu, steps)
     for scaled in (np.zeros(3), np.array([2.0, -1.0, 0.5]), np.array([8.0, 3.0, -6.0])):
         got = trajectory_scores(features, steps.log_transition, steps.counts, scaled)

@@ -134,6 +134,17 @@ def test_the_chosen_fit_is_seeded() -> None:
 THREE = [unit_l1(np.array(w)) for w in ([1.0, -0.3], [-0.4, 1.0], [-1.0, -0.6])]
 
 
+def labelled_bound(mdp: MDP, trajectories: np.ndarray, truth: np.ndarray) -> float:
+    """A lower bound on the mixture's maximum: the true labelling, each group at its brute-force maximum and share."""
+    return sum(soft_optimal_maximum(mdp, trajectories[truth == e]) + np.sum(truth == e) * np.log(np.mean(truth == e))
+               for e in np.unique(truth))
+
+
+def assert_reaches(found: Clustering, bound: float, truth: np.ndarray) -> None:
+    assert found.log_likelihood >= bound - 1e-6 * abs(bound)
+    assert adjusted_rand_index(truth, found.assignment) == 1.0
+
+
 @pytest.mark.parametrize("model_seed", [2, 5, 7])
 def test_split_and_merge_leaves_a_start_that_merges_two_strategies(model_seed: int, monkeypatch) -> None:
     mdp = random_mdp(model_seed, n_states=6, n_actions=3, n_features=2)
@@ -145,17 +156,13 @@ def test_split_and_merge_leaves_a_start_that_merges_two_strategies(model_seed: i
     real = clustering.kmeans_starts
     monkeypatch.setattr(clustering, "kmeans_starts",
                         lambda points, k, count, rng: [merged] if k == 3 else real(points, k, count, rng))
-    # any labelling bounds the mixture's maximum from below: the truth's, each expert's group at its
-    # brute-force soft-optimal maximum and its true share
-    bound = sum(soft_optimal_maximum(mdp, trajectories[truth == e]) + np.sum(truth == e) * np.log(np.mean(truth == e))
-                for e in range(3))
+    # any labelling bounds the mixture's maximum from below: the truth's
+    bound = labelled_bound(mdp, trajectories, truth)
 
     def fit() -> Clustering:
         return cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=3, restarts=1, seed=0)
 
-    found = fit()
-    assert found.log_likelihood >= bound - 1e-6 * abs(bound)
-    assert adjusted_rand_index(truth, found.assignment) == 1.0
+    assert_reaches(fit(), bound, truth)
     # EM from that start alone stays far below it: the moves are what reach it
     monkeypatch.setattr(clustering, "SPLIT_ROUNDS", 0)
     assert fit().log_likelihood < bound - 10.0
@@ -212,15 +219,12 @@ def test_split_moves_by_score_separate_strategies_whose_visits_look_alike(model_
     # cluster, and a split by visits moves none, so only the split by each trajectory's score can part them
     monkeypatch.setattr(cluster_candidates, "mean_features",
                         lambda mdp, trajectories: np.zeros((np.asarray(trajectories).shape[0], mdp.n_features)))
-    bound = sum(soft_optimal_maximum(mdp, trajectories[truth == e]) + np.sum(truth == e) * np.log(np.mean(truth == e))
-                for e in range(3))
+    bound = labelled_bound(mdp, trajectories, truth)
 
     def fit() -> Clustering:
         return cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=3, restarts=2, seed=0)
 
-    found = fit()
-    assert found.log_likelihood >= bound - 1e-6 * abs(bound)
-    assert adjusted_rand_index(truth, found.assignment) == 1.0
+    assert_reaches(fit(), bound, truth)
     # without the scores the moves have nothing to split by, and the fit stays one cluster far below
     monkeypatch.setattr(Candidates, "scores", lambda self, policy_id, scaled: np.zeros((self.steps.n_trajectories, 2)))
     alone = fit()
