@@ -289,8 +289,8 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
     best = (refined.log_likelihood, restart, refined.posterior, list(refined.clusters), list(refined.trace))
     split_rng = np.random.default_rng(split_stream)
     for _ in range(SPLIT_ROUNDS):
-        # each move's EM runs as a restart's does (the library now holds the exact policies of the fit it
-        # would replace); the exact phase of the round's most likely move then judges it
+        # each move's EM keeps the other clusters' models, with full fits from its first M-step; the exact
+        # phase then judges the round's most likely move, or the first already more likely than the fit
         screened = []
         for labels, models in _split_merge_starts(candidates, best[2], best[3], split_rng):
             models, trace = _em(candidates, sums, np.eye(strategies)[labels], models, settings, 0,
@@ -298,6 +298,8 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
             log_likelihood, posterior = _posterior(candidates, models)
             finals.append(log_likelihood)
             screened.append((log_likelihood, len(finals) - 1, posterior, models, trace))
+            if log_likelihood - best[0] > settings.tol * abs(best[0]):
+                break
         if not screened:
             break
         _, move, posterior, models, trace = max(screened, key=lambda run: run[0])
