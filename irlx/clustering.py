@@ -18,8 +18,10 @@ temperature ``beta_c`` (:mod:`irlx.boltzmann`).
 
 The kept restart ends with an exact phase: each cluster may also take the exact optimal
 policy of its fitted weight (:meth:`Candidates.exact_fit`), so that each fit is the
-maximum of the model it states, which the choice of ``K`` compares (BIC; each ``K`` also
-started from the fit of ``K + 1`` less its weakest cluster).
+maximum of the model it states; split-and-merge moves, split by visits or by each
+trajectory's score, are judged after an exact phase of their own. That is the fit the
+choice of ``K`` compares (BIC; each ``K`` also started from the fit of ``K + 1`` less its
+weakest cluster).
 
 The library is the hypothesis space (:mod:`irlx.cluster_candidates`) and grows where the
 clusters need it; every restart and every ``K`` of :func:`choose_strategies` reuses what
@@ -185,7 +187,8 @@ def cluster_demonstrations(
     mean features (:func:`~irlx.partitions.kmeans_starts`), and stops when an iteration raises the
     log-likelihood by at most ``tol`` times its magnitude (after a last phase of full
     temperature fits) or after ``max_iter`` iterations; the kept restart then runs the exact
-    phase (docs/clustering.md, "The exact phase"). With ``transfer=False`` every policy
+    phase (docs/clustering.md, "The exact phase"), and split-and-merge moves follow, each
+    judged after an exact phase of its own ("Split and merge"). With ``transfer=False`` every policy
     comes from a cold solve and is stored (the no-transfer baseline, docs/algorithm.md section 3).
     The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
