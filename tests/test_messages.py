@@ -105,14 +105,20 @@ def test_ctrl_c_ends_with_one_line_and_the_store_unchanged(store: Store) -> None
     """Interrupted while it waits for a library another process holds: one line, exit 130, nothing written."""
     with store.locked_library("g", "default"):
         before = store_state(store.root)
+        # a child of a background job inherits SIGINT ignored, and Python then never turns it into
+        # KeyboardInterrupt: give the command the disposition a terminal's foreground job has
         child = subprocess.Popen(cli_command(["learn", "g", "--mu", "1,1,1,1,1"], store.root), env=cli_env(),
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         assert child.stderr is not None
         waiting = child.stderr.readline()  # its learning is done: it waits to merge
         time.sleep(0.2)
         child.send_signal(signal.SIGINT)
-        rest = child.stderr.read()
-        child.wait(60)
+        try:
+            _, rest = child.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            raise
         after = store_state(store.root)
     assert waiting.startswith("irlx: waiting for library 'default' of model 'g'")
     assert child.returncode == 130, (waiting, rest)
