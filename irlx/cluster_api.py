@@ -14,6 +14,7 @@ from irlx.clustering import (
     DEFAULT_RESTARTS,
     Clustering,
     ClusterProgress,
+    check_steps,
     choose_strategies,
     cluster_demonstrations,
 )
@@ -67,9 +68,10 @@ def cluster(
         from irlx.api import demos_source, load_demos  # irlx.api re-exports this module's function
 
         source = load_demos(store, mdp_name, mdp, demos)
-        if not np.any(source.trajectories[:, 1:] >= 0):  # the likelihoods are of steps: without one, nothing to fit
-            raise DemoError(f"demo set {demos!r}: every trajectory is a single state, so none makes a step that EM "
-                            "could tell strategies apart by")
+        try:
+            check_steps(source.trajectories)  # before the store's checks and any computing
+        except DemoError as exc:
+            raise DemoError(f"demo set {demos!r}: {exc}") from None
         for path in (store.demos_path(new), store.library_path(mdp_name, library)):
             store.check_writable(path)  # refuse a read-only store before computing
         return _cluster(store, mdp_name, mdp, source, demos_source(store, demos), new, strategies=strategies,

@@ -247,15 +247,20 @@ def _check_settings(trajectories: np.ndarray, strategies: int, restarts: int, ma
     m = trajectories.shape[0] if trajectories.ndim == 2 else 0
     if m < 2:
         raise IrlxError(f"clustering needs at least two trajectories, the demo set has {m}")
-    if not np.any(trajectories[:, 1:] >= 0):  # the likelihoods are of steps: without one, nothing to fit
-        raise DemoError("every trajectory is a single state, so none makes a step that EM could tell strategies "
-                        "apart by")
+    check_steps(trajectories)
     if not 1 <= strategies <= m:
         raise IrlxError(f"the number of strategies must lie in 1..{m} (one per trajectory at most), got {strategies}")
     if restarts < 1 or max_iter < 1:
         raise IrlxError(f"restarts and max-iter must be at least 1, got {restarts} and {max_iter}")
     if not tol >= 0:
         raise IrlxError(f"the log-likelihood tolerance must be non-negative, got {tol}")
+
+
+def check_steps(trajectories: np.ndarray) -> None:
+    """Refuse ``(m, L)`` trajectories none of which makes a step: the likelihoods are of steps, so nothing to fit."""
+    if not np.any(trajectories[:, 1:] >= 0):
+        raise DemoError("every trajectory is a single state, so none makes a step that EM could tell strategies "
+                        "apart by")
 
 
 def _seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:
@@ -339,19 +344,17 @@ def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: l
     strategies = posterior.shape[1]
     if strategies < 2:
         return []
-    per_cluster = np.stack([candidates.log_likelihoods(c.policy_id, c.beta * c.weight) for c in models], axis=1)
-    shares = np.array([c.share for c in models])
+    per_cluster, shares = _per_cluster(candidates, models), np.array([c.share for c in models])
+    # what removing each cluster costs does not depend on which is split: computed once
+    removal_costs = np.array([-_without(per_cluster, shares, dropped)[0] for dropped in range(strategies)])
     assignment = np.argmax(posterior, axis=1)
     lengths = np.asarray(candidates.steps.counts.sum(axis=1)).ravel()
     fitness = [float(per_cluster[assignment == c, c].sum() / max(lengths[assignment == c].sum(), 1.0))
                if np.count_nonzero(assignment == c) >= 2 else np.inf for c in range(strategies)]
     starts: list[tuple[np.ndarray, list[ClusterModel]]] = []
     for split in [int(c) for c in np.argsort(fitness, kind="stable") if np.isfinite(fitness[c])][:SPLIT_TRIES]:
-        costs = []
-        for dropped in range(strategies):
-            rest = np.delete(shares, dropped)
-            rest = rest / rest.sum() if rest.sum() > 0 else np.full(rest.size, 1.0 / rest.size)
-            costs.append(-_e_step(np.delete(per_cluster, dropped, axis=1), rest)[0] if dropped != split else np.inf)
+        costs = removal_costs.copy()
+        costs[split] = np.inf
         dropped = int(np.argmin(costs))
         joint = per_cluster + np.log(np.maximum(shares, 1e-300))[None, :]
         joint[:, dropped] = -np.inf
@@ -407,16 +410,10 @@ def _without_weakest(candidates: Candidates, sums: np.ndarray, fit: Clustering, 
     """
     began = time.perf_counter()
     models = list(fit.clusters)
-    per_cluster = np.stack([candidates.log_likelihoods(c.policy_id, c.beta * c.weight) for c in models], axis=1)
-    best: tuple[float, int, np.ndarray] | None = None
-    for removed in range(len(models)):
-        rest = np.delete(np.array([c.share for c in models]), removed)
-        rest = rest / rest.sum() if rest.sum() > 0 else np.full(rest.size, 1.0 / rest.size)
-        log_likelihood, posterior = _e_step(np.delete(per_cluster, removed, axis=1), rest)
-        if best is None or log_likelihood > best[0]:
-            best = (log_likelihood, removed, posterior)
-    assert best is not None
-    _, removed, posterior = best
+    per_cluster, shares = _per_cluster(candidates, models), np.array([c.share for c in models])
+    removals = [_without(per_cluster, shares, removed) for removed in range(len(models))]
+    removed = max(range(len(models)), key=lambda b: removals[b][0])  # the first of the best
+    posterior = removals[removed][1]
     kept = [replace(c, share=float(share)) for c, share in
             zip(models[:removed] + models[removed + 1:], posterior.mean(axis=0), strict=True)]
     kept, trace = _em(candidates, sums, posterior, kept, settings, 0, None, polishing=True, exact=True)
@@ -426,8 +423,22 @@ def _without_weakest(candidates: Candidates, sums: np.ndarray, fit: Clustering, 
 
 
 def _posterior(candidates: Candidates, models: list[ClusterModel]) -> tuple[float, np.ndarray]:
-    per_cluster = np.stack([candidates.log_likelihoods(c.policy_id, c.beta * c.weight) for c in models], axis=1)
-    return _e_step(per_cluster, np.array([c.share for c in models]))
+    return _e_step(_per_cluster(candidates, models), np.array([c.share for c in models]))
+
+
+def _per_cluster(candidates: Candidates, models: list[ClusterModel]) -> np.ndarray:
+    """``(m, K)`` each trajectory's log-likelihood under each cluster's soft policy."""
+    return np.stack([candidates.log_likelihoods(c.policy_id, c.beta * c.weight) for c in models], axis=1)
+
+
+def _without(per_cluster: np.ndarray, shares: np.ndarray, removed: int) -> tuple[float, np.ndarray]:
+    """The log-likelihood and posteriors of the mixture less cluster ``removed``, the others' shares renormalised.
+
+    ``sum_n log sum_{c != b} pi_c / (1 - pi_b) p(tau_n | c)``: exact from the clusters' likelihoods.
+    """
+    rest = np.delete(shares, removed)
+    rest = rest / rest.sum() if rest.sum() > 0 else np.full(rest.size, 1.0 / rest.size)
+    return _e_step(np.delete(per_cluster, removed, axis=1), rest)
 
 
 #: Steps of each temperature-and-weight fit while the partition settles, and in the final phase.
