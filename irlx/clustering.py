@@ -44,6 +44,7 @@ from irlx.model import MDP
 from irlx.partitions import canonical_order, kmeans_starts, partition_key
 from irlx.projection import normalise
 from irlx.sampling import discounts
+from irlx.streams import EM_MOVES, EM_RESTARTS, EM_STARTS, Seed, root, seed_sequence
 from irlx.transfer import DEFAULT_EPSILON, learn_strategies
 
 DEFAULT_RESTARTS = 4
@@ -177,7 +178,7 @@ def cluster_demonstrations(
     tol: float = DEFAULT_TOL,
     epsilon: float = DEFAULT_EPSILON,
     transfer: bool = True,
-    seed: int | np.random.SeedSequence = 0,
+    seed: Seed = 0,
     source: str | None = None,
     progress: ClusterProgress | None = None,
 ) -> Clustering:
@@ -194,7 +195,7 @@ def cluster_demonstrations(
     """
     candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, restarts, max_iter, tol, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    return _fit(candidates, sums, strategies, restarts, settings, _seed_sequence(seed))
+    return _fit(candidates, sums, strategies, restarts, settings, root(seed, strategies))
 
 
 def choose_strategies(
@@ -208,13 +209,14 @@ def choose_strategies(
     tol: float = DEFAULT_TOL,
     epsilon: float = DEFAULT_EPSILON,
     transfer: bool = True,
-    seed: int | np.random.SeedSequence = 0,
+    seed: Seed = 0,
     source: str | None = None,
     progress: ClusterProgress | None = None,
 ) -> StrategyChoice:
     """Cluster for every ``K`` from 1 to ``min(max_strategies, m)`` and choose by BIC (:meth:`Clustering.bic`).
 
-    Each ``K`` draws from its own ``SeedSequence`` child, starts from the library the
+    ``K`` draws from child ``K`` of ``seed``, as :func:`cluster_demonstrations` of ``K`` strategies
+    does at the same seed (so both start EM alike), starts from the library the
     smaller ``K`` grew and ends with the exact phase. Then, from the largest ``K`` down, the
     fit of ``K + 1`` less its weakest cluster starts ``K`` again (:func:`_without_weakest`);
     the better fit of ``K`` is kept.
@@ -225,9 +227,7 @@ def choose_strategies(
     top = min(max_strategies, trajectories.shape[0])
     candidates, sums = _prepare(mdp, trajectories, library, top, restarts, max_iter, tol, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    streams = _seed_sequence(seed).spawn(top)
-    fits = [_fit(candidates, sums, k, restarts, settings, stream)
-            for k, stream in zip(range(1, top + 1), streams, strict=True)]
+    fits = [_fit(candidates, sums, k, restarts, settings, root(seed, k)) for k in range(1, top + 1)]
     for smaller in range(top - 2, -1, -1):
         reduced = _without_weakest(candidates, sums, fits[smaller + 1], settings)
         if reduced.log_likelihood > fits[smaller].log_likelihood:
@@ -263,18 +263,19 @@ def check_steps(trajectories: np.ndarray) -> None:
                         "apart by")
 
 
-def _seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:
-    return seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-
-
 def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: int, settings: _Settings,
-         seed: np.random.SeedSequence) -> Clustering:
-    """The restarts, the exact phase of the best, then split-and-merge moves judged after their own exact phase."""
+         seed: Seed) -> Clustering:
+    """The restarts, the exact phase of the best, then split-and-merge moves judged after their own exact phase.
+
+    Every draw is keyed by its name and place under ``seed`` (:mod:`irlx.streams`): the
+    k-means runs of the starts by ``em-starts``, restart ``r``'s learner by ``em-restarts``
+    and ``r``, the moves' splits by ``em-moves`` and their round; none depends on how many
+    restarts, runs or moves came before it.
+    """
     began = time.perf_counter()
     best: tuple[float, int, np.ndarray, list[ClusterModel], list[float]] | None = None
     finals: list[float] = []
-    start_stream, *restart_streams, split_stream = seed.spawn(restarts + 2)
-    starts = kmeans_starts(candidates.visits, strategies, restarts, np.random.default_rng(start_stream))
+    starts = kmeans_starts(candidates.visits, strategies, restarts, seed, EM_STARTS)
 
     def reporter(shown: int) -> Callable[[int, float], None] | None:
         if settings.progress is None:
@@ -282,9 +283,9 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
         progress = settings.progress
         return lambda iteration, log_likelihood: progress(strategies, shown, iteration, log_likelihood)
 
-    for restart, (labels, stream) in enumerate(zip(starts, restart_streams, strict=False)):
+    for restart, labels in enumerate(starts):
         models, trace = _em(candidates, sums, np.eye(strategies)[labels], None, settings,
-                            int(stream.generate_state(1)[0]), reporter(restart))
+                            seed_sequence(seed, EM_RESTARTS, restart), reporter(restart))
         log_likelihood, posterior = _posterior(candidates, models)
         finals.append(log_likelihood)
         if best is None or log_likelihood > best[0]:
@@ -295,13 +296,12 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
                                                 finals=tuple(finals), seconds=0.0), settings)
     finals[restart] = refined.log_likelihood  # what the moves are judged against
     best = (refined.log_likelihood, restart, refined.posterior, list(refined.clusters), list(refined.trace))
-    split_rng = np.random.default_rng(split_stream)
-    for _ in range(SPLIT_ROUNDS):
+    for split_round in range(SPLIT_ROUNDS):
         # each move's EM keeps the other clusters' models, with full fits from its first M-step; the exact
         # phase then judges the round's most likely move, or the first already more likely than the fit
         screened = []
-        for labels, models in _split_merge_starts(candidates, best[2], best[3], split_rng):
-            models, trace = _em(candidates, sums, np.eye(strategies)[labels], models, settings, 0,
+        for labels, models in _split_merge_starts(candidates, best[2], best[3], seed, split_round):
+            models, trace = _em(candidates, sums, np.eye(strategies)[labels], models, settings, None,
                                 reporter(len(finals)), polishing=True)
             log_likelihood, posterior = _posterior(candidates, models)
             finals.append(log_likelihood)
@@ -311,7 +311,8 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
         if not screened:
             break
         _, move, posterior, models, trace = max(screened, key=lambda run: run[0])
-        models, polished = _em(candidates, sums, posterior, models, settings, 0, None, polishing=True, exact=True)
+        models, polished = _em(candidates, sums, posterior, models, settings, None, None, polishing=True,
+                               exact=True)
         log_likelihood, posterior = _posterior(candidates, models)
         finals[move] = log_likelihood
         held = best[0]
@@ -329,7 +330,7 @@ SPLIT_ROUNDS, SPLIT_TRIES = 3, 2
 
 
 def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: list[ClusterModel],
-                        rng: np.random.Generator) -> list[tuple[np.ndarray, list[ClusterModel]]]:
+                        seed: Seed, split_round: int) -> list[tuple[np.ndarray, list[ClusterModel]]]:
     """Starts for EM that split a poorly fitted cluster in two and merge away the cheapest other one.
 
     A split-and-merge move (Ueda et al. 2000, "SMEM algorithm for mixture models"): EM
@@ -339,7 +340,9 @@ def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: l
     the lowest mean per-step log-likelihood are split first, each by 2-means on its
     trajectories' visits; the cluster dropped to make room is the one whose removal costs
     the least exact log-likelihood, its trajectories going to their next most probable
-    cluster (docs/clustering.md, "Split and merge").
+    cluster (docs/clustering.md, "Split and merge"). The 2-means of the ``t``-th split tried,
+    on points ``p`` (0: the scores, 1: the visits), draws from ``em-moves`` at
+    ``(split_round, t, p)``.
     """
     strategies = posterior.shape[1]
     if strategies < 2:
@@ -352,7 +355,8 @@ def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: l
     fitness = [float(per_cluster[assignment == c, c].sum() / max(lengths[assignment == c].sum(), 1.0))
                if np.count_nonzero(assignment == c) >= 2 else np.inf for c in range(strategies)]
     starts: list[tuple[np.ndarray, list[ClusterModel]]] = []
-    for split in [int(c) for c in np.argsort(fitness, kind="stable") if np.isfinite(fitness[c])][:SPLIT_TRIES]:
+    tries = [int(c) for c in np.argsort(fitness, kind="stable") if np.isfinite(fitness[c])][:SPLIT_TRIES]
+    for tried, split in enumerate(tries):
         costs = removal_costs.copy()
         costs[split] = np.inf
         dropped = int(np.argmin(costs))
@@ -364,8 +368,8 @@ def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: l
             continue
         model = models[split]
         pulls = candidates.scores(model.policy_id, model.beta * model.weight)[members]
-        for points in (pulls / np.maximum(lengths[members], 1.0)[:, None], candidates.visits[members]):
-            halves = kmeans_starts(points, 2, 1, rng)[0]
+        for kind, points in enumerate((pulls / np.maximum(lengths[members], 1.0)[:, None], candidates.visits[members])):
+            halves = kmeans_starts(points, 2, 1, seed, EM_MOVES, split_round, tried, kind)[0]
             moved = labels.copy()
             moved[members[halves == 1]] = dropped
             if all(partition_key(moved) != partition_key(start) for start, _ in starts):
@@ -393,7 +397,7 @@ def _result(candidates: Candidates, posterior: np.ndarray, models: list[ClusterM
 def _refine(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: _Settings) -> Clustering:
     """The exact phase from where ``fit`` ended: full fits and exact solves, until the tolerance holds again."""
     began = time.perf_counter()
-    models, trace = _em(candidates, sums, fit.posterior, list(fit.clusters), settings, 0, None, polishing=True,
+    models, trace = _em(candidates, sums, fit.posterior, list(fit.clusters), settings, None, None, polishing=True,
                         exact=True)
     _, posterior = _posterior(candidates, models)
     return _result(candidates, posterior, models, list(fit.trace) + trace, restart=fit.restart,
@@ -416,7 +420,7 @@ def _without_weakest(candidates: Candidates, sums: np.ndarray, fit: Clustering, 
     posterior = removals[removed][1]
     kept = [replace(c, share=float(share)) for c, share in
             zip(models[:removed] + models[removed + 1:], posterior.mean(axis=0), strict=True)]
-    kept, trace = _em(candidates, sums, posterior, kept, settings, 0, None, polishing=True, exact=True)
+    kept, trace = _em(candidates, sums, posterior, kept, settings, None, None, polishing=True, exact=True)
     _, posterior = _posterior(candidates, kept)
     return _result(candidates, posterior, kept, trace, restart=fit.restart, finals=fit.restart_log_likelihoods,
                    seconds=fit.seconds + time.perf_counter() - began)
@@ -451,7 +455,7 @@ def _em(
     posterior: np.ndarray,
     models: list[ClusterModel] | None,
     settings: _Settings,
-    learner_seed: int,
+    learner: np.random.SeedSequence | None,
     report: Callable[[int, float], None] | None,
     *,
     polishing: bool = False,
@@ -461,12 +465,13 @@ def _em(
 
     Short fits while the partition settles; once an iteration gains no more than the
     tolerance, full fits until it holds again, so that the log-likelihood of every fit is
-    a maximum that fits of other ``K`` can be compared with.
+    a maximum that fits of other ``K`` can be compared with. ``learner`` roots the learner's
+    draws of a first M-step (``models`` None), cluster ``c`` at its child ``c``.
     """
     trace: list[float] = []
     for iteration in range(1, settings.max_iter + 1):
         models = _m_step(candidates, sums, posterior, models, epsilon=settings.epsilon, transfer=settings.transfer,
-                         learner_seed=learner_seed + iteration, fit_steps=POLISH_STEPS if polishing else FIT_STEPS,
+                         learner=learner, fit_steps=POLISH_STEPS if polishing else FIT_STEPS,
                          exact=exact)
         log_likelihood, posterior = _posterior(candidates, models)
         trace.append(log_likelihood)
@@ -488,7 +493,7 @@ def _m_step(
     *,
     epsilon: float,
     transfer: bool,
-    learner_seed: int,
+    learner: np.random.SeedSequence | None,
     fit_steps: int,
     exact: bool = False,
 ) -> list[ClusterModel]:
@@ -512,9 +517,10 @@ def _m_step(
         responsibility = posterior[:, c] if mass[c] > 0 else np.full(posterior.shape[0], 1.0 / posterior.shape[0])
         mu = responsibility @ sums / responsibility.sum()
         if kept is None:
+            assert learner is not None, "a first M-step learns, from its restart's stream"
             expert = Expert(StrategyKey(candidates.source, f"cluster-{c}"), mu)
             result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=epsilon,
-                                      transfer=transfer, seed=learner_seed + c, step="hull")
+                                      transfer=transfer, seed=root(learner, c), step="hull")
             learned = result.strategies[0].counters
             assert learned is not None
             add_counts(candidates.counters, learned)

@@ -29,6 +29,7 @@ from gymnasium import spaces
 from irlx.errors import IrlxError
 from irlx.library import Library
 from irlx.model import MDP, check_weights
+from irlx.streams import GYM_EPISODES, GYM_RESETS, Seed, stream, words
 
 ENV_ID = "irlx/Model-v0"
 
@@ -151,21 +152,21 @@ class MixedPolicy:
 
 
 def run_episodes(env: gymnasium.Env, policy: MixedPolicy, *, episodes: int, length: int,
-                 seed: int = 0) -> np.ndarray:
+                 seed: Seed = 0) -> np.ndarray:
     """Drive ``env`` (this module's, or the Gymnasium env a model was made from) with ``policy``.
 
     Returns ``(episodes, length)`` observed states. After an episode the env *terminated*
     its last state repeats, as in the model, where a ``done`` transition enters an absorbing
-    state; after a truncation the rest is ``-1`` padding. The env's resets and the
-    component draws get their own children of ``SeedSequence(seed)``.
+    state; after a truncation the rest is ``-1`` padding. The env's first reset is seeded from
+    ``seed``'s ``gym-resets`` stream and each episode's component drawn from its ``gym-episodes``
+    stream (:mod:`irlx.streams`): neither shares a draw with the other or with any other purpose.
     """
     if episodes < 1 or length < 1:
         raise IrlxError(f"need at least one episode of one step, got {episodes} x {length}")
     _check_spaces(env, policy)
-    env_seed, component_seed = np.random.SeedSequence(seed).spawn(2)
-    rng = np.random.default_rng(component_seed)
+    rng = stream(seed, GYM_EPISODES)
     states = np.full((episodes, length), -1, dtype=np.int64)
-    obs, _ = env.reset(seed=int(env_seed.generate_state(1)[0]))
+    obs, _ = env.reset(seed=int(words(seed, GYM_RESETS, 1)[0]))
     for episode in range(episodes):
         if episode:
             obs, _ = env.reset()

@@ -10,6 +10,7 @@ import numpy as np
 
 from irlx.demos import DemoSet
 from irlx.errors import IrlxError
+from irlx.streams import Seed, stream
 
 if TYPE_CHECKING:
     from irlx.clustering import Clustering
@@ -18,8 +19,11 @@ if TYPE_CHECKING:
 KMEANS_ITERATIONS, KMEANS_SEEDINGS = 20, 10
 
 
-def kmeans_starts(points: np.ndarray, k: int, count: int, rng: np.random.Generator) -> list[np.ndarray]:
+def kmeans_starts(points: np.ndarray, k: int, count: int, seed: Seed, purpose: str, *path: int) -> list[np.ndarray]:
     """Up to ``count`` distinct k-means partitions of ``points``, lowest within-cluster sum of squares first.
+
+    Run ``j`` draws from ``stream(seed, purpose, *path, j)`` alone, so the runs behind fewer
+    starts are the first runs behind more: a run's draws never depend on how many came before.
 
     ``KMEANS_SEEDINGS * count`` runs of k-means++ seeding (Arthur and Vassilvitskii 2007) and
     Lloyd's iterations; runs that end in a partition already found (whatever its cluster
@@ -30,8 +34,8 @@ def kmeans_starts(points: np.ndarray, k: int, count: int, rng: np.random.Generat
     strategies' partition. Distinct local optima, best first, give both.
     """
     found: dict[tuple[int, ...], tuple[float, np.ndarray]] = {}
-    for _ in range(KMEANS_SEEDINGS * count):
-        labels, inertia = _lloyd(points, k, rng)
+    for run in range(KMEANS_SEEDINGS * count):
+        labels, inertia = _lloyd(points, k, stream(seed, purpose, *path, run))
         key = partition_key(labels)
         if key not in found or inertia < found[key][0]:
             found[key] = (inertia, labels)

@@ -39,10 +39,22 @@ NOISE_FLOOR = "noise-floor"
 HOLE_COUNTS = "hole-counts"
 #: episodes drawn by ``irlx render``
 RENDER = "render"
-#: EM clustering's draws: the restarts' k-means starts and the library search inside its M-steps
+#: EM clustering's draws, the root its sub-purposes below take their streams from (one child per ``K``)
 EM = "em"
+#: EM's k-means runs that make the restarts' starting partitions (run ``j`` of a fit: path ``(j,)``)
+EM_STARTS = "em-starts"
+#: an EM restart's own draws, the learner's first weights of its first M-step (restart ``r``, cluster ``c``:
+#: path ``(r, c)``)
+EM_RESTARTS = "em-restarts"
+#: EM's split-and-merge moves: the 2-means that splits a cluster (round, split tried, points split by, run)
+EM_MOVES = "em-moves"
+#: the reset seeds ``irlx.gym_env.run_episodes`` gives an env
+GYM_RESETS = "gym-resets"
+#: the deterministic policy each episode of ``irlx.gym_env.run_episodes`` follows
+GYM_EPISODES = "gym-episodes"
 
-PURPOSES = (MODEL, EXPERTS, DEMOS, LEARNER, EVALUATION, TEST_MIXTURES, NOISE_FLOOR, HOLE_COUNTS, RENDER, EM)
+PURPOSES = (MODEL, EXPERTS, DEMOS, LEARNER, EVALUATION, TEST_MIXTURES, NOISE_FLOOR, HOLE_COUNTS, RENDER, EM,
+            EM_STARTS, EM_RESTARTS, EM_MOVES, GYM_RESETS, GYM_EPISODES)
 
 
 Seed = int | np.random.SeedSequence
@@ -77,3 +89,11 @@ def seed_sequence(seed: Seed, purpose: str, *path: int) -> np.random.SeedSequenc
 def stream(seed: Seed, purpose: str, *path: int) -> np.random.Generator:
     """A generator drawing only for ``purpose`` (see the module's docstring)."""
     return np.random.Generator(np.random.PCG64(seed_sequence(seed, purpose, *path)))
+
+
+def words(seed: Seed, purpose: str, count: int, *path: int) -> np.ndarray:
+    """``count`` 32-bit seed words of ``purpose``, for a library that takes integer seeds (a Gymnasium env's reset).
+
+    Word ``i`` is the same whatever ``count`` is: they are the first words of the purpose's ``SeedSequence``.
+    """
+    return seed_sequence(seed, purpose, *path).generate_state(count)

@@ -9,6 +9,7 @@ counting over every pair of items and averaging over every permutation of one la
 from __future__ import annotations
 
 import itertools
+import zlib
 from math import comb
 
 import numpy as np
@@ -16,6 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from irlx import clustering
 from irlx.boltzmann import (
     ObservedSteps,
     fit_scaled_weight,
@@ -32,7 +34,7 @@ from irlx.model import MDP
 from irlx.partitions import adjusted_rand_index, canonical_order, kmeans_starts, partition_key
 from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
-from irlx.streams import DEMOS, stream
+from irlx.streams import DEMOS, EM_STARTS, stream
 from tests.conftest import dense_policy_matrix, dense_transitions, random_mdp
 from tests.helpers_experiments import library_of
 
@@ -188,6 +190,35 @@ def test_the_result_is_seeded_and_its_labels_do_not_depend_on_cluster_numbering(
         np.testing.assert_array_equal(shuffled[:, canonical_order(shuffled)], one.posterior)
 
 
+def test_ems_draws_are_keyed_by_name_and_place_never_by_spawn_order(tiny: MDP, monkeypatch) -> None:
+    """Restart ``r``'s learner draws from ``em-restarts`` at ``(r, c)`` whatever the restarts around it.
+
+    Spawned children depended on the order and number of spawns: the moves' stream was child
+    ``restarts + 1``, and a ``SeedSequence`` given twice spawned other children the second time.
+    """
+    weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0]), np.array([0.0, 1.0, -1.0])]
+    trajectories, _ = planted(tiny, weights, 6, 20, seed=4)
+    seen: list[tuple[int, ...]] = []
+    real = clustering.learn_strategies
+
+    def spy(*args, seed, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(tuple(seed.spawn_key))
+        return real(*args, seed=seed, **kwargs)
+
+    monkeypatch.setattr(clustering, "learn_strategies", spy)
+    given = np.random.SeedSequence(11, spawn_key=(4,))
+    fits = []
+    for restarts in (2, 3, 3):
+        seen.clear()
+        fits.append(cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3, seed=given,
+                                           restarts=restarts))
+        key = (4, 3, zlib.crc32(b"em-restarts"))  # the given key, K = 3, the purpose
+        assert seen == [(*key, r, c) for r in range(restarts) for c in range(3)]
+    assert given.n_children_spawned == 0
+    np.testing.assert_array_equal(fits[1].posterior, fits[2].posterior)
+    assert fits[1].restart_log_likelihoods == fits[2].restart_log_likelihoods
+
+
 def test_kmeans_starts_are_distinct_partitions_the_best_first() -> None:
     # two pairs of tight groups, the pairs far apart: a single k-means++ seeding puts two centres in one group
     # in about one run of six (two groups then share one); the best of the runs is theirs every time
@@ -196,7 +227,7 @@ def test_kmeans_starts_are_distinct_partitions_the_best_first() -> None:
     points = np.repeat(centres, 25, axis=0) + rng.normal(0.0, 0.1, (100, 2))
     truth = np.repeat(np.arange(4), 25)
     for seed in range(30):
-        starts = kmeans_starts(points, 4, 3, np.random.default_rng(seed))
+        starts = kmeans_starts(points, 4, 3, seed, EM_STARTS)
         assert adjusted_rand_index(truth, starts[0]) == 1.0
         assert len({partition_key(labels) for labels in starts}) == len(starts)
         inertia = [sum(((points[labels == c] - points[labels == c].mean(axis=0)) ** 2).sum() for c in range(4))

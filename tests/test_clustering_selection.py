@@ -155,7 +155,7 @@ def test_split_and_merge_leaves_a_start_that_merges_two_strategies(model_seed: i
     merged[np.flatnonzero(truth == 2)[::2]] = 1
     real = clustering.kmeans_starts
     monkeypatch.setattr(clustering, "kmeans_starts",
-                        lambda points, k, count, rng: [merged] if k == 3 else real(points, k, count, rng))
+                        lambda points, k, count, *seed: [merged] if k == 3 else real(points, k, count, *seed))
     # any labelling bounds the mixture's maximum from below: the truth's
     bound = labelled_bound(mdp, trajectories, truth)
 

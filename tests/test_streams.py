@@ -7,8 +7,10 @@ rollouts replayed the demonstrations.
 
 from __future__ import annotations
 
+import ast
 import itertools
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,3 +110,57 @@ def test_the_learners_seed_changes_nothing_about_the_demos() -> None:
     assert np.array_equal(first.trajectories, again.trajectories)
     assert np.array_equal(first.expert_weights, again.expert_weights)
     assert not np.array_equal(libraries[0].weights[0], libraries[1].weights[0])  # the learner's seed does act
+
+
+#: Calls that make a generator or seed sequence (or draw from numpy's global state) by their last name.
+_MAKERS = {"SeedSequence", "default_rng", "Generator", "RandomState", "BitGenerator", "PCG64", "PCG64DXSM", "MT19937",
+           "Philox", "SFC64", "spawn", "generate_state"}
+
+
+def random_constructions(source: str) -> list[str]:
+    """Each place ``source`` builds a generator or seed sequence, or draws from global random state itself.
+
+    Found on the syntax tree, so neither a comment nor a string counts, and an alias (``from numpy.random
+    import default_rng as make``) is still found: importing from ``numpy.random`` or ``random`` counts.
+    """
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.module in ("numpy.random", "random"):
+            found.append(f"line {node.lineno}: from {node.module} import ...")
+        elif isinstance(node, ast.Import) and any(alias.name in ("random", "numpy.random") for alias in node.names):
+            found.append(f"line {node.lineno}: import {', '.join(alias.name for alias in node.names)}")
+        elif isinstance(node, ast.Call):
+            parts = []
+            func = node.func
+            while isinstance(func, ast.Attribute):
+                parts.insert(0, func.attr)
+                func = func.value
+            if isinstance(func, ast.Name):
+                parts.insert(0, func.id)
+            # np.random.X(...): a constructor, or a draw from numpy's global state
+            if parts and (parts[-1] in _MAKERS or "random" in parts[:-1]):
+                found.append(f"line {node.lineno}: {'.'.join(parts)}(...)")
+    return found
+
+
+def test_the_checker_finds_every_way_of_making_a_generator() -> None:
+    made = {
+        "np.random.default_rng(3)": 1, "numpy.random.SeedSequence(3).spawn(2)": 2, "np.random.rand(3)": 1,
+        "from numpy.random import default_rng as make\nmake(1)": 1, "import random\nrandom.random()": 2,
+        "g = np.random.Generator(np.random.PCG64(s))": 2, "seed.generate_state(4)": 1,
+    }
+    for source, count in made.items():
+        assert len(random_constructions(source)) == count, source
+    drawn = ("rng.random(4)", "rng.uniform(-1, 1)", "def f(rng: np.random.Generator) -> None: ...",
+             "isinstance(seed, np.random.SeedSequence)", "'np.random.default_rng(1)'  # np.random.seed(0)")
+    for source in drawn:
+        assert random_constructions(source) == [], source
+
+
+def test_no_module_outside_streams_makes_a_generator_or_seed_sequence() -> None:
+    """Every draw goes through ``irlx.streams.stream`` (docs/experiments.md), keyed by names, never by spawn order."""
+    package = Path(streams.__file__).parent
+    found = {str(path.relative_to(package.parent)): places
+             for path in sorted(package.rglob("*.py")) if path != Path(streams.__file__)
+             if (places := random_constructions(path.read_text(encoding="utf-8")))}
+    assert found == {}

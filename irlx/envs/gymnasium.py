@@ -27,6 +27,7 @@ from gymnasium import spaces
 from irlx.errors import ModelError
 from irlx.limits import require_memory
 from irlx.model import MDP
+from irlx.streams import MODEL, Seed, words
 
 FEATURE_KINDS = ("onehot", "tiles")
 #: resets that estimate ``alpha`` for an env without ``initial_state_distrib``
@@ -153,11 +154,11 @@ def _make_absorbing(stacked: sp.csr_matrix, states: list[int], n_states: int, n_
     return sp.csr_matrix(cleared + loops)
 
 
-def initial_distribution(env: gymnasium.Env, n_states: int, *, seed: int, resets: int) -> tuple[np.ndarray, str]:
+def initial_distribution(env: gymnasium.Env, n_states: int, *, seed: Seed, resets: int) -> tuple[np.ndarray, str]:
     """``alpha`` and where it came from: ``initial_state_distrib``, or ``estimated`` from seeded resets.
 
-    Reset ``i`` is seeded by the ``i``-th word of ``SeedSequence(seed)``, so the estimate
-    is the same on every machine.
+    Reset ``i`` is seeded by the ``i``-th word of ``seed``'s model stream (:func:`irlx.streams.words`),
+    so the estimate is the same on every machine and shares no draw with any other purpose.
     """
     given = getattr(env.unwrapped, "initial_state_distrib", None)
     if given is not None:
@@ -169,7 +170,7 @@ def initial_distribution(env: gymnasium.Env, n_states: int, *, seed: int, resets
         raise ModelError(f"estimating alpha needs at least one reset, got {resets}")
     require_memory(8.0 * resets, f"--resets {resets} (one seed word each)")
     counts = np.zeros(n_states)
-    for reset_seed in np.random.SeedSequence(seed).generate_state(resets):
+    for reset_seed in words(seed, MODEL, resets):
         state, _ = env.reset(seed=int(reset_seed))
         state = int(state)
         if not 0 <= state < n_states:
