@@ -8,7 +8,8 @@ import pytest
 from irlx.clustering import choose_strategies, cluster_demonstrations
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
-from irlx.envs.minigolf.experts import generate_hole_demos
+from irlx.envs.minigolf import field_of
+from irlx.envs.minigolf.experts import absorbing_model, generate_hole_demos
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.partitions import adjusted_rand_index
@@ -57,4 +58,7 @@ def test_minigolf_hole_experts_pooled(paper_golf: MDP) -> None:
 
 
 def _expert_policy(mdp: MDP, weight: np.ndarray) -> np.ndarray:
-    return optimal_policy(mdp, weight / np.abs(weight).sum()).policy
+    """The hole expert's policy: optimal where its field says its experts plan (a sunk ball absorbing or not)."""
+    field = field_of(mdp)
+    planner = absorbing_model(mdp, field) if field.sunk_ball == "absorbing" else mdp
+    return optimal_policy(planner, weight / np.abs(weight).sum()).policy

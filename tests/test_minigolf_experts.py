@@ -12,6 +12,8 @@ import re
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from irlx.envs.minigolf import Field, cell_centers, field_of
 from irlx.envs.minigolf.experts import (
@@ -19,6 +21,7 @@ from irlx.envs.minigolf.experts import (
     DEFAULT_MIN_SINKS,
     HoleExpert,
     _choose,
+    absorbing_model,
     generate_hole_demos,
     hole_experts,
     hole_success_counts,
@@ -196,3 +199,45 @@ def test_hole_demos_label_the_five_strategies(mdp: MDP) -> None:
     for index in range(5):
         own = demo_set.trajectories[demo_set.strategy == index] == cells[index]
         assert own.any(axis=1).sum() > 3, index
+
+
+def test_the_paper_fields_features_are_plain_distances_over_their_maxima(field: Field, mdp: MDP) -> None:
+    """Sec. IV-B: distances to each wall and hole, "scaled such that phi(s) <= 1"; no transform of the holes."""
+    assert field.hole_scale is None and field.sunk_ball == "absorbing"
+    centres = cell_centers(field)
+    holes = np.linalg.norm(centres[:, None, :] - np.array([h.center for h in field.holes])[None], axis=2)
+    np.testing.assert_allclose(mdp.features[:, len(field.walls):], holes / holes.max(axis=0), atol=1e-12)
+
+
+def test_absorbing_experts_are_optimal_where_a_sunk_ball_stays(experts: list[HoleExpert], mdp: MDP,
+                                                                field: Field) -> None:
+    """Each expert is greedy for its own values in the model whose hole cells absorb, solved here by spsolve."""
+    planner = absorbing_model(mdp, field)
+    cells = hole_states(field)
+    n = mdp.n_states
+    for a in range(mdp.n_actions):  # hole rows loop, every other row is the model's
+        rows = planner.action_matrix(a)
+        np.testing.assert_array_equal(rows[cells].toarray(), np.eye(n)[cells])
+        keep = np.setdiff1d(np.arange(n), cells)
+        assert (rows[keep] != mdp.action_matrix(a)[keep]).nnz == 0
+    for expert in experts:
+        reward = mdp.features @ expert.weight
+        p_pi = sp.vstack([planner.action_matrix(int(expert.policy[s]))[s] for s in range(n)]).tocsc()
+        values = spla.spsolve(sp.identity(n, format="csc") - mdp.gamma * p_pi, reward)
+        q = np.stack([reward + mdp.gamma * planner.action_matrix(a) @ values for a in range(mdp.n_actions)])
+        assert np.all(q.max(axis=0) <= values + 1e-8), expert.hole
+
+
+def test_absorbing_experts_mu_is_the_mean_of_demonstrations_drawn_with_resets(experts: list[HoleExpert],
+                                                                             mdp: MDP) -> None:
+    """The mu an expert is learned against is its own in the model the demonstrations come from (the resets)."""
+    rng = np.random.default_rng(11)
+    episodes = 400
+    discount = mdp.gamma ** np.arange(SHOTS)
+    tail = mdp.gamma**SHOTS / (1 - mdp.gamma)  # what 50 shots leave out of the discounted sum, at most
+    for expert in experts:
+        np.testing.assert_allclose(expert.mu, feature_expectations(mdp, expert.policy), atol=1e-8)
+        trajectories = sample_trajectories(mdp, expert.policy, episodes, SHOTS, rng)
+        sums = np.einsum("t,etk->ek", discount, mdp.features[trajectories])
+        error = 5 * sums.std(axis=0) / np.sqrt(episodes) + tail
+        assert np.all(np.abs(sums.mean(axis=0) - expert.mu) <= error), expert.hole

@@ -25,6 +25,11 @@ def test_shipped_field_loads() -> None:
     assert field.source == "paper.toml"
     assert re.fullmatch(r"[0-9a-f]{64}", field.sha256)
     assert len({h.name for h in field.holes}) == 5
+    # the paper's plain distances, its experts planning as if a sunk ball stayed sunk; the earlier design kept
+    assert field.hole_scale is None and field.sunk_ball == "absorbing"
+    earlier = load_field(PAPER.with_name("paper-hole-scale.toml"))
+    assert earlier.hole_scale == 0.7 and earlier.sunk_ball == "reset"
+    assert load_field(PAPER.with_name("terraces.toml")).sunk_ball == "reset"  # no [experts]: the model itself
 
 
 def _write_variant(tmp_path: Path, old: str, new: str) -> Path:
@@ -60,6 +65,10 @@ MALFORMED = [
     pytest.param('name = "top shelf"', 'name = "top shelf"\nstart = [1.0, 1.0]', "TOML syntax error", id="dup-key"),
     pytest.param("end = [81.0, 44.0]", "end = [50.0, 44.0]", "zero length", id="zero-wall"),
     pytest.param("end = [81.0, 44.0]", "end = [90.0, 44.0]", "leaves the 81 x 56 field", id="wall-outside"),
+    pytest.param('sunk_ball = "absorbing"', 'sunk_ball = "sticky"', "[experts] sunk_ball must be one of 'reset',",
+                 id="sunk-ball"),
+    pytest.param('sunk_ball = "absorbing"', 'sunk_ball = "absorbing"\nplan = 1', "unknown key(s) in [experts]: plan",
+                 id="unknown-expert-key"),
 ]
 
 

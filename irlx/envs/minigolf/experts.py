@@ -4,6 +4,11 @@ The expert computes optimal policies for random weights, plays each for a number
 episodes, and keeps for every hole the policy that sinks there most often (ties: the
 higher value under its own weight). A sunk ball sits in its hole's cell for one step and
 is then reset onto the tee, so a visit to a hole cell is one success.
+
+A field with ``[experts] sunk_ball = "absorbing"`` has its experts plan in
+:func:`absorbing_model`, where a sunk ball stays in its hole; they play, their demonstrations
+are drawn and their ``mu`` is computed in the field's model, where it returns to the tee
+(docs/algorithm.md, "The hole features").
 """
 
 from __future__ import annotations
@@ -11,13 +16,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from irlx.demos import DemoSet
 from irlx.envs.minigolf.field import Field
 from irlx.envs.minigolf.model import field_of, hole_cells
 from irlx.errors import IrlxError
 from irlx.model import MDP
-from irlx.planning import optimal_policy
+from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_mixture, sample_trajectories
 from irlx.streams import DEMOS, EXPERTS, stream
 
@@ -32,6 +38,23 @@ class HoleExpert:
     mu: np.ndarray
     value: float
     counts: np.ndarray
+
+
+def absorbing_model(mdp: MDP, field: Field) -> MDP:
+    """``mdp`` with every action from a hole's cell leaving the ball there: a sunk ball stays sunk.
+
+    The model the experts of a ``sunk_ball = "absorbing"`` field plan in. With the paper's plain
+    hole distances, a reward preferring hole ``h`` is highest in ``h``'s cell, so staying sunk is
+    the best a ball can do there; in the field's own model, where the ball then returns to the
+    tee, circling next to the hole pays more than sinking (docs/algorithm.md).
+    """
+    n = mdp.n_states
+    rows = (np.arange(mdp.n_actions)[:, None] * n + hole_cells(field)[None, :]).ravel()
+    keep = np.ones(mdp.n_actions * n)
+    keep[rows] = 0.0
+    loops = sp.csr_matrix((np.ones(rows.size), (rows, rows % n)), shape=mdp.transitions.shape)
+    return MDP.from_arrays(sp.csr_matrix(sp.diags(keep) @ mdp.transitions + loops), mdp.features, mdp.alpha,
+                           mdp.gamma, kind=mdp.kind, params={**mdp.params, "sunk_ball": "absorbing"})
 
 
 def sink_counts(field: Field, trajectories: np.ndarray) -> np.ndarray:
@@ -86,6 +109,10 @@ def hole_experts(
     some hole has no qualifying candidate another ``candidates`` are drawn, up to
     ``max_candidates`` in all, and then the search is refused with an IrlxError naming each
     hole still without an expert and the best its candidates did there.
+
+    On a ``sunk_ball = "absorbing"`` field the candidates are optimal in :func:`absorbing_model`
+    (their values, for the ties, are the ones they are optimal for); each chosen expert's
+    ``mu`` and ``value`` are then its own in ``mdp``, the model its demonstrations are drawn in.
     """
     if candidates < 1 or episodes < 1 or length < 1:
         raise IrlxError(f"need at least one candidate, episode and shot, got {candidates}, {episodes}, {length}")
@@ -93,6 +120,7 @@ def hole_experts(
         raise IrlxError(f"a hole expert's minimum needs min_sinks >= 0, min_share in [0, 1] and max_candidates >= 1,"
                         f" got {min_sinks}, {min_share}, {max_candidates}")
     n_holes = len(field.holes)
+    planner = absorbing_model(mdp, field) if field.sunk_ball == "absorbing" else mdp
     weights = np.zeros((0, mdp.n_features))
     solutions: list = []
     counts = np.zeros((0, n_holes), dtype=np.int64)
@@ -100,7 +128,7 @@ def hole_experts(
         batch = rng.uniform(-1.0, 1.0, size=(min(candidates, max(max_candidates - len(solutions), 1)),
                                              mdp.n_features))
         batch /= np.abs(batch).sum(axis=1, keepdims=True)
-        batch_solutions = [optimal_policy(mdp, w) for w in batch]
+        batch_solutions = [optimal_policy(planner, w) for w in batch]
         batch_counts = np.array([sink_counts(field, sample_trajectories(mdp, s.policy, episodes, length, rng))
                                  for s in batch_solutions])
         weights = np.vstack([weights, batch])
@@ -121,8 +149,16 @@ def hole_experts(
         raise IrlxError(
             f"{field.source}: no hole expert meets the minimum ({min_sinks:g} sinks per episode, {min_share:.0%}"
             f" of its sinks in its hole) among {len(solutions)} random weights: {worst}")
-    return [HoleExpert(hole, solutions[c].policy, weights[c], solutions[c].mu, solutions[c].value, counts[c])
-            for hole, c in enumerate(chosen)]
+    experts = []
+    for hole, c in enumerate(chosen):
+        assert c is not None
+        if planner is mdp:
+            mu, value = solutions[c].mu, solutions[c].value
+        else:
+            mu = evaluate(mdp, solutions[c].policy).mu
+            value = float(weights[c] @ mu)
+        experts.append(HoleExpert(hole, solutions[c].policy, weights[c], mu, value, counts[c]))
+    return experts
 
 
 def _best_share(share: np.ndarray, rate: np.ndarray) -> float:

@@ -21,6 +21,10 @@ describes the format with the reasons for each default)::
                 max_bounces                       positive integer
     [features]  hole_scale (optional)             > 0; hole features 1 - exp(-d / hole_scale)
                                                   over their maximum; absent: plain distance
+    [experts]   sunk_ball = "reset"               "absorbing": the hole experts plan as if a sunk
+                                                  ball stayed in its hole (they play, and their
+                                                  demonstrations are drawn, in the model, where it
+                                                  returns to the tee); "reset": they plan in the model
     [tee]       start, end                        [x, y] points strictly inside the field
     [[walls]]   one or more: start, end, name (optional)    one feature each
     [[holes]]   one or more: center, radius (>= sqrt(1/2)), name (optional)    one feature each
@@ -48,7 +52,7 @@ DEFAULT_SPEED_NOISE = 0.04
 DEFAULT_DIRECTION_NOISE_DEG = 1.5
 DEFAULT_NOISE_SAMPLES = 16
 
-_TOP_KEYS = {"grid", "physics", "features", "tee", "walls", "holes"}
+_TOP_KEYS = {"grid", "physics", "features", "experts", "tee", "walls", "holes"}
 _GRID_KEYS = {"width", "height"}
 _PHYSICS_KEYS = {
     "friction",
@@ -66,6 +70,9 @@ _PHYSICS_DEFAULTS = {
     "noise_samples": DEFAULT_NOISE_SAMPLES,
 }
 _FEATURE_KEYS = {"hole_scale"}
+_EXPERT_KEYS = {"sunk_ball"}
+#: How the hole experts plan a sunk ball (docs/algorithm.md, "The hole features").
+SUNK_BALL = ("reset", "absorbing")
 _TEE_KEYS = {"start", "end"}
 _WALL_KEYS = {"name", "start", "end"}
 _HOLE_KEYS = {"name", "center", "radius"}
@@ -126,6 +133,8 @@ class Field:
         source: the file name the field came from (for messages and model params).
         sha256: hash of the file's bytes (model params record it).
         text: the file's TOML text, kept with the model so its field can be rebuilt anywhere.
+        sunk_ball: how the hole experts plan: ``"reset"`` in the model itself, ``"absorbing"`` as if a
+            sunk ball stayed in its hole (:func:`irlx.envs.minigolf.experts.hole_experts`).
     """
 
     width: int
@@ -138,6 +147,7 @@ class Field:
     source: str
     sha256: str
     text: str = ""
+    sunk_ball: str = "reset"
 
     @property
     def n_cells(self) -> int:
@@ -182,19 +192,24 @@ def parse_field(content: bytes | str, *, source: str = "<field>") -> Field:
     except tomllib.TOMLDecodeError as exc:
         raise FieldError(f"{source}: TOML syntax error: {exc}") from exc
     ctx = _Context(source)
-    ctx.keys(doc, _TOP_KEYS, "the top level", required=_TOP_KEYS - {"features"})
+    ctx.keys(doc, _TOP_KEYS, "the top level", required=_TOP_KEYS - {"features", "experts"})
     grid = ctx.table(doc, "grid", _GRID_KEYS)
     width, height = ctx.positive_int(grid, "width", "grid"), ctx.positive_int(grid, "height", "grid")
     physics_table = ctx.table(doc, "physics", _PHYSICS_KEYS, required=_PHYSICS_KEYS - set(_PHYSICS_DEFAULTS))
     physics = _parse_physics(ctx, {**_PHYSICS_DEFAULTS, **physics_table})
     features = ctx.table(doc, "features", _FEATURE_KEYS, required=set()) if "features" in doc else {}
     hole_scale = ctx.positive(features, "hole_scale", "features") if "hole_scale" in features else None
+    experts = ctx.table(doc, "experts", _EXPERT_KEYS, required=set()) if "experts" in doc else {}
+    sunk_ball = experts.get("sunk_ball", "reset")
+    if sunk_ball not in SUNK_BALL:
+        raise FieldError(f"{source}: [experts] sunk_ball must be one of {', '.join(map(repr, SUNK_BALL))},"
+                         f" got {sunk_ball!r}")
     tee_table = ctx.table(doc, "tee", _TEE_KEYS)
     tee = (ctx.point(tee_table, "start", "tee"), ctx.point(tee_table, "end", "tee"))
     walls = tuple(_parse_wall(ctx, item, k) for k, item in enumerate(ctx.array(doc, "walls")))
     holes = tuple(_parse_hole(ctx, item, k) for k, item in enumerate(ctx.array(doc, "holes")))
     field = Field(width, height, walls, holes, tee, physics, hole_scale, source, hashlib.sha256(raw).hexdigest(),
-                  raw.decode("utf-8"))
+                  raw.decode("utf-8"), sunk_ball)
     _check_geometry(ctx, field)
     return field
 
