@@ -181,7 +181,7 @@ def test_an_unreachable_minimum_is_refused_naming_the_hole(mdp: MDP, field: Fiel
                      min_sinks=40, max_candidates=10)
     message = str(info.value)
     assert "\n" not in message and message.startswith("paper.toml: no hole expert meets the minimum")
-    assert "among 10 random weights" in message  # 6 then the 4 left under the cap
+    assert "among 10 random weights and each such hole's own" in message  # 6 then the 4 left under the cap
     for hole, spec in enumerate(field.holes, start=1):  # every hole named, with what it got
         assert re.search(rf"hole {hole} \({spec.name}\): (at best [0-9.]+ sinks per episode"
                          r" \([0-9]+% of that candidate's sinks\)|no candidate sinks there)", message), hole
@@ -241,3 +241,18 @@ def test_absorbing_experts_mu_is_the_mean_of_demonstrations_drawn_with_resets(ex
         sums = np.einsum("t,etk->ek", discount, mdp.features[trajectories])
         error = 5 * sums.std(axis=0) / np.sqrt(episodes) + tail
         assert np.all(np.abs(sums.mean(axis=0) - expert.mu) <= error), expert.hole
+
+
+def test_a_hole_no_random_weight_serves_takes_its_own_weight(mdp: MDP, field: Field) -> None:
+    """One random weight serves one hole at most; each other hole's "be in this hole" weight serves it."""
+    found = hole_experts(mdp, field, candidates=1, episodes=10, length=SHOTS, rng=np.random.default_rng(3),
+                         max_candidates=1)
+    assert [e.hole for e in found] == list(range(5))
+    own = [e for e in found if np.count_nonzero(e.weight) == 1]
+    assert len(own) >= 4
+    rng = np.random.default_rng(5)
+    for expert in own:
+        np.testing.assert_array_equal(expert.weight, -np.eye(13)[len(field.walls) + expert.hole])
+        # it sinks in its own hole, about once per episode or more, and nowhere else, on fresh plays too
+        visits = count_by_hand(field, sample_trajectories(mdp, expert.policy, 20, SHOTS, rng))
+        assert visits[expert.hole] >= 20 and visits.sum() == visits[expert.hole], (expert.hole, visits)

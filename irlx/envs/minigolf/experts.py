@@ -107,8 +107,10 @@ def hole_experts(
     candidate sinking there most often (ties: the higher value under its own weight), never
     one an earlier hole took, so the experts are distinct. The paper draws 100 once; while
     some hole has no qualifying candidate another ``candidates`` are drawn, up to
-    ``max_candidates`` in all, and then the search is refused with an IrlxError naming each
-    hole still without an expert and the best its candidates did there.
+    ``max_candidates`` in all. Each hole still without an expert then tries its own weight, ``-1``
+    on its distance and 0 elsewhere ("be in this hole"; with ``sunk_ball = "absorbing"`` its plan
+    sinks there as soon as it can); a hole that this too leaves without an expert is refused with
+    an IrlxError naming each such hole and the best its candidates did there.
 
     On a ``sunk_ball = "absorbing"`` field the candidates are optimal in :func:`absorbing_model`
     (their values, for the ties, are the ones they are optimal for); each chosen expert's
@@ -124,20 +126,30 @@ def hole_experts(
     weights = np.zeros((0, mdp.n_features))
     solutions: list = []
     counts = np.zeros((0, n_holes), dtype=np.int64)
-    while True:
-        batch = rng.uniform(-1.0, 1.0, size=(min(candidates, max(max_candidates - len(solutions), 1)),
-                                             mdp.n_features))
-        batch /= np.abs(batch).sum(axis=1, keepdims=True)
+
+    def play(batch: np.ndarray) -> list[int | None]:
+        """Solve and play each weight of ``batch`` as a candidate; the choice over every candidate so far."""
+        nonlocal weights, solutions, counts
         batch_solutions = [optimal_policy(planner, w) for w in batch]
         batch_counts = np.array([sink_counts(field, sample_trajectories(mdp, s.policy, episodes, length, rng))
                                  for s in batch_solutions])
         weights = np.vstack([weights, batch])
-        solutions += batch_solutions
+        solutions = solutions + batch_solutions
         counts = np.vstack([counts, batch_counts])
-        chosen = _choose(counts, np.array([s.value for s in solutions]), min_sinks * episodes, min_share)
+        return _choose(counts, np.array([s.value for s in solutions]), min_sinks * episodes, min_share)
+
+    while True:
+        batch = rng.uniform(-1.0, 1.0, size=(min(candidates, max(max_candidates - len(solutions), 1)),
+                                             mdp.n_features))
+        chosen = play(batch / np.abs(batch).sum(axis=1, keepdims=True))
         if all(choice is not None for choice in chosen) or len(solutions) >= max_candidates:
             break
+    drawn = len(solutions)
     missing = [h for h, c in enumerate(chosen) if c is None]
+    if missing:
+        # each hole left without an expert tries its own weight, -1 on its distance and 0 elsewhere
+        chosen = play(-np.eye(mdp.n_features)[[len(field.walls) + h for h in missing]])
+        missing = [h for h, c in enumerate(chosen) if c is None]
     if missing:
         rates = counts / episodes
         share = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1)
@@ -148,7 +160,7 @@ def hole_experts(
             for h in missing)
         raise IrlxError(
             f"{field.source}: no hole expert meets the minimum ({min_sinks:g} sinks per episode, {min_share:.0%}"
-            f" of its sinks in its hole) among {len(solutions)} random weights: {worst}")
+            f" of its sinks in its hole) among {drawn} random weights and each such hole's own: {worst}")
     experts = []
     for hole, c in enumerate(chosen):
         assert c is not None
