@@ -17,11 +17,13 @@ from irlx.envs.minigolf import (
     features,
     field_of,
     hole_cells,
+    load_field,
     parse_field,
     snap_to_cells,
     tee_cells,
     transition_matrix,
 )
+from irlx.envs.minigolf.experts import absorbing_model
 from irlx.model import MDP
 from tests.conftest import PAPER_FIELD
 
@@ -164,12 +166,16 @@ def _value_iteration(mdp: MDP, w: np.ndarray, tol: float = 1e-6) -> np.ndarray:
 
 
 def test_each_hole_is_sunk_by_a_reward_that_prefers_it(mdp: MDP, field: Field) -> None:
-    """The expert of Sec. IV-B needs every hole reachable and preferred by some reward (w = -1 on its distance)."""
+    """The expert of Sec. IV-B needs every hole reachable and preferred by some reward (w = -1 on its distance).
+
+    Planned as the paper field's experts plan, a sunk ball staying sunk; counted in the model, with resets.
+    """
     holes = hole_cells(field)
+    planner = absorbing_model(mdp, field)
     for h in range(5):
         w = np.zeros(13)
         w[8 + h] = -1.0
-        policy = _value_iteration(mdp, w)
+        policy = _value_iteration(planner, w)
         P_pi = mdp.policy_matrix(policy)
         d, sinks = mdp.alpha.copy(), np.zeros(5)
         for _ in range(50):  # expected visits to each hole cell over a 50-shot episode from the tee
@@ -200,7 +206,8 @@ def test_action_path_draws_the_noise_free_shot(field: Field) -> None:
     np.testing.assert_allclose(bank.points[-1], field.holes[1].center)
 
 
-def test_hole_features_follow_the_field_scale(field: Field) -> None:
+def test_hole_features_follow_the_field_scale() -> None:
+    field = load_field(PAPER_FIELD.with_name("paper-hole-scale.toml"))
     centers = cell_centers(field)
     distance = np.linalg.norm(centers - np.array(field.holes[2].center), axis=1)
     scaled = -np.expm1(-distance / field.hole_scale)
