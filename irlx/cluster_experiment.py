@@ -35,8 +35,9 @@ from irlx.store.files import check_writable, make_folder
 from irlx.transfer import learn_strategies
 
 KIND = "clustering"
-#: Which random draws a record was made with: 2, the purpose streams of :mod:`irlx.streams` (docs/clustering.md).
-RANDOM_STREAMS = 2
+#: Which random draws a record was made with: 3, the purpose streams of :mod:`irlx.streams` with EM's starts,
+#: restarts and moves keyed by name and place (2: the purpose streams with EM's spawned children; docs/clustering.md).
+RANDOM_STREAMS = 3
 
 
 def is_clustering(path: str | Path) -> bool:

@@ -77,8 +77,9 @@ def test_records_of_the_earlier_random_draws_are_rerun(tmp_path: Path) -> None:
     del earlier["streams"]
     log = tmp_path / config["name"] / "runs.jsonl"
     log.parent.mkdir()
+    spawned = {**earlier, "streams": 2}  # EM's draws from spawned children, before they were keyed by name
     log.write_text("".join(json.dumps({"config": json.dumps(c, sort_keys=True), "demos": m}) + "\n"
-                           for c in (earlier,) for m in config["demos"]["counts"]))
+                           for c in (earlier, spawned) for m in config["demos"]["counts"]))
     assert pending(config, tmp_path) == len(config["demos"]["counts"])  # the earlier records: all to run again
     log.write_text(json.dumps({"config": _settings_of(config), "demos": 3}) + "\n")
     assert pending(config, tmp_path) == len(config["demos"]["counts"]) - 1
