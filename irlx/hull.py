@@ -1,10 +1,11 @@
-"""Geometry over the library's feature expectations: the hull QP (eq. 2) and the LP test (eq. 11).
+"""Geometry over the library's feature expectations: the hull QP (eq. 2), its sup-norm LP, the LP test (eq. 11).
 
 Both are small problems in ``T`` (library size) and ``k`` (features). The QP is solved in
 its lifted sparse form with qpsolvers and PIQP (docs/algorithm.md, section 6): variables
 ``(lambda, y)``, ``min ||y||^2`` subject to ``M lambda - y = mu_E``, ``1^T lambda = 1``,
 ``lambda >= 0``, where ``M`` is ``k x T``; it stays sparse however large ``T`` grows.
-The LP is a feasibility problem for scipy's HiGHS. Every solve's status is checked.
+The LP test is a feasibility problem for scipy's HiGHS; the sup-norm closest point (MWAL's and
+LPAL's eq. 2, docs/algorithm.md, section 9) an LP for it too. Every solve's status is checked.
 """
 
 from __future__ import annotations
@@ -189,3 +190,54 @@ def epsilon_better_possible(
     if result.status == 2:
         return False
     raise SolverError(f"LP test (eq. 11) failed in HiGHS: status {result.status}, {result.message}")
+
+
+@dataclass(frozen=True, eq=False)
+class SupPoint:
+    """The point of ``Co{mu_i}`` closest to a target in the sup norm, with the LP's dual weight.
+
+    ``weight`` (``k``, L1 norm at most 1) is the reward the LP's duals price new columns with:
+    a policy whose ``weight^T mu`` exceeds every stored ``weight^T mu_i`` would lower the
+    optimum (negative reduced cost); ``bound`` is ``max_i weight^T mu_i`` over the rows given.
+    """
+
+    point: HullPoint
+    weight: np.ndarray
+    bound: float
+
+
+def closest_point_sup(mus: np.ndarray, target: np.ndarray) -> SupPoint:
+    """``min_lambda ||sum_i lambda_i mu_i - target||_inf`` over the simplex: LPAL's master LP, by HiGHS.
+
+    Variables ``(lambda, t)``: ``min t`` with ``-t <= M lambda - target <= t`` row by row and
+    ``1^T lambda = 1``, ``lambda >= 0``. The duals ``p, q >= 0`` of the two row blocks sum to 1
+    (stationarity in ``t``); the pricing weight is ``q - p``, the adversary's reward of MWAL's game.
+    """
+    mus = np.asarray(mus, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    if mus.ndim != 2 or mus.shape[0] == 0 or mus.shape[1] != target.shape[0]:
+        raise SolverError(f"sup-norm LP needs a non-empty (T, {target.shape[0]}) array of feature expectations")
+    n_points, k = mus.shape
+    ones = np.ones((k, 1))
+    A_ub = np.block([[mus.T, -ones], [-mus.T, -ones]])
+    b_ub = np.concatenate([target, -target])
+    A_eq = np.concatenate([np.ones(n_points), [0.0]])[None, :]
+    cost = np.concatenate([np.zeros(n_points), [1.0]])
+    result = linprog(cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0], bounds=[(0.0, None)] * (n_points + 1),
+                     method="highs", options={"primal_feasibility_tolerance": 1e-10,
+                                              "dual_feasibility_tolerance": 1e-10})
+    if result.status != 0 or result.x is None:
+        raise SolverError(f"sup-norm LP (eq. 2 in the sup norm) failed in HiGHS: status {result.status},"
+                          f" {result.message}")
+    weights = np.clip(result.x[:n_points], 0.0, None)
+    weights = np.where(weights < LAMBDA_FLOOR, 0.0, weights)
+    if weights.sum() <= 0:
+        raise SolverError("sup-norm LP returned no positive weight")
+    weights /= weights.sum()
+    ids = np.flatnonzero(weights)
+    mixture = weights[ids]
+    mu = mixture @ mus[ids]
+    marginals = result.ineqlin.marginals  # <= 0: the sensitivity of the optimum to each row's bound
+    weight = marginals[:k] - marginals[k:]
+    point = HullPoint(policy_ids=ids, mixture=mixture, mu=mu, error=float(np.abs(mu - target).max()))
+    return SupPoint(point, weight, float((mus @ weight).max()))

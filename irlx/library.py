@@ -17,6 +17,8 @@ from irlx.errors import AmbiguousNameError, FingerprintError, ModelError
 from irlx.model import MDP
 
 DEFAULT_LIBRARY = "default"
+#: The learners a strategy may be recorded as learned by (irlx.learners), the default first.
+LEARNER_NAMES = ("projection", "mwal", "lpal")
 #: The source of a strategy given as ``--mu`` (not a valid demo set name, so never one).
 MU_SOURCE = "--mu"
 
@@ -61,6 +63,8 @@ class LearnedStrategy:
     error: float
     epsilon: float
     learned_at: float
+    #: the learner that learned it (irlx.learners); its mixture and ``error`` are in that learner's norm
+    learner: str = "projection"
 
     def is_relearned_by(self, key: StrategyKey, expert_mu: np.ndarray) -> bool:
         """Whether learning the expert ``(key, expert_mu)`` replaces this record: the same name from the same source.
@@ -236,7 +240,7 @@ class Library:
         strategies = [
             {"name": s.key.name, "source": s.key.source, "qualified_name": s.key.qualified_name, "error": s.error,
              "policy_ids": s.policy_ids.tolist(), "lambda": s.mixture.tolist(), "expert_mu": s.expert_mu.tolist(),
-             "epsilon": _number_or_none(s.epsilon)}
+             "epsilon": _number_or_none(s.epsilon), "learner": s.learner}
             for s in self.strategies
         ]
         return {"library": self.name, "fingerprint": self.fingerprint, "policies": policies,

@@ -21,7 +21,7 @@ import scipy.sparse as sp
 
 from irlx.demos import DemoSet
 from irlx.errors import DemoError, ModelError, StoreError
-from irlx.library import LearnedStrategy, Library, StrategyKey
+from irlx.library import LEARNER_NAMES, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 from irlx.store.files import FORMAT_VERSION
 
@@ -282,6 +282,8 @@ def write_library(f: h5py.File, library: Library) -> None:
         group.attrs["learned_at"] = learned.learned_at
         if learned.key.source is not None:
             group.attrs["source"] = learned.key.source
+        if learned.learner != "projection":  # absent: the projection, as in every file before other learners
+            group.attrs["learner"] = learned.learner
         group.create_dataset("expert_mu", data=learned.expert_mu)
         group.create_dataset("policy_ids", data=learned.policy_ids.astype(np.int64))
         group.create_dataset("mixture", data=learned.mixture)
@@ -323,6 +325,10 @@ def read_strategies(r: Reader, t: int, k: int) -> tuple[LearnedStrategy, ...]:
         if ids.size and (ids.min() < 0 or ids.max() >= t):
             raise r.fail(f"strategy {s.name} cites policies outside 0..{t - 1}")
         source = r.text(s, "source") if "source" in s.attrs else None  # absent in files before sources
+        learner = r.text(s, "learner") if "learner" in s.attrs else "projection"
+        if learner not in LEARNER_NAMES:
+            raise r.fail(f"strategy {s.name} was learned by {learner!r}, a learner this irlx does not know"
+                         f" ({', '.join(LEARNER_NAMES)}); upgrade irlx")
         out.append(LearnedStrategy(
             key=StrategyKey(source, r.text(s, "name")),
             expert_mu=r.array(s, "expert_mu", (k,), "f").astype(np.float64),
@@ -331,5 +337,6 @@ def read_strategies(r: Reader, t: int, k: int) -> tuple[LearnedStrategy, ...]:
             error=r.number(s, "error", infinite=True),  # older irlx stored inf for an unreachable --mu
             epsilon=r.number(s, "epsilon", nan=True),
             learned_at=r.number(s, "learned_at"),
+            learner=learner,
         ))
     return tuple(out)
