@@ -27,7 +27,8 @@ import numpy as np
 from irlx.cluster_api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL, cluster, fitted_strategies  # noqa: F401
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
-from irlx.hull import HullPoint, closest_point
+from irlx.hull import HullPoint
+from irlx.learners import DEFAULT_LEARNER, learner_for
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
 from irlx.limits import check_mu, check_seed, check_weights, require_memory
 from irlx.model import MDP
@@ -54,6 +55,7 @@ from irlx.transfer import (
     StrategyResult,
     learn_strategies,
     record_strategies,
+    rematched,
 )
 
 if TYPE_CHECKING:
@@ -133,6 +135,7 @@ def learn(
     relearn: bool = False,
     step: str = "segment",
     progress: Progress | None = None,
+    learner: str = DEFAULT_LEARNER,
 ) -> LearnOutcome:
     """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent).
 
@@ -144,36 +147,25 @@ def learn(
         experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
         store.check_writable(store.library_path(mdp_name, library))  # refuse a read-only store before computing
         return _learn(store, mdp_name, mdp, experts, library=library, epsilon=epsilon, transfer=transfer,
-                      max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
+                      max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress,
+                      learner=learner)
 
 
 def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, library: str, epsilon: float,
            transfer: bool, max_iter: int, tol: float, seed: int, relearn: bool, step: str,
-           progress: Progress | None) -> LearnOutcome:
+           progress: Progress | None, learner: str) -> LearnOutcome:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     result = learn_strategies(mdp, experts, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
-                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
+                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner)
     added = result.library.tail(len(snapshot))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
-
-    def rematch(current: Library, merged: Library) -> list[StrategyResult]:
-        """Each strategy's mixture over the library as stored (others may have added policies meanwhile)."""
-        offset = len(current) - len(snapshot)
-        out = []
-        for report in result.strategies:
-            assert report.counters is not None
-            if not transfer and report.counters.status != "reused":
-                # the baseline's mixture stays over the policies it computed itself
-                point = replace(report.point, policy_ids=report.point.policy_ids + offset)
-            else:
-                point = closest_point(merged.mu, report.expert_mu)
-            out.append(replace(report, point=point))
-        return out
 
     def merge(current: Library) -> Library:
         nonlocal first, reports
         merged = current.with_policies(added)
-        first, reports = len(current), rematch(current, merged)
+        # each strategy's mixture over the library as stored (others may have added policies meanwhile)
+        first, reports = len(current), rematched(result.strategies, merged, len(snapshot), len(current) - len(snapshot),
+                                                 transfer=transfer)
         return record_strategies(merged, reports, epsilon if transfer else float("nan"))
 
     if len(added) or any(r.counters is not None and r.counters.status != "reused" for r in result.strategies):
@@ -192,14 +184,18 @@ def match(
     rollouts: int = 0,
     length: int = 50,
     seed: int = 0,
+    learner: str | None = None,
 ) -> tuple[Library, list[StrategyResult]]:
-    """Match each strategy from the stored library; with ``rollouts`` also execute the mixture."""
+    """Match each strategy from the stored library; with ``rollouts`` also execute the mixture.
+
+    The mixture is found in ``learner``'s norm (None: that of the learner that learned the strategy, else L2).
+    """
     mdp = store.load_model(mdp_name)
     experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
     lib = store.load_library(mdp_name, library, mdp=mdp)
     if not len(lib):
         raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
-    results = match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed)
+    results = match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed, learner=learner)
     if not rollouts or demos is None:
         return lib, results
     # a demo set's strategy is known by its demonstrations alone: they stand in for the expert's own
@@ -230,8 +226,10 @@ def match_strategies(
     length: int = 50,
     seed: Seed = 0,
     points: Sequence[HullPoint] | None = None,
+    learner: str | None = None,
 ) -> list[StrategyResult]:
-    """Eq. (2) for each strategy; the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
+    """Eq. (2) for each strategy in ``learner``'s norm (None: the one that learned it); the empirical error is
+    ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
 
     ``points`` gives each strategy's mixture instead (the baseline's, over its own policies).
     The episodes come from ``seed``'s evaluation stream (:mod:`irlx.streams`), never a demonstration's.
@@ -244,7 +242,8 @@ def match_strategies(
     results = []
     for index, (key, mu_expert) in enumerate(experts):
         mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
-        point = closest_point(library.mu, mu_expert) if points is None else points[index]
+        chosen = learner_for(learner, library, Expert(key, mu_expert))
+        point = chosen.match(library.mu, mu_expert) if points is None else points[index]
         empirical_error = empirical_mu = None
         if rollouts:
             trajectories, _ = sample_mixture(mdp, library.policies[point.policy_ids], point.mixture, rollouts,
@@ -252,7 +251,7 @@ def match_strategies(
             empirical_mu = empirical_feature_expectations(mdp, trajectories)
             empirical_error = float(np.linalg.norm(mu_expert - empirical_mu))
         results.append(StrategyResult(key, mu_expert, point, empirical_mu=empirical_mu,
-                                      empirical_error=empirical_error))
+                                      empirical_error=empirical_error, learner=chosen.name))
     return results
 
 

@@ -13,14 +13,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from irlx.errors import IrlxError, UsageError
 from irlx.hull import HullPoint
-from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy
-from irlx.learners import learner as get_learner
+from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy, learner_for
 from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 from irlx.projection import Progress, StrategyCounters
@@ -152,7 +151,7 @@ def learn_strategies(
     (:mod:`irlx.streams`), never from the streams that drew the demonstrations.
     """
     library.check_model(mdp)
-    chosen = get_learner(learner)
+    chosen = learner_for(learner)
     if transfer and not 0 < epsilon < math.inf:  # an infinite epsilon would be recorded as no epsilon (null)
         raise IrlxError(f"epsilon must be positive and finite, got {epsilon}")
     if max_iter < 1:
@@ -189,6 +188,29 @@ def learn_strategies(
     grown = record_strategies(work.result(), reports, epsilon if transfer else float("nan"))
     return LearnOutcome(grown, list(range(len(library), len(grown))), reports, epsilon if transfer else None,
                         time.perf_counter() - began, time.process_time() - cpu_began)
+
+
+def rematched(results: Sequence[StrategyResult], merged: Library, first: int, offset: int, *,
+              transfer: bool) -> list[StrategyResult]:
+    """``results`` over ``merged``: the run's library with ``offset`` policies stored by others before its own.
+
+    The run's own policies began at id ``first``. A baseline's mixture stays over the
+    policies it computed itself (renumbered); every other strategy is matched again over
+    the whole of ``merged`` in its learner's norm. MWAL's uniform mixture is renumbered.
+    """
+    out = []
+    for report in results:
+        assert report.counters is not None
+        if not transfer and report.counters.status != "reused":
+            point = replace(report.point, policy_ids=report.point.policy_ids + offset)
+        else:
+            point = learner_for(report.learner).match(merged.mu, report.expert_mu)
+        uniform = report.uniform
+        if uniform is not None:
+            ids = uniform.policy_ids
+            uniform = replace(uniform, policy_ids=np.where(ids >= first, ids + offset, ids))
+        out.append(replace(report, point=point, uniform=uniform))
+    return out
 
 
 def record_strategies(library: Library, results: Sequence[StrategyResult], epsilon: float) -> Library:

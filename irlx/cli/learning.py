@@ -30,10 +30,11 @@ from irlx.cli.common import (
     vector,
 )
 from irlx.errors import UsageError
-from irlx.library import DEFAULT_LIBRARY, StrategyKey
+from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES, StrategyKey
 from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
 
 MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
+LEARNERS = "|".join(LEARNER_NAMES)
 
 
 @handled
@@ -77,6 +78,8 @@ def learn(
         metavar="[segment|hull]",
         help="segment: Algorithm 1's projection; hull: move to the closest library point each iteration (far fewer "
              "solves).")] = "segment",
+    learner: Annotated[str, typer.Option(
+        metavar=f"[{LEARNERS}]", help="The feature-matching learner (docs/algorithm.md, section 9).")] = "projection",
     mu_tol: MuTolOpt = None,
     store: StoreOpt = None,
     as_json: JsonOpt = False,
@@ -91,25 +94,39 @@ def learn(
     if no_transfer and (epsilon is not None or step != "segment"):  # the baseline has neither: refused, not ignored
         given = "--epsilon" if epsilon is not None else f"--step {step}"
         raise UsageError(f"{given} belongs to Algorithm 1's transfer; --no-transfer learns without it: give one")
+    if learner not in LEARNER_NAMES:
+        raise UsageError(f"--learner must be one of {', '.join(LEARNER_NAMES)}, got {learner!r}")
+    if learner != "projection" and step != "segment":
+        raise UsageError(f"--step {step} belongs to the projection learner; --learner {learner} has no step")
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
         outcome = api.learn(open_store(store, wait, mu_tol), mdp, demos=demos, mus=mus, library=library,
                             epsilon=DEFAULT_EPSILON if epsilon is None else epsilon, transfer=not no_transfer,
-                            max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
+                            max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress,
+                            learner=learner)
     if as_json:
         print_json(outcome.as_json())
         return
-    learned = table(("strategy", NAME), ("status", WORD), ("error", NUMBER), ("iters", NUMBER), ("solves", NUMBER),
-                    ("skip\ndist", NUMBER), ("skip\nLP", NUMBER), ("discarded", NUMBER), ("added", NUMBER),
-                    title=f"library {library} of {mdp}: {len(outcome.library)} policies")
+    uniform = [("uniform\nerror", NUMBER)] if learner == "mwal" else []  # Syed's output beside the re-match
+    learned = table(("strategy", NAME), ("status", WORD), ("error", NUMBER), *uniform, ("iters", NUMBER),
+                    ("solves", NUMBER), ("skip\ndist", NUMBER), ("skip\nLP", NUMBER), ("discarded", NUMBER),
+                    ("added", NUMBER), title=f"library {library} of {mdp}: {len(outcome.library)} policies"
+                    + _norm_note(learner))
     for report in outcome.strategies:
         c = report.counters
         assert c is not None
-        learned.add_row(report.key.name, c.status, f"{report.point.error:.4g}", str(c.iterations), str(c.solves),
-                        str(c.skipped_distance), str(c.skipped_lp), str(c.discarded), str(c.policies_added))
+        extra = ["-" if report.uniform is None else f"{report.uniform.error:.4g}"] if uniform else []
+        learned.add_row(report.key.name, c.status, f"{report.point.error:.4g}", *extra, str(c.iterations),
+                        str(c.solves), str(c.skipped_distance), str(c.skipped_lp), str(c.discarded),
+                        str(c.policies_added))
     out.print(learned)
     out.print(f"added {len(outcome.added_ids)} policies in {outcome.seconds:.2f} s "
               f"({outcome.cpu_seconds:.2f} CPU s)")
+
+
+def _norm_note(learner: str | None) -> str:
+    """The table title's note on the norm of the errors: none for the projection's L2."""
+    return "" if learner in (None, "projection") else f"; {learner}, errors in the sup norm"
 
 
 class _LearnProgress:
@@ -147,6 +164,9 @@ def match(
     rollouts: Annotated[int, typer.Option(help="Episodes to execute the mixture for the empirical error.")] = 0,
     length: Annotated[int, typer.Option(help="Steps per rollout episode.")] = 50,
     seed: Annotated[int, typer.Option(help="Seed of the rollouts.")] = 0,
+    learner: Annotated[str | None, typer.Option(
+        metavar=f"[{LEARNERS}]", help="Match in this learner's norm [the one that learned the strategy, else "
+                                      "projection].", show_default=False)] = None,
     store: StoreOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -156,20 +176,24 @@ def match(
     would show with the demo set's and the rollouts' sample sizes (docs/experiments.md).
     """
     mus = [vector(v, "--mu") for v in mu or []]
+    if learner is not None and learner not in LEARNER_NAMES:
+        raise UsageError(f"--learner must be one of {', '.join(LEARNER_NAMES)}, got {learner!r}")
     lib, results = api.match(open_store(store), mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
-                             length=length, seed=seed)
+                             length=length, seed=seed, learner=learner)
     if as_json:
         print_json({"mdp": mdp, "library": library, "strategies": [r.as_json() for r in results]})
         return
     sampled = rollouts > 0
-    columns = [("strategy", NAME), ("policies", TEXT), ("lambda", TEXT), ("error", NUMBER)]
+    mixed = any(r.learner != "projection" for r in results)  # name the norm of each error where one is not L2
+    columns = [("strategy", NAME), *([("learner", WORD)] if mixed else []), ("policies", TEXT), ("lambda", TEXT),
+               ("error", NUMBER)]
     if sampled:
         # the noise floor: the empirical error a perfect learner would show with these sample sizes
         columns += [("empirical\nerror", NUMBER), ("noise\nfloor", NUMBER)]
     matched = table(*columns, title=f"library {library} of {mdp}: {len(lib)} policies")
     for r in results:
-        cells = [r.key.name, ", ".join(map(str, r.point.policy_ids.tolist())), fmt(r.point.mixture, 3),
-                 f"{r.point.error:.4g}"]
+        cells = [r.key.name, *([r.learner] if mixed else []), ", ".join(map(str, r.point.policy_ids.tolist())),
+                 fmt(r.point.mixture, 3), f"{r.point.error:.4g}"]
         if sampled:
             cells += ["-" if r.empirical_error is None else f"{r.empirical_error:.4g}",
                       "-" if r.noise_floor is None else f"{r.noise_floor:.4g}"]

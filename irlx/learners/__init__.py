@@ -17,7 +17,7 @@ import numpy as np
 from irlx.errors import UsageError
 from irlx.hull import HullPoint, closest_point, closest_point_sup
 from irlx.learners.working import WorkingLibrary, epsilon_better_policy
-from irlx.library import LEARNER_NAMES, StrategyKey
+from irlx.library import LEARNER_NAMES, Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.projection import Progress, StrategyCounters
 
@@ -81,16 +81,22 @@ def match_in(norm: str, mus: np.ndarray, target: np.ndarray) -> HullPoint:
     return closest_point_sup(mus, target).point
 
 
-def learner(name: str) -> Learner:
-    """The learner called ``name``; an unknown name is refused in one line."""
+def learner_for(name: str | None, library: Library | None = None, expert: Expert | None = None) -> Learner:
+    """The learner called ``name``; None: the one that learned ``expert`` into ``library``, else the projection.
+
+    An unknown name is refused in one line.
+    """
     from irlx.learners import lpal, mwal, projection
 
     known = {module.LEARNER.name: module.LEARNER for module in (projection, mwal, lpal)}
     assert tuple(known) == LEARNER_NAMES
+    if name is None:
+        recorded = library.learned(expert) if library is not None and expert is not None else None
+        name = recorded.learner if recorded is not None else DEFAULT_LEARNER
     if name not in known:
         raise UsageError(f"unknown learner {name!r}: give one of {', '.join(known)}")
     return known[name]
 
 
 __all__ = ["DEFAULT_LEARNER", "LEARNER_NAMES", "NORMS", "Learner", "Run", "Settings", "WorkingLibrary",
-           "epsilon_better_policy", "learner", "match_in"]
+           "epsilon_better_policy", "learner_for", "match_in"]
