@@ -97,3 +97,17 @@ def test_the_stationary_policy_has_the_mixtures_occupancy(seed: int) -> None:
 
     expected = sum(share * dense_occupancy(mdp, p) for share, p in zip(mixture, policies, strict=True))
     np.testing.assert_allclose(d, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("transfer", [True, False])
+def test_every_lpal_iteration_is_a_solve_or_a_skip_and_every_solve_kept_or_discarded(transfer: bool) -> None:
+    mdp = random_mdp(5, n_states=5, n_actions=3, n_features=3, gamma=0.9)
+    rng = np.random.default_rng(5)
+    targets = rng.uniform(0.0, 10.0, size=(4, 3))
+    outcome = learn_strategies(mdp, experts({f"e{i}": t for i, t in enumerate(targets)}), Library.empty("l", mdp),
+                               learner="lpal", transfer=transfer, epsilon=0.05, tol=1e-9)
+    for result in outcome.strategies:
+        c = result.counters
+        assert c.iterations == c.solves + c.skipped_distance + c.skipped_lp
+        assert c.solves == c.policies_added + c.discarded
+    assert len(outcome.library) == sum(r.counters.policies_added for r in outcome.strategies)

@@ -65,6 +65,7 @@ def column_generation(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_exper
             counters.certified(found.mu_bound)
             bound = master.bound / float(np.abs(master.weight).sum())
             if w_hat @ found.mu <= bound + PRICING_TOL / (1.0 - mdp.gamma):
+                counters.discarded += 1  # solved, no negative reduced cost: not kept
                 found = None
         if found is None:
             counters.status = "optimal"  # no column with negative reduced cost (with transfer: within epsilon)
