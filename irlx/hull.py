@@ -169,18 +169,22 @@ def epsilon_better_possible(
     mus: np.ndarray,
     epsilon: float,
     upper: float,
+    slack: np.ndarray | None = None,
 ) -> bool:
     """The LP test (eq. 11): is there a ``mu`` in ``[0, upper]^k`` that could be epsilon-better?
 
     Feasibility of ``w_hat^T (mu - mu_init) >= epsilon`` and ``w_i^T (mu - mu_i) <= 0`` for
     every stored ``(w_i, mu_i)``: a new policy's ``mu`` must beat ``pi_init`` by epsilon at
-    ``w_hat`` without beating any stored policy at its own weight (Definition 1).
+    ``w_hat`` without beating any stored policy at its own weight (Definition 1). ``slack``
+    (one per stored policy) loosens each right-hand side: a soft-optimal policy is beaten by
+    at most ``H_i / ||theta_i||_1`` (docs/algorithm.md, section 9).
     """
     weights = np.atleast_2d(np.asarray(weights, dtype=np.float64))
     mus = np.atleast_2d(np.asarray(mus, dtype=np.float64))
     k = w_hat.shape[0]
     A_ub = np.vstack([-w_hat[None, :], weights])
-    b_ub = np.concatenate([[-(epsilon + w_hat @ mu_init)], np.einsum("ij,ij->i", weights, mus)])
+    bounds = np.einsum("ij,ij->i", weights, mus) + (0.0 if slack is None else np.asarray(slack, dtype=np.float64))
+    b_ub = np.concatenate([[-(epsilon + w_hat @ mu_init)], bounds])
     feasible = highs_feasible(A_ub, b_ub, upper)  # the fast path; None: ask linprog
     if feasible is not None:
         return feasible

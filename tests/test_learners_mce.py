@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from irlx.learners.mce import dual, fit, soft_solve
+from irlx.learners.mce import dual, fit, soft_epsilon_better_ruled_out, soft_slack, soft_solve
 from tests.conftest import dense_transitions, random_mdp
 from tests.learners_reference import all_mus
 
@@ -103,3 +103,29 @@ def test_a_deterministic_expert_drives_theta_to_the_cap_and_its_direction_makes_
     assert cold.status == "matched" and np.abs(cold.theta).max() > 30.0
     direction = cold.theta / np.abs(cold.theta).sum()
     assert expert @ direction >= (mus @ direction).max() - 1e-9
+
+
+def test_the_soft_epsilon_better_tests_never_discard_an_epsilon_better_policy() -> None:
+    """Over stored soft policies at three temperatures, the soft distance and LP tests rule out only what
+    brute force confirms; the hard tests (slack 0) applied to the same soft policies wrongly discard."""
+    ruled_out = wrong_hard = 0
+    for seed in range(6):
+        mdp = random_mdp(seed, n_states=4, n_actions=3, n_features=3, gamma=0.9)
+        every = all_mus(mdp)
+        rng = np.random.default_rng(seed)
+        thetas = [rng.uniform(-1.0, 1.0, size=3) * scale for scale in (0.3, 3.0, 30.0)]
+        solutions = [soft_solve(mdp, theta) for theta in thetas]
+        mus = np.array([s.mu for s in solutions])
+        weights = np.array([theta / np.abs(theta).sum() for theta in thetas])
+        slacks = np.array([soft_slack(theta, s.entropy) for theta, s in zip(thetas, solutions, strict=True)])
+        for epsilon in (0.05, 0.5, 2.0):
+            near = [w + rng.normal(scale=0.01, size=3) for w in weights]  # where the distance test fires
+            for w_hat in [*rng.uniform(-1.0, 1.0, size=(10, 3)), *near]:
+                w_hat = w_hat / np.abs(w_hat).sum()
+                gain = (every @ w_hat).max() - (mus @ w_hat).max()  # the best policy's lead over pi_init
+                if soft_epsilon_better_ruled_out(mdp, w_hat, mus, weights, slacks, epsilon) is not None:
+                    ruled_out += 1
+                    assert gain < epsilon
+                if soft_epsilon_better_ruled_out(mdp, w_hat, mus, weights, np.zeros(3), epsilon) and gain >= epsilon:
+                    wrong_hard += 1
+    assert ruled_out > 0 and wrong_hard > 0

@@ -22,6 +22,7 @@ from scipy.optimize import minimize
 from scipy.special import logsumexp
 
 from irlx.errors import SolverError, UsageError
+from irlx.hull import epsilon_better_possible
 from irlx.model import MDP
 
 #: Soft policy iteration stops when one soft backup changes no value by more than this (times 1 / (1 - gamma)).
@@ -173,3 +174,34 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
         status = "stopped"
     return MceFit(theta, solution, error, solution.value - float(theta @ mu_expert), int(result.nit), evaluations,
                   status)
+
+
+def soft_slack(theta: np.ndarray, entropy: float) -> float:
+    """``H / ||theta||_1``: by how much any policy can beat a soft-optimal one at its unit-L1 weight.
+
+    The soft policy maximises ``theta^T mu + H`` and every policy has ``H >= 0``, so every
+    policy's ``mu`` has ``theta^T (mu - mu_soft) <= H_soft``; divided by ``||theta||_1``.
+    """
+    return float(entropy) / float(np.abs(theta).sum())
+
+
+def soft_epsilon_better_ruled_out(mdp: MDP, w_hat: np.ndarray, mus: np.ndarray, weights: np.ndarray,
+                                  slacks: np.ndarray, epsilon: float) -> str | None:
+    """The soft forms of the distance test (eq. 10) and the LP test (eq. 11), over stored soft policies.
+
+    ``mus``, ``weights`` (unit L1, ``theta_i / ||theta_i||_1``) and ``slacks`` (``H_i / ||theta_i||_1``)
+    describe the stored soft policies; ``pi_init`` is the best of them at ``w_hat`` (eq. 3).
+    Returns ``"distance"`` or ``"lp"``, the test that proves no policy is epsilon-better than
+    ``pi_init`` at ``w_hat``, or None when one may be. Each reduces to the hard test as every
+    slack goes to 0 (the temperature to 0).
+    """
+    upper = 1.0 / (1.0 - mdp.gamma)
+    init = int(np.argmax(mus @ w_hat))
+    # w_hat^T (mu - mu_init) <= (w_hat - w_i)^T (mu - mu_i) + w_i^T (mu - mu_i)
+    #                        <= ||w_hat - w_i||_2 sqrt(k) / (1 - gamma) + s_i
+    radius = (epsilon - np.asarray(slacks)) * (1.0 - mdp.gamma) / np.sqrt(mdp.n_features)
+    if np.any(np.linalg.norm(weights - w_hat, axis=1) < radius):
+        return "distance"
+    if not epsilon_better_possible(w_hat, mus[init], weights, mus, epsilon, upper, slack=slacks):
+        return "lp"
+    return None
