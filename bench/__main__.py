@@ -10,6 +10,8 @@ Targets (issue 6), each printed beside its measured median:
   (and, as an extra, the learner's warm Lemma 1 decision against a cold solve);
 - Table I on mini-golf (4 settings x 5 repetitions): learning in <= 60 s on 2 cores, and
   no transfer / epsilon 0.5 at least the paper's 4.3x;
+- each learner (projection, MWAL, LPAL; docs/algorithm.md, section 9) on a 25 x 25 grid's 10
+  strategies: no transfer / transfer in solves, stored policies and CPU, each >= 1;
 - EM clustering (docs/clustering.md) with the library's transfer >= 2x faster than with
   cold solves, side by side;
 - peak resident memory of ``irlx learn`` on mini-golf <= 500 MB, and time and memory per
@@ -63,6 +65,8 @@ TARGETS: dict[str, tuple[str, float]] = {
     "scale_learn_500_peak_gb": ("<=", 4.0),
     "scale_mu_bound": ("<=", 1e-10),
     "clustering_cold_vs_transfer": (">=", 2.0),
+    **{f"learners_{name}_{what}": (">=", 1.0)
+       for name in ("projection", "mwal", "lpal") for what in ("solves", "stored", "cpu")},
 }
 NAMES = {
     "peer_as_called": "peer as called (constructor + run) / irlx",
@@ -87,6 +91,8 @@ NAMES = {
     "scale_learn_500_peak_gb": "learn 5 strategies 500x500 peak RSS, GB",
     "scale_mu_bound": "scale runs: largest relative error of mu",
     "clustering_cold_vs_transfer": "EM clustering cold solves / transfer",
+    **{f"learners_{name}_{what}": f"{name} on 25 x 25, {what} no transfer / transfer"
+       for name in ("projection", "mwal", "lpal") for what in ("solves", "stored", "cpu")},
 }
 
 
@@ -112,6 +118,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--no-learner", action="store_true", help="skip Table I")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory figures")
     parser.add_argument("--no-clustering", action="store_true", help="skip EM clustering, transfer against cold")
+    parser.add_argument("--no-learners", action="store_true", help="skip every learner with transfer against without")
     parser.add_argument("--repetitions", type=int, default=5, help="Table I repetitions")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes for Table I")
     parser.add_argument("--scale", action="store_true",
@@ -204,6 +211,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         result["clustering"] = transfer_against_cold()
         ratios["clustering_cold_vs_transfer"] = result["clustering"]["ratio"]
+    if not (args.quick or args.no_learners):
+        from bench.learners import transfer_against_cold as learners_against_cold
+
+        result["learners"] = learners_against_cold()
+        ratios |= {f"learners_{key}": value for key, value in result["learners"]["ratios"].items()}
     if not (args.quick or args.no_memory):
         from bench import memory
 
