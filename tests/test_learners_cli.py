@@ -98,3 +98,26 @@ def test_bad_learner_input_is_one_line_exit_2_and_changes_nothing(grid: Path, ar
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("irlx: error:"), result.stderr
     assert files(grid) == before
+
+
+def test_match_writes_each_mixture_as_one_stationary_policy_with_its_mu(grid: Path, tmp_path: Path) -> None:
+    run(grid, "learn", "g", "d", "--learner", "lpal")
+    out = tmp_path / "pi.npz"
+    matched = run_json(grid, "match", "g", "d", "--stationary", str(out))
+    mdp = Store.open(grid).load_model("g")
+    P = mdp.transitions.toarray().reshape(mdp.n_actions, mdp.n_states, mdp.n_states)
+    with np.load(out) as written:
+        assert sorted(written) == sorted(s["name"] for s in matched["strategies"])
+        for strategy in matched["strategies"]:
+            pi = written[strategy["name"]]
+            np.testing.assert_allclose(pi.sum(axis=1), 1.0)
+            d = np.linalg.solve(np.eye(mdp.n_states) - mdp.gamma * np.einsum("sa,ast->st", pi, P).T, mdp.alpha)
+            np.testing.assert_allclose(mdp.features.T @ d, strategy["mu"], atol=1e-9)
+
+
+def test_a_stationary_file_of_another_format_is_refused_before_any_work(grid: Path, tmp_path: Path) -> None:
+    run(grid, "learn", "g", "d", "--max-iter", "5")
+    before = files(grid)
+    result = runner.invoke(app, ["match", "g", "d", "--stationary", str(tmp_path / "pi.npy"), "--store", str(grid)])
+    assert result.exit_code == 2 and "npz" in result.stderr
+    assert files(grid) == before and not (tmp_path / "pi.npy").exists()

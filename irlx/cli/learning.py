@@ -30,7 +30,9 @@ from irlx.cli.common import (
     vector,
 )
 from irlx.errors import UsageError
+from irlx.learners.lpal import write_stationary_policies
 from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES, StrategyKey
+from irlx.store import output_path
 from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
 
 MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
@@ -167,6 +169,9 @@ def match(
     learner: Annotated[str | None, typer.Option(
         metavar=f"[{LEARNERS}]", help="Match in this learner's norm [the one that learned the strategy, else "
                                       "projection].", show_default=False)] = None,
+    stationary: Annotated[Path | None, typer.Option(
+        "--stationary", help="Write each mixture as one stationary policy: an .npz of (N, M) arrays by strategy "
+                             "name (occupancy averaging).")] = None,
     store: StoreOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -178,8 +183,14 @@ def match(
     mus = [vector(v, "--mu") for v in mu or []]
     if learner is not None and learner not in LEARNER_NAMES:
         raise UsageError(f"--learner must be one of {', '.join(LEARNER_NAMES)}, got {learner!r}")
-    lib, results = api.match(open_store(store), mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
+    if stationary is not None:
+        output_path(stationary, (".npz",), "the stationary policies")  # refused before any work
+    opened = open_store(store)
+    lib, results = api.match(opened, mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
                              length=length, seed=seed, learner=learner)
+    if stationary is not None:
+        write_stationary_policies(stationary, opened.load_model(mdp), lib.policies,
+                                  [(r.key.name, r.point) for r in results])
     if as_json:
         print_json({"mdp": mdp, "library": library, "strategies": [r.as_json() for r in results]})
         return
