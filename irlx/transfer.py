@@ -1,11 +1,11 @@
-"""Learning many strategies with transfer: Algorithm 1 of the paper (docs/algorithm.md, section 4).
+"""Learning many strategies with transfer: Algorithm 1 of the paper (docs/algorithm.md, sections 4 and 9).
 
-Each strategy starts from the point of the library's hull closest to it (eq. 2). Every
-projection iteration takes ``pi_init``, the library's best policy for the current
-weight (eq. 3), and stores a new policy only when it passes, in order, the distance test
-(eq. 10), the LP test (eq. 11) and, after a solve warm-started from ``pi_init``, Lemma 1
-(eq. 4). :func:`learn_strategies` runs this, or the no-transfer baseline, over a list of
-strategies and returns the grown library with a report; it never touches the disk.
+:func:`learn_strategies` runs one learner of :mod:`irlx.learners` (the projection of
+Algorithm 1 by default, MWAL or LPAL) over a list of strategies, each with the paper's
+transfer (the library's hull warm start and its epsilon-better tests: eq. 10, eq. 11 and
+Lemma 1 after a solve warm-started from ``pi_init``, eq. 3) or as the no-transfer baseline,
+and returns the grown library with a report, each strategy matched in its learner's norm;
+it never touches the disk.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from irlx.projection import Progress, StrategyCounters
 from irlx.streams import LEARNER, Seed, stream
 
 __all__ = ["DEFAULT_EPSILON", "DEFAULT_MAX_ITER", "DEFAULT_TOL", "LearnOutcome", "StrategyResult",
-           "epsilon_better_policy", "learn_strategies", "record_strategies"]
+           "epsilon_better_policy", "learn_strategies", "record_strategies", "rematched"]
 
 DEFAULT_EPSILON = 0.1
 DEFAULT_MAX_ITER = 50

@@ -4,7 +4,9 @@ A learner is one module here exposing a :class:`Learner`: how it learns one stra
 the paper's transfer (through :class:`~irlx.learners.working.WorkingLibrary` and its
 epsilon-better tests) and without it, and the norm its mixtures are matched in. Every
 learner stores the same thing, a deterministic policy optimal for its unit-L1 weight with
-its certified ``mu``, so every learner's policies share one library.
+its certified ``mu``, so every learner's policies share one library. (``mce`` holds maximum
+causal entropy IRL's solver and soft tests; its stochastic policies need a library kind of
+their own before it can be a learner here.)
 """
 
 from __future__ import annotations
