@@ -121,3 +121,17 @@ def test_a_stationary_file_of_another_format_is_refused_before_any_work(grid: Pa
     result = runner.invoke(app, ["match", "g", "d", "--stationary", str(tmp_path / "pi.npy"), "--store", str(grid)])
     assert result.exit_code == 2 and "npz" in result.stderr
     assert files(grid) == before and not (tmp_path / "pi.npy").exists()
+
+
+def test_a_strategy_of_a_learner_this_irlx_does_not_know_is_refused_naming_the_file(grid: Path) -> None:
+    """A newer irlx's learner (say, a soft one) in a library file: refused on load in one line, never misread."""
+    from dataclasses import replace
+
+    run(grid, "learn", "g", "d", "--learner", "mwal", "--max-iter", "5")
+    store = Store.open(grid)
+    library = store.load_library("g", "default")
+    store.save_library("g", replace(library, strategies=(replace(library.strategies[0], learner="future"),)))
+    result = runner.invoke(app, ["match", "g", "d", "--store", str(grid)])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "'future'" in lines[0] and "default.h5" in lines[0], result.stderr
