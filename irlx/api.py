@@ -591,8 +591,10 @@ def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force
     return ExperimentRun(settings.name, total, records, results_dir(settings, results) / "runs.jsonl")
 
 
-def report(which: str, results: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Render a report (``table1``, ``fig3``, ``fig5``, ``surface``, ``clustering`` or ``all``) from logged records."""
+def report(which: str, results: str | Path, out_dir: str | Path | None = None,
+           readme: str | Path | None = None) -> list[Path]:
+    """Render a report (``table1``, ``fig3``, ``fig5``, ``surface``, ``clustering`` or ``all``) from logged records;
+    with ``readme``, fill that file's ``<!-- irlx report: NAME -->`` blocks from the reports."""
     from irlx.report import render
 
-    return render(which, results, out_dir)
+    return render(which, results, out_dir, readme)

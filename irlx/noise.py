@@ -1,11 +1,16 @@
-"""The noise floor of an empirical error: what a perfect learner would show with the same sample sizes.
+"""The sampling noise of an estimated feature expectation, the reference each reported error is read against.
 
-The empirical error ``||mu_hat_E - mu_hat_A||`` compares two sampled estimates, the
-expert's from ``m`` demonstrations and the learner's from ``R`` rollouts, so even a
-learner that *is* the expert shows one. Its noise floor is the mean of that distance
-over ``draws`` pairs of independent samples of the expert's own strategy, ``m`` episodes
-against ``R`` episodes each time. An error near its floor is sampling noise, not a
-learning error. See docs/experiments.md.
+``sampling_noise`` is the one-sided noise ``E||mu_hat - mu||`` of the mean of ``n``
+episodes of a strategy against its exact ``mu``: with ``n = m`` demonstrations it is the
+demonstrations' own noise, the reference of the exact error ``||mu_E - mu_A||`` (a learner
+fitted to ``mu_hat_E`` inherits that noise); with ``n = R`` rollouts of the learned
+mixture it is the learner's rollout noise, the part of the empirical error
+``||mu_hat_E - mu_hat_A|| = ||(mu_hat_E - mu_A) + (mu_A - mu_hat_A)||`` that the
+evaluation's sampling adds to the fit. See docs/experiments.md.
+
+``noise_floor`` is the two-sided figure ``irlx match --rollouts`` prints: the mean
+distance between ``m`` and ``R`` independent episodes of one strategy, the empirical error
+of a learner that returns the expert's *true* ``mu`` (not one fitted to the demonstrations).
 """
 
 from __future__ import annotations
@@ -19,6 +24,21 @@ from irlx.sampling import episode_features, sample_mixture
 
 #: ``sample(episodes, length, rng) -> (episodes, length)`` trajectories of one strategy
 Sampler = Callable[[int, int, np.random.Generator], np.ndarray]
+
+
+def sampling_noise(mdp: MDP, sample: Sampler, mu: np.ndarray, *, episodes: int, length: int, draws: int,
+                   rng: np.random.Generator) -> float | None:
+    """Mean ``||mean of episodes sampled - mu||`` over ``draws`` independent sets (None for no draws or episodes).
+
+    ``mu`` is the strategy's exact (infinite-horizon) feature expectation, so the figure
+    includes the truncation of ``length``-step episodes. All ``draws * episodes`` episodes
+    are sampled in one batch and grouped.
+    """
+    if draws < 1 or episodes < 1:
+        return None
+    features = episode_features(mdp, sample(draws * episodes, length, rng))
+    means = features.reshape(draws, episodes, -1).mean(axis=1)
+    return float(np.linalg.norm(means - np.asarray(mu, dtype=np.float64), axis=1).mean())
 
 
 def noise_floor(mdp: MDP, sample: Sampler, *, demos: int, demo_length: int, rollouts: int, rollout_length: int,

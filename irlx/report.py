@@ -2,27 +2,31 @@
 
 Experiments are found by the environment their records name, whatever their names:
 ``table1`` (every mini-golf experiment: markdown and JSON, the paper's rows beside ours),
-the grid-world table, ``fig3`` (grid world: error with its noise floor, CPU time and
-stored policies against the number of demonstrations), ``fig5`` (mini-golf: sink counts
-per hole, expert beside learner) and ``surface`` (the value surface ``max_i w^T mu_i`` of
-a 2-feature library, the paper's Fig. 2). The experiment the paper's figure belongs to
-keeps the plain file name (``table1.md``); another gets its name appended (``table1-NAME.md``).
-Every table shows, per setting, the transfer's counters and each error's noise floor
-(docs/experiments.md).
+the grid-world table, each with its paired comparisons and the paper's claims decided
+(``paired-NAME``, :mod:`irlx.experiments.paired`), ``fig3`` (grid world: exact and
+empirical error with their references, CPU time and stored policies against the number of
+demonstrations), ``fig5`` (mini-golf: sink counts per hole, expert beside learner) and
+``surface`` (the value surface ``max_i w^T mu_i`` of a 2-feature library, the paper's
+Fig. 2). The experiment the paper's figure belongs to keeps the plain file name
+(``table1.md``); another gets its name appended (``table1-NAME.md``). ``update_readme``
+fills a README's marked blocks with the markdown reports, so the README quotes them
+unretyped (docs/experiments.md).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import re
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from irlx.errors import IrlxError, NotFoundError
-from irlx.experiments import NO_TRANSFER, parse_setting, read_records
+from irlx.errors import IrlxError, NotFoundError, UsageError
+from irlx.experiments import NO_TRANSFER, paired, parse_setting, read_records
 from irlx.experiments.paper import PAPER_TABLE1, PAPER_TABLE1_ENVIRONMENT
 from irlx.store.files import check_writable, make_folder
 
@@ -88,31 +92,35 @@ def setting_label(setting: str) -> str:
 
 
 def _stats(values: list[float | None]) -> tuple[float, float] | None:
+    """Mean and sample std (ddof 1; 0 for a single value) of the values present."""
     clean = [v for v in values if v is not None and not math.isnan(v)]
     if not clean:
         return None
-    return float(np.mean(clean)), float(np.std(clean))
+    return float(np.mean(clean)), float(np.std(clean, ddof=1)) if len(clean) > 1 else 0.0
 
 
-#: the statistics of a table row, each mean and std over the repetitions
-ROW_KEYS = ("cpu_seconds", "stored_policies", "solves", "skipped_distance", "skipped_lp", "discarded",
-            "train_error_empirical", "train_noise_floor", "train_error_exact", "test_error_empirical",
-            "test_noise_floor", "test_error_exact")
+#: the statistics of a table row, each mean and sample std over the repetitions
+COST_KEYS = ("cpu_seconds", "stored_policies", "solves", "skipped_distance", "skipped_lp", "discarded")
+ERROR_KEYS = ("train_error_exact", "train_demo_noise", "train_error_fit", "train_error_empirical",
+              "train_rollout_noise", "test_error_exact", "test_demo_noise", "test_error_fit", "test_error_held_out",
+              "test_error_empirical", "test_rollout_noise", "test_same_size_error_exact")
+ROW_KEYS = COST_KEYS + ERROR_KEYS
 
 
 def table1(results: str | Path, out_dir: str | Path) -> list[Path]:
-    """Table I of every mini-golf experiment (the paper's figures beside): ``table1.md`` and ``table1.json``."""
-    return [_table(records, out_dir, "table1")
-            for records in select(results, PAPER_TABLE1_ENVIRONMENT, "").values()]
+    """Table I of every mini-golf experiment (the paper's figures beside), with its paired comparisons and claims."""
+    return [path for records in select(results, PAPER_TABLE1_ENVIRONMENT, "").values()
+            for path in _table(records, out_dir, "table1")]
 
 
 def grid_tables(results: str | Path, out_dir: str | Path) -> list[Path]:
-    """The same table for every grid-world experiment, at its largest demonstration count (``table-NAME``)."""
-    return [_table(records, out_dir, "table") for records in select(results, "gridworld", "").values()]
+    """The same tables for every grid-world experiment, at its largest demonstration count (``table-NAME``)."""
+    return [path for records in select(results, "gridworld", "").values() for path in _table(records, out_dir, "table")]
 
 
-def _table(records: list[dict[str, Any]], out_dir: str | Path, report: str) -> Path:
-    """Per setting mean and std over repetitions at the largest demonstration count; writes ``.md`` and ``.json``."""
+def _table(records: list[dict[str, Any]], out_dir: str | Path, report: str) -> list[Path]:
+    """At the largest demonstration count: per setting mean and sample std over repetitions (``.md`` and
+    ``.json``), and the paired comparisons with no transfer and the paper's claims (``paired-NAME``)."""
     experiment = records[0]["experiment"]
     environment = environment_of(records)
     demos = max(r["demos"] for r in records)
@@ -121,7 +129,8 @@ def _table(records: list[dict[str, Any]], out_dir: str | Path, report: str) -> P
     for record in records:
         by_setting[record["setting"]].append(record)
     rows = []
-    for setting in _ordered(set(by_setting)):
+    settings = _ordered(set(by_setting))
+    for setting in settings:
         group = by_setting[setting]
         row: dict[str, Any] = {"setting": setting, "runs": len(group), "demos": demos}
         for key in ROW_KEYS:
@@ -135,36 +144,109 @@ def _table(records: list[dict[str, Any]], out_dir: str | Path, report: str) -> P
                                                       "rows": rows}, indent=2) + "\n")
     path = out_dir / f"{name}.md"
     path.write_text(table1_markdown(rows, experiment, environment))
-    return path
+    compared = paired.comparisons(records, settings)
+    claims = paired.claims(compared, environment)
+    evidence = out_dir / f"{stem('paired', experiment)}.md"
+    evidence.with_suffix(".json").write_text(json.dumps({"experiment": experiment, "environment": environment,
+                                                         "demos": demos, "comparisons": compared,
+                                                         "claims": claims}, indent=2) + "\n")
+    evidence.write_text(paired_markdown(compared, experiment, demos) + "\n" + claims_markdown(claims, experiment))
+    return [path, evidence]
 
 
-TABLE_COLUMNS = ("setting", "CPU s", "stored policies", "solves", "skipped: distance", "skipped: LP",
-                 "Lemma 1 discards", "error train (empirical)", "noise floor train", "error train (exact)",
-                 "error test (empirical)", "noise floor test", "error test (exact)")
+COST_COLUMNS = ("setting", "CPU s", "stored policies", "solves", "skipped: distance", "skipped: LP",
+                "Lemma 1 discards")
+#: (column, row key, decimals) of the error table: each error beside its own reference
+ERROR_COLUMNS = (("train: error exact", "train_error_exact"), ("train: demo noise", "train_demo_noise"),
+                 ("train: error fit", "train_error_fit"), ("train: error empirical", "train_error_empirical"),
+                 ("train: rollout noise", "train_rollout_noise"), ("test: error exact", "test_error_exact"),
+                 ("test: demo noise", "test_demo_noise"), ("test: error fit (in-sample)", "test_error_fit"),
+                 ("test: error held-out", "test_error_held_out"), ("test: error empirical", "test_error_empirical"),
+                 ("test: rollout noise", "test_rollout_noise"),
+                 ("test: error exact, same-size baseline", "test_same_size_error_exact"))
+TABLE_COLUMNS = COST_COLUMNS + tuple(c for c, _ in ERROR_COLUMNS)
+
+
+def _pm(stat: tuple[float, float] | None, digits: int = 3) -> str:
+    return "-" if stat is None else f"{stat[0]:.{digits}f} ± {stat[1]:.{digits}f}"
 
 
 def table1_markdown(rows: list[dict[str, Any]], experiment: str, environment: str | None = None) -> str:
-    def pm(stat: tuple[float, float] | None, digits: int = 3) -> str:
-        return "-" if stat is None else f"{stat[0]:.{digits}f} ± {stat[1]:.{digits}f}"
-
+    """Two tables: the costs, then the errors, each error beside its reference (``-``: not measured)."""
     runs = rows[0]["runs"] if rows else 0
     demos = rows[0]["demos"] if rows else 0
+    spread = "mean ± sample std (ddof 1) over repetitions"
     if environment == PAPER_TABLE1_ENVIRONMENT:
-        title = (f"Table I ({experiment}, {runs} repetitions, mean ± std; the paper's figures in brackets, from its"
-                 " 2013 hardware)")
+        title = (f"Table I ({experiment}, {runs} repetitions at {demos} demonstrations, {spread}; the paper's figures"
+                 " in brackets, from its 2013 hardware)")
     else:
-        title = f"{experiment} ({runs} repetitions at {demos} demonstrations, mean ± std)"
-    lines = [title, "", "| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
+        title = f"{experiment} ({runs} repetitions at {demos} demonstrations, {spread})"
+    lines = [title, "", "| " + " | ".join(COST_COLUMNS) + " |", "|" + "---|" * len(COST_COLUMNS)]
     for row in rows:
         paper = row["paper"]
-        cpu = pm(row["cpu_seconds"], 2) + (f" [{paper['cpu_seconds']}]" if paper else "")
-        stored = pm(row["stored_policies"], 1) + (f" [{paper['stored_policies']}]" if paper else "")
-        train = pm(row["train_error_empirical"]) + (f" [{paper['train'][0]} ± {paper['train'][1]}]" if paper else "")
-        test = pm(row["test_error_empirical"]) + (f" [{paper['test'][0]} ± {paper['test'][1]}]" if paper else "")
-        cells = [row["setting"], cpu, stored, pm(row["solves"], 1), pm(row["skipped_distance"], 1),
-                 pm(row["skipped_lp"], 1), pm(row["discarded"], 1), train, pm(row["train_noise_floor"]),
-                 pm(row["train_error_exact"]), test, pm(row["test_noise_floor"]), pm(row["test_error_exact"])]
+        cpu = _pm(row["cpu_seconds"], 2) + (f" [{paper['cpu_seconds']}]" if paper else "")
+        stored = _pm(row["stored_policies"], 1) + (f" [{paper['stored_policies']}]" if paper else "")
+        cells = [row["setting"], cpu, stored, _pm(row["solves"], 1), _pm(row["skipped_distance"], 1),
+                 _pm(row["skipped_lp"], 1), _pm(row["discarded"], 1)]
         lines.append("| " + " | ".join(cells) + " |")
+    # a column nothing measured (a grid world without test mixtures) is left out
+    columns = [(c, k) for c, k in ERROR_COLUMNS if any(row[k] is not None for row in rows)]
+    lines += ["", "Errors (each strategy's, averaged over the strategies of a repetition): `exact` ||mu_E - mu_A||"
+              " beside `demo noise` E||mu_hat_E - mu_E||, `empirical` (the paper's) ||mu_hat_E - mu_hat_A|| beside"
+              " `rollout noise` E||mu_hat_A - mu_A||; `fit` ||mu_hat_E - mu_A|| is what the match minimised,"
+              " `held-out` ||mu_hat_E' - mu_A|| is against demonstrations the match never saw.", "",
+              "| " + " | ".join(["setting", *(c for c, _ in columns)]) + " |", "|" + "---|" * (len(columns) + 1)]
+    for row in rows:
+        paper = row["paper"]
+        cells = [row["setting"]]
+        for _, key in columns:
+            cell = _pm(row[key])
+            if paper and key in ("train_error_empirical", "test_error_empirical"):
+                mean, std = paper[key.split("_")[0]]
+                cell += f" [{mean} ± {std}]"
+            cells.append(cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _interval(row: dict[str, Any], digits: int = 3) -> str:
+    if row["low"] is None:
+        return "- (one repetition)"
+    return f"[{row['low']:+.{digits}f}, {row['high']:+.{digits}f}]"
+
+
+def paired_markdown(rows: list[dict[str, Any]], experiment: str, demos: int) -> str:
+    """Every setting minus its baseline, per repetition: mean, sample std and 95% t interval."""
+    lines = [f"Paired differences ({experiment}, at {demos} demonstrations): setting minus baseline per repetition"
+             " (the settings of a repetition share its inputs); mean, sample std (ddof 1) and 95% Student t"
+             " interval of the differences. The same-size baseline matches over a random subset of the"
+             " repetition's no-transfer library of the setting's library size.", "",
+             "| setting | metric | against | n | setting | baseline | difference | sd | 95% interval |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        digits = 2 if row["metric"] in ("cpu_seconds", "stored_policies") else 3
+        sd = "-" if row["sd"] is None else f"{row['sd']:.{digits}f}"
+        lines.append(f"| {row['setting']} | {row['label']} | {row['against']} | {row['n']} |"
+                     f" {row['setting_mean']:.{digits}f} | {row['baseline_mean']:.{digits}f} |"
+                     f" {row['mean']:+.{digits}f} | {sd} | {_interval(row, digits)} |")
+    return "\n".join(lines) + "\n"
+
+
+def claims_markdown(rows: list[dict[str, Any]], experiment: str) -> str:
+    """The paper's claims, each decided by our interval: supported, contradicted or undecided."""
+    lines = [f"The paper's claims ({experiment}): the sign of the paper's difference (Table I; the grid world's"
+             " Fig. 3 where it gives no table) against our 95% interval of the same difference, exact errors."
+             " *supported*: the interval lies wholly on the paper's side of 0; *contradicted*: wholly on the other;"
+             " *undecided*: it holds 0.", "",
+             "| claim | setting | paper's difference | our difference | 95% interval | verdict | paper's difference"
+             " in our interval |", "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        digits = 2 if row["metric"] in ("cpu_seconds", "stored_policies") else 3
+        difference = row["paper_difference"]
+        paper = ("lower" if row["sign"] < 0 else "higher") if difference is None else f"{difference:+.{digits}f}"
+        inside = "-" if row["paper_inside"] is None else ("yes" if row["paper_inside"] else "no")
+        lines.append(f"| {row['claim']} | {row['setting']} | {paper} | {row['mean']:+.{digits}f} |"
+                     f" {_interval(row, digits)} | {row['verdict']} | {inside} |")
     return "\n".join(lines) + "\n"
 
 
@@ -175,46 +257,54 @@ def fig3(results: str | Path, out_dir: str | Path) -> list[Path]:
     return [_fig3(records, out_dir) for records in chosen.values()]
 
 
+#: Fig. 3's panels: (record key, axis label, the reference drawn dotted beside the error and its label)
+FIG3_PANELS = (("train_error_exact", "exact error (training)", "train_demo_noise",
+                "demo noise E||mu_hat_E - mu_E|| (what the demonstrations leave)"),
+               ("train_error_empirical", "empirical error (training, the paper's)", "train_rollout_noise",
+                "rollout noise E||mu_hat_A - mu_A|| (what the rollouts add)"),
+               ("cpu_seconds", "CPU time (s)", None, None), ("stored_policies", "stored policies", None, None))
+
+
 def _fig3(records: list[dict[str, Any]], out_dir: str | Path) -> Path:
-    """Training error (its noise floor dotted), CPU time and stored policies against demonstrations."""
+    """Exact and empirical training error (each with its reference dotted), CPU time and stored policies
+    against demonstrations: mean and sample std over repetitions."""
     plt = _pyplot()
     settings = _ordered({r["setting"] for r in records})
     counts = sorted({r["demos"] for r in records})
-    panels = [("train_error_empirical", "empirical error (training)"), ("cpu_seconds", "CPU time (s)"),
-              ("stored_policies", "stored policies")]
-    figure, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    for setting in settings:
-        for axis, (key, label) in zip(axes, panels, strict=True):
-            means, stds = [], []
-            for m in counts:
-                stat = _stats([r.get(key) for r in records if r["setting"] == setting and r["demos"] == m])
-                means.append(np.nan if stat is None else stat[0])
-                stds.append(np.nan if stat is None else stat[1])
-            means_arr, stds_arr = np.array(means), np.array(stds)
-            line = axis.plot(counts, means_arr, marker="o", label=setting_label(setting),
+    figure, axes = plt.subplots(1, len(FIG3_PANELS), figsize=(20, 4.6))
+    for axis, (key, label, reference, reference_label) in zip(axes, FIG3_PANELS, strict=True):
+        for setting in settings:
+            stats = [_stats([r.get(key) for r in records if r["setting"] == setting and r["demos"] == m])
+                     for m in counts]
+            means = np.array([np.nan if s is None else s[0] for s in stats])
+            stds = np.array([np.nan if s is None else s[1] for s in stats])
+            line = axis.plot(counts, means, marker="o", label=setting_label(setting),
                              linestyle="--" if setting.endswith("-hull") else "-")[0]
-            axis.fill_between(counts, means_arr - stds_arr, means_arr + stds_arr, color=line.get_color(), alpha=0.15)
-            axis.set_xscale("log")
-            axis.set_xticks(counts, [str(m) for m in counts])
-            axis.minorticks_off()
-            axis.set_xlabel("demonstrations per expert")
-            axis.set_ylabel(label)
-    floors = [_stats([r.get("train_noise_floor") for r in records if r["demos"] == m]) for m in counts]
-    if any(f is not None for f in floors):
-        axes[0].plot(counts, [np.nan if f is None else f[0] for f in floors], color="black", linestyle=":",
-                     marker="x", label="noise floor (a perfect learner)")
-    axes[2].set_yscale("log")
+            axis.fill_between(counts, means - stds, means + stds, color=line.get_color(), alpha=0.15)
+        if reference is not None:
+            # the reference of a setting-independent input (demo noise) is one line; the rollout noise is
+            # each setting's own, drawn as their mean
+            levels = [_stats([r.get(reference) for r in records if r["demos"] == m]) for m in counts]
+            if any(level is not None for level in levels):
+                axis.plot(counts, [np.nan if v is None else v[0] for v in levels], color="black", linestyle=":",
+                          marker="x", label=reference_label)
+            axis.legend(fontsize="small")
+        axis.set_xscale("log")
+        axis.set_xticks(counts, [str(m) for m in counts])
+        axis.minorticks_off()
+        axis.set_xlabel("demonstrations per expert")
+        axis.set_ylabel(label)
+    axes[-1].set_yscale("log")
     from matplotlib.ticker import LogLocator, ScalarFormatter
 
-    axes[2].yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
-    axes[2].yaxis.set_major_formatter(ScalarFormatter())  # 20, 50, not 2 x 10^1
-    axes[2].yaxis.set_minor_formatter(ScalarFormatter())
-    axes[2].yaxis.set_minor_locator(LogLocator(subs=()))
-    axes[0].legend()
+    axes[-1].yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    axes[-1].yaxis.set_major_formatter(ScalarFormatter())  # 20, 50, not 2 x 10^1
+    axes[-1].yaxis.set_minor_formatter(ScalarFormatter())
+    axes[-1].yaxis.set_minor_locator(LogLocator(subs=()))
     repetitions = len({r["repetition"] for r in records})
     experiment = records[0]["experiment"]
-    figure.suptitle(f"Grid world {experiment} ({records[0]['states']} states): mean and std over {repetitions}"
-                    " repetitions")
+    figure.suptitle(f"Grid world {experiment} ({records[0]['states']} states): mean and sample std over"
+                    f" {repetitions} repetitions")
     figure.tight_layout()
     return _save(figure, Path(out_dir) / f"{stem('fig3', experiment)}.png")
 
@@ -303,10 +393,23 @@ def _surface(records: list[dict[str, Any]], out_dir: str | Path) -> Path:
     return _save(figure, Path(out_dir) / f"{stem('surface', experiment)}.png")
 
 
-def render(which: str, results: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """One report, or ``all`` of them (skipping those whose records are absent) plus ``README.md``."""
+def render(which: str, results: str | Path, out_dir: str | Path | None = None,
+           readme: str | Path | None = None) -> list[Path]:
+    """One report, or ``all`` of them (skipping those whose records are absent) plus ``README.md``.
+
+    With ``readme``, that file's marked blocks are then filled from the reports (:func:`update_readme`).
+    """
     out_dir = Path(out_dir or results)
     check_writable(out_dir)  # a file in the way, or a folder irlx may not write in: one line before any work
+    if readme is not None:
+        readme_blocks(Path(readme))  # a README without blocks, or unreadable: refused before any work
+    made = _render(which, results, out_dir)
+    if readme is not None:
+        made.append(update_readme(Path(readme), out_dir))
+    return made
+
+
+def _render(which: str, results: str | Path, out_dir: Path) -> list[Path]:
     makers = {"table1": table1, "fig3": fig3, "fig5": fig5, "surface": surface, "clustering": _clustering}
     if which != "all":
         if which not in makers:
@@ -351,6 +454,48 @@ def write_readme(out_dir: Path, made: list[Path], missing: list[str]) -> Path:
     path = out_dir / "README.md"
     path.write_text("\n".join(lines))
     return path
+
+
+#: a block of a README that ``update_readme`` fills with ``OUT/NAME.md``
+BLOCK = re.compile(r"(?P<open><!-- irlx report: (?P<name>[A-Za-z0-9_.-]+) -->\n)(?P<body>.*?)"
+                   r"(?P<close><!-- /irlx report -->)", re.S)
+
+
+def readme_blocks(readme: Path) -> list[str]:
+    """The report names of ``readme``'s marked blocks; one clear error for a file unreadable or without any."""
+    try:
+        text = readme.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise IrlxError(f"{readme}: cannot read the README to update: {exc}") from None
+    names = [m["name"] for m in BLOCK.finditer(text)]
+    if not names:
+        raise UsageError(f"{readme}: no block to fill; mark one with <!-- irlx report: NAME --> and"
+                         " <!-- /irlx report --> (NAME: a report's file name without .md, e.g. table1)")
+    return names
+
+
+def update_readme(readme: Path, out_dir: Path) -> Path:
+    """Replace the body of every ``<!-- irlx report: NAME -->`` ... ``<!-- /irlx report -->`` block of
+    ``readme`` with ``out_dir/NAME.md``; the text outside the blocks is kept byte for byte.
+
+    A block naming a report that was not rendered is refused, naming it, and the file is left as it was;
+    the new text replaces the old in one rename.
+    """
+    names = readme_blocks(readme)
+    missing = [n for n in names if not (out_dir / f"{n}.md").is_file()]
+    if missing:
+        raise NotFoundError(f"{readme}: the block {missing[0]!r} names no report under {out_dir} (no {missing[0]}.md;"
+                            " were its records rendered?)")
+    text = readme.read_text(encoding="utf-8")
+
+    def fill(match: re.Match[str]) -> str:
+        body = (out_dir / f"{match['name']}.md").read_text(encoding="utf-8").strip()
+        return f"{match['open']}\n{body}\n\n{match['close']}"
+
+    tmp = readme.with_name(readme.name + ".tmp")
+    tmp.write_text(BLOCK.sub(fill, text), encoding="utf-8")
+    os.replace(tmp, readme)
+    return readme
 
 
 def _pyplot() -> Any:

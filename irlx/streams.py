@@ -31,10 +31,20 @@ DEMOS = "demos"
 LEARNER = "learner"
 #: episodes of a learned mixture, executed for its empirical error
 EVALUATION = "evaluation"
-#: the random mixtures of experts an experiment tests on, and their demonstrations
+#: the weights of the random mixtures of experts an experiment tests on
 TEST_MIXTURES = "test-mixtures"
+#: the demonstrations of each test mixture, the ones its match is fitted to
+TEST_DEMOS = "test-demos"
+#: a second demonstration set of each test mixture that its match never sees (the held-out error)
+HELD_OUT = "held-out"
 #: independent plays of each expert's own strategy, for the noise floor
 NOISE_FLOOR = "noise-floor"
+#: independent demonstration sets of each strategy, for its demonstrations' own noise E||mu_hat_E - mu_E||
+DEMO_NOISE = "demo-noise"
+#: independent rollouts of each learned mixture, for its rollouts' own noise E||mu_hat_A - mu_A||
+ROLLOUT_NOISE = "rollout-noise"
+#: the random subset of the no-transfer library a same-size baseline matches over
+SAME_SIZE = "same-size"
 #: mini-golf's per-hole sink counts of expert and learner (Fig. 5)
 HOLE_COUNTS = "hole-counts"
 #: episodes drawn by ``irlx render``
@@ -42,7 +52,8 @@ RENDER = "render"
 #: EM clustering's draws: the restarts' k-means starts and the library search inside its M-steps
 EM = "em"
 
-PURPOSES = (MODEL, EXPERTS, DEMOS, LEARNER, EVALUATION, TEST_MIXTURES, NOISE_FLOOR, HOLE_COUNTS, RENDER, EM)
+PURPOSES = (MODEL, EXPERTS, DEMOS, LEARNER, EVALUATION, TEST_MIXTURES, NOISE_FLOOR, HOLE_COUNTS, RENDER, EM,
+            TEST_DEMOS, HELD_OUT, DEMO_NOISE, ROLLOUT_NOISE, SAME_SIZE)
 
 
 Seed = int | np.random.SeedSequence

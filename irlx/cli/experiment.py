@@ -54,7 +54,10 @@ def report(
                                               "experiment of its environment.")],
     results: Annotated[Path, typer.Argument(help="Results folder holding <experiment>/runs.jsonl.")],
     out_dir: Annotated[Path | None, typer.Option("--out", help="Where to write (default: RESULTS).")] = None,
+    readme: Annotated[Path | None, typer.Option(help="Then fill this file's <!-- irlx report: NAME --> ... "
+                                                     "<!-- /irlx report --> blocks with the reports NAME.md.",
+                                                show_default=False)] = None,
 ) -> None:
     """Render tables and figures from logged records alone, never recomputing."""
-    for path in api.report(which, results, out_dir):
+    for path in api.report(which, results, out_dir, readme):
         out.print(f"wrote {path}")

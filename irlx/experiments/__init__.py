@@ -35,7 +35,15 @@ from irlx.experiments.settings import (
     parse_setting,
     setting_name,
 )
-from irlx.experiments.unit import EXPERIMENT_SOURCE, UnitInputs, learn_setting, model_seed, run_unit, unit_inputs
+from irlx.experiments.unit import (
+    EXPERIMENT_SOURCE,
+    UnitInputs,
+    learn_setting,
+    model_seed,
+    run_unit,
+    seed_record,
+    unit_inputs,
+)
 
 __all__ = [
     "EXPERIMENT_SOURCE",
@@ -59,6 +67,7 @@ __all__ = [
     "run_experiment",
     "run_id",
     "run_unit",
+    "seed_record",
     "setting_name",
     "todo",
     "unit_inputs",

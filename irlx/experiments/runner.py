@@ -22,7 +22,7 @@ from typing import Any
 from irlx.experiments.settings import ExperimentSettings
 from irlx.store.files import check_writable, make_folder
 
-RECORD_VERSION = 2
+RECORD_VERSION = 3
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,8 @@ class EvaluationSettings:
     rollouts: int = 100  # episodes of the learner's mixture for the empirical error
     rollout_length: int = 0  # steps per rollout; 0: demos.length
     test_mixtures: int = 0  # random (Dirichlet(1)) mixtures of the experts, learned by matching alone
-    noise_draws: int = 20  # independent sample pairs of each expert for its noise floor; 0 (or no rollouts): none
+    noise_draws: int = 20  # independent demonstration sets of each strategy behind its demo noise; 0: none
+    rollout_noise_draws: int = 5  # independent rollout sets of each learned mixture behind its rollout noise
     goal_strategies: int = 15  # strategies whose goals (mini-golf: sinks per hole, Fig. 5) are counted
     store_library: bool = False  # keep the library's weights and mu in the record (Fig. 2's surface)
 
@@ -185,7 +186,8 @@ def _parse(config: dict[str, Any], path: Path, preset: str) -> ExperimentSetting
                          f" {list(demos.counts)!r}")
     if demos.length < 1 or evaluation.rollout_length < 0 or parsed["learning"].max_iter < 1:
         raise UsageError(f"{where}: demos.length and learning.max_iter must be positive, rollout_length >= 0")
-    if min(evaluation.rollouts, evaluation.test_mixtures, evaluation.noise_draws, evaluation.goal_strategies) < 0:
+    if min(evaluation.rollouts, evaluation.test_mixtures, evaluation.noise_draws, evaluation.rollout_noise_draws,
+           evaluation.goal_strategies) < 0:
         raise UsageError(f"{where}: evaluation counts must be non-negative")
     if parsed["learning"].tol < 0:
         raise UsageError(f"{where}: learning.tol must be non-negative, got {parsed['learning'].tol!r}")

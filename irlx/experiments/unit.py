@@ -1,9 +1,11 @@
 """One unit of an experiment: its model, experts and demonstrations, then every setting learned and evaluated.
 
 Every random draw comes from a stream of the experiment's seed (:mod:`irlx.streams`): the
-experts from the repetition's, the demonstrations, test mixtures, noise floors, learner
-and evaluation rollouts from the unit's, each purpose its own, so that no two share
-draws and a unit's inputs are the same whatever settings run on them.
+experts from the repetition's, the demonstrations, test mixtures (weights, demonstrations
+and held-out demonstrations, each its own purpose), noise draws, learner and evaluation
+rollouts from the unit's, so that no two share draws and a unit's inputs are the same
+whatever settings run on them. Each record names the seed sequences its inputs were drawn
+from (``provenance``) and the seed its model was built with (``model_seed``).
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ from irlx import streams
 from irlx.api import match_strategies
 from irlx.envs.registry import Built, ExpertStrategy
 from irlx.experiments.runner import RECORD_VERSION, Unit, run_id
-from irlx.experiments.settings import ExperimentSettings, parse_setting
+from irlx.experiments.settings import NO_TRANSFER, ExperimentSettings, parse_setting
+from irlx.hull import closest_point
 from irlx.library import Expert, Library, StrategyKey
-from irlx.noise import mixture_sampler, noise_floor
+from irlx.noise import mixture_sampler, sampling_noise
 from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_trajectories
 from irlx.transfer import LearnOutcome, learn_strategies
 
@@ -37,8 +40,11 @@ class Strategy:
     name: str
     mixture: np.ndarray  # its weight on each expert (a training strategy: one 1)
     exact_mu: np.ndarray
-    empirical_mu: np.ndarray  # from the unit's demonstrations: what the learner sees
-    noise_floor: float | None
+    demos: np.ndarray  # (m, L) trajectories the learner sees
+    empirical_mu: np.ndarray  # their mean discounted features
+    demo_noise: float | None  # E||mu_hat_E - mu_E|| at m demonstrations (irlx.noise.sampling_noise)
+    held_out: np.ndarray | None = None  # a test mixture's second (m, L) set, which no match sees
+    held_out_mu: np.ndarray | None = None
 
     def expert(self) -> Expert:
         """The strategy as the learner and the matcher take it: its key and its demonstrated mu."""
@@ -52,15 +58,22 @@ class UnitInputs:
     policies: np.ndarray  # (experts, N)
     train: list[Strategy]
     test: list[Strategy]
+    provenance: dict[str, Any]  # the seed sequences each input was drawn from (see seed_record)
 
 
 def model_seed(settings: ExperimentSettings, unit: Unit) -> int:
-    """The model seed of a unit's repetition, ``seed + repetition`` (``irlx mdp create ... --seed`` rebuilds it)."""
-    return settings.seed + unit.repetition
+    """The seed a unit's model is built with: ``seed + repetition`` where the model has random parts of its
+    own per repetition (the grid world's RBF centres); mini-golf's is ``[model].seed``, one for all."""
+    return getattr(settings.model, "seed", settings.seed + unit.repetition)
+
+
+def seed_record(sequence: np.random.SeedSequence) -> dict[str, Any]:
+    """A seed sequence as JSON: ``np.random.SeedSequence(entropy, spawn_key=tuple(spawn_key))`` rebuilds it."""
+    return {"entropy": int(sequence.entropy), "spawn_key": [int(k) for k in sequence.spawn_key]}
 
 
 def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
-    """The model, the experts, their demonstrations and test mixtures, and each strategy's noise floor."""
+    """The model, the experts, their demonstrations and test mixtures (with held-out sets), and their noise."""
     env, demos, evaluation = settings.env, settings.demos, settings.evaluation
     repetition_root = streams.root(settings.seed, unit.repetition)
     unit_root = streams.root(settings.seed, unit.repetition, unit.demos)
@@ -69,23 +82,45 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     experts = env.experts(built, settings.experts, demos.length, streams.stream(repetition_root, streams.EXPERTS))
     policies = np.array([e.policy for e in experts])
     mus = np.array([e.mu for e in experts])
-    sides = [(e.name, np.eye(len(experts))[j]) for j, e in enumerate(experts)]
-    mixtures = streams.stream(unit_root, streams.TEST_MIXTURES)
-    sides += [(f"mixture-{i}", mixtures.dirichlet(np.ones(len(experts)))) for i in range(evaluation.test_mixtures)]
-    strategies = []
-    for index, (name, mixture) in enumerate(sides):
-        if index < len(experts):
-            demo = sample_trajectories(mdp, policies[index], unit.demos, demos.length,
-                                       streams.stream(unit_root, streams.DEMOS, index))
-        else:
-            demo, _ = sample_mixture(mdp, policies, mixture, unit.demos, demos.length, mixtures)
-        floor = noise_floor(mdp, mixture_sampler(mdp, policies, mixture), demos=unit.demos,
-                            demo_length=demos.length, rollouts=evaluation.rollouts,
-                            rollout_length=evaluation.length(demos), draws=evaluation.noise_draws,
-                            rng=streams.stream(unit_root, streams.NOISE_FLOOR, index))
-        strategies.append(Strategy(name, mixture, mixture @ mus,
-                                   empirical_feature_expectations(mdp, demo), floor))
-    return UnitInputs(built, experts, policies, strategies[:len(experts)], strategies[len(experts):])
+    n, m, length = len(experts), unit.demos, demos.length
+
+    def seeds(purpose: str, count: int) -> list[np.random.SeedSequence]:
+        return [streams.seed_sequence(unit_root, purpose, i) for i in range(count)]
+
+    def draw(sequence: np.random.SeedSequence) -> np.random.Generator:
+        return np.random.Generator(np.random.PCG64(sequence))
+
+    def noise(index: int, mixture: np.ndarray, exact: np.ndarray) -> float | None:
+        return sampling_noise(mdp, mixture_sampler(mdp, policies, mixture), exact, episodes=m, length=length,
+                              draws=evaluation.noise_draws, rng=streams.stream(unit_root, streams.DEMO_NOISE, index))
+
+    demo_seeds = seeds(streams.DEMOS, n)
+    train = []
+    for j, expert in enumerate(experts):
+        trajectories = sample_trajectories(mdp, policies[j], m, length, draw(demo_seeds[j]))
+        mixture = np.eye(n)[j]
+        train.append(Strategy(expert.name, mixture, mixture @ mus, trajectories,
+                              empirical_feature_expectations(mdp, trajectories), noise(j, mixture, mixture @ mus)))
+    count = evaluation.test_mixtures
+    weight_seeds, test_seeds, held_seeds = (seeds(p, count) for p in
+                                            (streams.TEST_MIXTURES, streams.TEST_DEMOS, streams.HELD_OUT))
+    test = []
+    for i in range(count):
+        mixture = draw(weight_seeds[i]).dirichlet(np.ones(n))
+        trajectories, _ = sample_mixture(mdp, policies, mixture, m, length, draw(test_seeds[i]))
+        held, _ = sample_mixture(mdp, policies, mixture, m, length, draw(held_seeds[i]))
+        test.append(Strategy(f"mixture-{i}", mixture, mixture @ mus, trajectories,
+                             empirical_feature_expectations(mdp, trajectories), noise(n + i, mixture, mixture @ mus),
+                             held, empirical_feature_expectations(mdp, held)))
+    provenance = {
+        "model_seed": mdp.params.get("seed"),
+        "experts": seed_record(streams.seed_sequence(repetition_root, streams.EXPERTS)),
+        "demos": [seed_record(s) for s in demo_seeds],
+        "test_mixtures": [seed_record(s) for s in weight_seeds],
+        "test_demos": [seed_record(s) for s in test_seeds],
+        "held_out": [seed_record(s) for s in held_seeds],
+    }
+    return UnitInputs(built, experts, policies, train, test, provenance)
 
 
 def learn_setting(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, setting: str) -> LearnOutcome:
@@ -100,18 +135,28 @@ def learn_setting(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, 
 
 
 def run_unit(settings: ExperimentSettings, unit: Unit) -> list[dict[str, Any]]:
-    """Every setting of ``unit`` learned from empty and evaluated: one record each."""
+    """Every setting of ``unit`` learned from empty and evaluated: one record each.
+
+    A transfer record's same-size baseline needs the no-transfer library of the same unit:
+    learned here (and not logged) when the unit's runs do not include no transfer.
+    """
     inputs = unit_inputs(settings, unit)
-    records = []
-    for setting in unit.settings:
+    records, pooled = [], None
+    order = sorted(unit.settings, key=lambda s: s != NO_TRANSFER)  # the baseline first: the others use its library
+    for setting in order:
         began = time.perf_counter()
         result = learn_setting(settings, unit, inputs, setting)
-        records.append(_record(settings, unit, inputs, setting, result, time.perf_counter() - began))
-    return records
+        wall = time.perf_counter() - began
+        if setting == NO_TRANSFER:
+            pooled = result.library
+        elif pooled is None and inputs.test:
+            pooled = learn_setting(settings, unit, inputs, NO_TRANSFER).library
+        records.append(_record(settings, unit, inputs, setting, result, wall, pooled))
+    return sorted(records, key=lambda r: unit.settings.index(r["setting"]))
 
 
 def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, setting: str, result: LearnOutcome,
-            wall: float) -> dict[str, Any]:
+            wall: float, pooled: Library | None) -> dict[str, Any]:
     transfer, epsilon, step = parse_setting(setting)
     mdp, library, evaluation = inputs.built.mdp, result.library, settings.evaluation
     unit_root = streams.root(settings.seed, unit.repetition, unit.demos)
@@ -123,6 +168,14 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, settin
                              seed=streams.root(unit_root, 0), points=own)
     test = match_strategies(mdp, library, [s.expert() for s in inputs.test], rollouts=rollouts, length=length,
                             seed=streams.root(unit_root, 1))
+    key = zlib.crc32(setting.encode())  # a setting's own streams, the same whatever else runs
+
+    def noise(phase: int, index: int, point: Any) -> float | None:
+        sample = mixture_sampler(mdp, library.policies[point.policy_ids], point.mixture)
+        return sampling_noise(mdp, sample, point.mu, episodes=rollouts, length=length,
+                              draws=evaluation.rollout_noise_draws,
+                              rng=streams.stream(unit_root, streams.ROLLOUT_NOISE, key, phase, index))
+
     counters = [r.counters for r in result.strategies]
     record: dict[str, Any] = {
         "version": RECORD_VERSION,
@@ -137,7 +190,8 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, settin
         "repetition": unit.repetition,
         "demos": unit.demos,
         "seed": settings.seed,
-        "model_seed": model_seed(settings, unit),
+        "model_seed": inputs.provenance["model_seed"],
+        "provenance": inputs.provenance,
         "states": mdp.n_states,
         "actions": mdp.n_actions,
         "features": mdp.n_features,
@@ -149,10 +203,12 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, settin
         "skipped_distance": sum(c.skipped_distance for c in counters),
         "skipped_lp": sum(c.skipped_lp for c in counters),
         "discarded": sum(c.discarded for c in counters),
-        "train": [_match_record(m, s) for m, s in zip(train, inputs.train, strict=True)],
-        "test": [_match_record(m, s) | {"lambda_expert": s.mixture.tolist()}
-                 for m, s in zip(test, inputs.test, strict=True)],
+        "train": [_match_record(m, s, noise(0, i, m.point))
+                  for i, (m, s) in enumerate(zip(train, inputs.train, strict=True))],
+        "test": [_match_record(m, s, noise(1, i, m.point)) | {"lambda_expert": s.mixture.tolist()}
+                 for i, (m, s) in enumerate(zip(test, inputs.test, strict=True))],
         "strategies": [s.name for s in inputs.train],
+        "same_size": _same_size(inputs, library, pooled, unit_root) if transfer else None,
     }
     record |= _summary(record)
     goals = _goal_counts(settings, unit, inputs, library, list(train) + list(test), setting, unit_root)
@@ -163,34 +219,71 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, settin
     return record
 
 
-def _match_record(match: Any, strategy: Strategy) -> dict[str, Any]:
-    """Errors of one matched strategy, three ways, and the noise floor beside the empirical one.
+def _match_record(match: Any, strategy: Strategy, rollout_noise: float | None) -> dict[str, Any]:
+    """Errors of one matched strategy, each beside its own reference (docs/experiments.md).
 
-    ``error_empirical`` is the paper's, ``||mu_hat_E - mu_hat_A||`` with both sides
-    estimated from sampled episodes; ``noise_floor`` is its mean for a perfect learner
-    (:mod:`irlx.noise`); ``error_exact`` is ``||mu_E - mu_A||`` with both sides exact (the
-    expert's true policy or mixture, the learner's mixture); ``error_fit`` is what the
-    learner minimised, ``||mu_hat_E - mu_A||``.
+    ``error_exact`` is ``||mu_E - mu_A||``, both sides exact (the expert's true policy or
+    mixture, the learner's mixture), beside ``demo_noise`` ``E||mu_hat_E - mu_E||``, the
+    noise the learner inherits from the demonstrations it is fitted to; ``error_fit`` is
+    what the learner minimised, ``||mu_hat_E - mu_A||``; ``error_empirical`` is the paper's,
+    ``||mu_hat_E - mu_hat_A||`` over ``R`` rollouts, beside ``rollout_noise``
+    ``E||mu_hat_A - mu_A||``, what those rollouts add. A test mixture's ``error_held_out``
+    is ``||mu_hat_E' - mu_A||`` against its second demonstration set, which the match never
+    saw (its reference is the same ``demo_noise``).
     """
-    return {
+    out = {
         "name": match.key.name,
         "error_exact": float(np.linalg.norm(match.point.mu - strategy.exact_mu)),
-        "error_empirical": match.empirical_error,
-        "noise_floor": strategy.noise_floor,
+        "demo_noise": strategy.demo_noise,
         "error_fit": match.point.error,
+        "error_empirical": match.empirical_error,
+        "rollout_noise": rollout_noise,
         "policy_ids": match.point.policy_ids.tolist(),
         "lambda": match.point.mixture.tolist(),
     }
+    if strategy.held_out_mu is not None:
+        out["error_held_out"] = float(np.linalg.norm(match.point.mu - strategy.held_out_mu))
+    return out
+
+
+def _same_size(inputs: UnitInputs, library: Library, pooled: Library | None,
+               unit_root: np.random.SeedSequence) -> dict[str, Any] | None:
+    """The test mixtures matched over a random subset of the unit's no-transfer library of this library's size.
+
+    The baseline of the same hull size: a transfer library of 15 policies set beside 15 of
+    the baseline's solves drawn at random (the ``same-size`` stream, child ``size``), not
+    beside all of them, whose bigger hull fits better whatever the transfer does.
+    """
+    if pooled is None or not inputs.test:
+        return None
+    size = min(len(library), len(pooled))
+    ids = np.sort(streams.stream(unit_root, streams.SAME_SIZE, size).choice(len(pooled), size=size, replace=False))
+    rows = []
+    for strategy in inputs.test:
+        point = closest_point(pooled.mu[ids], strategy.empirical_mu)
+        assert strategy.held_out_mu is not None
+        rows.append({"name": strategy.name, "error_exact": float(np.linalg.norm(point.mu - strategy.exact_mu)),
+                     "error_fit": point.error,
+                     "error_held_out": float(np.linalg.norm(point.mu - strategy.held_out_mu)),
+                     "policy_ids": ids[point.policy_ids].tolist(), "lambda": point.mixture.tolist()})
+    return {"size": size, "of": len(pooled), "policy_ids": ids.tolist(), "test": rows}
+
+
+#: the per-strategy figures a record also holds as means (``train_error_exact``, ...)
+SUMMARY_KEYS = ("error_exact", "demo_noise", "error_fit", "error_held_out", "error_empirical", "rollout_noise")
+
+
+def _mean(rows: list[dict[str, Any]], key: str) -> float | None:
+    values = [r[key] for r in rows if r.get(key) is not None]
+    return float(np.mean(values)) if values else None
 
 
 def _summary(record: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for phase in ("train", "test"):
-        rows = record[phase]
-        for key, field in (("error_exact", "error_exact"), ("error_empirical", "error_empirical"),
-                           ("error_fit", "error_fit"), ("noise_floor", "noise_floor")):
-            values = [r[field] for r in rows if r[field] is not None]
-            out[f"{phase}_{key}"] = float(np.mean(values)) if values else None
+    out: dict[str, Any] = {f"{phase}_{key}": _mean(record[phase], key)
+                           for phase in ("train", "test") for key in SUMMARY_KEYS}
+    same = record["same_size"]
+    for key in ("error_exact", "error_fit", "error_held_out"):
+        out[f"test_same_size_{key}"] = _mean(same["test"], key) if same else None
     return out
 
 
