@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -22,6 +23,7 @@ from irlx.experiments import (
     read_records,
     run_experiment,
     run_id,
+    run_unit,
     unit_inputs,
     units,
 )
@@ -32,9 +34,11 @@ RECORD_KEYS = {
     "actions", "features", "cpu_seconds", "wall_seconds", "stored_policies", "solves", "iterations",
     "skipped_distance", "skipped_lp", "discarded", "train", "test", "strategies", "train_error_exact",
     "train_error_empirical", "test_error_exact", "test_error_empirical", "environment", "model_seed",
-    "train_noise_floor", "test_noise_floor", "train_error_fit", "test_error_fit",
+    "train_demo_noise", "test_demo_noise", "train_rollout_noise", "test_rollout_noise", "train_error_fit",
+    "test_error_fit", "test_error_held_out", "test_same_size_error_exact", "same_size", "provenance",
 }
-MATCH_KEYS = {"name", "error_exact", "error_empirical", "error_fit", "noise_floor", "policy_ids", "lambda"}
+MATCH_KEYS = {"name", "error_exact", "error_empirical", "error_fit", "demo_noise", "rollout_noise", "policy_ids",
+              "lambda"}
 
 
 def records_of(root: Path, experiment: str) -> list[dict]:
@@ -87,7 +91,10 @@ def test_fast_preset_logs_one_record_per_run(fast_results: Path, experiment: str
     for record in records:
         assert set(record) >= RECORD_KEYS
         assert record["experiment"] == experiment and record["preset"] == "fast"
-        assert record["seed"] == config.seed and record["model_seed"] == config.seed + record["repetition"]
+        assert record["seed"] == config.seed
+        # the seed the model was built with: mini-golf's [model].seed, one model for every repetition
+        model_seed = config.model.seed if experiment == "minigolf" else config.seed + record["repetition"]
+        assert record["model_seed"] == record["provenance"]["model_seed"] == model_seed
         assert record["environment"] == config.environment
         assert record["epsilon"] is None if record["setting"] == NO_TRANSFER else record["epsilon"] > 0
         assert record["cpu_seconds"] > 0 and record["wall_seconds"] > 0
@@ -377,8 +384,6 @@ def test_the_baselines_error_is_learns_own() -> None:
     unit = units(settings)[1]
     inputs = unit_inputs(settings, unit)
     result = learn_setting(settings, unit, inputs, NO_TRANSFER)
-    from irlx.experiments.unit import run_unit
-
     (record,) = run_unit(settings, type(unit)(unit.repetition, unit.demos, (NO_TRANSFER,)))
     first = 0
     for match, report in zip(record["train"], result.strategies, strict=True):
@@ -388,29 +393,32 @@ def test_the_baselines_error_is_learns_own() -> None:
         first += report.counters.policies_added
 
 
-NOISE_MULTIPLE = 2.0  # a record's mean empirical error exceeds its mean fit error by at most this many floors
+NOISE_MULTIPLE = 2.0  # a record's mean error exceeds its mean fit error by at most this many noise figures
 
 
 @pytest.mark.parametrize("experiment", ["minigolf", "gridworld"])
-def test_empirical_errors_are_within_a_multiple_of_the_noise_floor(fast_results: Path, experiment: str) -> None:
-    """``||mu_hat_E - mu_hat_A|| <= ||mu_hat_E - mu_A|| + ||mu_A - mu_hat_A||``: the last term is the rollouts'
-    own sampling noise, of the order of the floor; far above it the evaluation is not sampling what was learned."""
+def test_errors_differ_from_the_fit_by_at_most_their_own_noise(fast_results: Path, experiment: str) -> None:
+    """``||mu_hat_E - mu_hat_A|| <= ||mu_hat_E - mu_A|| + ||mu_A - mu_hat_A||`` (the rollouts' noise) and
+    ``||mu_E - mu_A|| <= ||mu_hat_E - mu_A|| + ||mu_E - mu_hat_E||`` (the demonstrations'): far above, the
+    evaluation is not sampling what was learned, or the exact side is not what was demonstrated."""
     config = load_experiment(EXPERIMENTS / f"{experiment}.toml", fast=True)
     for record in records_of(fast_results, experiment):
         for phase in ("train", "test"):
             if not record[phase]:
                 continue
-            floor, error = record[f"{phase}_noise_floor"], record[f"{phase}_error_empirical"]
-            assert floor is not None and floor > 0
-            assert error <= record[f"{phase}_error_fit"] + NOISE_MULTIPLE * floor, (record["run_id"], phase)
-    # more demonstrations, a lower floor: the sampling noise shrinks as the samples grow
+            fit = record[f"{phase}_error_fit"]
+            rollout, demo = record[f"{phase}_rollout_noise"], record[f"{phase}_demo_noise"]
+            assert rollout > 0 and demo > 0
+            assert record[f"{phase}_error_empirical"] <= fit + NOISE_MULTIPLE * rollout, (record["run_id"], phase)
+            assert record[f"{phase}_error_exact"] <= fit + NOISE_MULTIPLE * demo, (record["run_id"], phase)
+    # more demonstrations, less demo noise; the rollout noise is the rollouts' and stays
     if len(config.demos.counts) > 1:
         records = records_of(fast_results, experiment)
         low, high = min(config.demos.counts), max(config.demos.counts)
         for rep in range(config.repetitions):
-            floors = {r["demos"]: r["train_noise_floor"] for r in records
-                      if r["repetition"] == rep and r["setting"] == NO_TRANSFER}
-            assert floors[high] < floors[low]
+            noise = {r["demos"]: r["train_demo_noise"] for r in records
+                     if r["repetition"] == rep and r["setting"] == NO_TRANSFER}
+            assert noise[high] < noise[low]
 
 
 def test_a_noise_floor_is_the_mean_gap_between_two_samples_of_one_strategy() -> None:
@@ -432,3 +440,112 @@ def test_a_noise_floor_is_the_mean_gap_between_two_samples_of_one_strategy() -> 
     rms = (trace * (1 / m + 1 / r)) ** 0.5
     # the mean of a norm lies below its root mean square (Jensen), and for a Gaussian gap above sqrt(2/pi) of it
     assert 0.75 * rms <= floor <= rms
+
+
+# ---- test mixtures: held-out demonstrations, the same-size baseline ---------------------------------------
+def _grid_with_mixtures(mixtures: int = 3) -> tuple[Any, Any]:
+    """The grid world's fast settings with ``mixtures`` test mixtures, and its second unit."""
+    from dataclasses import replace
+
+    settings = load_experiment(EXPERIMENTS / "gridworld.toml", fast=True)
+    settings = replace(settings, evaluation=replace(settings.evaluation, test_mixtures=mixtures))
+    return settings, units(settings)[1]
+
+
+def _generator(seed: dict) -> Any:
+    """The generator of a record's seed sequence (``{"entropy": ..., "spawn_key": [...]}``)."""
+    import numpy as np
+
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed["entropy"],
+                                                                      spawn_key=tuple(seed["spawn_key"]))))
+
+
+def test_a_held_out_set_shares_no_draw_with_the_in_sample_one() -> None:
+    import numpy as np
+
+    from irlx.sampling import sample_mixture
+
+    settings, unit = _grid_with_mixtures()
+    inputs = unit_inputs(settings, unit)
+    provenance = inputs.provenance
+    streams_used = [tuple(s["spawn_key"]) for key in ("demos", "test_mixtures", "test_demos", "held_out")
+                    for s in provenance[key]] + [tuple(provenance["experts"]["spawn_key"])]
+    assert len(set(streams_used)) == len(streams_used)  # every input its own stream
+    m, length = unit.demos, settings.demos.length
+    for i, strategy in enumerate(inputs.test):
+        assert strategy.held_out is not None and strategy.held_out.shape == strategy.demos.shape == (m, length)
+        # each set is exactly the draws of the stream its record names
+        assert np.allclose(_generator(provenance["test_mixtures"][i]).dirichlet(np.ones(len(inputs.experts))),
+                           strategy.mixture)
+        for key, trajectories in (("test_demos", strategy.demos), ("held_out", strategy.held_out)):
+            again, _ = sample_mixture(inputs.built.mdp, inputs.policies, strategy.mixture, m, length,
+                                      _generator(provenance[key][i]))
+            assert np.array_equal(again, trajectories), key
+        in_sample = {tuple(t) for t in strategy.demos}
+        assert not any(tuple(t) in in_sample for t in strategy.held_out)  # no trajectory shared
+    (record,) = run_unit(settings, type(unit)(unit.repetition, unit.demos, ("eps-0.1",)))
+    # the match is fitted to the in-sample set; the held-out error is against the other one
+    from irlx.sampling import empirical_feature_expectations
+
+    library = learn_setting(settings, unit, inputs, "eps-0.1").library
+    for match, strategy in zip(record["test"], inputs.test, strict=True):
+        assert strategy.held_out is not None
+        mu_a = np.asarray(match["lambda"]) @ library.mu[match["policy_ids"]]
+        in_mu, out_mu = (empirical_feature_expectations(inputs.built.mdp, t) for t in (strategy.demos,
+                                                                                         strategy.held_out))
+        assert match["error_fit"] == pytest.approx(np.linalg.norm(mu_a - in_mu), abs=1e-9)
+        assert match["error_held_out"] == pytest.approx(np.linalg.norm(mu_a - out_mu), abs=1e-9)
+        assert match["error_exact"] == pytest.approx(np.linalg.norm(mu_a - strategy.exact_mu), abs=1e-9)
+
+
+def test_the_same_size_baseline_matches_a_subset_of_no_transfers_library() -> None:
+    settings, unit = _grid_with_mixtures()
+    records = {r["setting"]: r for r in run_unit(settings, type(unit)(unit.repetition, unit.demos,
+                                                                      (NO_TRANSFER, "eps-0.2")))}
+    baseline, transfer = records[NO_TRANSFER], records["eps-0.2"]
+    assert baseline["same_size"] is None
+    same = transfer["same_size"]
+    assert same["size"] == transfer["stored_policies"] < same["of"] == baseline["stored_policies"]
+    assert len(set(same["policy_ids"])) == same["size"] and all(0 <= i < same["of"] for i in same["policy_ids"])
+    for sub, pooled in zip(same["test"], baseline["test"], strict=True):
+        assert set(sub["policy_ids"]) <= set(same["policy_ids"])
+        # a subset's hull lies inside the pool's: its closest point is no closer
+        assert sub["error_fit"] >= pooled["error_fit"] - 1e-7
+    # learned without its baseline in the unit, the transfer record's same-size baseline is the same
+    (alone,) = run_unit(settings, type(unit)(unit.repetition, unit.demos, ("eps-0.2",)))
+    assert alone["same_size"] == same
+
+
+# ---- provenance: every record names the seeds its inputs were drawn from ------------------------------------
+def test_a_records_seeds_rebuild_its_experts_and_demonstrations(fast_results: Path) -> None:
+    import numpy as np
+
+    from irlx.sampling import sample_trajectories
+
+    settings = load_experiment(EXPERIMENTS / "gridworld.toml", fast=True)
+    record = next(r for r in records_of(fast_results, "gridworld") if r["repetition"] == 1)
+    unit = next(u for u in units(settings) if (u.repetition, u.demos) == (1, record["demos"]))
+    inputs = unit_inputs(settings, unit)
+    provenance = record["provenance"]
+    experts = settings.env.experts(inputs.built, settings.experts, settings.demos.length,
+                                   _generator(provenance["experts"]))
+    assert all(np.array_equal(a.policy, b.policy) for a, b in zip(experts, inputs.experts, strict=True))
+    for j, strategy in enumerate(inputs.train):
+        again = sample_trajectories(inputs.built.mdp, experts[j].policy, unit.demos, settings.demos.length,
+                                    _generator(provenance["demos"][j]))
+        assert np.array_equal(again, strategy.demos)
+
+
+@pytest.mark.parametrize("experiment", ["gridworld", "minigolf"])
+def test_a_records_model_command_rebuilds_its_model(fast_results: Path, tmp_path: Path, experiment: str) -> None:
+    """``irlx mdp create ... --seed`` as the record gives it: the same fingerprint (mini-golf's seed is
+    ``[model].seed``, which records once logged as ``seed + repetition``)."""
+    import shlex
+
+    record = next(r for r in records_of(fast_results, experiment) if r["repetition"] == 1)
+    model = record["provenance"]["model"]
+    args = shlex.split(model["command"].replace(" NAME ", " rebuilt "))
+    assert args[:3] == ["irlx", "mdp", "create"] and f"--seed {record['model_seed']}" in model["command"]
+    created = irlx([*args[1:], "--store", tmp_path / "store"], EXPERIMENTS.parent)
+    assert created.returncode == 0, created.stderr
+    assert f"fingerprint {model['fingerprint']}" in created.stdout

@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from irlx import api
 from irlx.demos import generate_demos
@@ -55,3 +56,73 @@ def test_match_gives_no_floor_without_rollouts_or_samples(tmp_path: Path) -> Non
     assert [r.noise_floor is None for r in sampled] == [False, False, True]  # a --mu strategy has no samples
     assert all(r.as_json()["noise_floor"] == r.noise_floor for r in sampled)
     assert sampled[0].noise_floor > 0
+
+
+# ---- the one-sided nulls of the experiments' tables (demo noise, rollout noise) ------------------
+GAMMA = 0.9
+
+
+def fork() -> object:
+    """A tee (state 0) whose action 0 leads to the absorbing state 1, action 1 to the absorbing state 2.
+
+    An episode of policy ``a`` has the discounted features ``phi_0 + (sum_{1<=t<L} gamma^t) phi_{1+a}``:
+    a mixture's mean over ``R`` episodes depends only on how many followed each policy, a binomial count,
+    so ``E||mean - mu||`` is a finite sum.
+    """
+    from irlx.model import MDP
+
+    P = np.zeros((2, 3, 3))
+    P[0, 0, 1] = P[1, 0, 2] = 1.0
+    P[:, 1, 1] = P[:, 2, 2] = 1.0
+    phi = np.array([[0.5, 0.5], [1.0, 0.0], [0.0, 1.0]])
+    return MDP.from_arrays(P, phi, np.array([1.0, 0.0, 0.0]), GAMMA)
+
+
+def enumerated_noise(p: float, episodes: int, length: int) -> tuple[float, float, np.ndarray]:
+    """``E||mean of `episodes` episodes - mu||`` of the mixture (p, 1 - p) of the fork's two policies, the
+    distance's standard deviation, and mu."""
+    from scipy import stats
+
+    phi = np.array([[0.5, 0.5], [1.0, 0.0], [0.0, 1.0]])
+    tail = sum(GAMMA ** t for t in range(1, length))
+    sums = np.array([phi[0] + tail * phi[1], phi[0] + tail * phi[2]])  # an episode of each policy
+    exact = np.array([phi[0] + GAMMA / (1 - GAMMA) * phi[1], phi[0] + GAMMA / (1 - GAMMA) * phi[2]])
+    mu = p * exact[0] + (1 - p) * exact[1]
+    counts = np.arange(episodes + 1)
+    means = (counts[:, None] * sums[0] + (episodes - counts)[:, None] * sums[1]) / episodes
+    pmf, distances = stats.binom.pmf(counts, episodes, p), np.linalg.norm(means - mu, axis=1)
+    mean = float(pmf @ distances)
+    return mean, float(np.sqrt(max(pmf @ distances ** 2 - mean ** 2, 0.0))), mu
+
+
+@pytest.mark.parametrize(("p", "episodes", "length"), [(0.3, 10, 20), (0.5, 4, 8), (0.8, 25, 40)])
+def test_sampling_noise_is_the_enumerated_mean_distance_to_the_exact_mu(p: float, episodes: int, length: int) -> None:
+    """One-sided: ``E||mu_hat - mu||`` against exact ``mu`` (irlx's own evaluation), not against a second sample."""
+    from irlx.noise import mixture_sampler, sampling_noise
+    from irlx.planning import feature_expectations
+
+    mdp = fork()
+    policies = np.array([[0, 0, 0], [1, 0, 0]])
+    mixture = np.array([p, 1 - p])
+    expected, sd, mu = enumerated_noise(p, episodes, length)
+    mu_irlx = mixture @ np.array([feature_expectations(mdp, policy) for policy in policies])
+    np.testing.assert_allclose(mu_irlx, mu, atol=1e-8)  # the exact mu the experiments measure against
+    draws = 4000
+    sample = mixture_sampler(mdp, policies, mixture)
+    got = sampling_noise(mdp, sample, mu_irlx, episodes=episodes, length=length, draws=draws,
+                         rng=np.random.default_rng(3))
+    # the Monte-Carlo mean of `draws` independent distances: within 4 of its standard errors
+    assert abs(got - expected) <= 4 * sd / np.sqrt(draws), (got, expected, sd)
+
+
+def test_sampling_noise_of_one_policy_is_its_truncation() -> None:
+    """A deterministic episode: its noise is exactly what the L-step truncation leaves out, gamma^L/(1-gamma) phi."""
+    from irlx.noise import mixture_sampler, sampling_noise
+
+    mdp = fork()
+    _, _, mu = enumerated_noise(1.0, 1, 12)
+    got = sampling_noise(mdp, mixture_sampler(mdp, np.array([0, 0, 0]), np.ones(1)), mu, episodes=7, length=12,
+                         draws=3, rng=np.random.default_rng(0))
+    assert got == pytest.approx(GAMMA ** 12 / (1 - GAMMA), rel=1e-9)
+    assert sampling_noise(mdp, mixture_sampler(mdp, np.array([0, 0, 0]), np.ones(1)), mu, episodes=7, length=12,
+                          draws=0, rng=np.random.default_rng(0)) is None

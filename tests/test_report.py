@@ -25,8 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ("minigolf", "gridworld", "surface")
 FAST_MINIGOLF_SETTINGS = [NO_TRANSFER, "eps-0.1", "eps-0.5"]  # experiments/minigolf.toml [fast]
 STAT_KEYS = ("cpu_seconds", "stored_policies", "solves", "skipped_distance", "skipped_lp", "discarded",
-             "train_error_empirical", "train_noise_floor", "train_error_exact", "test_error_empirical",
-             "test_noise_floor", "test_error_exact")
+             "train_error_exact", "train_demo_noise", "train_error_fit", "train_error_empirical", "train_rollout_noise",
+             "test_error_exact", "test_demo_noise", "test_error_fit", "test_error_held_out", "test_error_empirical",
+             "test_rollout_noise")
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +54,8 @@ def test_the_copy_holds_nothing_but_records(bare: Path, reports: Path) -> None:
     inputs = {p.relative_to(bare).as_posix() for p in (bare / "results").rglob("*") if p.is_file()}
     assert inputs == {f"results/{e}/runs.jsonl" for e in EXPERIMENTS}
     assert not (bare / "store").exists()
-    assert {p.name for p in reports.iterdir()} == {"table1.md", "table1.json", "fig3.png", "fig5.png", "surface.png"}
+    assert {p.name for p in reports.iterdir()} == {"table1.md", "table1.json", "paired-minigolf.md",
+                                                   "paired-minigolf.json", "fig3.png", "fig5.png", "surface.png"}
 
 
 def test_table1_json_has_every_fast_setting_with_its_statistics(bare: Path, reports: Path) -> None:
@@ -68,31 +70,120 @@ def test_table1_json_has_every_fast_setting_with_its_statistics(bare: Path, repo
         for key in STAT_KEYS:
             mean, std = row[key]
             values = [r[key] for r in group]
-            assert mean == pytest.approx(np.mean(values)) and std == pytest.approx(np.std(values)), key
+            # the sample std (ddof 1), as the header says
+            assert mean == pytest.approx(np.mean(values)) and std == pytest.approx(np.std(values, ddof=1)), key
             assert std >= 0
         paper = PAPER_TABLE1[row["setting"]]
         assert row["paper"]["cpu_seconds"] == paper["cpu_seconds"]
         assert tuple(row["paper"]["train"]) == paper["train"] and tuple(row["paper"]["test"]) == paper["test"]
 
 
+def _tables(text: str) -> list[list[list[str]]]:
+    """The markdown tables of ``text``: each a list of rows (the header first), each a list of cells."""
+    tables, current = [], []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            if not line.startswith("|---"):
+                current.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif current:
+            tables.append(current)
+            current = []
+    return tables
+
+
 def test_table1_markdown_has_a_row_per_setting_with_the_papers_beside(reports: Path) -> None:
     text = (reports / "table1.md").read_text()
-    lines = text.splitlines()
-    assert lines[0].startswith("Table I (minigolf, 2 repetitions")
-    header = next(line for line in lines if line.startswith("| setting"))
-    assert [c.strip() for c in header.strip("|").split("|")] == [
-        "setting", "CPU s", "stored policies", "solves", "skipped: distance", "skipped: LP", "Lemma 1 discards",
-        "error train (empirical)", "noise floor train", "error train (exact)", "error test (empirical)",
-        "noise floor test", "error test (exact)"]
-    rows = [line for line in lines if line.startswith("| ") and not line.startswith(("| setting", "|---"))]
-    assert [row.split("|")[1].strip() for row in rows] == FAST_MINIGOLF_SETTINGS
-    for row, setting in zip(rows, FAST_MINIGOLF_SETTINGS, strict=True):
-        cells = [c.strip() for c in row.strip("|").split("|")]
-        assert len(cells) == 13
-        assert f"[{PAPER_TABLE1[setting]['cpu_seconds']}]" in cells[1]
-        assert f"[{PAPER_TABLE1[setting]['stored_policies']}]" in cells[2]
-        assert all("±" in c for c in cells[1:])
+    assert text.startswith("Table I (minigolf, 2 repetitions") and "sample std (ddof 1)" in text.splitlines()[0]
+    costs, errors = _tables(text)
+    assert costs[0] == ["setting", "CPU s", "stored policies", "solves", "skipped: distance", "skipped: LP",
+                        "Lemma 1 discards"]
+    # the exact error leads, each error beside its own reference
+    assert errors[0] == ["setting", "train: error exact", "train: demo noise", "train: error fit",
+                         "train: error empirical", "train: rollout noise", "test: error exact", "test: demo noise",
+                         "test: error fit (in-sample)", "test: error held-out", "test: error empirical",
+                         "test: rollout noise", "test: error exact, same-size baseline"]
+    for table in (costs, errors):
+        assert [row[0] for row in table[1:]] == FAST_MINIGOLF_SETTINGS
+    for row, setting in zip(costs[1:], FAST_MINIGOLF_SETTINGS, strict=True):
+        assert f"[{PAPER_TABLE1[setting]['cpu_seconds']}]" in row[1]
+        assert f"[{PAPER_TABLE1[setting]['stored_policies']}]" in row[2]
+        assert all("±" in c for c in row[1:])
+    for row, setting in zip(errors[1:], FAST_MINIGOLF_SETTINGS, strict=True):
+        train, test = PAPER_TABLE1[setting]["train"], PAPER_TABLE1[setting]["test"]
+        assert f"[{train[0]} ± {train[1]}]" in row[4] and f"[{test[0]} ± {test[1]}]" in row[10]
+        assert (row[-1] == "-") == (setting == NO_TRANSFER)  # the baseline has no same-size baseline of itself
     assert "eps-0.2" not in text  # not a setting of the fast preset
+
+
+def test_the_paired_intervals_are_scipys_paired_t_intervals(bare: Path, reports: Path) -> None:
+    """Every comparison of the report against ``scipy.stats.ttest_rel`` on the records' own pairs."""
+    from scipy import stats
+
+    evidence = json.loads((reports / "paired-minigolf.json").read_text())
+    records = read_records(bare / "results" / "minigolf" / "runs.jsonl")
+    demos = max(r["demos"] for r in records)
+    base = {r["repetition"]: r for r in records if r["setting"] == NO_TRANSFER and r["demos"] == demos}
+    checked = set()
+    for row in evidence["comparisons"]:
+        own = {r["repetition"]: r for r in records if r["setting"] == row["setting"] and r["demos"] == demos}
+        reps = sorted(own)
+        if row["against"] == "no transfer":
+            a, b = [own[k][row["metric"]] for k in reps], [base[k][row["metric"]] for k in reps]
+        else:
+            a = [own[k][row["metric"]] for k in reps]
+            b = [own[k][row["metric"].replace("test_", "test_same_size_")] for k in reps]
+        interval = stats.ttest_rel(a, b).confidence_interval(0.95)
+        assert row["n"] == len(reps) == 2
+        assert row["mean"] == pytest.approx(np.mean(np.subtract(a, b)), abs=1e-12)
+        assert row["sd"] == pytest.approx(np.std(np.subtract(a, b), ddof=1), abs=1e-12)
+        assert (row["low"], row["high"]) == (pytest.approx(interval.low), pytest.approx(interval.high))
+        checked.add((row["setting"], row["metric"], row["against"]))
+    assert len(checked) == 2 * 7  # two transfer settings: five metrics against no transfer, two same-size
+    text = (reports / "paired-minigolf.md").read_text()
+    assert "sample std (ddof 1)" in text and "95% Student t" in text
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 9])
+def test_paired_matches_ttest_rel(n: int) -> None:
+    from scipy import stats
+
+    from irlx.experiments.paired import paired
+
+    rng = np.random.default_rng(n)
+    a, b = rng.normal(size=n), rng.normal(size=n)
+    got = paired(a, b)
+    want = stats.ttest_rel(a, b).confidence_interval(0.95)
+    assert (got.low, got.high) == (pytest.approx(want.low), pytest.approx(want.high))
+    assert got.sd == pytest.approx(np.std(a - b, ddof=1)) and got.n == n
+    assert paired(a[:1], b[:1]).low is None  # one pair: no interval
+
+
+def test_a_claims_verdict_follows_its_interval_and_the_papers_sign(reports: Path) -> None:
+    from irlx.experiments.paired import paper_difference, verdict
+
+    assert [verdict(-2, -1, -1), verdict(1, 2, -1), verdict(-1, 1, -1), verdict(1, 2, 1)] == [
+        "supported", "contradicted", "undecided", "supported"]
+    assert paper_difference("minigolf", "eps-0.1", "test") == pytest.approx(0.778 - 0.931)
+    assert paper_difference("minigolf", "eps-0.5", "train") == pytest.approx(1.025 - 0.901)
+    claims = json.loads((reports / "paired-minigolf.json").read_text())["claims"]
+    assert {c["claim"] for c in claims} == {"fewer stored policies", "less CPU time", "training error", "test error"}
+    for claim in claims:
+        assert claim["verdict"] == verdict(claim["low"], claim["high"], claim["sign"])
+        assert claim["sign"] == np.sign(claim["paper_difference"])
+    text = (reports / "paired-minigolf.md").read_text()
+    for claim in claims:
+        assert f"| {claim['claim']} | {claim['setting']} |" in text
+
+
+def test_repetitions_needed_is_the_first_n_whose_interval_is_narrower_than_the_effect() -> None:
+    from scipy import stats
+
+    from irlx.experiments.paired import repetitions_needed
+
+    for sd, effect in ((0.05, 0.15), (0.1, 0.15), (0.02, 0.15)):
+        n = repetitions_needed(sd, effect)
+        width = [2 * stats.t.ppf(0.975, k - 1) * sd / np.sqrt(k) for k in (n - 1, n)]
+        assert width[1] < effect and (n == 2 or width[0] >= effect)
 
 
 def test_table1_from_the_copy_equals_table1_from_the_runs(fast_results: Path, reports: Path, tmp_path: Path) -> None:
@@ -199,3 +290,55 @@ def test_an_output_folder_that_is_a_file_exits_3_with_one_line(bare: Path, tmp_p
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "a file of that name is in the way" in lines[0], result.stderr
     assert in_the_way.read_text() == "a file"
+
+
+# ---- README blocks filled from the reports ------------------------------------------------------------
+README = """# A project
+
+Prose before, kept byte for byte.
+
+<!-- irlx report: table1 -->
+stale table
+<!-- /irlx report -->
+
+Between the blocks.
+
+<!-- irlx report: paired-minigolf -->
+<!-- /irlx report -->
+Prose after.
+"""
+
+
+def test_report_readme_fills_each_marked_block_with_its_report(bare: Path, tmp_path: Path) -> None:
+    readme = tmp_path / "README.md"
+    readme.write_text(README)
+    outcome = irlx(["report", "all", bare / "results", "--out", tmp_path / "out", "--readme", readme], tmp_path)
+    assert outcome.returncode == 0, outcome.stderr
+    text = readme.read_text()
+    for name in ("table1", "paired-minigolf"):
+        report = (tmp_path / "out" / f"{name}.md").read_text().strip()
+        assert f"<!-- irlx report: {name} -->\n\n{report}\n\n<!-- /irlx report -->" in text
+    assert "stale table" not in text
+    # outside the blocks, nothing changed
+    outside = [part.split("<!-- /irlx report -->")[-1] for part in text.split("<!-- irlx report:")]
+    assert outside == [part.split("<!-- /irlx report -->")[-1] for part in README.split("<!-- irlx report:")]
+    # rendering again gives the same bytes
+    again = irlx(["report", "all", bare / "results", "--out", tmp_path / "out", "--readme", readme], tmp_path)
+    assert again.returncode == 0 and readme.read_text() == text
+
+
+@pytest.mark.parametrize(("text", "fragment"), [
+    (README.replace("paired-minigolf", "table9"), "the block 'table9' names no report"),
+    ("# No blocks here\n", "no block to fill"),
+])
+def test_a_readme_block_without_its_report_exits_2_and_changes_nothing(bare: Path, tmp_path: Path, text: str,
+                                                                        fragment: str) -> None:
+    readme = tmp_path / "README.md"
+    readme.write_text(text)
+    result = CliRunner().invoke(app, ["report", "all", str(bare / "results"), "--out", str(tmp_path / "out"),
+                                      "--readme", str(readme)])
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], result.stderr
+    assert readme.read_text() == text
+    assert [p.name for p in tmp_path.iterdir() if p.suffix == ".tmp"] == []

@@ -10,6 +10,7 @@ from (``provenance``) and the seed its model was built with (``model_seed``).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import zlib
 from dataclasses import dataclass
@@ -67,6 +68,15 @@ def model_seed(settings: ExperimentSettings, unit: Unit) -> int:
     return getattr(settings.model, "seed", settings.seed + unit.repetition)
 
 
+def model_command(settings: ExperimentSettings, seed: Any) -> str:
+    """The ``irlx mdp create`` command that rebuilds a unit's model (the same fingerprint) as ``NAME``."""
+    options = {f.name: getattr(settings.model, f.name) for f in dataclasses.fields(settings.model)}
+    if "field" in options:  # relative to the experiment file, as the file gives it
+        options["field"] = (Path(settings.base_dir) / options["field"]).as_posix()
+    options["seed"] = seed
+    return f"irlx mdp create {settings.environment} NAME " + " ".join(f"--{k} {v}" for k, v in options.items())
+
+
 def seed_record(sequence: np.random.SeedSequence) -> dict[str, Any]:
     """A seed sequence as JSON: ``np.random.SeedSequence(entropy, spawn_key=tuple(spawn_key))`` rebuilds it."""
     return {"entropy": int(sequence.entropy), "spawn_key": [int(k) for k in sequence.spawn_key]}
@@ -114,6 +124,7 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
                              held, empirical_feature_expectations(mdp, held)))
     provenance = {
         "model_seed": mdp.params.get("seed"),
+        "model": {"fingerprint": mdp.fingerprint, "command": model_command(settings, mdp.params.get("seed"))},
         "experts": seed_record(streams.seed_sequence(repetition_root, streams.EXPERTS)),
         "demos": [seed_record(s) for s in demo_seeds],
         "test_mixtures": [seed_record(s) for s in weight_seeds],
