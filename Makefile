@@ -35,12 +35,12 @@ bench-scale: $(BENCH_STAMP)  ## 10^6 and 4 x 10^6 states and a 500 x 500 learn, 
 lint: $(STAMP)
 	$(BIN)/ruff check irlx tests bench
 
-reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/
+reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/, and README.md's result tables
 	$(BIN)/irlx experiment run experiments/gridworld.toml --jobs 2
 	$(BIN)/irlx experiment run experiments/minigolf.toml --jobs 2
 	$(BIN)/irlx experiment run experiments/surface.toml
 	$(BIN)/irlx experiment run experiments/clustering.toml
-	$(BIN)/irlx report all results
+	$(BIN)/irlx report all results --readme README.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -145,6 +145,8 @@ def _table(records: list[dict[str, Any]], out_dir: str | Path, report: str) -> l
     path = out_dir / f"{name}.md"
     path.write_text(table1_markdown(rows, experiment, environment))
     compared = paired.comparisons(records, settings)
+    if not compared:  # no baseline to compare with (the value surface's single setting)
+        return [path]
     claims = paired.claims(compared, environment)
     evidence = out_dir / f"{stem('paired', experiment)}.md"
     evidence.with_suffix(".json").write_text(json.dumps({"experiment": experiment, "environment": environment,
@@ -237,16 +239,18 @@ def claims_markdown(rows: list[dict[str, Any]], experiment: str) -> str:
     lines = [f"The paper's claims ({experiment}): the sign of the paper's difference (Table I; the grid world's"
              " Fig. 3 where it gives no table) against our 95% interval of the same difference, exact errors."
              " *supported*: the interval lies wholly on the paper's side of 0; *contradicted*: wholly on the other;"
-             " *undecided*: it holds 0.", "",
+             " *undecided*: it holds 0. An interval narrower than the paper's difference cannot hold both it and 0;"
+             " the last column is the fewest repetitions whose interval would be that narrow at our spread.", "",
              "| claim | setting | paper's difference | our difference | 95% interval | verdict | paper's difference"
-             " in our interval |", "|---|---|---|---|---|---|---|"]
+             " in our interval | repetitions to decide it |", "|---|---|---|---|---|---|---|---|"]
     for row in rows:
         digits = 2 if row["metric"] in ("cpu_seconds", "stored_policies") else 3
         difference = row["paper_difference"]
         paper = ("lower" if row["sign"] < 0 else "higher") if difference is None else f"{difference:+.{digits}f}"
         inside = "-" if row["paper_inside"] is None else ("yes" if row["paper_inside"] else "no")
+        needed = row.get("repetitions_needed")
         lines.append(f"| {row['claim']} | {row['setting']} | {paper} | {row['mean']:+.{digits}f} |"
-                     f" {_interval(row, digits)} | {row['verdict']} | {inside} |")
+                     f" {_interval(row, digits)} | {row['verdict']} | {inside} | {needed or '-'} |")
     return "\n".join(lines) + "\n"
 
 

@@ -60,7 +60,7 @@ def paired(values: Sequence[float], baseline: Sequence[float], confidence: float
     return Paired(n, mean, sd, mean - half, mean + half)
 
 
-def repetitions_needed(sd: float, effect: float, confidence: float = CONFIDENCE) -> int:
+def repetitions_needed(sd: float, effect: float, confidence: float = CONFIDENCE) -> int | None:
     """The fewest repetitions whose expected interval, at paired spread ``sd``, is narrower than ``effect``.
 
     An interval narrower than the effect cannot hold both 0 and the effect: it decides
@@ -69,7 +69,7 @@ def repetitions_needed(sd: float, effect: float, confidence: float = CONFIDENCE)
     for n in range(2, 1000):
         if 2 * float(stats.t.ppf(0.5 + confidence / 2, n - 1)) * sd / math.sqrt(n) < effect:
             return n
-    raise ValueError(f"no design below 1000 repetitions decides {effect} at spread {sd}")
+    return None  # no design below 1000 repetitions decides it
 
 
 #: (record key, label) of the metrics compared with no transfer
@@ -149,11 +149,13 @@ def claims(rows: list[dict[str, Any]], environment: str | None) -> list[dict[str
                 continue
             difference = paper_difference(environment, setting, field)
             sign = PAPER_SIGNS[field] if difference is None else int(np.sign(difference))
-            inside = None
+            inside = needed = None
             if difference is not None and row["low"] is not None and key != "cpu_seconds":  # 2013 hardware
                 inside = bool(row["low"] <= difference <= row["high"])
+                if row["sd"] and difference:
+                    needed = repetitions_needed(row["sd"], abs(difference))
             out.append({"claim": claim, "setting": setting, "metric": key, "sign": sign,
                         "paper_difference": difference, "n": row["n"], "mean": row["mean"], "low": row["low"],
                         "high": row["high"], "verdict": verdict(row["low"], row["high"], sign),
-                        "paper_inside": inside})
+                        "paper_inside": inside, "repetitions_needed": needed})
     return out
