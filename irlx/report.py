@@ -290,9 +290,9 @@ def _fig3(records: list[dict[str, Any]], out_dir: str | Path) -> Path:
             # each setting's own, drawn as their mean
             levels = [_stats([r.get(reference) for r in records if r["demos"] == m]) for m in counts]
             if any(level is not None for level in levels):
-                axis.plot(counts, [np.nan if v is None else v[0] for v in levels], color="black", linestyle=":",
-                          marker="x", label=reference_label)
-            axis.legend(fontsize="small")
+                drawn = axis.plot(counts, [np.nan if v is None else v[0] for v in levels], color="black",
+                                  linestyle=":", marker="x", label=reference_label)
+                axis.legend(handles=drawn, fontsize="small", loc="upper right")
         axis.set_xscale("log")
         axis.set_xticks(counts, [str(m) for m in counts])
         axis.minorticks_off()
@@ -309,7 +309,9 @@ def _fig3(records: list[dict[str, Any]], out_dir: str | Path) -> Path:
     experiment = records[0]["experiment"]
     figure.suptitle(f"Grid world {experiment} ({records[0]['states']} states): mean and sample std over"
                     f" {repetitions} repetitions")
-    figure.tight_layout()
+    handles = [line for line in axes[-2].get_lines()]  # one line per setting, no reference
+    figure.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize="small")
+    figure.tight_layout(rect=(0, 0.08, 1, 1))
     return _save(figure, Path(out_dir) / f"{stem('fig3', experiment)}.png")
 
 
