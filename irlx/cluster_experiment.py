@@ -268,7 +268,8 @@ def report(results: str | Path, out_dir: str | Path) -> list[Path]:
     make_folder(out_dir)
     counts = sorted({r["demos"] for r in records})
     lines = ["## Clustering unlabelled demonstrations (docs/clustering.md)", "",
-             "Feature experts pooled without labels; mean ± std over repetitions. Errors are exact distances of the",
+             "Feature experts pooled without labels; mean ± sample std (ddof 1) over repetitions. Errors are exact"
+             " distances of the",
              "learned mixture's mu to the demonstrations' empirical mu and to the expert's exact mu; the noise floor",
              "is the demonstrations' own distance to the expert's exact mu.", "",
              "| demos per expert | ARI | K | clustered: error vs demos | vs expert | labelled: vs demos | vs expert "
@@ -277,7 +278,7 @@ def report(results: str | Path, out_dir: str | Path) -> list[Path]:
         rows = [r for r in records if r["demos"] == m]
 
         def cell(values: list[float]) -> str:
-            return f"{np.mean(values):.3f} ± {np.std(values):.3f}"
+            return f"{np.mean(values):.3f} ± {np.std(values, ddof=1) if len(values) > 1 else 0.0:.3f}"
 
         lines.append(f"| {m} | {cell([r['ari'] for r in rows])} | {cell([r['strategies'] for r in rows])} | "
                      f"{cell([r['clustered']['error_demos'] for r in rows])} | "

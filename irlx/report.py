@@ -467,6 +467,10 @@ BLOCK = re.compile(r"(?P<open><!-- irlx report: (?P<name>[A-Za-z0-9_.-]+) -->\n)
                    r"(?P<close><!-- /irlx report -->)", re.S)
 
 
+#: a markdown link or image whose target is a plain relative path (no scheme, no anchor, not absolute)
+LINK = re.compile(r"(?P<text>\]\s?)\((?P<target>(?![a-z][a-z0-9+.-]*:|/|#)[^)\s]+)\)")
+
+
 def readme_blocks(readme: Path) -> list[str]:
     """The report names of ``readme``'s marked blocks; one clear error for a file unreadable or without any."""
     try:
@@ -494,8 +498,12 @@ def update_readme(readme: Path, out_dir: Path) -> Path:
                             " were its records rendered?)")
     text = readme.read_text(encoding="utf-8")
 
+    where = Path(os.path.relpath(out_dir.resolve(), readme.resolve().parent)).as_posix()
+
     def fill(match: re.Match[str]) -> str:
         body = (out_dir / f"{match['name']}.md").read_text(encoding="utf-8").strip()
+        # a report's links (its figures) are relative to the report's folder; the README's to its own
+        body = LINK.sub(lambda link: f"{link['text']}({where}/{link['target']})", body)
         return f"{match['open']}\n{body}\n\n{match['close']}"
 
     tmp = readme.with_name(readme.name + ".tmp")

@@ -342,3 +342,17 @@ def test_a_readme_block_without_its_report_exits_2_and_changes_nothing(bare: Pat
     assert len(lines) == 1 and fragment in lines[0], result.stderr
     assert readme.read_text() == text
     assert [p.name for p in tmp_path.iterdir() if p.suffix == ".tmp"] == []
+
+
+def test_a_reports_figure_links_are_made_relative_to_the_readme(tmp_path: Path) -> None:
+    from irlx.report import update_readme
+
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "figs.md").write_text("Text [docs](https://example.org/x) and [top](#top).\n\n![the figure](fig.png)\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("# R\n<!-- irlx report: figs -->\n<!-- /irlx report -->\n")
+    update_readme(readme, out)
+    text = readme.read_text()
+    assert "![the figure](results/fig.png)" in text
+    assert "[docs](https://example.org/x)" in text and "[top](#top)" in text
