@@ -152,8 +152,9 @@ def match(
 ) -> None:
     """The library mixture closest to each strategy (eq. 2), its exact and, with --rollouts, empirical error.
 
-    With --rollouts the empirical error is printed beside its noise floor: the error a perfect learner
-    would show with the demo set's and the rollouts' sample sizes (docs/experiments.md).
+    With --rollouts the empirical error is printed beside its two-sided noise floor: the empirical error of
+    a learner that returns the expert's true mu, at the demo set's and the rollouts' sample sizes
+    (docs/experiments.md).
     """
     mus = [vector(v, "--mu") for v in mu or []]
     lib, results = api.match(open_store(store), mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
@@ -164,7 +165,7 @@ def match(
     sampled = rollouts > 0
     columns = [("strategy", NAME), ("policies", TEXT), ("lambda", TEXT), ("error", NUMBER)]
     if sampled:
-        # the noise floor: the empirical error a perfect learner would show with these sample sizes
+        # the two-sided noise floor: the empirical error of a learner returning the expert's true mu
         columns += [("empirical\nerror", NUMBER), ("noise\nfloor", NUMBER)]
     matched = table(*columns, title=f"library {library} of {mdp}: {len(lib)} policies")
     for r in results:
