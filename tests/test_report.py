@@ -166,7 +166,8 @@ def test_a_claims_verdict_follows_its_interval_and_the_papers_sign(reports: Path
     assert paper_difference("minigolf", "eps-0.1", "test") == pytest.approx(0.778 - 0.931)
     assert paper_difference("minigolf", "eps-0.5", "train") == pytest.approx(1.025 - 0.901)
     claims = json.loads((reports / "paired-minigolf.json").read_text())["claims"]
-    assert {c["claim"] for c in claims} == {"fewer stored policies", "less CPU time", "training error", "test error"}
+    assert {c["claim"] for c in claims} == {"fewer stored policies", "less CPU time", "higher training error",
+                                            "lower test error"}
     for claim in claims:
         assert claim["verdict"] == verdict(claim["low"], claim["high"], claim["sign"])
         assert claim["sign"] == np.sign(claim["paper_difference"])

@@ -82,8 +82,8 @@ SAME_SIZE_METRICS = (("test_error_exact", "test_same_size_error_exact", "test er
 #: (claim, metric key, the Table I field it is read from) of the paper's claims
 CLAIMS = (("fewer stored policies", "stored_policies", "stored_policies"),
           ("less CPU time", "cpu_seconds", "cpu_seconds"),
-          ("training error", "train_error_exact", "train"),
-          ("test error", "test_error_exact", "test"))
+          ("higher training error", "train_error_exact", "train"),
+          ("lower test error", "test_error_exact", "test"))
 #: the signs of the paper's differences where it gives no table (the grid world's Fig. 3: fewer policies,
 #: less time, a training error that "increases slightly with higher values of epsilon")
 PAPER_SIGNS = {"stored_policies": -1, "cpu_seconds": -1, "train": 1, "test": -1}
