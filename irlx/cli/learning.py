@@ -177,8 +177,9 @@ def match(
 ) -> None:
     """The library mixture closest to each strategy (eq. 2), its exact and, with --rollouts, empirical error.
 
-    With --rollouts the empirical error is printed beside its noise floor: the error a perfect learner
-    would show with the demo set's and the rollouts' sample sizes (docs/experiments.md).
+    With --rollouts the empirical error is printed beside its two-sided noise floor: the empirical error of
+    a learner that returns the expert's true mu, at the demo set's and the rollouts' sample sizes
+    (docs/experiments.md).
     """
     mus = [vector(v, "--mu") for v in mu or []]
     if learner is not None and learner not in LEARNER_NAMES:
@@ -199,7 +200,7 @@ def match(
     columns = [("strategy", NAME), *([("learner", WORD)] if mixed else []), ("policies", TEXT), ("lambda", TEXT),
                ("error", NUMBER)]
     if sampled:
-        # the noise floor: the empirical error a perfect learner would show with these sample sizes
+        # the two-sided noise floor: the empirical error of a learner returning the expert's true mu
         columns += [("empirical\nerror", NUMBER), ("noise\nfloor", NUMBER)]
     matched = table(*columns, title=f"library {library} of {mdp}: {len(lib)} policies")
     for r in results:
