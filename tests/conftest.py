@@ -8,6 +8,7 @@ dense ``(M, N, N)`` array (fine at 5 states) and solves each policy's linear sys
 from __future__ import annotations
 
 import itertools
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,6 +98,17 @@ def brute_force(mdp: MDP, w: np.ndarray) -> BruteForce:
 def unit_l1(w: np.ndarray) -> np.ndarray:
     """``w / ||w||_1`` (docs/algorithm.md, section 2)."""
     return w / np.abs(w).sum()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _trusted_list(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """The list of trusted file digests (irlx/store/trust.py) in a scratch folder, not the user's home.
+
+    Set in the environment, so the CLI's child processes share it.
+    """
+    from irlx.store.trust import TRUST_ENV
+
+    os.environ[TRUST_ENV] = str(tmp_path_factory.mktemp("trust") / "trusted-digests")
 
 
 @pytest.fixture

@@ -26,7 +26,8 @@ from irlx.cli import app
 from irlx.library import Library
 from irlx.model import MDP
 from irlx.planning import feature_expectations
-from irlx.store.files import HDF5_SIGNATURE, seal
+from irlx.store import trust
+from irlx.store.files import HDF5_SIGNATURE, content_key, seal
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -115,10 +116,14 @@ def check_library(library: Library, mdp: MDP, *, sample: int = 3, seed: int = 0)
 def edit_store_file(path: Path) -> Iterator[h5py.File]:
     """Open a store file with h5py to change it, then seal it again as irlx would (a deliberate edit, not damage).
 
-    Files of format 1 (no irlx header) are left unsealed, as irlx wrote them then.
+    Files of format 1 (no irlx header) are left unsealed, as irlx wrote them then. The edited
+    content joins the trusted list (irlx/store/trust.py), as a file irlx wrote would.
     """
     with h5py.File(path, "r+") as f:
         yield f
+        kind = str(f.attrs.get("irlx_type", "import"))
     data = path.read_bytes()
     if not data.startswith(HDF5_SIGNATURE):
-        path.write_bytes(seal(data))
+        data = seal(data)
+        path.write_bytes(data)
+    trust.remember(content_key(data), kind)

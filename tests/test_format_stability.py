@@ -42,8 +42,8 @@ def test_committed_files_are_format_1_and_stamped() -> None:
         assert (DATA / relative).stat().st_size < 32_000  # small files only
 
 
-def test_format_1_store_loads_with_its_content() -> None:
-    store = Store.open(DATA)
+def test_format_1_store_loads_with_its_content(store_copy: Store) -> None:
+    store = store_copy  # a copy: loading rewrites format-1 files as format 2
     assert store.model_names() == ["grid"] and store.demo_names() == ["experts"]
     assert store.library_names("grid") == ["default"]
     mdp = store.load_model("grid")
@@ -226,7 +226,7 @@ def test_a_format_2_group_of_another_type_is_refused(store_v2: Store) -> None:
 @pytest.mark.parametrize("data", [DATA, DATA_V2], ids=["format-1", "format-2"])
 def test_another_stores_model_file_imports_as_that_model(data: Path, tmp_path: Path) -> None:
     """``mdp import NAME other-store/mdp/grid.h5``: the model itself, its kind and parameters kept."""
-    original = Store.open(data).load_model("grid")
+    original = Store.open(data).load_model("grid") if data == DATA_V2 else _copied(data, tmp_path).load_model("grid")
     imported = run_cli(["mdp", "import", "copy", data / "mdp" / "grid.h5"], tmp_path)
     assert imported.exit_code == 0, imported.stderr
     copy = Store.open(tmp_path).load_model("copy")
@@ -239,8 +239,8 @@ def test_another_stores_model_file_imports_as_that_model(data: Path, tmp_path: P
 
 
 @pytest.mark.parametrize(("relative", "fragment"), [
-    ("libraries/grid/default.h5", "holds an irlx library, not a mdp"),
-    ("demos/experts.h5", "holds an irlx demos, not a mdp"),
+    ("libraries/grid/default.h5", "holds an irlx library, not a model"),
+    ("demos/experts.h5", "holds an irlx demo set, not a model"),
 ])
 def test_another_stores_other_files_are_refused_by_mdp_import(relative: str, fragment: str, tmp_path: Path) -> None:
     refused = run_cli(["mdp", "import", "copy", DATA_V2 / relative], tmp_path / "store")
@@ -256,3 +256,8 @@ def test_a_damaged_store_model_file_is_refused_by_mdp_import(tmp_path: Path) -> 
     refused = run_cli(["mdp", "import", "copy", damaged], tmp_path / "store")
     assert refused.exit_code == 2 and "do not match the checksum" in refused.stderr, refused.stderr
     assert not (tmp_path / "store").exists()
+
+
+def _copied(data: Path, tmp_path: Path) -> Store:
+    shutil.copytree(data, tmp_path / "copied")
+    return Store.open(tmp_path / "copied")

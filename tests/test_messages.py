@@ -122,7 +122,7 @@ def test_ctrl_c_ends_with_one_line_and_the_store_unchanged(store: Store) -> None
         after = store_state(store.root)
     assert waiting.startswith("irlx: waiting for library 'default' of model 'g'")
     assert child.returncode == 130, (waiting, rest)
-    assert rest.splitlines() == ["irlx: interrupted; the store is unchanged by the unfinished command"], (waiting, rest)
+    assert rest.splitlines() == ["irlx: interrupted before writing: the store is unchanged"], (waiting, rest)
     assert after == before
 
 

@@ -306,7 +306,7 @@ def test_wrong_kind_is_refused(store: Store) -> None:
     model_path = store.model_path("d")
     model_path.parent.mkdir(parents=True)
     model_path.write_bytes(demo_path.read_bytes())
-    with pytest.raises(StoreError, match="holds an irlx demos, not a mdp"):
+    with pytest.raises(StoreError, match="holds an irlx demo set, not a model"):
         store.load_model("d")
 
 

@@ -1,63 +1,39 @@
-"""The ``irlx`` command line: each command parses, makes one call into :mod:`irlx.api`, prints.
+"""The ``irlx`` command line (docs/cli.md is the reference).
 
-One module per command group: :mod:`~irlx.cli.mdp`, :mod:`~irlx.cli.demo`,
-:mod:`~irlx.cli.library`, :mod:`~irlx.cli.learning` (``solve``, ``learn``, ``match``),
-:mod:`~irlx.cli.render` and :mod:`~irlx.cli.experiment` (``experiment run``, ``report``);
-:mod:`~irlx.cli.common` holds the shared options, the error handler and JSON printing.
-Only this package imports typer and prints. docs/cli.md is the reference.
+The commands are in :mod:`irlx.cli.commands`, one module per command group; this module is
+the entry point and imports nothing heavy, so that :func:`main` can install the Ctrl-C
+handler (irlx/interrupts.py) before numpy, scipy, h5py, typer and rich load.
 """
 
 from __future__ import annotations
 
 import sys
-from typing import Annotated
+from typing import Any
 
-import typer
-
-import irlx
-from irlx.cli import demo, experiment, learning, library, mdp, render
-from irlx.cli.common import INTERRUPTED, Typer, say
-
-app = Typer(
-    name="irlx",
-    help="Learn many expert strategies by inverse RL, with transfer through an epsilon-better policy library.",
-    pretty_exceptions_enable=False,
-    add_completion=False,
-)
-
-
-def _print_version(wanted: bool) -> None:
-    if wanted:
-        typer.echo(f"irlx {irlx.__version__}")
-        raise typer.Exit()
-
-
-@app.callback()
-def _options(
-    version: Annotated[bool, typer.Option("--version", help="Print irlx's version and exit.", is_eager=True,
-                                          callback=_print_version)] = False,
-) -> None:
-    pass
-
-
-app.add_typer(mdp.app, name="mdp")
-app.add_typer(demo.app, name="demo")
-app.add_typer(library.app, name="library")
-app.add_typer(experiment.app, name="experiment")
-app.command()(learning.solve)
-app.command()(learning.learn)
-app.command()(learning.match)
-app.command("render")(render.render)
-app.command()(experiment.report)
+from irlx import interrupts
 
 
 def main() -> None:
-    """Console entry point."""
+    """Console entry point: Ctrl-C handled from the first instruction on, then the commands run."""
+    interrupts.install()
     try:
+        from irlx.cli.commands import app
+
         app()
-    except KeyboardInterrupt:  # before or after a command's own handler
-        say(INTERRUPTED)
+    except KeyboardInterrupt:  # raised outside a command's own handler
+        interrupts.end()
+        sys.stderr.write(interrupts.message() + "\n")
         sys.exit(130)
+    finally:
+        interrupts.end()
+
+
+def __getattr__(name: str) -> Any:
+    if name == "app":  # ``from irlx.cli import app``: the typer application
+        from irlx.cli.commands import app
+
+        return app
+    raise AttributeError(f"module 'irlx.cli' has no attribute {name!r}")
 
 
 __all__ = ["app", "main"]

@@ -26,6 +26,7 @@ from rich.markup import escape
 from rich.table import Table
 from typer.core import TyperArgument, TyperCommand, TyperGroup
 
+from irlx import interrupts
 from irlx.errors import IrlxError, UsageError
 from irlx.planning import MU_TOL
 from irlx.store import Store
@@ -66,26 +67,32 @@ MuTolOpt = Annotated[float | None, typer.Option(
          "(`irlx mdp create` says when).")]
 
 
-INTERRUPTED = "irlx: interrupted; the store is unchanged by the unfinished command"
-
-
 def handled(command: F) -> F:
-    """Turn library errors into one clear line on stderr and the error's exit status."""
+    """Turn library errors into one clear line on stderr and the error's exit status.
+
+    Ctrl-C becomes the line of :func:`irlx.interrupts.message`: whether the command wrote
+    anything before it was stopped, and what is on disk if it did.
+    """
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        interrupts.begin()
         try:
             return command(*args, **kwargs)
         except IrlxError as exc:
+            interrupts.end()
             say(f"irlx: error: {exc}")
             raise typer.Exit(exc.exit_status) from None
         except KeyboardInterrupt:
-            say(INTERRUPTED)
+            interrupts.end()
+            say(interrupts.message())
             raise typer.Exit(130) from None
         except BrokenPipeError:
             # nothing more can reach the reader; stdout goes to /dev/null so the exit's own flush stays quiet
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             raise typer.Exit(BROKEN_PIPE) from None
+        finally:
+            interrupts.end()
 
     return wrapper  # type: ignore[return-value]
 
@@ -256,7 +263,8 @@ class _Group(_ClickHelp, TyperGroup):
             say(f"irlx: error: {exc.format_message()} (see `{where} --help`)")
             sys.exit(exc.exit_code)
         except (Abort, KeyboardInterrupt):
-            say(INTERRUPTED)
+            interrupts.end()
+            say(interrupts.message())
             sys.exit(130)
         if not standalone_mode:
             return status

@@ -37,6 +37,10 @@ ENCODINGS = {
 }
 
 
+#: The kinds of store file in words, for messages.
+_KIND_NAMES = {"mdp": "model", "demos": "demo set", "library": "library"}
+
+
 class Reader:
     """Validated access to one open file: every failure names the file and the object."""
 
@@ -46,7 +50,7 @@ class Reader:
             raise StoreError(f"{path}: not an irlx file (no irlx_type/irlx_format attributes)")
         found = self.text(f, "irlx_type")
         if found != kind:
-            raise StoreError(f"{path}: holds an irlx {found}, not a {kind}")
+            raise StoreError(f"{path}: holds an irlx {_KIND_NAMES.get(found, repr(found))}, not a {_KIND_NAMES[kind]}")
         self.version = self.integer(f, "irlx_format")
         if self.version > FORMAT_VERSION:
             raise StoreError(f"{path}: written in irlx format {self.version}, newer than this irlx reads"
@@ -100,10 +104,12 @@ class Reader:
             raise self.fail(f"attribute {key} of {obj.name} is missing or not text")
         return _as_str(value)
 
-    def integer(self, obj: h5py.HLObject, key: str, minimum: int = -(2**62)) -> int:
+    def integer(self, obj: h5py.HLObject, key: str, minimum: int | None = None) -> int:
         value = obj.attrs.get(key)
-        if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < minimum:
-            raise self.fail(f"attribute {key} of {obj.name} is missing or not an integer >= {minimum}")
+        if not isinstance(value, int | np.integer) or isinstance(value, bool) or (
+                minimum is not None and value < minimum):
+            wanted = "an integer" if minimum is None else f"an integer >= {minimum}"
+            raise self.fail(f"attribute {key} of {obj.name} is missing or not {wanted}")
         return int(value)
 
     def number(self, obj: h5py.HLObject, key: str, *, nan: bool = False, infinite: bool = False) -> float:

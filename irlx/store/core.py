@@ -25,7 +25,7 @@ from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.model import MDP
 from irlx.planning import use_mu_tol
 from irlx.store import codec
-from irlx.store.files import check_writable, locked, names_in, read_file, unlink_lock, write_store_file
+from irlx.store.files import check_writable, locked, names_in, parse, read_file, unlink_lock, write_store_file
 
 STORE_ENV = "IRLX_STORE"
 DEFAULT_STORE = "store"
@@ -132,10 +132,11 @@ class Store:
     def save_model(self, name: str, mdp: MDP, *, overwrite: bool = False) -> Path:
         path = self.model_path(name)
         if not overwrite:
-            self._create(path, lambda f: codec.write_model(f, name, mdp), f"model {name!r}")
+            self._create(path, lambda f: codec.write_model(f, name, mdp), f"model {name!r}", "mdp")
             return path
+        done = f"model {name!r} is saved in {self.root}"
         if not path.is_file():
-            write_store_file(path, lambda f: codec.write_model(f, name, mdp))
+            write_store_file(path, lambda f: codec.write_model(f, name, mdp), kind="mdp", done=done)
             return path
         with self._model_lock(name, shared=False):  # waits for the model's learners
             libraries = self.library_names(name)
@@ -144,18 +145,19 @@ class Store:
                     f"model {name!r} has libraries ({', '.join(libraries)}) learned on it; replacing it by a"
                     " different model would orphan them: save under another name"
                 )
-            write_store_file(path, lambda f: codec.write_model(f, name, mdp))
+            write_store_file(path, lambda f: codec.write_model(f, name, mdp), kind="mdp", done=done)
         return path
 
-    def _create(self, path: Path, write: Callable[[Any], None], what: str) -> None:
+    def _create(self, path: Path, write: Callable[[Any], None], what: str, kind: str) -> None:
         try:
-            write_store_file(path, write, replace=False)
+            write_store_file(path, write, kind=kind, replace=False, done=f"{what} is saved in {self.root}")
         except ExistsError:
             raise ExistsError(f"{what} already exists in {self.root} (remove it first, or --force)") from None
 
     def load_model(self, name: str) -> MDP:
         path = self._require(self.model_path(name), "model", name, "irlx mdp list")
-        mdp = read_file(path, lambda f: codec.read_model(codec.Reader(f, path, "mdp")))
+        mdp = read_file(path, lambda f: codec.read_model(codec.Reader(f, path, "mdp")), kind="mdp",
+                        upgrade=lambda data: self._upgrade(path, "mdp", data))
         if self.mu_tol is not None:
             use_mu_tol(mdp, self.mu_tol)
         return mdp
@@ -166,7 +168,8 @@ class Store:
     def model_info(self, name: str) -> dict[str, Any]:
         """What ``mdp list``/``show`` print, read from attributes without building the model."""
         path = self._require(self.model_path(name), "model", name, "irlx mdp list")
-        return read_file(path, lambda f: codec.model_info(codec.Reader(f, path, "mdp"), name))
+        return read_file(path, lambda f: codec.model_info(codec.Reader(f, path, "mdp"), name), kind="mdp",
+                         upgrade=lambda data: self._upgrade(path, "mdp", data))
 
     def remove_model(self, name: str) -> None:
         """Remove a model, waiting for its learners; refused while it has libraries (they would be orphaned)."""
@@ -183,15 +186,17 @@ class Store:
     def save_demos(self, name: str, demos: DemoSet, *, mdp_name: str, overwrite: bool = False) -> Path:
         path = self.demos_path(name)
         if not overwrite:
-            self._create(path, lambda f: codec.write_demos(f, name, demos, mdp_name), f"demo set {name!r}")
+            self._create(path, lambda f: codec.write_demos(f, name, demos, mdp_name), f"demo set {name!r}", "demos")
         else:
-            write_store_file(path, lambda f: codec.write_demos(f, name, demos, mdp_name))
+            write_store_file(path, lambda f: codec.write_demos(f, name, demos, mdp_name), kind="demos",
+                             done=f"demo set {name!r} is saved in {self.root}")
         return path
 
     def load_demos(self, name: str) -> tuple[DemoSet, str]:
         """The demo set and the name of the model it was recorded on."""
         path = self._require(self.demos_path(name), "demo set", name, "irlx demo list")
-        return read_file(path, lambda f: codec.read_demos(codec.Reader(f, path, "demos")))
+        return read_file(path, lambda f: codec.read_demos(codec.Reader(f, path, "demos")), kind="demos",
+                         upgrade=lambda data: self._upgrade(path, "demos", data))
 
     def demo_names(self) -> list[str]:
         return _stored_names(self.root / "demos")
@@ -208,7 +213,8 @@ class Store:
         path = self._require(self.library_path(mdp_name, name), "library", name,
                              f"irlx library list {mdp_name}")
         n_actions = None if mdp is None else mdp.n_actions
-        library = read_file(path, lambda f: codec.read_library(codec.Reader(f, path, "library"), n_actions))
+        library = read_file(path, lambda f: codec.read_library(codec.Reader(f, path, "library"), n_actions),
+                            kind="library", upgrade=lambda data: self._upgrade(path, "library", data))
         if mdp is not None:
             try:
                 library.check_model(mdp)
@@ -236,13 +242,15 @@ class Store:
             current = self.load_or_empty_library(mdp_name, mdp, name)
             updated = change(current)
             updated.check_model(mdp)
-            write_store_file(path, lambda f: codec.write_library(f, updated))
+            write_store_file(path, lambda f: codec.write_library(f, updated), kind="library",
+                             done=_holds(mdp_name, updated))
             return updated
 
     def save_library(self, mdp_name: str, library: Library) -> Path:
         """Replace the stored library by ``library`` (under its lock)."""
         with self.locked_library(mdp_name, library.name) as path:
-            write_store_file(path, lambda f: codec.write_library(f, library))
+            write_store_file(path, lambda f: codec.write_library(f, library), kind="library",
+                             done=_holds(mdp_name, library))
         return path
 
     def remove_library(self, mdp_name: str, name: str) -> None:
@@ -251,6 +259,64 @@ class Store:
         with self.locked_library(mdp_name, name):
             _unlink(self._require(path, "library", name, f"irlx library list {mdp_name}"))
             unlink_lock(path.with_name(path.name + ".lock"))  # held exclusively: waiters re-check
+
+
+    # ---- format 1 ------------------------------------------------------------------------
+    def _upgrade(self, path: Path, kind: str, data: bytes) -> None:
+        """Rewrite a format-1 file that passed the check in format 2, its content unchanged (best effort).
+
+        Skipped, the file left as it is, when its lock is busy (a learner uses the model, or this
+        process holds it), when the file changed since ``data`` was read, or when the store cannot
+        be written (a read-only copy): the file still loads, through the check.
+        """
+        if kind == "mdp":
+            lock: contextlib.AbstractContextManager[Any] = locked(path, shared=False, what=f"model {path.stem!r}",
+                                                                   wait=0, create=False)
+        elif kind == "library":
+            lock = locked(path.with_name(path.name + ".lock"), shared=False, what=f"library {path.stem!r}", wait=0)
+        else:
+            lock = contextlib.nullcontext()
+        try:
+            with lock:
+                if path.read_bytes() != data:
+                    return
+                write = parse(data, path, lambda f: _rewriter(f, path, kind))
+                write_store_file(path, write, kind=kind, done=f"{path} is rewritten in format 2 (the same content)")
+        except (IrlxError, OSError):
+            return
+
+
+def _rewriter(f: Any, path: Path, kind: str) -> Callable[[Any], None]:
+    """What writes a format-1 file's content again in format 2: everything irlx reads, and its write time."""
+    written_at = f.attrs.get("written_at")
+    if kind == "mdp":
+        mdp = codec.read_model(codec.Reader(f, path, "mdp"))
+
+        def write(out: Any) -> None:
+            codec.write_model(out, path.stem, mdp)
+    elif kind == "demos":
+        demos, mdp_name = codec.read_demos(codec.Reader(f, path, "demos"))
+
+        def write(out: Any) -> None:
+            codec.write_demos(out, path.stem, demos, mdp_name)
+    else:
+        library = codec.read_library(codec.Reader(f, path, "library"))
+
+        def write(out: Any) -> None:
+            codec.write_library(out, library)
+
+    def keeping_time(out: Any) -> None:
+        write(out)
+        if written_at is not None:
+            out.attrs["written_at"] = written_at
+
+    return keeping_time
+
+
+def _holds(mdp_name: str, library: Library) -> str:
+    """What a library write leaves in the store, in words (the line of an interrupt after it)."""
+    return (f"the library {library.name!r} of model {mdp_name!r} now holds {len(library)} policies and"
+            f" {len(library.strategies)} strategies")
 
 
 def _unlink(path: Path) -> None:

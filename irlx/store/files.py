@@ -11,7 +11,9 @@ fills in last, before the atomic rename (docs/store-format.md, "The container"):
 A reader reads the whole file, checks this header and the digest, and only then lets HDF5
 parse the bytes, from memory: a damaged file is refused by name before HDF5 reads a byte
 of its structure (a flipped bit inside HDF5's metadata can crash the HDF5 library itself).
-Files written before the checksum (format 1: the HDF5 signature at byte 0) still load.
+Bytes this user's irlx neither wrote nor checked (files written before the checksum, format 1
+with the HDF5 signature at byte 0; files from elsewhere) are parsed in a child process first
+(:mod:`irlx.store.probe`, :mod:`irlx.store.trust`).
 """
 
 from __future__ import annotations
@@ -30,7 +32,9 @@ from typing import Any
 
 import h5py
 
+from irlx import interrupts
 from irlx.errors import IrlxError, LockTimeoutError, StorageError, StoreError
+from irlx.store import trust
 
 #: The format this version writes; it reads every version up to this one.
 FORMAT_VERSION = 2
@@ -99,10 +103,15 @@ def unseal(data: bytes, path: Path) -> bytes:
     return data
 
 
-def read_file(path: Path, read: Callable[[h5py.File], Any], *, store_file: bool = True) -> Any:
+def read_file(path: Path, read: Callable[[h5py.File], Any], *, kind: str, store_file: bool = True,
+              upgrade: Callable[[bytes], None] | None = None) -> Any:
     """Verify ``path`` (a store file) and apply ``read`` to it; every failure is one IrlxError naming the file.
 
-    A user's HDF5 file (``store_file=False``) has no irlx header to verify: it is parsed as it is.
+    Bytes whose digest is not on this user's trusted list (:mod:`irlx.store.trust`: files this
+    irlx wrote or has checked) are first parsed completely, as a file of ``kind``, in a child
+    process (:mod:`irlx.store.probe`); the parent parses them only once that succeeded. A
+    format-1 store file that passes is handed to ``upgrade`` (its bytes) to be rewritten in
+    format 2. A user's HDF5 file (``store_file=False``) has no irlx header to verify.
     """
     try:
         with open(path, "rb") as handle:
@@ -112,7 +121,26 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, store_file: bool 
     except OSError as exc:
         raise os_refusal(exc, path, "read it") from None
     if store_file:
-        data = unseal(data, path)
+        unseal(data, path)
+    key = content_key(data)
+    if not trust.is_trusted(key, kind):
+        from irlx.store import probe  # here, not above: ``python -m irlx.store.probe`` imports this module first
+
+        probe.check(data, path, kind)
+        trust.remember(key, kind)
+        if store_file and upgrade is not None and data.startswith(HDF5_SIGNATURE):
+            upgrade(data)
+    return parse(data, path, read, store_file=store_file)
+
+
+def content_key(data: bytes) -> str:
+    """What the trusted list knows a file's content by: a sealed file's own digest, else the bytes' SHA-256."""
+    found = _HEADER.match(data[:USER_BLOCK]) if data.startswith(MAGIC) else None
+    return found[2].decode("ascii") if found else trust.digest(data)
+
+
+def parse(data: bytes, path: Path, read: Callable[[h5py.File], Any], *, store_file: bool = True) -> Any:
+    """Apply ``read`` to the HDF5 file ``data`` (from memory); any failure is one StoreError naming ``path``."""
     try:
         with h5py.File(io.BytesIO(data), "r") as f:
             return read(f)
@@ -128,8 +156,13 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, store_file: bool 
 
 
 # ---- atomic writes -----------------------------------------------------------------------
-def write_store_file(path: Path, write: Callable[[h5py.File], None], *, replace: bool = True) -> None:
-    """Build the HDF5 file in memory, seal it, write it atomically over (or, without ``replace``, beside) ``path``."""
+def write_store_file(path: Path, write: Callable[[h5py.File], None], *, kind: str, replace: bool = True,
+                     done: str | None = None) -> None:
+    """Build the HDF5 file in memory, seal it, write it atomically over (or, without ``replace``, beside) ``path``.
+
+    Its digest joins this user's trusted list as a file of ``kind``; ``done`` says what the
+    store holds once it is in place (the line of an interrupt just after the write).
+    """
     buffer = io.BytesIO()
     try:
         with h5py.File(buffer, "w", userblock_size=USER_BLOCK) as f:
@@ -141,21 +174,26 @@ def write_store_file(path: Path, write: Callable[[h5py.File], None], *, replace:
         raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") from None
     image = seal(buffer.getbuffer())
     del buffer
-    atomic_write_bytes(path, lambda handle: handle.write(image), replace=replace)
+    trust.remember(content_key(image), kind)
+    atomic_write_bytes(path, lambda handle: handle.write(image), replace=replace, done=done)
 
 
 def atomic_write_bytes(path: Path, fill: Callable[[Any], Any], *, replace: bool = True,
-                       what: str = "write it") -> None:
+                       what: str = "write it", done: str | None = None) -> None:
     """``fill`` an open binary temporary file beside ``path``, then :func:`atomic_write` it into place."""
     def make(tmp: Path) -> None:
         with open(tmp, "xb") as handle:
             fill(handle)
 
-    atomic_write(path, make, replace=replace, what=what)
+    atomic_write(path, make, replace=replace, what=what, done=done)
 
 
-def atomic_write(path: Path, make: Callable[[Path], Any], *, replace: bool = True, what: str = "write it") -> None:
+def atomic_write(path: Path, make: Callable[[Path], Any], *, replace: bool = True, what: str = "write it",
+                 done: str | None = None) -> None:
     """``make`` a temporary file (the path it is given, beside ``path``), fsync it, rename it over ``path``.
+
+    The rename and its record for an interrupt's line (``done``, else "PATH is written") are
+    one step for Ctrl-C (:func:`irlx.interrupts.atomic`).
 
     Without ``replace`` the temporary is hard-linked to ``path``, which fails atomically if
     ``path`` exists (two creators of one name: exactly one wins). Any OS error becomes a
@@ -175,13 +213,14 @@ def atomic_write(path: Path, make: Callable[[Path], Any], *, replace: bool = Tru
             os.fsync(fd)
         finally:
             os.close(fd)
-        if replace:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)
-            except FileExistsError:
-                raise ExistsError(f"{path.name}") from None
+        with interrupts.atomic(done or f"{path} is written"):
+            if replace:
+                os.replace(tmp, path)
+            else:
+                try:
+                    os.link(tmp, path)
+                except FileExistsError:
+                    raise ExistsError(f"{path.name}") from None
         sync_folder(path.parent)
     except OSError as exc:
         raise os_refusal(exc, path, what) from None

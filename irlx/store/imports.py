@@ -46,7 +46,7 @@ def read_model_file(path: str | Path, *, kind: str = "imported") -> MDP:
         elif suffix in (".h5", ".hdf5"):
             with open(path, "rb") as handle:
                 sealed = handle.read(len(MAGIC)) == MAGIC
-            arrays = read_file(path, lambda f: _read_model_h5(f, path), store_file=sealed)
+            arrays = read_file(path, lambda f: read_model_h5(f, path), kind="import", store_file=sealed)
             if isinstance(arrays, MDP):  # another store's model file: the model itself, kind and params kept
                 return arrays
         else:
@@ -149,7 +149,7 @@ def _read_npz(path: Path) -> dict[str, Any]:
     return _require(out, path)
 
 
-def _read_model_h5(f: h5py.File, path: Path) -> dict[str, Any] | MDP:
+def read_model_h5(f: h5py.File, path: Path) -> dict[str, Any] | MDP:
     if "irlx_type" in f.attrs:  # a store's file (``mdp/NAME.h5``), copied from another store or machine
         return codec.read_model(codec.Reader(f, path, "mdp"))
     out: dict[str, Any] = {}
