@@ -3,7 +3,9 @@
 Hypothesis drives ``MDP.from_arrays`` with malformed arrays (wrong shapes and dtypes, NaN,
 negative or non-stochastic rows, strings, ragged lists), ``read_model_file`` with random
 and malformed ``.npz`` and ``.h5`` files, and ``parse_demo_csv`` with malformed text. A
-result that *is* returned must satisfy the model or demo contract.
+result that *is* returned must satisfy the model or demo contract. The child-process check
+of HDF5 files (irlx/store/probe.py) runs its complete read in this process here: the same
+code, without a process per example (tests/test_untrusted_files.py starts real ones).
 """
 
 from __future__ import annotations
@@ -31,6 +33,19 @@ from tests.conftest import dense_transitions, random_mdp
 pytestmark = pytest.mark.filterwarnings("error")
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 BASE = random_mdp(11, n_states=3, n_actions=2, n_features=2)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _check_in_process() -> Any:
+    from irlx.store import probe
+    from irlx.store.files import parse
+
+    def in_process(data: bytes, path: Path, kind: str) -> None:
+        parse(data, path, lambda f: probe.complete_read(f, path, kind), store_file=kind != "import")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(probe, "check", in_process)
+        yield
 
 
 def _assert_valid_model(mdp: MDP) -> None:

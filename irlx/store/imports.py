@@ -6,6 +6,7 @@ only as ``.npz`` (the format the extension names); a folder or another extension
 
 from __future__ import annotations
 
+import math
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -20,7 +21,7 @@ from irlx.library import Library
 from irlx.limits import require_memory
 from irlx.model import MDP, check_policy
 from irlx.store import codec
-from irlx.store.files import MAGIC, atomic_write, atomic_write_bytes, read_file
+from irlx.store.files import MAGIC, atomic_write, atomic_write_bytes, os_refusal, read_file
 
 _MODEL_KEYS = ("P", "phi", "alpha", "gamma")
 _CSR_KEYS = ("P_data", "P_indices", "P_indptr", "P_shape")
@@ -92,18 +93,63 @@ def write_model_npz(path: str | Path, mdp: MDP) -> Path:
 
 
 def read_policy_file(path: str | Path, mdp: MDP) -> np.ndarray:
-    """A policy of ``mdp`` from an ``.npy`` of actions (as :func:`write_policy_file` writes), checked against it."""
-    try:
-        loaded = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise IrlxError(f"{path}: cannot read a policy (.npy of actions): {exc}") from None
-    if not isinstance(loaded, np.ndarray):  # an .npz
-        loaded.close()
-        raise IrlxError(f"{path}: not a policy: --start reads an .npy of actions, as --out writes")
+    """A policy of ``mdp`` from an ``.npy`` of actions (as :func:`write_policy_file` writes), checked against it.
+
+    Its header (shape, dtype) is checked against the model before a byte of the array is read.
+    """
+    path = Path(path)
+    with open_input(path, "a policy (.npy of actions)") as handle:
+        if handle.read(4) == b"PK\x03\x04":
+            raise IrlxError(f"{path}: not a policy: --start reads an .npy of actions, as --out writes")
+        handle.seek(0)
+        shape, dtype, offset = npy_header(handle, path, "a policy (.npy of actions)")
+        if shape != (mdp.n_states,):
+            raise ModelError(f"{path}: a policy must have {mdp.n_states} entries (one action per state), got shape"
+                             f" {shape} (from its header; nothing read)")
+        size = path.stat().st_size
+        if size < offset + dtype.itemsize * mdp.n_states:
+            raise IrlxError(f"{path}: truncated: its header promises {mdp.n_states} {dtype} values, the file holds"
+                            f" {size - offset} bytes of them")
+        handle.seek(0)
+        try:
+            loaded = np.lib.format.read_array(handle, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise IrlxError(f"{path}: cannot read a policy (.npy of actions): {_detail(exc)}") from None
     try:
         return check_policy(mdp, loaded)
     except ModelError as exc:
         raise ModelError(f"{path}: {exc}") from None
+
+
+def open_input(path: Path, what: str) -> Any:
+    """``path`` opened to read, or one line saying why not (missing, a folder, unreadable)."""
+    if path.is_dir():
+        raise IrlxError(f"{path}: a folder, not {what}")
+    try:
+        return open(path, "rb")
+    except FileNotFoundError:
+        raise IrlxError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise os_refusal(exc, path, "read it") from None
+
+
+def npy_header(handle: Any, path: Path | str, what: str) -> tuple[tuple[int, ...], np.dtype, int]:
+    """Shape, dtype and data offset of the ``.npy`` stream ``handle``, from its header alone (no array read)."""
+    try:
+        version = np.lib.format.read_magic(handle)
+        if version == (1, 0):
+            shape, _, dtype = np.lib.format.read_array_header_1_0(handle)
+        else:
+            shape, _, dtype = np.lib.format.read_array_header_2_0(handle)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise IrlxError(f"{path}: not {what}: {_detail(exc)}") from None
+    if dtype.hasobject:
+        raise IrlxError(f"{path}: holds Python objects (a pickle), which irlx does not load; save plain numbers")
+    return tuple(int(n) for n in shape), dtype, int(handle.tell())
+
+
+def _detail(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200]
 
 
 def write_policy_file(path: str | Path, policy: np.ndarray) -> Path:
@@ -130,23 +176,75 @@ def _write_npz(path: str | Path, **arrays: np.ndarray) -> Path:
 
 
 def _read_npz(path: Path) -> dict[str, Any]:
+    """The model's members of an npz, each refused from its headers before it is inflated.
+
+    The zip's declared uncompressed sizes are checked against the memory available first, then
+    each member's ``.npy`` header (shape, dtype) against its declared size and the others'
+    shapes (:func:`_check_model_shapes`); only then are the members read.
+    """
+    handle = open_input(path, "a model file")
     try:
-        # our own handle: np.load leaks the one it opens when the file is not a zip
-        with open(path, "rb") as handle, np.load(handle, allow_pickle=False) as data:
-            keys = set(data.files)
+        with handle, zipfile.ZipFile(handle) as archive:
+            keys = {name[:-4] for name in archive.namelist() if name.endswith(".npy")}
             wanted = [k for k in _MODEL_KEYS if k in keys]
             if "P" not in keys and set(_CSR_KEYS) <= keys:
                 wanted += list(_CSR_KEYS)
-            sizes = {k: data.zip.getinfo(f"{k}.npy").file_size for k in wanted}
-            require_memory(2 * sum(sizes.values()), f"{path}: reading {', '.join(wanted)}")
-            out = {k: data[k] for k in wanted}  # only these members are decompressed
+            infos = {k: archive.getinfo(f"{k}.npy") for k in wanted}
+            declared = sum(info.file_size for info in infos.values())
+            require_memory(2 * declared, f"{path}: reading {', '.join(wanted)} ({declared} bytes uncompressed, as the"
+                                         " zip declares)")
+            shapes = {}
+            for k, info in infos.items():
+                with archive.open(info) as member:
+                    shape, dtype, offset = npy_header(member, f"{path}: member {k}", "an .npy array")
+                claimed = offset + dtype.itemsize * math.prod(shape)
+                if claimed != info.file_size:
+                    raise IrlxError(f"{path}: damaged: member {k}'s header claims shape {shape} of {dtype}"
+                                    f" ({claimed} bytes), the zip declares {info.file_size} bytes")
+                shapes[k] = shape
+            _check_model_shapes(path, shapes)
+            out = {k: _read_member(archive, infos[k], path, k) for k in wanted}
     except IrlxError:
         raise
     except (zipfile.BadZipFile, KeyError, OSError, ValueError, EOFError, RuntimeError) as exc:
-        raise IrlxError(f"{path}: not a readable .npz file: {' '.join(str(exc).split())[:200]}") from None
+        raise IrlxError(f"{path}: not a readable .npz file: {_detail(exc)}") from None
     if "P" not in out and set(_CSR_KEYS) <= set(out):
         out["P"] = csr_from_parts(out["P_data"], out["P_indices"], out["P_indptr"], out["P_shape"])
     return _require(out, path)
+
+
+def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path, key: str) -> np.ndarray:
+    with archive.open(info) as member:
+        return np.lib.format.read_array(member, allow_pickle=False)
+
+
+def _check_model_shapes(path: Path, shapes: dict[str, tuple[int, ...]]) -> None:
+    """The members' shapes, from their headers, agree: ``phi`` (S, k), ``alpha`` (S,), ``P`` (A, S, S) or
+    (A*S, S) or CSR parts of one length, ``gamma`` one number (the caller names the file)."""
+    def refuse(what: str) -> ModelError:
+        return ModelError(f"{what} (from the members' headers, before reading them)")
+
+    phi = shapes.get("phi")
+    if phi is not None and len(phi) != 2:
+        raise refuse(f"features (phi) must be a (states, features) array, its header says shape {phi}")
+    states = phi[0] if phi is not None else None
+    if "alpha" in shapes and states is not None and shapes["alpha"] != (states,):
+        raise refuse(f"alpha must have {states} entries (one per feature row), its header says shape"
+                     f" {shapes['alpha']}")
+    if "gamma" in shapes and math.prod(shapes["gamma"]) != 1:
+        raise refuse(f"gamma must be a single number, its header says shape {shapes['gamma']}")
+    P = shapes.get("P")
+    if P is not None and states is not None:
+        dense = len(P) == 3 and P[1:] == (states, states)
+        stacked = len(P) == 2 and P[1] == states and P[0] >= states and P[0] % states == 0
+        if not (dense or stacked):
+            raise refuse(f"transitions (P) of shape {P} must be (actions, {states}, {states}) to match {states}"
+                         " feature rows")
+    if "P_data" in shapes:
+        data, indices, indptr = shapes["P_data"], shapes["P_indices"], shapes["P_indptr"]
+        if len(data) != 1 or indices != data or len(indptr) != 1 or math.prod(shapes["P_shape"]) != 2:
+            raise refuse(f"transition CSR parts must be 1-D (P_data and P_indices of one length, P_shape of 2), their"
+                         f" headers say {data}, {indices}, {indptr} and {shapes['P_shape']}")
 
 
 def read_model_h5(f: h5py.File, path: Path) -> dict[str, Any] | MDP:
