@@ -29,7 +29,7 @@ from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import HullPoint, closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
-from irlx.limits import check_mu, check_seed, check_weights, require_memory
+from irlx.limits import MAX_FEATURES, MAX_LENGTH, check_count, check_mu, check_seed, check_weights, require_memory
 from irlx.model import MDP
 from irlx.noise import bootstrap_sampler, noise_floor
 from irlx.planning import Solution, optimal_policy
@@ -239,6 +239,7 @@ def match_strategies(
     library.check_model(mdp)
     if rollouts < 0 or length < 1:
         raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
+    check_count(length, "--length", MAX_LENGTH, "steps of one rollout")
     require_memory(16.0 * rollouts * (length + 1), f"--rollouts {rollouts} of {length} steps")
     rng = stream(check_seed(seed), EVALUATION)
     results = []
@@ -279,6 +280,7 @@ def create_gridworld(store: Store, name: str, *, size: int = 100, features: int 
 
     store.model_path(name)  # the name first: a bad one is the first thing to hear about
     require_memory(GRID_BYTES_PER_STATE * float(size) ** 2, f"--size {size} ({float(size) ** 2:.3g} states)")
+    check_count(features, "--features", MAX_FEATURES, "features of a grid world")
     check_seed(seed)
     store.check_writable(store.model_path(name))
     mdp = gridworld(size, n_features=features, success=success, gamma=gamma, seed=seed)
@@ -375,6 +377,7 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
     experts, candidates = (10 if experts is None else experts), (100 if candidates is None else candidates)
     check_seed(seed)
     episodes = (candidates if hole_experts else experts) * demos
+    check_count(length or 125, "--length", MAX_LENGTH, "steps of one demonstration")
     require_memory(24.0 * episodes * ((length or 125) + 1), f"{episodes} demonstrations of {length or 125} steps")
     model = store.load_model(mdp_name)
     store.check_writable(store.demos_path(name))
@@ -508,7 +511,7 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
     ``strategy`` is a demo label (with ``demos``) or a learned strategy's ``NAME`` or
     ``SOURCE/NAME`` (with ``library``); ``policy`` plays one library policy instead.
     """
-    from irlx.render import PICTURE_SUFFIXES, render
+    from irlx.render import PICTURE_SUFFIXES, check_play_size, render
 
     output_path(out, PICTURE_SUFFIXES, "the picture")
     check_seed(seed)
@@ -519,8 +522,7 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
         raise UsageError("--policy is a policy id of a library: give --library too")
     if strategy is not None and library is None and demos is None:
         raise UsageError("--strategy names a strategy of a library or a demo set: give --library or --demos")
-    if episodes < 1 or length < 1:
-        raise UsageError(f"--episodes and --length must be at least 1, got {episodes} and {length}")
+    check_play_size(model, episodes, length)
     trajectories: list[np.ndarray] = []
     title = mdp_name
     if demos is not None:

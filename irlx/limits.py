@@ -45,6 +45,26 @@ def _size(nbytes: float) -> str:
     return f"{nbytes:.3g} PB"  # pragma: no cover
 
 
+#: The most steps of one demonstration or rollout (``demo generate --length``, ``match --length``): each step
+#: is one pass of the sampler, about 10 µs, so a million is a few seconds; gamma near 1 needs long ones
+#: (docs/cli.md, "Tolerance of mu").
+MAX_LENGTH = 1_000_000
+
+
+#: The most features a built grid world may have: each is a column of phi and a coordinate of every mu, and
+#: eq. (2)'s QP works in that many dimensions (the paper uses 5).
+MAX_FEATURES = 1000
+#: The most resets that estimate a Gymnasium model's start distribution (each runs the environment once).
+MAX_RESETS = 100_000
+
+
+def check_count(value: int, option: str, maximum: int, why: str) -> int:
+    """Refuse a count past its stated limit (docs/cli.md, "Limits") in one line."""
+    if value > maximum:
+        raise UsageError(f"{option} {value} is past its limit of {maximum:,} ({why}); see docs/cli.md, \"Limits\"")
+    return value
+
+
 def check_seed(seed: Any, what: str = "--seed") -> Any:
     """A seed is a non-negative integer (numpy's SeedSequence takes no other), or a SeedSequence itself."""
     if isinstance(seed, np.random.SeedSequence):

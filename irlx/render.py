@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from irlx.errors import IrlxError
+from irlx.errors import IrlxError, UsageError
+from irlx.limits import check_count
 from irlx.model import MDP
 from irlx.store import output_path, write_output
 
@@ -28,6 +29,26 @@ def likely_actions(mdp: MDP, trajectory: np.ndarray) -> np.ndarray:
     rows = np.arange(m)[None, :] * n + states[:-1, None]  # (T-1, M)
     probs = np.asarray(mdp.transitions[rows.ravel(), np.repeat(states[1:], m)]).reshape(-1, m)
     return probs.argmax(axis=1)
+
+
+#: A picture's limits (docs/cli.md, "Limits"): episodes, steps per episode, and steps drawn in all. A
+#: mini-golf shot is simulated through every wall contact to be drawn (about 8 ms each).
+MAX_EPISODES = 100
+MAX_LENGTH = 1000
+MAX_DRAWN_STEPS = {"minigolf": 2_000}
+MAX_DRAWN_STEPS_OTHER = 100_000
+
+
+def check_play_size(mdp: MDP, episodes: int, length: int) -> None:
+    """Refuse ``--episodes``/``--length`` below 1 or past the picture's limits, in one line, before any work."""
+    if episodes < 1 or length < 1:
+        raise UsageError(f"--episodes and --length must be at least 1, got {episodes} and {length}")
+    check_count(episodes, "--episodes", MAX_EPISODES, "a picture shows no more episodes apart")
+    check_count(length, "--length", MAX_LENGTH, "a picture shows no more steps of one episode apart")
+    most = MAX_DRAWN_STEPS.get(mdp.kind, MAX_DRAWN_STEPS_OTHER)
+    check_count(episodes * length, "--episodes x --length", most,
+                f"the steps one picture of a {mdp.kind} model draws" + (
+                    ", each shot simulated through its wall contacts" if mdp.kind == "minigolf" else ""))
 
 
 #: The picture formats ``render`` writes, named by the output's extension (matplotlib's Agg backend).

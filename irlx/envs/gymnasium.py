@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from gymnasium import spaces
 
 from irlx.errors import ModelError
-from irlx.limits import require_memory
+from irlx.limits import MAX_RESETS, check_count, require_memory
 from irlx.model import MDP
 
 FEATURE_KINDS = ("onehot", "tiles")
@@ -167,6 +167,7 @@ def initial_distribution(env: gymnasium.Env, n_states: int, *, seed: int, resets
         return alpha, "initial_state_distrib"
     if resets < 1:
         raise ModelError(f"estimating alpha needs at least one reset, got {resets}")
+    check_count(resets, "--resets", MAX_RESETS, "each reset runs the environment once")
     require_memory(8.0 * resets, f"--resets {resets} (one seed word each)")
     counts = np.zeros(n_states)
     for reset_seed in np.random.SeedSequence(seed).generate_state(resets):
