@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from irlx.errors import DemoError, FingerprintError
+from irlx.errors import DemoError, FingerprintError, unreadable
 from irlx.model import MDP
 from irlx.planning import optimal_policy
 from irlx.sampling import empirical_feature_expectations, sample_trajectories
@@ -181,13 +181,14 @@ def read_demo_csv(path: str | Path, mdp: MDP) -> DemoSet:
         with open(path, encoding="utf-8-sig", newline="") as handle:
             text = handle.read()
     except (OSError, UnicodeDecodeError) as exc:
-        raise DemoError(f"{path}: cannot read demo file: {exc}") from exc
+        raise unreadable(exc, path, "a demo CSV", DemoError) from None
     return parse_demo_csv(text, mdp, source=str(path))
 
 
 def parse_demo_csv(text: str, mdp: MDP, *, source: str = "<csv>") -> DemoSet:
     """Parse the text of a demo CSV (see :func:`read_demo_csv`)."""
-    reader = csv.reader(io.StringIO(text.removeprefix("\ufeff")))
+    # newline="": lines end at \n, \r\n or a lone \r (old Mac exports), each handed to csv whole
+    reader = csv.reader(io.StringIO(text.removeprefix("\ufeff"), newline=""))
     try:
         header = next(reader)
     except StopIteration:

@@ -10,6 +10,9 @@ else escaping the library is a bug (docs/store-format.md, "Failures").
 
 from __future__ import annotations
 
+import errno
+from pathlib import Path
+
 
 class IrlxError(Exception):
     """Base class: bad input, a missing name, a file irlx cannot use."""
@@ -73,3 +76,39 @@ class SolverError(IrlxError):
 
 class FieldError(IrlxError):
     """A mini-golf field file that cannot be read or describes an impossible field."""
+
+
+_REASONS = {
+    errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "the file system is read-only",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted (an immutable file or folder?)",
+    errno.EISDIR: "it is a folder, not a file",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.ENAMETOOLONG: "the path is too long",
+    errno.EIO: "input/output error from the device",
+}
+
+
+def os_refusal(exc: OSError, path: Path | str, doing: str) -> StorageError:
+    """One line for an OS error while ``doing`` something to ``path`` (exit status of StorageError)."""
+    reason = _REASONS.get(exc.errno or 0) or (exc.strerror or str(exc)).strip().splitlines()[0]
+    return StorageError(f"{path}: cannot {doing}: {reason}")
+
+
+def unreadable(exc: OSError | UnicodeDecodeError, path: Path | str, what: str,
+               error: type[IrlxError] = IrlxError) -> IrlxError:
+    """One line for an input file the user named that cannot be read as ``what`` (``a demo CSV``).
+
+    Missing, a folder or not UTF-8 text is the input's fault (an ``error``, status 2); any other
+    refusal is the surroundings' (a StorageError, status 3: permission, an I/O error).
+    """
+    if isinstance(exc, UnicodeDecodeError):
+        return error(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}),"
+                     f" so not {what}")
+    if isinstance(exc, FileNotFoundError):
+        return error(f"{path}: no such file")
+    if isinstance(exc, IsADirectoryError):
+        return error(f"{path}: a folder, not {what}")
+    return os_refusal(exc, path, "read it")

@@ -202,7 +202,7 @@ CASES = [
     Case("csv-skipped-step", _csv("skip.csv", "strategy,episode,t,state\na,0,0,1\na,0,2,1\n"),
          ("skip.csv", "skips time steps")),
     Case("csv-not-utf8", _bytes_file("latin.csv", b"strategy,episode,t,state\n\xe9,0,0,1\n",
-                                     lambda p: ["demo", "import", "m", "new", str(p)]), ("latin.csv", "cannot read")),
+                                     lambda p: ["demo", "import", "m", "new", str(p)]), ("latin.csv", "not UTF-8")),
     Case("demo-csv-for-learn-out-of-range", _bytes_file("learn.csv", b"strategy,episode,t,state\na,0,0,9\n",
                                                         lambda p: ["learn", "m", str(p)]), ("learn.csv", "state 9")),
     # files of the store itself
@@ -297,7 +297,7 @@ CASES = [
          ("field.toml: 81 x 56 cells with 100000000 noise samples", "of memory")),
     Case("render-episodes-huge", lambda tmp, store: ["render", "m", str(tmp / "x.png"), "--library", "default",
                                                      "--episodes", "100000000", "--length", "100000000"],
-         ("--episodes 100000000 of 100000000 steps", "of memory")),
+         ("--episodes 100000000 is past its limit of 100",)),
     Case("npz-zero-states", _import("zero.npz", P=np.zeros((3, 0, 0)), phi=np.zeros((0, 3)), alpha=np.zeros(0)),
          ("zero.npz", "non-empty")),
     # outputs: exactly the path given, the format from its extension

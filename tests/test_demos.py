@@ -143,7 +143,7 @@ def test_bad_csv_is_a_demo_error_naming_the_file(tmp_path: Path, text: str, mess
 
 
 def test_unreadable_csv(tmp_path: Path) -> None:
-    with pytest.raises(DemoError, match="cannot read"):
+    with pytest.raises(DemoError, match=r"absent\.csv: no such file"):
         read_demo_csv(tmp_path / "absent.csv", random_mdp(0))
     path = tmp_path / "binary.csv"
     path.write_bytes(b"\xff\xfe\x00bad")

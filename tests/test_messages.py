@@ -15,16 +15,19 @@ import signal
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
 from irlx import api
+from irlx.cli import app
 from irlx.envs.gridworld import gridworld
 from irlx.errors import SolverError
 from irlx.hull import closest_point
 from irlx.store import Store
-from tests.helpers_reliability import cli_command, cli_env, edit_store_file, run_cli, store_state
+from tests.helpers_reliability import REPO_ROOT, cli_command, cli_env, edit_store_file, run_cli, store_state
 
 
 @pytest.fixture
@@ -144,3 +147,70 @@ def test_temporaries_of_every_kind_go_with_the_next_write_of_their_folder(store:
     assert run_cli(["demo", "generate", "g", "d2", "--experts", "1", "--demos", "1", "--length", "3"],
                    store.root).exit_code == 0
     assert not stale[1].exists()
+
+
+# ---- issue 25, item 6: one clear line naming the file or the value -------------------------------
+@pytest.mark.parametrize(("args", "what"), [
+    (["demo", "import", "g", "d", "{tmp}/nowhere.csv"], "nowhere.csv"),
+    (["learn", "g", "{tmp}/nowhere.csv"], "nowhere.csv"),
+    (["solve", "g", "-w", "1,0,0,0,0", "--start", "{tmp}/nowhere.npy"], "nowhere.npy"),
+    (["experiment", "run", "{tmp}/nowhere.toml"], "nowhere.toml"),
+], ids=["demo-import", "learn", "solve-start", "experiment"])
+def test_a_missing_input_file_is_named_once(store: Store, tmp_path: Path, args: list[str], what: str) -> None:
+    outcome = _run([a.format(tmp=tmp_path) for a in args], store)
+    assert outcome.exit_code == 2
+    assert outcome.stderr.splitlines() == [f"irlx: error: {tmp_path / what}: no such file"]
+
+
+def _run(args: list[str], store: Store) -> Any:
+    """The command through the CLI, with ``--store`` where it takes one (``experiment run`` has none)."""
+    if args[0] == "experiment":
+        return CliRunner().invoke(app, args)
+    return run_cli(args, store.root)
+
+
+@pytest.mark.parametrize(("args", "what"), [
+    (["demo", "import", "g", "d", "{tmp}/folder.csv"], "a demo CSV"),
+    (["learn", "g", "{tmp}/folder.csv"], "a demo CSV"),
+    (["experiment", "run", "{tmp}/folder.csv"], "an experiment file"),
+], ids=["demo-import", "learn", "experiment"])
+def test_a_folder_given_as_an_input_file_is_bad_input(store: Store, tmp_path: Path, args: list[str],
+                                                      what: str) -> None:
+    """Exit 2, as docs/cli.md states it: a folder named where a file is wanted is the argument's fault."""
+    (tmp_path / "folder.csv").mkdir()
+    outcome = _run([a.format(tmp=tmp_path) for a in args], store)
+    assert outcome.exit_code == 2
+    assert outcome.stderr.splitlines() == [f"irlx: error: {tmp_path / 'folder.csv'}: a folder, not {what}"]
+    statuses = (REPO_ROOT / "docs" / "cli.md").read_text().split("## Exit statuses")[1]
+    row = next(line for line in statuses.splitlines() if line.startswith("| 2 |"))
+    assert "a folder given where a file is wanted" in row
+
+
+def test_a_csv_with_lone_carriage_returns_imports_as_with_newlines(store: Store, tmp_path: Path) -> None:
+    rows = ["strategy,episode,t,state", "a,0,0,0", "a,0,1,1", "b,3,0,4", "b,3,1,3"]
+    for name, end in (("lf", "\n"), ("cr", "\r")):
+        (tmp_path / f"{name}.csv").write_bytes(end.join(rows).encode() + end.encode())
+        outcome = run_cli(["demo", "import", "g", name, tmp_path / f"{name}.csv"], store.root)
+        assert outcome.exit_code == 0, outcome.stderr
+    (lf, _), (cr, _) = store.load_demos("lf"), store.load_demos("cr")
+    assert cr.labels == lf.labels == ("a", "b")
+    np.testing.assert_array_equal(cr.trajectories, lf.trajectories)
+
+
+def test_a_file_not_in_utf8_is_named_in_one_line(store: Store, tmp_path: Path) -> None:
+    (tmp_path / "latin.csv").write_bytes(b"strategy,episode,t,state\n\xe9,0,0,0\n")
+    outcome = run_cli(["demo", "import", "g", "d", tmp_path / "latin.csv"], store.root)
+    assert outcome.exit_code == 2
+    assert outcome.stderr.splitlines() == [
+        f"irlx: error: {tmp_path / 'latin.csv'}: not UTF-8 text (byte 0xe9 at offset 25), so not a demo CSV"]
+
+
+def test_an_attribute_that_is_not_an_integer_says_so_without_a_bound(store: Store) -> None:
+    path = store.model_path("g")
+    with edit_store_file(path) as f:
+        f.attrs["irlx_format"] = "two"
+    outcome = run_cli(["mdp", "show", "g"], store.root)
+    assert outcome.exit_code == 2
+    assert outcome.stderr.splitlines() == [
+        f"irlx: error: {path}: attribute irlx_format of / is missing or not an integer (file damaged or not written"
+        " by irlx)"]

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from irlx.envs.registry import Environment, environment
-from irlx.errors import IrlxError, UsageError
+from irlx.errors import IrlxError, UsageError, unreadable
 
 NO_TRANSFER = "no-transfer"
 HULL_PREFIX = "hull:"
@@ -140,7 +140,7 @@ def read_experiment_file(path: Path, *, fast: bool) -> dict[str, Any]:
     try:
         config = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
-        raise IrlxError(f"{path}: cannot read experiment file: {exc}") from None
+        raise unreadable(exc, path, "an experiment file") from None
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"{path}: not valid TOML: {exc}") from None
     if fast and "fast" not in config:  # else --fast would run the whole experiment, labelled fast

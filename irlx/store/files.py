@@ -33,7 +33,7 @@ from typing import Any
 import h5py
 
 from irlx import interrupts
-from irlx.errors import IrlxError, LockTimeoutError, StorageError, StoreError
+from irlx.errors import IrlxError, LockTimeoutError, StorageError, StoreError, os_refusal
 from irlx.store import trust
 
 #: The format this version writes; it reads every version up to this one.
@@ -46,25 +46,6 @@ _HEADER = re.compile(rb"IRLX-STORE-FILE\nformat (\d{1,6})\nsha256 ([0-9a-f]{64})
 _TEMPORARY = re.compile(r"\..+\.(\d+)\.\d+\.tmp")
 #: How long a locker waits in silence before it says that it is waiting.
 WAIT_NOTICE_SECONDS = 1.0
-
-_REASONS = {
-    errno.ENOSPC: "no space left on the device",
-    errno.EDQUOT: "disk quota exceeded",
-    errno.EROFS: "the file system is read-only",
-    errno.EACCES: "permission denied",
-    errno.EPERM: "operation not permitted (an immutable file or folder?)",
-    errno.EISDIR: "it is a folder, not a file",
-    errno.ENOTDIR: "a part of the path is a file, not a folder",
-    errno.ENAMETOOLONG: "the path is too long",
-    errno.EIO: "input/output error from the device",
-}
-
-
-def os_refusal(exc: OSError, path: Path | str, doing: str) -> StorageError:
-    """One line for an OS error while ``doing`` something to ``path`` (exit status of StorageError)."""
-    reason = _REASONS.get(exc.errno or 0) or (exc.strerror or str(exc)).strip().splitlines()[0]
-    return StorageError(f"{path}: cannot {doing}: {reason}")
-
 
 # ---- the container -----------------------------------------------------------------------
 def seal(image: bytes | bytearray) -> bytes:
