@@ -22,6 +22,7 @@ import scipy.sparse as sp
 from irlx.demos import DemoSet
 from irlx.errors import DemoError, ModelError, StoreError
 from irlx.library import LearnedStrategy, Library, StrategyKey
+from irlx.limits import require_memory
 from irlx.model import MDP
 from irlx.store.files import FORMAT_VERSION
 
@@ -93,6 +94,8 @@ class Reader:
         kind = "O" if h5py.check_string_dtype(data.dtype) is not None else data.dtype.kind
         if kind not in kinds:
             raise self.fail(f"{name} holds {data.dtype} values")
+        # a dataset's size comes from its header: an unallocated one of 10^10 entries reads as fill values
+        require_memory(2.0 * data.size * data.dtype.itemsize, f"{self.path}: reading {name} of shape {data.shape}")
         values = data[()]
         if kind == "f" and not np.all(np.isfinite(values[~np.isnan(values)] if "n" in kinds else values)):
             raise self.fail(f"{name} holds infinite or NaN values")
