@@ -86,14 +86,17 @@ def end() -> None:
 
 
 @contextlib.contextmanager
-def atomic(done: str) -> Iterator[None]:
+def atomic(done: str, *, replaces: str | None = None) -> Iterator[None]:
     """Around an atomic replace: ``done`` (what is now on disk) is recorded when the block completes.
 
     An interrupt arriving inside the block is delivered when the block ends, after the record.
+    A record starting with ``replaces`` is replaced by ``done`` (a log's count of lines, say).
     """
     _state.depth += 1
     try:
         yield
+        if replaces is not None:
+            _state.written = [line for line in _state.written if not line.startswith(replaces)]
         _state.written.append(done)
     finally:
         _state.depth -= 1

@@ -19,6 +19,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from irlx import interrupts
 from irlx.experiments.settings import ExperimentSettings
 from irlx.store.files import check_writable, make_folder
 
@@ -122,10 +123,13 @@ def run_experiment(
         if len(kept) != len(records):
             _rewrite(log, kept)
         with open(log, "a", encoding="utf-8") as handle:
+            appended = 0
             for unit_records in run(run_unit, units):
                 for record in unit_records:
-                    handle.write(json.dumps(record) + "\n")
-                    handle.flush()
+                    appended += 1
+                    with interrupts.atomic(f"{log} holds {appended} new records", replaces=f"{log} holds "):
+                        handle.write(json.dumps(record) + "\n")
+                        handle.flush()
                     os.fsync(handle.fileno())
                     if on_record is not None:
                         on_record(record)

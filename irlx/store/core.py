@@ -188,9 +188,19 @@ class Store:
         if not overwrite:
             self._create(path, lambda f: codec.write_demos(f, name, demos, mdp_name), f"demo set {name!r}", "demos")
         else:
-            write_store_file(path, lambda f: codec.write_demos(f, name, demos, mdp_name), kind="demos",
-                             done=f"demo set {name!r} is saved in {self.root}")
+            with self._file_lock(path, f"demo set {name!r}"):  # not under a format-1 rewrite of the old one
+                write_store_file(path, lambda f: codec.write_demos(f, name, demos, mdp_name), kind="demos",
+                                 done=f"demo set {name!r} is saved in {self.root}")
         return path
+
+    @contextlib.contextmanager
+    def _file_lock(self, path: Path, what: str) -> Iterator[None]:
+        """The existing file ``path`` itself locked exclusively for the block (nothing to lock if it is absent)."""
+        with contextlib.ExitStack() as stack:
+            with contextlib.suppress(FileNotFoundError):
+                stack.enter_context(locked(path, shared=False, what=what, wait=self.wait, on_wait=self.on_wait,
+                                           create=False))
+            yield
 
     def load_demos(self, name: str) -> tuple[DemoSet, str]:
         """The demo set and the name of the model it was recorded on."""
@@ -202,7 +212,9 @@ class Store:
         return _stored_names(self.root / "demos")
 
     def remove_demos(self, name: str) -> None:
-        _unlink(self._require(self.demos_path(name), "demo set", name, "irlx demo list"))
+        path = self._require(self.demos_path(name), "demo set", name, "irlx demo list")
+        with self._file_lock(path, f"demo set {name!r}"):
+            _unlink(path)
 
     # ---- libraries ---------------------------------------------------------------------
     def library_names(self, mdp_name: str) -> list[str]:
@@ -274,8 +286,8 @@ class Store:
                                                                    wait=0, create=False)
         elif kind == "library":
             lock = locked(path.with_name(path.name + ".lock"), shared=False, what=f"library {path.stem!r}", wait=0)
-        else:
-            lock = contextlib.nullcontext()
+        else:  # a demo set's writers and remover lock its file itself
+            lock = locked(path, shared=False, what=f"demo set {path.stem!r}", wait=0, create=False)
         try:
             with lock:
                 if path.read_bytes() != data:

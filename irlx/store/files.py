@@ -91,7 +91,7 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, kind: str, store_
     Bytes whose digest is not on this user's trusted list (:mod:`irlx.store.trust`: files this
     irlx wrote or has checked) are first parsed completely, as a file of ``kind``, in a child
     process (:mod:`irlx.store.probe`); the parent parses them only once that succeeded. A
-    format-1 store file that passes is handed to ``upgrade`` (its bytes) to be rewritten in
+    format-1 store file, checked, is handed to ``upgrade`` (its bytes) to be rewritten in
     format 2. A user's HDF5 file (``store_file=False``) has no irlx header to verify.
     """
     try:
@@ -109,8 +109,8 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, kind: str, store_
 
         probe.check(data, path, kind)
         trust.remember(key, kind)
-        if store_file and upgrade is not None and data.startswith(HDF5_SIGNATURE):
-            upgrade(data)
+    if store_file and upgrade is not None and data.startswith(HDF5_SIGNATURE):
+        upgrade(data)
     return parse(data, path, read, store_file=store_file)
 
 
