@@ -218,3 +218,28 @@ def test_a_format_1_file_is_not_rewritten_while_its_lock_is_held(tmp_path: Path,
     with store.locked_library("grid", "default"):
         store.load_library("grid")
     assert (root / "libraries/grid/default.h5").read_bytes() == (V1 / "libraries/grid/default.h5").read_bytes()
+
+
+@pytest.mark.stress
+@pytest.mark.parametrize("relative", ["mdp/grid.h5", "libraries/grid/default.h5", "demos/experts.h5"])
+def test_sampled_bit_flips_of_format_1_files_load_or_are_refused_stress(tmp_path: Path, untrusted: Path,
+                                                                        relative: str) -> None:
+    """The issue's sweep, sampled: 300 single-bit flips of each format-1 file, each checked in a child.
+
+    Every outcome is a load or one StoreError naming the file; this process parses only what passed.
+    """
+    original = (V1 / relative).read_bytes()
+    rng = np.random.default_rng(np.random.SeedSequence(25).spawn(1)[0])
+    outcomes = {"loaded": 0, "refused": 0}
+    for bit in rng.choice(len(original) * 8, size=300, replace=False):
+        damaged = bytearray(original)
+        damaged[bit // 8] ^= 1 << (bit % 8)
+        root = _store_with(tmp_path / f"flip-{bit}", relative, bytes(damaged))
+        try:
+            _loads(Store.open(root))[relative]()
+            outcomes["loaded"] += 1
+        except StoreError as exc:
+            assert str(root / relative) in str(exc) and "\n" not in str(exc)
+            outcomes["refused"] += 1
+        shutil.rmtree(root.parent)
+    assert sum(outcomes.values()) == 300
