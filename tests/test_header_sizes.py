@@ -123,3 +123,17 @@ def test_consistent_headers_still_import(store: Path, tmp_path: Path) -> None:
     outcome = run_cli(["mdp", "import", "new", npz], store)
     assert outcome.exit_code == 0, outcome.stderr
     assert Store.open(store).load_model("new").fingerprint == MODEL.fingerprint
+
+
+def test_an_h5_dataset_declaring_a_huge_shape_is_refused_unread(store: Path, tmp_path: Path) -> None:
+    """An unallocated HDF5 dataset reads as fill values: its declared size is checked before the read."""
+    import h5py
+
+    path = tmp_path / "huge.h5"
+    with h5py.File(path, "w") as f:
+        f.create_dataset("P", shape=(9, 10**6, 10**6), dtype="f8")  # no data written: a few KB on disk
+        f.create_dataset("phi", data=MODEL.features)
+        f.create_dataset("alpha", data=MODEL.alpha)
+        f.attrs["gamma"] = MODEL.gamma
+    assert path.stat().st_size < 100_000
+    _one_line(["mdp", "import", "new", path], store, str(path), "/P", "as their headers declare", "of memory")

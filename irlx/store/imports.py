@@ -248,8 +248,15 @@ def _check_model_shapes(path: Path, shapes: dict[str, tuple[int, ...]]) -> None:
 
 
 def read_model_h5(f: h5py.File, path: Path) -> dict[str, Any] | MDP:
+    """The model arrays of a user's HDF5 file, each dataset's size checked from its header before it is read."""
     if "irlx_type" in f.attrs:  # a store's file (``mdp/NAME.h5``), copied from another store or machine
         return codec.read_model(codec.Reader(f, path, "mdp"))
+    datasets = [f[key] for key in ("phi", "alpha", "gamma", "P") if isinstance(f.get(key), h5py.Dataset)]
+    if isinstance(f.get("P"), h5py.Group):
+        datasets += [v for v in f["P"].values() if isinstance(v, h5py.Dataset)]
+    declared = sum(float(d.size) * d.dtype.itemsize for d in datasets)
+    require_memory(2 * declared, f"{path}: reading {', '.join(d.name for d in datasets)} ({declared:.0f} bytes,"
+                                 " as their headers declare)")
     out: dict[str, Any] = {}
     for key in ("phi", "alpha", "gamma"):
         if key in f:
