@@ -29,7 +29,7 @@ from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
 from irlx.hull import HullPoint, closest_point
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
-from irlx.limits import MAX_FEATURES, MAX_LENGTH, check_count, check_mu, check_seed, check_weights, require_memory
+from irlx.limits import MAX_FEATURES, check_count, check_mu, check_seed, check_weights, require_memory, require_samples
 from irlx.model import MDP
 from irlx.noise import bootstrap_sampler, noise_floor
 from irlx.planning import Solution, optimal_policy
@@ -239,8 +239,7 @@ def match_strategies(
     library.check_model(mdp)
     if rollouts < 0 or length < 1:
         raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
-    check_count(length, "--length", MAX_LENGTH, "steps of one rollout")
-    require_memory(16.0 * rollouts * (length + 1), f"--rollouts {rollouts} of {length} steps")
+    require_samples(rollouts, length, 16.0, f"--rollouts {rollouts} of {length} steps")
     rng = stream(check_seed(seed), EVALUATION)
     results = []
     for index, (key, mu_expert) in enumerate(experts):
@@ -377,8 +376,7 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
     experts, candidates = (10 if experts is None else experts), (100 if candidates is None else candidates)
     check_seed(seed)
     episodes = (candidates if hole_experts else experts) * demos
-    check_count(length or 125, "--length", MAX_LENGTH, "steps of one demonstration")
-    require_memory(24.0 * episodes * ((length or 125) + 1), f"{episodes} demonstrations of {length or 125} steps")
+    require_samples(episodes, length or 125, 24.0, f"{episodes} demonstrations of {length or 125} steps")
     model = store.load_model(mdp_name)
     store.check_writable(store.demos_path(name))
     if hole_experts:

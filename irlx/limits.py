@@ -65,6 +65,12 @@ def check_count(value: int, option: str, maximum: int, why: str) -> int:
     return value
 
 
+def require_samples(episodes: float, length: int, bytes_per_step: float, what: str) -> None:
+    """Refuse sampling ``episodes`` of ``length`` steps: a length past :data:`MAX_LENGTH`, or too little memory."""
+    check_count(length, "--length", MAX_LENGTH, "steps of one demonstration or rollout, one sampler pass each")
+    require_memory(bytes_per_step * episodes * (length + 1), what)
+
+
 def check_seed(seed: Any, what: str = "--seed") -> Any:
     """A seed is a non-negative integer (numpy's SeedSequence takes no other), or a SeedSequence itself."""
     if isinstance(seed, np.random.SeedSequence):
