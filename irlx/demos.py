@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from irlx.errors import DemoError, FingerprintError, unreadable
+from irlx.errors import DemoError, FingerprintError, require_regular, unreadable
 from irlx.model import MDP
 from irlx.planning import optimal_policy
 from irlx.sampling import empirical_feature_expectations, sample_trajectories
@@ -175,6 +175,7 @@ def read_demo_csv(path: str | Path, mdp: MDP) -> DemoSet:
     file, strategies in the order their labels first appear; rows may come in any order.
     """
     path = Path(path)
+    require_regular(path, "a demo CSV")
     try:
         # newline="": the csv module's own line handling, so a quoted label keeps its line breaks;
         # utf-8-sig: a byte-order mark (spreadsheet exports) is not data

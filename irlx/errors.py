@@ -11,6 +11,8 @@ else escaping the library is a bug (docs/store-format.md, "Failures").
 from __future__ import annotations
 
 import errno
+import os
+import stat
 from pathlib import Path
 
 
@@ -95,6 +97,19 @@ def os_refusal(exc: OSError, path: Path | str, doing: str) -> StorageError:
     """One line for an OS error while ``doing`` something to ``path`` (exit status of StorageError)."""
     reason = _REASONS.get(exc.errno or 0) or (exc.strerror or str(exc)).strip().splitlines()[0]
     return StorageError(f"{path}: cannot {doing}: {reason}")
+
+
+def require_regular(path: Path | str, what: str) -> None:
+    """Refuse, before opening it, an input that is a device, a pipe or a socket (a pipe's open blocks forever).
+
+    A missing path or a folder is left to the open, which names it (see :func:`unreadable`).
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise IrlxError(f"{path}: not a regular file (a device, a pipe or a socket), so not {what}")
 
 
 def unreadable(exc: OSError | UnicodeDecodeError, path: Path | str, what: str,

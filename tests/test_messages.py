@@ -27,7 +27,15 @@ from irlx.envs.gridworld import gridworld
 from irlx.errors import SolverError
 from irlx.hull import closest_point
 from irlx.store import Store
-from tests.helpers_reliability import REPO_ROOT, cli_command, cli_env, edit_store_file, run_cli, store_state
+from tests.helpers_reliability import (
+    REPO_ROOT,
+    cli_command,
+    cli_env,
+    edit_store_file,
+    run_cli,
+    run_subprocess,
+    store_state,
+)
 
 
 @pytest.fixture
@@ -214,3 +222,22 @@ def test_an_attribute_that_is_not_an_integer_says_so_without_a_bound(store: Stor
     assert outcome.stderr.splitlines() == [
         f"irlx: error: {path}: attribute irlx_format of / is missing or not an integer (file damaged or not written"
         " by irlx)"]
+
+
+@pytest.mark.parametrize(("args", "what"), [
+    (["demo", "import", "g", "d", "{tmp}/pipe.csv"], "a demo CSV"),
+    (["mdp", "import", "m", "{tmp}/pipe.h5"], "a model file"),
+    (["mdp", "import", "m", "{tmp}/zero.h5"], "a model file"),
+    (["solve", "g", "-w", "1,0,0,0,0", "--start", "{tmp}/pipe.npy"], "a policy (.npy of actions)"),
+], ids=["csv-pipe", "h5-pipe", "h5-device", "start-pipe"])
+def test_a_pipe_or_a_device_given_as_a_file_is_refused_without_reading(store: Store, tmp_path: Path,
+                                                                       args: list[str], what: str) -> None:
+    """A pipe's open would block for ever and /dev/zero never ends: refused from the path's type, in one line."""
+    for name in ("pipe.csv", "pipe.h5", "pipe.npy"):
+        os.mkfifo(tmp_path / name)
+    (tmp_path / "zero.h5").symlink_to("/dev/zero")
+    outcome = run_subprocess([a.format(tmp=tmp_path) for a in args], store.root, timeout=60)
+    name = Path(args[-1]).name
+    assert outcome.exit_code == 2
+    assert outcome.stderr.splitlines() == [
+        f"irlx: error: {tmp_path / name}: not a regular file (a device, a pipe or a socket), so not {what}"]

@@ -94,7 +94,8 @@ def test_a_format_1_model_that_crashes_hdf5_is_refused_in_one_line(tmp_path: Pat
 def test_a_format_1_library_that_hangs_hdf5_is_refused_in_one_line(tmp_path: Path, untrusted: Path) -> None:
     root = _store_with(tmp_path, "libraries/grid/default.h5", HANG.read_bytes())
     line = _refused_in_one_line(["library", "show", "grid"], root, root / "libraries/grid/default.h5")
-    assert "still parsing it after" in line
+    # its CPU-time limit; on a machine too loaded to give it that much, the wall-clock limit
+    assert "still parsing it after" in line or "did not finish parsing it within" in line
 
 
 def test_a_damaged_h5_given_to_mdp_import_is_refused_in_one_line(tmp_path: Path, untrusted: Path) -> None:

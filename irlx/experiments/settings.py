@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from irlx.envs.registry import Environment, environment
-from irlx.errors import IrlxError, UsageError, unreadable
+from irlx.errors import IrlxError, UsageError, require_regular, unreadable
 
 NO_TRANSFER = "no-transfer"
 HULL_PREFIX = "hull:"
@@ -137,6 +137,7 @@ def parse_setting(name: str) -> tuple[bool, float, str]:
 
 def read_experiment_file(path: Path, *, fast: bool) -> dict[str, Any]:
     """An experiment file's TOML; one line for a file unreadable, not TOML, or without the ``[fast]`` --fast needs."""
+    require_regular(path, "an experiment file")
     try:
         config = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:

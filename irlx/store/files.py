@@ -25,6 +25,7 @@ import hashlib
 import io
 import os
 import re
+import stat
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -33,7 +34,7 @@ from typing import Any
 import h5py
 
 from irlx import interrupts
-from irlx.errors import IrlxError, LockTimeoutError, StorageError, StoreError, os_refusal
+from irlx.errors import IrlxError, LockTimeoutError, StorageError, StoreError, os_refusal, require_regular
 from irlx.store import trust
 
 #: The format this version writes; it reads every version up to this one.
@@ -94,9 +95,10 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, kind: str, store_
     format-1 store file, checked, is handed to ``upgrade`` (its bytes) to be rewritten in
     format 2. A user's HDF5 file (``store_file=False``) has no irlx header to verify.
     """
+    require_regular(path, "an HDF5 file")
     try:
         with open(path, "rb") as handle:
-            data = handle.read()
+            data = read_regular(handle, path)
     except FileNotFoundError:
         raise StoreError(f"{path}: vanished while being read (removed by another irlx process?)") from None
     except OSError as exc:
@@ -112,6 +114,17 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, kind: str, store_
     if store_file and upgrade is not None and data.startswith(HDF5_SIGNATURE):
         upgrade(data)
     return parse(data, path, read, store_file=store_file)
+
+
+def read_regular(handle: Any, path: Path) -> bytes:
+    """All of an open file, refused first if it is no regular file (a pipe never ends) or past the memory."""
+    from irlx.limits import require_memory
+
+    info = os.fstat(handle.fileno())
+    if not stat.S_ISREG(info.st_mode):
+        raise IrlxError(f"{path}: not a regular file (a device, a pipe or a socket), so not an HDF5 file")
+    require_memory(2.0 * info.st_size, f"{path}: reading its {info.st_size} bytes")
+    return handle.read()
 
 
 def content_key(data: bytes) -> str:

@@ -7,6 +7,8 @@ only as ``.npz`` (the format the extension names); a folder or another extension
 from __future__ import annotations
 
 import math
+import os
+import stat
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -16,7 +18,7 @@ import h5py
 import numpy as np
 import scipy.sparse as sp
 
-from irlx.errors import IrlxError, ModelError
+from irlx.errors import IrlxError, ModelError, require_regular
 from irlx.library import Library
 from irlx.limits import require_memory
 from irlx.model import MDP, check_policy
@@ -45,7 +47,7 @@ def read_model_file(path: str | Path, *, kind: str = "imported") -> MDP:
         if suffix == ".npz":
             arrays = _read_npz(path)
         elif suffix in (".h5", ".hdf5"):
-            with open(path, "rb") as handle:
+            with open_input(path, "a model file") as handle:
                 sealed = handle.read(len(MAGIC)) == MAGIC
             arrays = read_file(path, lambda f: read_model_h5(f, path), kind="import", store_file=sealed)
             if isinstance(arrays, MDP):  # another store's model file: the model itself, kind and params kept
@@ -125,12 +127,17 @@ def open_input(path: Path, what: str) -> Any:
     """``path`` opened to read, or one line saying why not (missing, a folder, unreadable)."""
     if path.is_dir():
         raise IrlxError(f"{path}: a folder, not {what}")
+    require_regular(path, what)
     try:
-        return open(path, "rb")
+        handle = open(path, "rb")  # noqa: SIM115 (the caller's context manager)
     except FileNotFoundError:
         raise IrlxError(f"{path}: no such file") from None
     except OSError as exc:
         raise os_refusal(exc, path, "read it") from None
+    if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
+        handle.close()
+        raise IrlxError(f"{path}: not a regular file (a device, a pipe or a socket), so not {what}")
+    return handle
 
 
 def npy_header(handle: Any, path: Path | str, what: str) -> tuple[tuple[int, ...], np.dtype, int]:
