@@ -29,6 +29,7 @@ from irlx.hull import closest_point
 from irlx.store import Store
 from tests.helpers_reliability import (
     REPO_ROOT,
+    CliOutcome,
     cli_command,
     cli_env,
     edit_store_file,
@@ -229,14 +230,21 @@ def test_an_attribute_that_is_not_an_integer_says_so_without_a_bound(store: Stor
     (["mdp", "import", "m", "{tmp}/pipe.h5"], "a model file"),
     (["mdp", "import", "m", "{tmp}/zero.h5"], "a model file"),
     (["solve", "g", "-w", "1,0,0,0,0", "--start", "{tmp}/pipe.npy"], "a policy (.npy of actions)"),
-], ids=["csv-pipe", "h5-pipe", "h5-device", "start-pipe"])
+    (["experiment", "run", "{tmp}/pipe.toml"], "an experiment file"),
+], ids=["csv-pipe", "h5-pipe", "h5-device", "start-pipe", "experiment-pipe"])
 def test_a_pipe_or_a_device_given_as_a_file_is_refused_without_reading(store: Store, tmp_path: Path,
                                                                        args: list[str], what: str) -> None:
     """A pipe's open would block for ever and /dev/zero never ends: refused from the path's type, in one line."""
-    for name in ("pipe.csv", "pipe.h5", "pipe.npy"):
+    for name in ("pipe.csv", "pipe.h5", "pipe.npy", "pipe.toml"):
         os.mkfifo(tmp_path / name)
     (tmp_path / "zero.h5").symlink_to("/dev/zero")
-    outcome = run_subprocess([a.format(tmp=tmp_path) for a in args], store.root, timeout=60)
+    args = [a.format(tmp=tmp_path) for a in args]
+    if args[0] == "experiment":  # it takes no --store
+        done = subprocess.run(cli_command(args, store.root)[:-2], env=cli_env(), capture_output=True, text=True,
+                              timeout=60, check=False)
+        outcome = CliOutcome(done.returncode, done.stdout, done.stderr)
+    else:
+        outcome = run_subprocess(args, store.root, timeout=60)
     name = Path(args[-1]).name
     assert outcome.exit_code == 2
     assert outcome.stderr.splitlines() == [

@@ -10,6 +10,7 @@ from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedCo
 
 from irlx import api
 from irlx.cli.common import Typer, err, handled, out
+from irlx.errors import require_regular
 
 app = Typer(help="Run the paper's experiments declared in experiments/*.toml.")
 
@@ -32,6 +33,7 @@ def experiment_run(
     Runs go to a local pool of --jobs processes, or with --scheduler to a Dask cluster whose
     workers need only irlx installed; either way this process alone writes runs.jsonl.
     """
+    require_regular(file, "an experiment file")  # a pipe would block its first read for ever
     bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
                    TimeElapsedColumn(), console=err, disable=not err.is_terminal)
     task: list[TaskID] = []
