@@ -165,3 +165,10 @@ def test_env_kwargs_must_be_a_json_object(text) -> None:
     with pytest.raises(ModelError, match="JSON object"):
         parse_env_kwargs(text)
     assert parse_env_kwargs('{"is_slippery": false}') == {"is_slippery": False}
+
+
+def test_resets_past_their_limit_are_refused_before_any_reset() -> None:
+    from irlx.limits import MAX_RESETS
+
+    with pytest.raises(IrlxError, match=rf"--resets {10 * MAX_RESETS} is past its limit of {MAX_RESETS:,}"):
+        gymnasium_model("irlxtest/Chain-v0", resets=10 * MAX_RESETS)

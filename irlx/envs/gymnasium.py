@@ -167,8 +167,8 @@ def initial_distribution(env: gymnasium.Env, n_states: int, *, seed: int, resets
         return alpha, "initial_state_distrib"
     if resets < 1:
         raise ModelError(f"estimating alpha needs at least one reset, got {resets}")
-    check_count(resets, "--resets", MAX_RESETS, "each reset runs the environment once")
     require_memory(8.0 * resets, f"--resets {resets} (one seed word each)")
+    check_count(resets, "--resets", MAX_RESETS, "each reset runs the environment once")
     counts = np.zeros(n_states)
     for reset_seed in np.random.SeedSequence(seed).generate_state(resets):
         state, _ = env.reset(seed=int(reset_seed))
