@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from gymnasium import spaces
 
 from irlx.errors import ModelError
-from irlx.limits import require_memory
+from irlx.limits import MAX_RESETS, check_count, require_memory
 from irlx.model import MDP
 
 FEATURE_KINDS = ("onehot", "tiles")
@@ -168,6 +168,7 @@ def initial_distribution(env: gymnasium.Env, n_states: int, *, seed: int, resets
     if resets < 1:
         raise ModelError(f"estimating alpha needs at least one reset, got {resets}")
     require_memory(8.0 * resets, f"--resets {resets} (one seed word each)")
+    check_count(resets, "--resets", MAX_RESETS, "each reset runs the environment once")
     counts = np.zeros(n_states)
     for reset_seed in np.random.SeedSequence(seed).generate_state(resets):
         state, _ = env.reset(seed=int(reset_seed))
