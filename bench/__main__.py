@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import hardware, solver
+from bench import hardware, sampling, solver
 from bench.memory import GRID_STAGES
 from irlx.envs.gridworld import gridworld
 from irlx.model import MDP
@@ -48,6 +48,7 @@ TARGETS: dict[str, tuple[str, float]] = {
     "sweep_vs_stream": ("<=", 1.5),
     "warm_vs_cold": (">=", 3.0),
     "warm_decision_vs_cold": (">=", 3.0),
+    "rollout_msteps": (">=", 5.0),
     "learning_seconds_on_2_cores": ("<=", 60.0),
     "no_transfer_vs_eps_0.5": (">=", 4.3),
     "learn_peak_rss_mb": ("<=", 500.0),
@@ -72,6 +73,7 @@ NAMES = {
     "sweep_vs_stream": "full backup / stream transition arrays",
     "warm_vs_cold": "cold / warm (start = Evaluation)",
     "warm_decision_vs_cold": "cold / warm Lemma 1 decision (discard)",
+    "rollout_msteps": "rollouts, M steps/s on one core",
     "learning_seconds_on_2_cores": "Table I learning CPU s / 2 cores",
     "no_transfer_vs_eps_0.5": "learning CPU no transfer / eps 0.5",
     "learn_peak_rss_mb": "irlx learn mini-golf peak RSS (MB)",
@@ -91,7 +93,7 @@ NAMES = {
 
 
 #: Figures that are not ratios: printed without an "x".
-UNITLESS = ("learning_seconds_on_2_cores", "learn_peak_rss_mb", "mu_bound",
+UNITLESS = ("learning_seconds_on_2_cores", "learn_peak_rss_mb", "mu_bound", "rollout_msteps",
             *(key for key in TARGETS if key.startswith("scale_")))
 
 
@@ -152,6 +154,8 @@ def solver_figures(mdp: MDP, args: argparse.Namespace, *, peer: bool) -> tuple[d
     ratios["textbook_vi"] = out["textbook"]["ratio"]
     out["hardware"] = hardware.sweep_against_stream(mdp, w, repeats=args.repeats)
     ratios["sweep_vs_stream"] = out["hardware"]["ratio"]
+    out["sampling"] = sampling.rollouts_against_stream(mdp, w, repeats=args.repeats, seed=args.seed)
+    ratios["rollout_msteps"] = out["sampling"]["steps_per_second"] / 1e6
     out["warm_vs_cold"] = solver.warm_against_cold(mdp, w, tol=args.tol, repeats=args.repeats, noise=args.noise,
                                                    rng=rng)
     ratios["warm_vs_cold"] = out["warm_vs_cold"]["ratio"]
@@ -187,7 +191,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                             "build_seconds": built} | ({"size": args.size} if label == "grid" else {})
         result["models"][label] = figures
         for kind in ("peer_as_called", "peer_run", "textbook_vi", "sweep_vs_stream", "warm_vs_cold",
-                     "warm_decision_vs_cold", "mu_bound"):
+                     "warm_decision_vs_cold", "rollout_msteps", "mu_bound"):
             ratios[f"{label}.{kind}"] = found.get(kind)
     if not (args.quick or args.no_learner):
         from bench.learner import table_one
@@ -303,6 +307,13 @@ def _model_lines(label: str, figures: dict[str, Any]) -> list[str]:
                     if hw["factored"] else "")
                  + f" vs copying {hw['bytes'] / 2**20:.1f} MB "
                  f"{hw['stream_median_seconds'] * 1e3:.2f} ms ({hw['copy_bandwidth_gb_s']:.1f} GB/s)")
+    roll = figures["sampling"]
+    lines.append(f"rollouts ({roll['episodes']} x {roll['length']}): {roll['steps_per_second'] / 1e6:.1f} M steps/s, "
+                 f"whole-array search {roll['whole_array_search_steps_per_second'] / 1e6:.1f} M "
+                 f"({roll['speedup_over_whole_array_search']:.1f}x slower, the same draws); copying the "
+                 f"{roll['bytes_per_step']:.0f} B a step reads ({roll['mean_row_entries']:.1f} entries a row) "
+                 f"{roll['copy_bound_steps_per_second'] / 1e6:.0f} M steps/s: {roll['fraction_of_copy_bound']:.2f} "
+                 "of the bound")
     warm = figures["warm_vs_cold"]
     lines.append(f"warm start (Evaluation):  {warm['warm_median_seconds'] * 1e3:9.1f} ms  vs cold "
                  f"{warm['cold_median_seconds'] * 1e3:.1f} ms; from a bare policy "

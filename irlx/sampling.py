@@ -72,32 +72,72 @@ def episode_features(mdp: MDP, trajectories: np.ndarray) -> np.ndarray:
     return np.einsum("it,itk->ik", weights, per_step)
 
 
+#: Steps whose uniforms are drawn in one call: one block of ``STEP_BLOCK x episodes`` numbers at a time
+#: is the same stream as one draw per step, and bounds the memory they take.
+STEP_BLOCK = 64
+
+
 def _rollout(
     mdp: MDP, policies: np.ndarray, components: np.ndarray, length: int, rng: np.random.Generator
 ) -> np.ndarray:
+    """``(episodes, length)`` states: each episode's component acts from a state drawn from ``alpha``.
+
+    Each step draws one uniform ``u`` per episode and takes the first entry of its row ``(s, a)``
+    whose running sum (over the whole CSR data) exceeds ``before + u (end - before)``, where
+    ``before`` is the running sum just ahead of the row and ``end`` the one at its last entry: the
+    successor is ``s'`` with probability ``P(s' | s, a)`` up to rounding. The entry is found by a
+    branchless binary search within the row (a row holds at most a few dozen entries), which reads
+    one or two cache lines of the running sum where a search of the whole array reads a dozen.
+    """
     if length < 1 or components.size < 1:
         raise ModelError(f"need at least one episode of at least one step, got {components.size} x {length}")
-    n = mdp.n_states
-    P = mdp.transitions
+    n, m = mdp.n_states, components.size
     cum = np.cumsum(mdp.alpha)
-    states = np.minimum(np.searchsorted(cum, rng.random(components.size) * cum[-1], side="right"), n - 1)
-    out = np.empty((components.size, length), dtype=np.int64)
+    states = np.minimum(np.searchsorted(cum, rng.random(m) * cum[-1], side="right"), n - 1)
+    out = np.empty((m, length), dtype=np.int64)
     out[:, 0] = states
+    if length == 1:
+        return out
+    P = mdp.transitions
     row_cum = _row_cumsum(mdp)
-    for t in range(1, length):
-        rows = policies[components, states] * n + states
-        lo, hi = P.indptr[rows], P.indptr[rows + 1]
-        # the successor is the first entry of the row whose cumulative probability exceeds u
-        u = rng.random(components.size)
-        before = row_cum[lo] - P.data[lo]
-        targets = before + u * (row_cum[hi - 1] - before)
-        pos = np.searchsorted(row_cum, targets, side="right")
-        pos = np.clip(pos, lo, hi - 1)
-        states = P.indices[pos]
-        out[:, t] = states
+    # per (component, state): the row's first and last entry, the sum ahead of it and its span
+    rows = (policies.astype(np.int64) * n + np.arange(n)).ravel()
+    first, last = P.indptr[rows].astype(np.int64), P.indptr[rows + 1].astype(np.int64) - 1
+    before = row_cum[first] - P.data[first]
+    span = row_cum[last] - before
+    # powers of two summing to at least the widest row's entries before its last: the search's steps
+    steps = [1 << j for j in reversed(range(int((last - first).max()).bit_length()))]
+    at = components.astype(np.int64) * n
+    indices = P.indices
+    for block in range(1, length, STEP_BLOCK):
+        uniforms = rng.random((min(STEP_BLOCK, length - block), m))
+        for t, u in enumerate(uniforms, start=block):
+            i = at + states
+            target = before[i] + u * span[i]
+            pos, end = first[i], last[i]
+            # pos ends at first + the number of the row's entries before its last whose running sum
+            # is <= target: the global searchsorted(side="right") of the target clipped to the row
+            for step in steps:
+                candidate = pos + step
+                pos = np.where((candidate <= end) & (row_cum[candidate - 1] <= target), candidate, pos)
+            states = indices[pos]
+            out[:, t] = states
     return out
 
 
 def _row_cumsum(mdp: MDP) -> np.ndarray:
-    """The global running sum of the CSR data, kept in the model's cache: a row's entries cut it into its CDF."""
-    return planning_cache(mdp).get("row_cumsum", lambda: np.cumsum(mdp.transitions.data))
+    """The global running sum of the CSR data, kept in the model's cache: a row's entries cut it into its CDF.
+
+    Summing non-negative numbers in order, it never decreases, even rounded. It is followed by
+    as many ``+inf`` as the widest row holds, so that a search step past the last row reads no
+    further than the array.
+    """
+    def build() -> np.ndarray:
+        P = mdp.transitions
+        pad = int(np.diff(P.indptr).max()) if P.indptr.size > 1 else 0
+        cum = np.empty(P.data.size + pad + 1)
+        np.cumsum(P.data, out=cum[:P.data.size])
+        cum[P.data.size:] = np.inf
+        return cum
+
+    return planning_cache(mdp).get("row_cumsum", build)

@@ -31,9 +31,12 @@ def test_quick_bench_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert hardware["nnz"] == 9 * neighbours == 9 * 144
     assert hardware["bytes"] in (12 * hardware["nnz"], 16 * hardware["nnz"])  # float64 data + int32/int64 indices
     assert written["models"]["grid"]["warm_vs_cold"]["same_optimum"] is True
+    rollouts = grid["sampling"]
+    assert written["ratios"]["grid.rollout_msteps"] == rollouts["steps_per_second"] / 1e6
+    assert rollouts["bit_identical"] is True and 1.0 < rollouts["mean_row_entries"] <= 9.0
     assert {key.split(".")[-1] for key in written["targets"]} <= set(TARGETS)
     printed = capsys.readouterr().out
-    assert "cold / warm" in printed and "skipped" in printed and "stream" in printed
+    assert "cold / warm" in printed and "skipped" in printed and "stream" in printed and "M steps/s" in printed
 
 
 def test_peer_comparison_on_a_tiny_grid(tmp_path: Path) -> None:

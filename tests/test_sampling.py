@@ -4,12 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from irlx.envs.gridworld import gridworld
 from irlx.errors import ModelError
 from irlx.model import MDP
 from irlx.planning import feature_expectations, mixture_feature_expectations, optimal_policy
-from irlx.sampling import discounts, empirical_feature_expectations, sample_mixture, sample_trajectories
+from irlx.sampling import (
+    STEP_BLOCK,
+    discounts,
+    empirical_feature_expectations,
+    sample_mixture,
+    sample_trajectories,
+)
 from tests.conftest import dense_transitions, random_mdp, unit_l1
 
 #: gamma = 0.9: 0.9^400 ~ 5e-19, far below the Monte-Carlo error, so truncation is negligible
@@ -130,3 +137,99 @@ def test_bad_sampling_arguments(tiny_mdp: MDP) -> None:
         sample_mixture(tiny_mdp, np.stack([policy, policy]), [0.7, 0.7], 5, 5, np.random.default_rng(0))
     with pytest.raises(ModelError):
         empirical_feature_expectations(tiny_mdp, np.zeros((0, 3), dtype=int))
+
+
+def _reference_rollout(mdp: MDP, policies: np.ndarray, components: np.ndarray, length: int,
+                       rng: np.random.Generator) -> np.ndarray:
+    """The sampler as first written: one search of the whole CSR running sum per step, clipped to the row.
+
+    Kept as the reference the row-wise search must reproduce bit for bit (the README's tables were
+    made with it).
+    """
+    n, P = mdp.n_states, mdp.transitions
+    cum = np.cumsum(mdp.alpha)
+    states = np.minimum(np.searchsorted(cum, rng.random(components.size) * cum[-1], side="right"), n - 1)
+    out = np.empty((components.size, length), dtype=np.int64)
+    out[:, 0] = states
+    row_cum = np.cumsum(P.data)
+    for t in range(1, length):
+        rows = policies[components, states] * n + states
+        lo, hi = P.indptr[rows], P.indptr[rows + 1]
+        u = rng.random(components.size)
+        before = row_cum[lo] - P.data[lo]
+        targets = before + u * (row_cum[hi - 1] - before)
+        pos = np.clip(np.searchsorted(row_cum, targets, side="right"), lo, hi - 1)
+        states = P.indices[pos]
+        out[:, t] = states
+    return out
+
+
+def _wide_rows_mdp(seed: int) -> MDP:
+    """Rows of 1 to 40 entries, some of them explicit zeros, so the search takes every number of steps."""
+    rng = np.random.default_rng(seed)
+    n, m = 48, 3
+    P = np.zeros((m, n, n))
+    for a in range(m):
+        for s in range(n):
+            width = int(rng.integers(1, 41))
+            cols = rng.choice(n, size=width, replace=False)
+            P[a, s, cols] = rng.random(width) * (rng.random(width) > 0.1)
+            P[a, s, cols[0]] += 1e-3
+    P /= P.sum(axis=2, keepdims=True)
+    alpha = rng.random(n)
+    return MDP.from_arrays(P, rng.random((n, 2)), alpha / alpha.sum(), 0.9)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_rollouts_are_bit_identical_to_the_whole_array_search(seed: int) -> None:
+    """Same seed, same trajectories as the reference, over step blocks, mixtures and rows of any width."""
+    length = 2 * STEP_BLOCK + 7
+    for mdp in (_wide_rows_mdp(seed), random_mdp(seed, n_states=7, sparsity=0.6), gridworld(12, seed=seed)):
+        rng = np.random.default_rng(seed)
+        policy = rng.integers(mdp.n_actions, size=mdp.n_states)
+        got = sample_trajectories(mdp, policy, 300, length, np.random.default_rng(seed + 10))
+        want = _reference_rollout(mdp, policy[None, :], np.zeros(300, dtype=np.int64), length,
+                                  np.random.default_rng(seed + 10))
+        np.testing.assert_array_equal(got, want)
+        policies = rng.integers(mdp.n_actions, size=(3, mdp.n_states))
+        got, components = sample_mixture(mdp, policies, [0.5, 0.2, 0.3], 200, length,
+                                          np.random.default_rng(seed + 20))
+        reference_rng = np.random.default_rng(seed + 20)
+        reference_components = reference_rng.choice(3, size=200, p=np.array([0.5, 0.2, 0.3]))
+        np.testing.assert_array_equal(components, reference_components)
+        np.testing.assert_array_equal(got, _reference_rollout(mdp, policies, components, length, reference_rng))
+
+
+def test_rollouts_leave_the_stream_where_the_reference_does() -> None:
+    """Drawn in blocks of steps, the uniforms are the same numbers as one draw per step: what follows is too."""
+    mdp = gridworld(6, seed=2)
+    policy = np.zeros(mdp.n_states, dtype=np.int64)
+    ours, reference = np.random.default_rng(3), np.random.default_rng(3)
+    sample_trajectories(mdp, policy, 17, STEP_BLOCK + 3, ours)
+    _reference_rollout(mdp, policy[None, :], np.zeros(17, dtype=np.int64), STEP_BLOCK + 3, reference)
+    assert ours.random() == reference.random()
+
+
+def test_successor_counts_fit_the_transition_rows() -> None:
+    """One step from every (state, action) of a tiny model: chi-square of the successor counts against P."""
+    mdp = _wide_rows_mdp(5)
+    P = dense_transitions(mdp)
+    starts = np.arange(mdp.n_states)
+    alpha = np.zeros(mdp.n_states)
+    p_values = []
+    for state in starts[:12]:
+        alpha[:] = 0.0
+        alpha[state] = 1.0
+        one = MDP.from_arrays(mdp.transitions, mdp.features, alpha, mdp.gamma)
+        for action in range(mdp.n_actions):
+            policy = np.full(mdp.n_states, action)
+            traj = sample_trajectories(one, policy, 4000, 2, np.random.default_rng(100 * state + action))
+            counts = np.bincount(traj[:, 1], minlength=mdp.n_states)
+            row = P[action, state]
+            assert np.all(counts[row == 0] == 0)
+            support = row > 0
+            if support.sum() > 1:
+                p_values.append(stats.chisquare(counts[support], 4000 * row[support]).pvalue)
+    # 36 independent tests: under the null their p-values are uniform; none should be tiny
+    assert min(p_values) > 1e-4
+    assert stats.kstest(p_values, "uniform").pvalue > 1e-3
