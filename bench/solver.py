@@ -173,24 +173,30 @@ def warm_against_cold(
     """Solves of ``w`` warm-started from the optimum of a nearby weight, against cold solves.
 
     Each repetition draws a fresh nearby weight; its optimal policy and exact evaluation
-    are prepared untimed (the learner has them from its library). Timed: a cold solve,
-    a warm solve from the :class:`Evaluation` (a free start) and one from the bare policy
-    (which pays one exact evaluation first). Also timed: the certified evaluation of the optimum
-    alone (:func:`ending_evaluation`, by the route the model's solves take), which every solve
-    ends with unless its start is already the optimum; ``cold / exact`` is therefore the most a
-    start that is not the optimum can gain while ``mu`` stays exact.
+    are prepared untimed (the learner has them from its library). Timed twice, alternating, the
+    faster of each kept: a cold solve and a warm solve from the :class:`Evaluation` (a free
+    start); once, a solve from the bare policy (which pays one exact evaluation first). The
+    ratio is the median over the weights of cold / warm, printed beside the least. Also timed:
+    the certified evaluation of the optimum alone (:func:`ending_evaluation`, by the route the
+    model's solves take), which every solve ends with unless its start is already the optimum;
+    ``cold / exact`` is therefore the most a start that is not the optimum can gain while ``mu``
+    stays exact.
     """
-    cold, warm, warm_policy, exact, checks, bounds = [], [], [], [], [], []
+    cold, warm, warm_policy, exact, checks, bounds, started = [], [], [], [], [], [], []
     routes: set[str] = set()
     iterations: dict[str, list[int]] = {"cold": [], "warm": []}
     for _ in range(repeats):
         start = evaluate(mdp, optimal_policy(mdp, nearby_weight(w, rng, noise), tol=tol).policy)
-        began = time.perf_counter()
-        c = optimal_policy(mdp, w, tol=tol)
-        cold.append(time.perf_counter() - began)
-        began = time.perf_counter()
-        h = optimal_policy(mdp, w, tol=tol, start=start)
-        warm.append(time.perf_counter() - began)
+        pair: dict[str, list[float]] = {"cold": [], "warm": []}
+        for _ in range(2):
+            began = time.perf_counter()
+            c = optimal_policy(mdp, w, tol=tol)
+            pair["cold"].append(time.perf_counter() - began)
+            began = time.perf_counter()
+            h = optimal_policy(mdp, w, tol=tol, start=start)
+            pair["warm"].append(time.perf_counter() - began)
+        cold.append(min(pair["cold"]))
+        warm.append(min(pair["warm"]))
         began = time.perf_counter()
         p = optimal_policy(mdp, w, tol=tol, start=start.policy)
         warm_policy.append(time.perf_counter() - began)
@@ -199,11 +205,13 @@ def warm_against_cold(
         routes.add(route)
         iterations["cold"].append(c.iterations)
         iterations["warm"].append(h.iterations)
+        started.append(h.started_from)
         checks.append(bool(np.array_equal(c.policy, h.policy) and np.array_equal(c.policy, p.policy)))
         checks[-1] &= abs(c.value - h.value) <= 1e-9
         bounds += [c.mu_bound, h.mu_bound, p.mu_bound]
     cold_m, warm_m, warm_p = statistics.median(cold), statistics.median(warm), statistics.median(warm_policy)
     exact_m = statistics.median(exact)
+    ratios = [c / h for c, h in zip(cold, warm, strict=True)]
     return {
         "noise": noise,
         "exact_evaluation_median_seconds": exact_m,
@@ -212,10 +220,13 @@ def warm_against_cold(
         "cold_median_seconds": cold_m,
         "warm_median_seconds": warm_m,
         "warm_from_policy_median_seconds": warm_p,
-        "ratio": cold_m / warm_m,
+        "ratios": ratios,
+        "ratio": statistics.median(ratios),
+        "least_ratio": min(ratios),
         "ratio_from_policy": cold_m / warm_p,
         "cold_iterations": iterations["cold"],
         "warm_iterations": iterations["warm"],
+        "started_from": started,
         "same_optimum": all(checks),
         "mu_bound_max": max(bounds),
     }

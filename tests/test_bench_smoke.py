@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import statistics
 from pathlib import Path
 
 import pytest
@@ -21,7 +22,8 @@ def test_quick_bench_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixtur
     # each ratio is the one of the medians it reports (times cannot be asserted; their arithmetic can)
     grid = written["models"]["grid"]
     warm, hardware = grid["warm_vs_cold"], grid["hardware"]
-    assert written["ratios"]["grid.warm_vs_cold"] == warm["cold_median_seconds"] / warm["warm_median_seconds"]
+    assert written["ratios"]["grid.warm_vs_cold"] == statistics.median(warm["ratios"])
+    assert written["ratios"]["grid.warm_vs_cold_least"] == min(warm["ratios"]) <= statistics.median(warm["ratios"])
     assert written["ratios"]["grid.sweep_vs_stream"] == (hardware["sweep_median_seconds"]
                                                           / hardware["stream_median_seconds"])
     # the streamed operator is the grid's transitions without self-loops: on a 5 x 5 grid every

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import irlx.planning.operator as operator_module
+from irlx.envs.gridworld import gridworld
 from irlx.model import MDP
 from irlx.planning import (
     bellman_operator,
@@ -17,7 +18,9 @@ from irlx.planning import (
     mixture_feature_expectations,
     occupancy,
     optimal_policy,
+    optimal_policy_above,
     planning_cache,
+    policy_iteration,
     policy_value,
 )
 from tests.conftest import (
@@ -104,8 +107,46 @@ def test_warm_start_from_the_optimum_takes_one_improvement(tiny_mdp: MDP) -> Non
     w = _weights(0, tiny_mdp.n_features)
     cold = optimal_policy(tiny_mdp, w)
     warm = optimal_policy(tiny_mdp, w, start=evaluate(tiny_mdp, cold.policy))
-    assert warm.iterations == 1 and warm.sweeps == 0
+    assert warm.iterations == 1 and warm.sweeps == 0 and warm.started_from == "start"
     np.testing.assert_array_equal(warm.policy, cold.policy)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_a_far_start_is_judged_by_the_dense_improvement_test(seed: int) -> None:
+    """The search starts cold exactly when policy iteration would change more than FAR_START of the states.
+
+    The fraction is computed here from dense arrays: ``V_pi`` by a dense solve, ``Q = R + gamma P V_pi``.
+    """
+    mdp = random_mdp(seed, n_states=8, n_actions=4)
+    rng = np.random.default_rng(seed)
+    w = _weights(seed, mdp.n_features)
+    cold = optimal_policy(mdp, w)
+    start = cold.policy.copy()  # the optimum with 0 to 4 states acting at random: near and far starts
+    moved = rng.choice(mdp.n_states, size=seed % 5, replace=False)
+    start[moved] = rng.integers(mdp.n_actions, size=moved.size)
+    reward = mdp.features @ w
+    q = reward[None, :] + mdp.gamma * dense_transitions(mdp) @ dense_state_values(mdp, start, w)
+    noise = policy_iteration.NOISE_TOL * np.abs(reward).max() / (1.0 - mdp.gamma)
+    changed = np.mean(q.max(axis=0) > q[start, np.arange(mdp.n_states)] + noise)
+    warm = optimal_policy(mdp, w, start=evaluate(mdp, start))
+    assert warm.started_from == ("far-start" if changed > policy_iteration.FAR_START else "start")
+    np.testing.assert_array_equal(warm.policy, cold.policy)
+    np.testing.assert_allclose(warm.mu, cold.mu, atol=1e-10)
+    # Lemma 1's decision keeps the start whatever its distance: its bounds need iterates rising from below
+    above = optimal_policy_above(mdp, w, cold.value - 1.0, start=evaluate(mdp, start))
+    assert above is not None and above.started_from == "start"
+
+
+def test_far_and_near_starts_both_occur_on_a_grid() -> None:
+    """A nearby weight's optimum is near (kept), a random policy is far (dropped): the rule is not one-sided."""
+    mdp = gridworld(20, seed=4)
+    rng = np.random.default_rng(4)
+    w = _weights(4, mdp.n_features)
+    near = optimal_policy(mdp, unit_l1(w + rng.normal(0.0, 0.02, size=w.shape)))
+    assert optimal_policy(mdp, w, start=near).started_from == "start"
+    far = optimal_policy(mdp, w, start=rng.integers(mdp.n_actions, size=mdp.n_states))
+    assert far.started_from == "far-start"
+    assert optimal_policy(mdp, w).started_from == "cold"
 
 
 def _identical_actions_mdp(n_states: int = 5, n_actions: int = 4) -> MDP:

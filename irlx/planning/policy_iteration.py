@@ -13,9 +13,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from irlx.errors import SolverError
 from irlx.model import MDP, check_weights
+from irlx.planning.cache import planning_cache
 from irlx.planning.certified import Certificate, PolicySystems, model_mu_tol, sweeps_first
 from irlx.planning.evaluation import Evaluation, certified_mu, state_mu_of
 from irlx.planning.operator import bellman_operator
@@ -37,6 +39,11 @@ NOISE_TOL = 1e-10
 #: A policy's values, when swept rather than factorised, are certified to this fraction of the noise width: the
 #: optimality test then decides as it would on the exact values, barring gaps within a hundredth of that width.
 VALUE_TOL = 1e-2
+#: A warm start whose policy the first improvement would change in more than this fraction of the states is far
+#: from the new optimum, and the search starts cold instead (docs/planning.md, "Warm or cold").
+FAR_START = 0.15
+#: About this many states, evenly spaced, estimate that fraction: the probe costs about this over N of a backup.
+PROBE_STATES = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +65,9 @@ class Solution:
     seconds: float
     mu_bound: float = float("nan")
     certificate: Certificate | None = None
+    #: where the search began: ``"cold"``, ``"start"`` (the given start's values) or ``"far-start"`` (a start
+    #: judged far from the optimum, so cold)
+    started_from: str = "cold"
     occupancy: np.ndarray | None = field(default=None, repr=False)
     _state_mu: np.ndarray | None = field(default=None, repr=False)
     _systems: PolicySystems | None = field(default=None, repr=False)
@@ -193,6 +203,9 @@ class _Search:
         else:
             self.exact = self.evaluated(start, guess=None)
             self.values = self.exact.values
+        self.started_from = "cold" if start is None else "start"
+        if self.exact is not None and floor is None and far_start(mdp, self.reward, self.exact, self.noise):
+            self.exact, self.values, self.started_from = None, self.reward / (1.0 - mdp.gamma), "far-start"
         self.threshold = tol * (1.0 - mdp.gamma) / mdp.gamma
         self.lookahead = mdp.gamma / (1.0 - mdp.gamma)
         self.iterations = self.sweeps = 0
@@ -310,10 +323,32 @@ class _Search:
             seconds=time.perf_counter() - self.began,
             mu_bound=bound,
             certificate=certificate,
+            started_from=self.started_from,
             occupancy=d,
             _state_mu=state_mu,
             _systems=None if state_mu is not None else systems,
         )
+
+
+def far_start(mdp: MDP, reward: np.ndarray, exact: _Exact, noise: float) -> bool:
+    """Whether the first improvement from ``exact`` would change more than ``FAR_START`` of the states.
+
+    Policy iteration's test on evenly spaced states (:func:`start_probe`): at an exact value an action
+    gains in the plain backup ``R + gamma P V`` exactly where it gains in the self-loop-eliminated one.
+    """
+    states, rows = planning_cache(mdp).get("start_probe", lambda: start_probe(mdp))
+    q = np.tile(reward[states], mdp.n_actions) + mdp.gamma * (rows @ exact.values)
+    q = q.reshape(mdp.n_actions, states.size)
+    gains = q.max(axis=0) - q[exact.policy[states], np.arange(states.size)]
+    return int(np.count_nonzero(gains > noise)) > FAR_START * states.size
+
+
+def start_probe(mdp: MDP) -> tuple[np.ndarray, sp.csr_matrix]:
+    """About ``PROBE_STATES`` evenly spaced states and their stacked rows of ``P``, row ``a n + i`` for state ``i``."""
+    n = mdp.n_states
+    states = np.arange(0, n, max(1, n // PROBE_STATES))
+    rows = (np.arange(mdp.n_actions)[:, None] * n + states[None, :]).ravel()
+    return states, mdp.transitions[rows]
 
 
 def first_max(q: np.ndarray, best: np.ndarray) -> np.ndarray:
