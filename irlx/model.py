@@ -99,8 +99,9 @@ class MDP:
         h = hashlib.sha256()
         P = self.transitions
         h.update(json.dumps([list(P.shape), list(self.features.shape)]).encode())
-        for array in (P.indptr.astype(np.int64), P.indices.astype(np.int64), P.data, self.features, self.alpha):
-            h.update(np.ascontiguousarray(array).tobytes())
+        for array in (P.indptr.astype(np.int64, copy=False), P.indices.astype(np.int64, copy=False), P.data,
+                      self.features, self.alpha):
+            h.update(np.ascontiguousarray(array))  # its bytes in C order, as tobytes() gives them, without a copy
         h.update(np.float64(self.gamma).tobytes())
         return h.hexdigest()[:16]
 

@@ -174,3 +174,22 @@ def test_a_gamma_whose_rounding_alone_exceeds_the_tolerance_is_refused_saying_so
     with pytest.raises(SolverError, match="rounding of double precision alone"):
         optimal_policy(mdp, np.array([1.0, 0, 0, 0, 0]))
     assert optimal_policy(mdp, np.array([1.0, 0, 0, 0, 0]), mu_tol=1e-8).mu_bound <= 1e-8
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_union_pattern_counts_each_successor_once(seed: int) -> None:
+    """Against every stacked (state, successor) pair made unique by numpy: the same pattern, stored zeros too."""
+    from irlx.planning.certified import union_pattern
+
+    base = random_mdp(seed, n_states=9, n_actions=4, sparsity=0.7)
+    P = base.transitions.copy()
+    largest = np.maximum.reduceat(P.data, P.indptr[:-1]).repeat(np.diff(P.indptr))
+    P.data[(np.arange(P.nnz) % 3 == 0) & (P.data < largest)] = 0.0  # stored zeros count: the bound is over the pattern
+    P.data /= np.asarray(P.sum(axis=1)).ravel().repeat(np.diff(P.indptr))
+    assert np.count_nonzero(P.data == 0.0) > 0
+    mdp = MDP(P, base.features, base.alpha, base.gamma)
+    stacked = mdp.transitions.tocoo()
+    pairs = np.unique((stacked.row % mdp.n_states) * mdp.n_states + stacked.col)
+    union = union_pattern(mdp)
+    got = np.repeat(np.arange(mdp.n_states), np.diff(union.indptr)) * mdp.n_states + union.indices
+    np.testing.assert_array_equal(np.sort(got), pairs)

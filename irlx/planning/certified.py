@@ -95,15 +95,28 @@ def mu_rounding_floor(mdp: MDP) -> float:
     """
     gamma = mdp.gamma
     n = mdp.n_states
-    stacked = mdp.transitions.tocoo()  # row a*N + s, column s'
-    pairs = np.unique((stacked.row.astype(np.int64) % n) * n + stacked.col)  # each (s, s') once, whatever a
-    width = int(np.max(np.bincount(pairs % n, minlength=n), initial=0)) + 2
+    width = int(np.max(np.bincount(union_pattern(mdp).indices, minlength=n), initial=0)) + 2
     n_u = width * _EPS
     mass = 1.0 / (1.0 - gamma)
     absolute = n_u / (1.0 - n_u) * (1.0 + (1.0 + gamma) * mass) / (1.0 - gamma)
     rows = mdp.features.sum(axis=1)
     mean = float(rows.mean()) * mass
     return float(rows.max()) * absolute / mean if mean > 0 else math.inf
+
+
+def union_pattern(mdp: MDP) -> sp.csr_matrix:
+    """``(N, N)``: an entry ``(s, s')`` wherever some action moves ``s`` to ``s'`` (stored zeros too), each once.
+
+    Summed one action's block at a time, so that it takes memory for the union, not for every stacked entry.
+    """
+    P, n = mdp.transitions, mdp.n_states
+    union = sp.csr_matrix((n, n), dtype=np.int32)
+    for a in range(mdp.n_actions):
+        lo, hi = P.indptr[a * n], P.indptr[(a + 1) * n]
+        indptr = P.indptr[a * n:(a + 1) * n + 1] - lo
+        block = sp.csr_matrix((np.ones(hi - lo, dtype=np.int32), P.indices[lo:hi], indptr), shape=(n, n))
+        union = union + block  # ones: no sum is zero, so no entry drops out
+    return union
 
 
 def sweeps_first(mdp: MDP) -> bool:

@@ -129,19 +129,55 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, store_file: bool 
 
 # ---- atomic writes -----------------------------------------------------------------------
 def write_store_file(path: Path, write: Callable[[h5py.File], None], *, replace: bool = True) -> None:
-    """Build the HDF5 file in memory, seal it, write it atomically over (or, without ``replace``, beside) ``path``."""
-    buffer = io.BytesIO()
-    try:
-        with h5py.File(buffer, "w", userblock_size=USER_BLOCK) as f:
-            write(f)
-    except IrlxError:
-        raise
-    except Exception as exc:  # the store's boundary: h5py refuses some content with many types
-        detail = " ".join(str(exc).split())[:200]
-        raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") from None
-    image = seal(buffer.getbuffer())
-    del buffer
-    atomic_write_bytes(path, lambda handle: handle.write(image), replace=replace)
+    """Write the HDF5 file into a temporary beside ``path``, seal it there, move it over (or beside) ``path``.
+
+    The arrays go from memory into the file once: no image of the file is held in memory, and the
+    digest is streamed from the written body in blocks before the header goes into the user block.
+    """
+    def make(tmp: Path) -> None:
+        try:
+            with h5py.File(tmp, "x", userblock_size=USER_BLOCK) as f:
+                write(f)
+        except IrlxError:
+            raise
+        except Exception as exc:  # the store's boundary: h5py refuses some content with many types
+            refusal = _os_error(exc)
+            if refusal is not None:
+                raise refusal from None  # the disk, not the content: atomic_write names the reason
+            detail = " ".join(str(exc).split())[:200]
+            raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") \
+                from None
+        with open(tmp, "r+b") as handle:
+            handle.write(_sealed_header(handle))
+
+    atomic_write(path, make, replace=replace)
+
+
+#: Bytes read at a time while the digest of a written file is computed.
+_DIGEST_BLOCK = 1 << 22
+
+
+def _sealed_header(handle: Any) -> bytes:
+    """irlx's user block for the open file ``handle`` (HDF5 after the block), its digest streamed; at offset 0."""
+    claim = MAGIC + f"format {FORMAT_VERSION}\n".encode()
+    digest = hashlib.sha256(claim)
+    handle.seek(USER_BLOCK)
+    block = bytearray(_DIGEST_BLOCK)
+    while count := handle.readinto(block):
+        digest.update(memoryview(block)[:count])
+    handle.seek(0)
+    return (claim + f"sha256 {digest.hexdigest()}\n".encode()).ljust(USER_BLOCK, b"\0")
+
+
+def _os_error(exc: BaseException) -> OSError | None:
+    """The operating system's refusal behind an h5py write error (a full disk, a quota), if it names one."""
+    if isinstance(exc, OSError) and exc.errno in _REASONS:
+        return exc
+    found = re.search(r"errno = (\d+)", str(exc))
+    if found is not None and int(found[1]) in _REASONS:
+        number = int(found[1])
+        return OSError(number, os.strerror(number))
+    return None
 
 
 def atomic_write_bytes(path: Path, fill: Callable[[Any], Any], *, replace: bool = True,
