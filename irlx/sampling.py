@@ -8,6 +8,8 @@ episodes advancing together; a mixed policy picks its component once per episode
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from irlx.errors import ModelError
@@ -77,23 +79,61 @@ def episode_features(mdp: MDP, trajectories: np.ndarray) -> np.ndarray:
 STEP_BLOCK = 64
 
 
+def sample_each(
+    mdp: MDP,
+    policies: np.ndarray,
+    n_episodes: int,
+    length: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """``(policies, n_episodes, length)``: what :func:`sample_trajectories` draws for each policy in turn, at once.
+
+    The same numbers from ``rng`` as that many calls one after another (each takes its episodes'
+    first uniforms, then one per episode and step, in order), so the same trajectories bit for
+    bit; all episodes advance together, which costs far less than many rollouts of a few episodes.
+    """
+    policies = np.atleast_2d(np.asarray(policies))
+    for policy in policies:
+        check_policy(mdp, policy)
+    if length < 1 or n_episodes < 1:
+        raise ModelError(f"need at least one episode of at least one step, got {n_episodes} x {length}")
+    uniforms = rng.random((policies.shape[0], length, n_episodes))
+    components = np.repeat(np.arange(policies.shape[0]), n_episodes)
+    steps = (uniforms[:, t].ravel() for t in range(1, length))
+    out = _walk(mdp, policies.astype(np.int64), components, uniforms[:, 0].ravel(), length, steps)
+    return out.reshape(policies.shape[0], n_episodes, length)
+
+
 def _rollout(
     mdp: MDP, policies: np.ndarray, components: np.ndarray, length: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """``(episodes, length)`` states: each episode's component acts from a state drawn from ``alpha``.
-
-    Each step draws one uniform ``u`` per episode and takes the first entry of its row ``(s, a)``
-    whose running sum (over the whole CSR data) exceeds ``before + u (end - before)``, where
-    ``before`` is the running sum just ahead of the row and ``end`` the one at its last entry: the
-    successor is ``s'`` with probability ``P(s' | s, a)`` up to rounding. The entry is found by a
-    branchless binary search within the row (a row holds at most a few dozen entries), which reads
-    one or two cache lines of the running sum where a search of the whole array reads a dozen.
-    """
+    """``(episodes, length)`` states: each episode's component acts from a state drawn from ``alpha``."""
     if length < 1 or components.size < 1:
         raise ModelError(f"need at least one episode of at least one step, got {components.size} x {length}")
+    m = components.size
+    first = rng.random(m)
+
+    def steps() -> Iterator[np.ndarray]:
+        for block in range(1, length, STEP_BLOCK):
+            yield from rng.random((min(STEP_BLOCK, length - block), m))
+
+    return _walk(mdp, policies, components, first, length, steps())
+
+
+def _walk(mdp: MDP, policies: np.ndarray, components: np.ndarray, first: np.ndarray, length: int,
+          steps: Iterator[np.ndarray]) -> np.ndarray:
+    """The rollout of ``components`` from the uniforms ``first`` (the start states) and ``steps`` (one per step).
+
+    Each step takes the first entry of the episode's row ``(s, a)`` whose running sum (over the
+    whole CSR data) exceeds ``before + u (end - before)``, where ``before`` is the running sum just
+    ahead of the row and ``end`` the one at its last entry: the successor is ``s'`` with probability
+    ``P(s' | s, a)`` up to rounding. The entry is found by a branchless binary search within the
+    row (a row holds at most a few dozen entries), which reads one or two cache lines of the running
+    sum where a search of the whole array reads a dozen (docs/planning.md, "Sampling").
+    """
     n, m = mdp.n_states, components.size
     cum = np.cumsum(mdp.alpha)
-    states = np.minimum(np.searchsorted(cum, rng.random(m) * cum[-1], side="right"), n - 1)
+    states = np.minimum(np.searchsorted(cum, first * cum[-1], side="right"), n - 1)
     out = np.empty((m, length), dtype=np.int64)
     out[:, 0] = states
     if length == 1:
@@ -102,26 +142,24 @@ def _rollout(
     row_cum = _row_cumsum(mdp)
     # per (component, state): the row's first and last entry, the sum ahead of it and its span
     rows = (policies.astype(np.int64) * n + np.arange(n)).ravel()
-    first, last = P.indptr[rows].astype(np.int64), P.indptr[rows + 1].astype(np.int64) - 1
-    before = row_cum[first] - P.data[first]
+    start, last = P.indptr[rows].astype(np.int64), P.indptr[rows + 1].astype(np.int64) - 1
+    before = row_cum[start] - P.data[start]
     span = row_cum[last] - before
     # powers of two summing to at least the widest row's entries before its last: the search's steps
-    steps = [1 << j for j in reversed(range(int((last - first).max()).bit_length()))]
+    powers = [1 << j for j in reversed(range(int((last - start).max()).bit_length()))]
     at = components.astype(np.int64) * n
     indices = P.indices
-    for block in range(1, length, STEP_BLOCK):
-        uniforms = rng.random((min(STEP_BLOCK, length - block), m))
-        for t, u in enumerate(uniforms, start=block):
-            i = at + states
-            target = before[i] + u * span[i]
-            pos, end = first[i], last[i]
-            # pos ends at first + the number of the row's entries before its last whose running sum
-            # is <= target: the global searchsorted(side="right") of the target clipped to the row
-            for step in steps:
-                candidate = pos + step
-                pos = np.where((candidate <= end) & (row_cum[candidate - 1] <= target), candidate, pos)
-            states = indices[pos]
-            out[:, t] = states
+    for t, u in enumerate(steps, start=1):
+        i = at + states
+        target = before[i] + u * span[i]
+        pos, end = start[i], last[i]
+        # pos ends at start + the number of the row's entries before its last whose running sum
+        # is <= target: the global searchsorted(side="right") of the target clipped to the row
+        for power in powers:
+            candidate = pos + power
+            pos = np.where((candidate <= end) & (row_cum[candidate - 1] <= target), candidate, pos)
+        states = indices[pos]
+        out[:, t] = states
     return out
 
 

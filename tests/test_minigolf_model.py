@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -208,3 +209,30 @@ def test_hole_features_follow_the_field_scale(field: Field) -> None:
     plain = features(dataclasses.replace(field, hole_scale=None))
     np.testing.assert_allclose(plain[:, 10], distance / distance.max())
     assert plain.min() >= 0 and np.all(plain.max(axis=0) == 1.0)
+
+
+def test_an_experiment_builds_its_model_once_and_hands_each_unit_a_fresh_cache(tmp_path: Path) -> None:
+    """Every repetition plays the same model: the second build shares the arrays, not the planning cache."""
+    from irlx.envs.registry import ENVIRONMENTS, GolfModel
+    from irlx.planning import optimal_policy, planning_cache
+
+    text = PAPER_FIELD.read_text().replace("noise_samples = 16", "noise_samples = 2")
+    (tmp_path / "field.toml").write_text(text)
+    env, model = ENVIRONMENTS["minigolf"], GolfModel(field="field.toml")
+    reads: list[str] = []
+
+    def read(path: Path) -> str:
+        reads.append(path.name)
+        return path.read_text()
+
+    first = env.build(model, tmp_path, 2013, read)
+    w = np.full(first.mdp.n_features, 1.0 / first.mdp.n_features)
+    optimal_policy(first.mdp, w)
+    second = env.build(model, tmp_path, 2014, read)
+    assert second.mdp is not first.mdp and second.mdp.transitions is first.mdp.transitions
+    assert planning_cache(first.mdp).entries and not planning_cache(second.mdp).entries
+    fresh = build_minigolf(parse_field(text, source="field.toml"))
+    assert second.mdp.fingerprint == fresh.fingerprint
+    assert reads == ["field.toml", "field.toml"]  # the file is read each time: an edited field is rebuilt
+    (tmp_path / "field.toml").write_text(text.replace("noise_samples = 2", "noise_samples = 3"))
+    assert env.build(model, tmp_path, 2015, read).mdp.fingerprint != fresh.fingerprint

@@ -14,6 +14,7 @@ from irlx.sampling import (
     STEP_BLOCK,
     discounts,
     empirical_feature_expectations,
+    sample_each,
     sample_mixture,
     sample_trajectories,
 )
@@ -233,3 +234,15 @@ def test_successor_counts_fit_the_transition_rows() -> None:
     # 36 independent tests: under the null their p-values are uniform; none should be tiny
     assert min(p_values) > 1e-4
     assert stats.kstest(p_values, "uniform").pvalue > 1e-3
+
+
+def test_sample_each_is_the_same_as_one_call_per_policy() -> None:
+    """One rollout of every policy's episodes draws what consecutive calls draw, and leaves the stream there too."""
+    mdp = _wide_rows_mdp(7)
+    rng = np.random.default_rng(7)
+    policies = rng.integers(mdp.n_actions, size=(4, mdp.n_states))
+    together, apart = np.random.default_rng(8), np.random.default_rng(8)
+    got = sample_each(mdp, policies, 30, STEP_BLOCK + 5, together)
+    want = np.stack([sample_trajectories(mdp, p, 30, STEP_BLOCK + 5, apart) for p in policies])
+    np.testing.assert_array_equal(got, want)
+    assert together.random() == apart.random()

@@ -9,6 +9,7 @@ an adapter registered in :data:`ENVIRONMENTS`. See docs/experiments.md.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,9 @@ from irlx.envs.minigolf.experts import DEFAULT_MAX_CANDIDATES, DEFAULT_MIN_SHARE
 from irlx.errors import UsageError
 from irlx.model import MDP
 from irlx.planning import optimal_policy
+
+#: The last mini-golf model built in this process, by (field text, field name, gamma, seed).
+_GOLF_MODELS: dict[tuple[str, str, float, int], tuple[MDP, Any]] = {}
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,8 +164,15 @@ class MiniGolf:
         from irlx.envs.minigolf import build_minigolf, parse_field
 
         path = base_dir / model.field
-        field = parse_field(read(path), source=path.name)  # as load_field names it
-        return Built(build_minigolf(field, gamma=model.gamma, seed=model.seed), field)
+        text = read(path)
+        key = (text, path.name, model.gamma, model.seed)
+        if key not in _GOLF_MODELS:  # every repetition plays the same model: simulate its shots once a process
+            field = parse_field(text, source=path.name)  # as load_field names it
+            _GOLF_MODELS.clear()
+            _GOLF_MODELS[key] = (build_minigolf(field, gamma=model.gamma, seed=model.seed), field)
+        mdp, field = _GOLF_MODELS[key]
+        # a copy shares the frozen arrays but not the planning cache: each unit solves as on a fresh build
+        return Built(copy.copy(mdp), field)
 
     def experts(self, built: Built, experts: GolfExperts, length: int,
                 rng: np.random.Generator) -> list[ExpertStrategy]:

@@ -18,7 +18,7 @@ from irlx.envs.minigolf.model import field_of, hole_cells
 from irlx.errors import IrlxError
 from irlx.model import MDP
 from irlx.planning import optimal_policy
-from irlx.sampling import sample_mixture, sample_trajectories
+from irlx.sampling import sample_each, sample_mixture, sample_trajectories
 from irlx.streams import DEMOS, EXPERTS, stream
 
 
@@ -101,8 +101,9 @@ def hole_experts(
                                              mdp.n_features))
         batch /= np.abs(batch).sum(axis=1, keepdims=True)
         batch_solutions = [optimal_policy(mdp, w) for w in batch]
-        batch_counts = np.array([sink_counts(field, sample_trajectories(mdp, s.policy, episodes, length, rng))
-                                 for s in batch_solutions])
+        # every candidate's episodes in one rollout: the draws of one sample_trajectories call each, in turn
+        played = sample_each(mdp, np.array([s.policy for s in batch_solutions]), episodes, length, rng)
+        batch_counts = np.array([sink_counts(field, trajectories) for trajectories in played])
         weights = np.vstack([weights, batch])
         solutions += batch_solutions
         counts = np.vstack([counts, batch_counts])
