@@ -61,6 +61,9 @@ TARGETS: dict[str, tuple[str, float]] = {
     "scale_2000_build_peak_gb": ("<=", 16.0),
     "scale_2000_solve_seconds": ("<=", 300.0),
     "scale_2000_solve_peak_gb": ("<=", 16.0),
+    "scale_1000_create_vs_build_cpu": ("<=", 2.0),
+    "scale_1000_create_vs_build_peak": ("<=", 2.0),
+    "scale_1000_cli_solve_peak_gb": ("<=", 4.0),
     "scale_learn_500_seconds": ("<=", 300.0),
     "scale_learn_500_peak_gb": ("<=", 4.0),
     "scale_mu_bound": ("<=", 1e-10),
@@ -87,6 +90,9 @@ NAMES = {
     "scale_2000_build_peak_gb": "grid 2000x2000 build peak RSS, GB",
     "scale_2000_solve_seconds": "grid 2000x2000 solve with mu, s",
     "scale_2000_solve_peak_gb": "grid 2000x2000 solve peak RSS, GB",
+    "scale_1000_create_vs_build_cpu": "irlx mdp create 1000x1000 / in-process build, CPU",
+    "scale_1000_create_vs_build_peak": "irlx mdp create 1000x1000 / in-process build, peak RSS",
+    "scale_1000_cli_solve_peak_gb": "irlx solve 1000x1000 peak RSS, GB",
     "scale_learn_500_seconds": "learn 5 strategies 500x500 hull, s",
     "scale_learn_500_peak_gb": "learn 5 strategies 500x500 peak RSS, GB",
     "scale_mu_bound": "scale runs: largest relative error of mu",
@@ -237,6 +243,15 @@ def _scale(args: argparse.Namespace, result: dict[str, Any]) -> dict[str, float 
                 ratios[f"{key}_seconds"] = row["stages"][stage]["seconds"]
                 peak = row["stages"][stage]["peak_rss_mb"]
                 ratios[f"{key}_peak_gb"] = None if peak is None else peak / 1024.0
+        cli = row.get("cli")
+        if cli is not None and "failed" not in cli:
+            key, build = f"scale_{row['size']}", row["stages"]["build"]
+            if f"{key}_create_vs_build_cpu" in TARGETS:
+                ratios[f"{key}_create_vs_build_cpu"] = cli["create"]["cpu_seconds"] / build["cpu_seconds"]
+                # the build's peak where the kernel reset it, else the process's after building
+                built_peak = build["peak_rss_mb"] or build["end_rss_mb"]
+                ratios[f"{key}_create_vs_build_peak"] = cli["create"]["peak_rss_mb"] / built_peak
+                ratios[f"{key}_cli_solve_peak_gb"] = cli["solve"]["peak_rss_mb"] / 1024.0
     learn = figures["learn"]
     if "failed" not in learn:
         ratios["scale_learn_500_seconds"] = learn["seconds"]

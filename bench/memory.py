@@ -119,6 +119,12 @@ print(json.dumps(out))
 
 def _spawn(command: list[str], env: dict[str, str]) -> tuple[str, float, float]:
     """Run ``command``; its stdout, wall seconds and peak resident set in MB (this child's own ``ru_maxrss``)."""
+    stdout, seconds, peak, _ = spawn_with_cpu(command, env)
+    return stdout, seconds, peak
+
+
+def spawn_with_cpu(command: list[str], env: dict[str, str]) -> tuple[str, float, float, float]:
+    """:func:`_spawn` and the child's CPU seconds (user + system), the fairer time on a shared machine."""
     began = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         child = subprocess.Popen(command, stdout=out, stderr=err, env=env, text=True)
@@ -130,7 +136,8 @@ def _spawn(command: list[str], env: dict[str, str]) -> tuple[str, float, float]:
     if child.returncode:
         raise RuntimeError(f"{' '.join(command[:5])} exited {child.returncode}: {stderr.strip()[-300:]}")
     peaks = [line.split()[1] for line in stderr.splitlines() if line.startswith("VmHWM ")]
-    return stdout, time.perf_counter() - began, (int(peaks[-1]) if peaks else usage.ru_maxrss) / 1024.0
+    peak = (int(peaks[-1]) if peaks else usage.ru_maxrss) / 1024.0
+    return stdout, time.perf_counter() - began, peak, usage.ru_utime + usage.ru_stime
 
 
 def _env(**extra: str) -> dict[str, str]:

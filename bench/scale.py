@@ -3,7 +3,10 @@
 Each figure runs in a fresh interpreter, one at a time, so that its peak resident memory is its
 own: the build of the grid world, then one solve with certified mu (the operator, the search and
 mu's certificate), each stage's seconds and peak RSS apart (``VmHWM`` reset between them where
-the kernel allows it). The learn is ``irlx learn`` of 5 strategies on the 500 x 500 grid with
+the kernel allows it). Beside them the same model through the CLI, as a user stores and solves it:
+``irlx mdp create gridworld big --size N`` (build, validate, write and checksum the file) and ``irlx solve
+big`` (read, verify and solve), each in its own process, held against the in-process build's CPU time and
+peak memory (<= 2x) and the 4 GB of a solve. The learn is ``irlx learn`` of 5 strategies on the 500 x 500 grid with
 ``--epsilon 0.1 --step hull``, run as a user runs it; only the learn itself is measured.
 """
 
@@ -14,7 +17,7 @@ import sys
 import tempfile
 from typing import Any
 
-from bench.memory import PROC_HELPERS, RUN_MODULE, _env, _spawn
+from bench.memory import PROC_HELPERS, RUN_MODULE, _env, _spawn, spawn_with_cpu
 
 #: Builds a grid world and solves it once, stage by stage: wall and CPU seconds (the CPU time is the fairer
 #: figure on a shared machine) and the stage's peak RSS.
@@ -38,11 +41,15 @@ mdp = stage("build", lambda: gridworld(size, seed=0))
 w = np.random.default_rng(0).uniform(-1, 1, mdp.n_features)
 w = w / np.abs(w).sum()
 solution = stage("solve", lambda: planning.optimal_policy(mdp, w))
-print(json.dumps({"size": size, "states": mdp.n_states, "nnz": mdp.nnz, "stages": stages,
+print(json.dumps({"size": size, "states": mdp.n_states, "nnz": mdp.nnz, "stages": stages, "weights": w.tolist(),
                   "iterations": solution.iterations, "sweeps": solution.sweeps, "mu_bound": solution.mu_bound,
                   "certificate": solution.certificate.method, "certificate_sweeps": solution.certificate.sweeps,
                   "process_peak_rss_mb": status("VmHWM")}))
 """
+
+
+#: Sides whose model also goes through the CLI (mdp create, then solve).
+CLI_SIZES = (1000,)
 
 
 def grid_at_scale(size: int) -> dict[str, Any]:
@@ -51,6 +58,21 @@ def grid_at_scale(size: int) -> dict[str, Any]:
     row = json.loads(stdout)
     row.update(process_seconds=seconds, peak_rss_mb=peak)
     return row
+
+
+def cli_at_scale(size: int, weights: list[float]) -> dict[str, Any]:
+    """``irlx mdp create gridworld big --size N`` then ``irlx solve big`` with ``weights``, each in its own process."""
+    irlx = [sys.executable, "-c", RUN_MODULE, "irlx"]
+    with tempfile.TemporaryDirectory() as store:
+        env = _env(IRLX_STORE=store)
+        _, create_seconds, create_peak, create_cpu = spawn_with_cpu(
+            [*irlx, "mdp", "create", "gridworld", "big", "--size", str(size)], env)
+        stdout, solve_seconds, solve_peak, solve_cpu = spawn_with_cpu(
+            [*irlx, "solve", "big", "--weights", ",".join(repr(float(x)) for x in weights), "--json"], env)
+    solved = json.loads(stdout)
+    return {"create": {"seconds": create_seconds, "cpu_seconds": create_cpu, "peak_rss_mb": create_peak},
+            "solve": {"seconds": solve_seconds, "cpu_seconds": solve_cpu, "peak_rss_mb": solve_peak},
+            "mu_bound": solved.get("mu_bound")}
 
 
 def learn_at_scale(*, size: int = 500, strategies: int = 5, epsilon: float = 0.1) -> dict[str, Any]:
@@ -76,6 +98,12 @@ def scale_figures(sizes: tuple[int, ...] = (1000, 2000)) -> dict[str, Any]:
             grids.append(grid_at_scale(size))
         except RuntimeError as failure:  # killed (out of memory) or failed: the figure is that
             grids.append({"size": size, "failed": str(failure)[-300:]})
+            continue
+        if size in CLI_SIZES:
+            try:
+                grids[-1]["cli"] = cli_at_scale(size, grids[-1]["weights"])
+            except RuntimeError as failure:
+                grids[-1]["cli"] = {"failed": str(failure)[-300:]}
     try:
         learn = learn_at_scale()
     except RuntimeError as failure:

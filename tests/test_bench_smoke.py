@@ -70,3 +70,13 @@ def test_the_timed_evaluation_takes_the_route_the_solver_ends_on(model: str, req
             routes.append(ending_evaluation(mdp, w, solved.policy, start)[1])
             assert routes[-1].endswith(f"occupancy-{solved.certificate.method}")
     assert routes and routes[-1].startswith("values-lu" if model == "grid" else "values-krylov"), routes
+
+
+def test_the_cli_path_at_scale_stores_and_solves_in_processes_of_its_own() -> None:
+    """bench --scale's CLI figures on a tiny grid: mdp create and solve run, measured, and certify mu."""
+    from bench.scale import cli_at_scale
+
+    row = cli_at_scale(6, [0.2, -0.2, 0.2, -0.2, 0.2])
+    for stage in ("create", "solve"):
+        assert row[stage]["cpu_seconds"] > 0 and row[stage]["peak_rss_mb"] > 0 and row[stage]["seconds"] > 0
+    assert row["mu_bound"] <= 1e-10

@@ -358,3 +358,15 @@ def test_store_open_uses_the_environment(tmp_path: Path, monkeypatch: pytest.Mon
     (tmp_path / "file").write_text("x")
     with pytest.raises(StorageError, match="a file where the store's folder belongs"):
         Store.open(tmp_path / "file")
+
+
+def test_a_file_written_in_place_carries_the_header_sealing_its_bytes_would_give(store: Store) -> None:
+    """The digest streamed from the written file is the one computed over its bytes in memory (``seal``)."""
+    from irlx.store.files import USER_BLOCK, seal
+
+    mdp = random_mdp(3, n_states=40, n_actions=3)
+    data = store.save_model("m", mdp).read_bytes()
+    assert data[USER_BLOCK:USER_BLOCK + 8] == b"\x89HDF\r\n\x1a\n"
+    assert seal(data) == data
+    assert store.load_model("m").fingerprint == mdp.fingerprint
+    assert not list(store.root.rglob("*.tmp"))
