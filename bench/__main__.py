@@ -47,7 +47,7 @@ TARGETS: dict[str, tuple[str, float]] = {
     "mu_bound": ("<=", 1e-10),
     "sweep_vs_stream": ("<=", 1.5),
     "warm_vs_cold": (">=", 1.0),
-    "warm_vs_cold_least": (">=", 1.0 / 1.1),
+    "warm_vs_cold_least": (">=", 0.909),  # no weight more than 10% slower: warm <= 1.1 cold
     "warm_decision_vs_cold": (">=", 3.0),
     "rollout_msteps": (">=", 5.0),
     "learning_seconds_on_2_cores": ("<=", 60.0),
