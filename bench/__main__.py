@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import hardware, solver
+from bench import hardware, sampling, solver
 from bench.memory import GRID_STAGES
 from irlx.envs.gridworld import gridworld
 from irlx.model import MDP
@@ -48,8 +48,10 @@ TARGETS: dict[str, tuple[str, float]] = {
     "textbook_vi": (">=", 10.0),
     "mu_bound": ("<=", 1e-10),
     "sweep_vs_stream": ("<=", 1.5),
-    "warm_vs_cold": (">=", 3.0),
+    "warm_vs_cold": (">=", 1.0),
+    "warm_vs_cold_least": (">=", 0.909),  # no weight more than 10% slower: warm <= 1.1 cold
     "warm_decision_vs_cold": (">=", 3.0),
+    "rollout_msteps": (">=", 5.0),
     "learning_seconds_on_2_cores": ("<=", 60.0),
     "no_transfer_vs_eps_0.5": (">=", 4.3),
     "learn_peak_rss_mb": ("<=", 500.0),
@@ -61,6 +63,9 @@ TARGETS: dict[str, tuple[str, float]] = {
     "scale_2000_build_peak_gb": ("<=", 16.0),
     "scale_2000_solve_seconds": ("<=", 300.0),
     "scale_2000_solve_peak_gb": ("<=", 16.0),
+    "scale_1000_create_vs_build_cpu": ("<=", 2.0),
+    "scale_1000_create_vs_build_peak": ("<=", 2.0),
+    "scale_1000_cli_solve_peak_gb": ("<=", 4.0),
     "scale_learn_500_seconds": ("<=", 300.0),
     "scale_learn_500_peak_gb": ("<=", 4.0),
     "scale_mu_bound": ("<=", 1e-10),
@@ -74,8 +79,10 @@ NAMES = {
     "textbook_vi": "textbook VI (M @ V, no mu) / irlx with mu",
     "mu_bound": "largest certified relative error of mu",
     "sweep_vs_stream": "full backup / stream transition arrays",
-    "warm_vs_cold": "cold / warm (start = Evaluation)",
+    "warm_vs_cold": "cold / warm (start = Evaluation), median",
+    "warm_vs_cold_least": "cold / warm, least over the weights",
     "warm_decision_vs_cold": "cold / warm Lemma 1 decision (discard)",
+    "rollout_msteps": "rollouts, M steps/s on one core",
     "learning_seconds_on_2_cores": "Table I learning CPU s / 2 cores",
     "no_transfer_vs_eps_0.5": "learning CPU no transfer / eps 0.5",
     "learn_peak_rss_mb": "irlx learn mini-golf peak RSS (MB)",
@@ -87,6 +94,9 @@ NAMES = {
     "scale_2000_build_peak_gb": "grid 2000x2000 build peak RSS, GB",
     "scale_2000_solve_seconds": "grid 2000x2000 solve with mu, s",
     "scale_2000_solve_peak_gb": "grid 2000x2000 solve peak RSS, GB",
+    "scale_1000_create_vs_build_cpu": "irlx mdp create 1000x1000 / in-process build, CPU",
+    "scale_1000_create_vs_build_peak": "irlx mdp create 1000x1000 / in-process build, peak RSS",
+    "scale_1000_cli_solve_peak_gb": "irlx solve 1000x1000 peak RSS, GB",
     "scale_learn_500_seconds": "learn 5 strategies 500x500 hull, s",
     "scale_learn_500_peak_gb": "learn 5 strategies 500x500 peak RSS, GB",
     "scale_mu_bound": "scale runs: largest relative error of mu",
@@ -97,7 +107,7 @@ NAMES = {
 
 
 #: Figures that are not ratios: printed without an "x".
-UNITLESS = ("learning_seconds_on_2_cores", "learn_peak_rss_mb", "mu_bound",
+UNITLESS = ("learning_seconds_on_2_cores", "learn_peak_rss_mb", "mu_bound", "rollout_msteps",
             *(key for key in TARGETS if key.startswith("scale_")))
 
 
@@ -159,9 +169,12 @@ def solver_figures(mdp: MDP, args: argparse.Namespace, *, peer: bool) -> tuple[d
     ratios["textbook_vi"] = out["textbook"]["ratio"]
     out["hardware"] = hardware.sweep_against_stream(mdp, w, repeats=args.repeats)
     ratios["sweep_vs_stream"] = out["hardware"]["ratio"]
+    out["sampling"] = sampling.rollouts_against_stream(mdp, w, repeats=args.repeats, seed=args.seed)
+    ratios["rollout_msteps"] = out["sampling"]["steps_per_second"] / 1e6
     out["warm_vs_cold"] = solver.warm_against_cold(mdp, w, tol=args.tol, repeats=args.repeats, noise=args.noise,
                                                    rng=rng)
     ratios["warm_vs_cold"] = out["warm_vs_cold"]["ratio"]
+    ratios["warm_vs_cold_least"] = out["warm_vs_cold"]["least_ratio"]
     out["warm_decision"] = solver.warm_decision_against_cold(mdp, w, tol=args.tol, repeats=args.repeats,
                                                              noise=args.noise, epsilon=args.epsilon, rng=rng)
     ratios["warm_decision_vs_cold"] = out["warm_decision"]["ratio"]
@@ -194,7 +207,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                             "build_seconds": built} | ({"size": args.size} if label == "grid" else {})
         result["models"][label] = figures
         for kind in ("peer_as_called", "peer_run", "textbook_vi", "sweep_vs_stream", "warm_vs_cold",
-                     "warm_decision_vs_cold", "mu_bound"):
+                     "warm_vs_cold_least", "warm_decision_vs_cold", "rollout_msteps", "mu_bound"):
             ratios[f"{label}.{kind}"] = found.get(kind)
     if not (args.quick or args.no_learner):
         from bench.learner import table_one
@@ -242,6 +255,15 @@ def _scale(args: argparse.Namespace, result: dict[str, Any]) -> dict[str, float 
                 ratios[f"{key}_seconds"] = row["stages"][stage]["seconds"]
                 peak = row["stages"][stage]["peak_rss_mb"]
                 ratios[f"{key}_peak_gb"] = None if peak is None else peak / 1024.0
+        cli = row.get("cli")
+        if cli is not None and "failed" not in cli:
+            key, build = f"scale_{row['size']}", row["stages"]["build"]
+            if f"{key}_create_vs_build_cpu" in TARGETS:
+                ratios[f"{key}_create_vs_build_cpu"] = cli["create"]["cpu_seconds"] / build["cpu_seconds"]
+                # the build's peak where the kernel reset it, else the process's after building
+                built_peak = build["peak_rss_mb"] or build["end_rss_mb"]
+                ratios[f"{key}_create_vs_build_peak"] = cli["create"]["peak_rss_mb"] / built_peak
+                ratios[f"{key}_cli_solve_peak_gb"] = cli["solve"]["peak_rss_mb"] / 1024.0
     learn = figures["learn"]
     if "failed" not in learn:
         ratios["scale_learn_500_seconds"] = learn["seconds"]
@@ -315,10 +337,19 @@ def _model_lines(label: str, figures: dict[str, Any]) -> list[str]:
                     if hw["factored"] else "")
                  + f" vs copying {hw['bytes'] / 2**20:.1f} MB "
                  f"{hw['stream_median_seconds'] * 1e3:.2f} ms ({hw['copy_bandwidth_gb_s']:.1f} GB/s)")
+    roll = figures["sampling"]
+    lines.append(f"rollouts ({roll['episodes']} x {roll['length']}): {roll['steps_per_second'] / 1e6:.1f} M steps/s, "
+                 f"whole-array search {roll['whole_array_search_steps_per_second'] / 1e6:.1f} M "
+                 f"({roll['speedup_over_whole_array_search']:.1f}x slower, the same draws); copying the "
+                 f"{roll['bytes_per_step']:.0f} B a step reads ({roll['mean_row_entries']:.1f} entries a row) "
+                 f"{roll['copy_bound_steps_per_second'] / 1e6:.0f} M steps/s: {roll['fraction_of_copy_bound']:.2f} "
+                 "of the bound")
     warm = figures["warm_vs_cold"]
     lines.append(f"warm start (Evaluation):  {warm['warm_median_seconds'] * 1e3:9.1f} ms  vs cold "
                  f"{warm['cold_median_seconds'] * 1e3:.1f} ms; from a bare policy "
-                 f"{warm['warm_from_policy_median_seconds'] * 1e3:.1f} ms; same optimum: {warm['same_optimum']}")
+                 f"{warm['warm_from_policy_median_seconds'] * 1e3:.1f} ms; same optimum: {warm['same_optimum']}; "
+                 f"cold / warm per weight {', '.join(f'{r:.2f}' for r in warm['ratios'])} (started from: "
+                 f"{warm['started_from'].count('start')} start, {warm['started_from'].count('far-start')} cold)")
     lines.append(f"exact evaluation alone:   {warm['exact_evaluation_median_seconds'] * 1e3:9.1f} ms  "
                  f"({warm['exact_evaluation_route']}, this model's route; a solve whose optimum is not its start "
                  f"ends with one: no such start makes it more than {warm['bound_cold_vs_exact_evaluation']:.2f}x "

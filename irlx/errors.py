@@ -80,7 +80,7 @@ class FieldError(IrlxError):
     """A mini-golf field file that cannot be read or describes an impossible field."""
 
 
-_REASONS = {
+OS_REASONS = {
     errno.ENOSPC: "no space left on the device",
     errno.EDQUOT: "disk quota exceeded",
     errno.EROFS: "the file system is read-only",
@@ -95,7 +95,7 @@ _REASONS = {
 
 def os_refusal(exc: OSError, path: Path | str, doing: str) -> StorageError:
     """One line for an OS error while ``doing`` something to ``path`` (exit status of StorageError)."""
-    reason = _REASONS.get(exc.errno or 0) or (exc.strerror or str(exc)).strip().splitlines()[0]
+    reason = OS_REASONS.get(exc.errno or 0) or (exc.strerror or str(exc)).strip().splitlines()[0]
     return StorageError(f"{path}: cannot {doing}: {reason}")
 
 

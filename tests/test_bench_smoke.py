@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import statistics
 from pathlib import Path
 
 import pytest
@@ -21,7 +22,8 @@ def test_quick_bench_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixtur
     # each ratio is the one of the medians it reports (times cannot be asserted; their arithmetic can)
     grid = written["models"]["grid"]
     warm, hardware = grid["warm_vs_cold"], grid["hardware"]
-    assert written["ratios"]["grid.warm_vs_cold"] == warm["cold_median_seconds"] / warm["warm_median_seconds"]
+    assert written["ratios"]["grid.warm_vs_cold"] == statistics.median(warm["ratios"])
+    assert written["ratios"]["grid.warm_vs_cold_least"] == min(warm["ratios"]) <= statistics.median(warm["ratios"])
     assert written["ratios"]["grid.sweep_vs_stream"] == (hardware["sweep_median_seconds"]
                                                           / hardware["stream_median_seconds"])
     # the streamed operator is the grid's transitions without self-loops: on a 5 x 5 grid every
@@ -31,9 +33,12 @@ def test_quick_bench_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert hardware["nnz"] == 9 * neighbours == 9 * 144
     assert hardware["bytes"] in (12 * hardware["nnz"], 16 * hardware["nnz"])  # float64 data + int32/int64 indices
     assert written["models"]["grid"]["warm_vs_cold"]["same_optimum"] is True
+    rollouts = grid["sampling"]
+    assert written["ratios"]["grid.rollout_msteps"] == rollouts["steps_per_second"] / 1e6
+    assert rollouts["bit_identical"] is True and 1.0 < rollouts["mean_row_entries"] <= 9.0
     assert {key.split(".")[-1] for key in written["targets"]} <= set(TARGETS)
     printed = capsys.readouterr().out
-    assert "cold / warm" in printed and "skipped" in printed and "stream" in printed
+    assert "cold / warm" in printed and "skipped" in printed and "stream" in printed and "M steps/s" in printed
 
 
 def test_peer_comparison_on_a_tiny_grid(tmp_path: Path) -> None:
@@ -65,3 +70,13 @@ def test_the_timed_evaluation_takes_the_route_the_solver_ends_on(model: str, req
             routes.append(ending_evaluation(mdp, w, solved.policy, start)[1])
             assert routes[-1].endswith(f"occupancy-{solved.certificate.method}")
     assert routes and routes[-1].startswith("values-lu" if model == "grid" else "values-krylov"), routes
+
+
+def test_the_cli_path_at_scale_stores_and_solves_in_processes_of_its_own() -> None:
+    """bench --scale's CLI figures on a tiny grid: mdp create and solve run, measured, and certify mu."""
+    from bench.scale import cli_at_scale
+
+    row = cli_at_scale(6, [0.2, -0.2, 0.2, -0.2, 0.2])
+    for stage in ("create", "solve"):
+        assert row[stage]["cpu_seconds"] > 0 and row[stage]["peak_rss_mb"] > 0 and row[stage]["seconds"] > 0
+    assert row["mu_bound"] <= 1e-10

@@ -34,7 +34,15 @@ from typing import Any
 import h5py
 
 from irlx import interrupts
-from irlx.errors import IrlxError, LockTimeoutError, StorageError, StoreError, os_refusal, require_regular
+from irlx.errors import (
+    OS_REASONS,
+    IrlxError,
+    LockTimeoutError,
+    StorageError,
+    StoreError,
+    os_refusal,
+    require_regular,
+)
 from irlx.store import trust
 
 #: The format this version writes; it reads every version up to this one.
@@ -152,24 +160,59 @@ def parse(data: bytes, path: Path, read: Callable[[h5py.File], Any], *, store_fi
 # ---- atomic writes -----------------------------------------------------------------------
 def write_store_file(path: Path, write: Callable[[h5py.File], None], *, kind: str, replace: bool = True,
                      done: str | None = None) -> None:
-    """Build the HDF5 file in memory, seal it, write it atomically over (or, without ``replace``, beside) ``path``.
+    """Write the HDF5 file into a temporary beside ``path``, seal it there, move it over (or beside) ``path``.
 
-    Its digest joins this user's trusted list as a file of ``kind``; ``done`` says what the
-    store holds once it is in place (the line of an interrupt just after the write).
+    The arrays go from memory into the file once: no image of the file is held in memory, and the
+    digest is streamed from the written body in blocks before the header goes into the user block.
+    The digest joins this user's trusted list as a file of ``kind``; ``done`` says what the store
+    holds once it is in place (the line of an interrupt just after the write).
     """
-    buffer = io.BytesIO()
-    try:
-        with h5py.File(buffer, "w", userblock_size=USER_BLOCK) as f:
-            write(f)
-    except IrlxError:
-        raise
-    except Exception as exc:  # the store's boundary: h5py refuses some content with many types
-        detail = " ".join(str(exc).split())[:200]
-        raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") from None
-    image = seal(buffer.getbuffer())
-    del buffer
-    trust.remember(content_key(image), kind)
-    atomic_write_bytes(path, lambda handle: handle.write(image), replace=replace, done=done)
+    def make(tmp: Path) -> None:
+        try:
+            with h5py.File(tmp, "x", userblock_size=USER_BLOCK) as f:
+                write(f)
+        except IrlxError:
+            raise
+        except Exception as exc:  # the store's boundary: h5py refuses some content with many types
+            refusal = _os_error(exc)
+            if refusal is not None:
+                raise refusal from None  # the disk, not the content: atomic_write names the reason
+            detail = " ".join(str(exc).split())[:200]
+            raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") \
+                from None
+        with open(tmp, "r+b") as handle:
+            header = _sealed_header(handle)
+            handle.write(header)
+        trust.remember(content_key(header), kind)
+
+    atomic_write(path, make, replace=replace, done=done)
+
+
+#: Bytes read at a time while the digest of a written file is computed.
+_DIGEST_BLOCK = 1 << 22
+
+
+def _sealed_header(handle: Any) -> bytes:
+    """irlx's user block for the open file ``handle`` (HDF5 after the block), its digest streamed; at offset 0."""
+    claim = MAGIC + f"format {FORMAT_VERSION}\n".encode()
+    digest = hashlib.sha256(claim)
+    handle.seek(USER_BLOCK)
+    block = bytearray(_DIGEST_BLOCK)
+    while count := handle.readinto(block):
+        digest.update(memoryview(block)[:count])
+    handle.seek(0)
+    return (claim + f"sha256 {digest.hexdigest()}\n".encode()).ljust(USER_BLOCK, b"\0")
+
+
+def _os_error(exc: BaseException) -> OSError | None:
+    """The operating system's refusal behind an h5py write error (a full disk, a quota), if it names one."""
+    if isinstance(exc, OSError) and exc.errno in OS_REASONS:
+        return exc
+    found = re.search(r"errno = (\d+)", str(exc))
+    if found is not None and int(found[1]) in OS_REASONS:
+        number = int(found[1])
+        return OSError(number, os.strerror(number))
+    return None
 
 
 def atomic_write_bytes(path: Path, fill: Callable[[Any], Any], *, replace: bool = True,
