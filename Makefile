@@ -17,8 +17,8 @@ $(BENCH_STAMP): $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,lint,dask,bench]'
 	touch $(BENCH_STAMP)
 
-test: $(STAMP)  ## the whole default suite (long experiments run their fast presets)
-	$(BIN)/python -m pytest
+test: $(STAMP)  ## the whole default suite on every core (long experiments run their fast presets)
+	$(BIN)/python -m pytest -n auto
 
 test-all: $(STAMP)  ## also the slow full-size experiment tests
 	$(BIN)/python -m pytest -m 'not stress'
