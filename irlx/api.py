@@ -355,20 +355,21 @@ def remove_model(store: Store, name: str) -> None:
 def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | None = None, demos: int = 100,
                       length: int | None = None, hole_experts: bool = False, candidates: int | None = None,
                       seed: int = 0, force: bool = False, announce: Announce = _quiet, min_sinks: float | None = None,
-                      min_share: float | None = None, max_candidates: int | None = None) -> DemoSet:
+                      min_share: float | None = None, max_candidates: int | None = None,
+                      temperature: float | None = None) -> DemoSet:
     """Random experts' demonstrations (or mini-golf's hole experts) stored as ``name``.
 
     ``experts`` random experts (10), or with ``hole_experts`` one per hole of ``candidates`` (100) weights;
     ``length`` 125 steps (50 with ``hole_experts``), as in the paper. ``min_sinks``, ``min_share``,
     ``max_candidates``: the hole experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`),
-    None for its default. An option of the other kind of experts is refused, not ignored.
-    """
+    None for its default; ``temperature``: soft random experts. An option of the other kind is refused."""
     store.demos_path(name)
     hole_only = {"--candidates": candidates, "--min-sinks": min_sinks, "--min-share": min_share,
                  "--max-candidates": max_candidates}
     given = [option for option, value in hole_only.items() if value is not None]
-    if hole_experts and experts is not None:
-        raise UsageError("--experts counts random experts; --hole-experts makes one expert per hole: give one of them")
+    if hole_experts and (experts is not None or temperature is not None):
+        raise UsageError(f"{'--experts counts' if temperature is None else '--temperature softens'} random experts; "
+                         "--hole-experts makes one expert per hole: give one of them")
     if not hole_experts and given:
         raise UsageError(f"{', '.join(given)}: only for mini-golf's hole experts; give --hole-experts too")
     experts, candidates = (10 if experts is None else experts), (100 if candidates is None else candidates)
@@ -388,7 +389,8 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
     else:
         length = 125 if length is None else length
         with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):
-            demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed)
+            demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed,
+                                      temperature=temperature)
     store.save_demos(name, demo_set, mdp_name=mdp_name, overwrite=force)
     return demo_set
 

@@ -15,10 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from irlx.errors import DemoError, FingerprintError
+from irlx.errors import DemoError, FingerprintError, UsageError
+from irlx.learners.mce import soft_solve
 from irlx.model import MDP
 from irlx.planning import optimal_policy
-from irlx.sampling import empirical_feature_expectations, sample_trajectories
+from irlx.sampling import empirical_feature_expectations, sample_stochastic, sample_trajectories
 from irlx.streams import DEMOS, EXPERTS, Seed, stream
 
 CSV_COLUMNS = ("strategy", "episode", "t", "state")
@@ -110,6 +111,7 @@ def generate_demos(
     demos: int = 100,
     length: int = 125,
     seed: int = 0,
+    temperature: float | None = None,
 ) -> DemoSet:
     """``experts`` random experts, each demonstrating ``demos`` trajectories of ``length`` steps.
 
@@ -117,15 +119,28 @@ def generate_demos(
     optimal for the L1-normalised weights. The weights come from ``seed``'s experts stream,
     each expert's trajectories from its own child of the demos stream (:mod:`irlx.streams`),
     so the first experts' data do not depend on how many experts are drawn.
+
+    With ``temperature`` ``T > 0`` the experts are soft: each samples from the maximum causal
+    entropy policy of ``theta = (w / ||w||_1) / T`` (docs/algorithm.md, section 9), the
+    well-posed case of MCE IRL, whose ``theta`` is finite.
     """
     if experts < 1 or demos < 1 or length < 1:
         raise DemoError(f"need at least one expert, demo and step, got {experts}, {demos}, {length}")
+    if temperature is not None and not (np.isfinite(temperature) and temperature > 0):
+        raise UsageError(f"--temperature must be a positive number, got {temperature}")
     weights = random_expert_weights(mdp, experts, stream(seed, EXPERTS))
     streams = [stream(seed, DEMOS, j) for j in range(experts)]
     trajectories = []
     for w, rng in zip(weights, streams, strict=True):
-        policy = optimal_policy(mdp, w / max(np.abs(w).sum(), 1e-300)).policy
-        trajectories.append(sample_trajectories(mdp, policy, demos, length, rng))
+        unit = w / max(np.abs(w).sum(), 1e-300)
+        if temperature is None:
+            trajectories.append(sample_trajectories(mdp, optimal_policy(mdp, unit).policy, demos, length, rng))
+        else:
+            soft = soft_solve(mdp, unit / temperature).policy
+            trajectories.append(sample_stochastic(mdp, soft, demos, length, rng))
+    params = {"experts": experts, "demos": demos, "length": length, "seed": seed, "source": "generated"}
+    if temperature is not None:
+        params["temperature"] = float(temperature)
     labels = tuple(f"expert-{j}" for j in range(experts))
     return DemoSet(
         trajectories=np.concatenate(trajectories),
@@ -133,7 +148,7 @@ def generate_demos(
         labels=labels,
         fingerprint=mdp.fingerprint,
         expert_weights=weights,
-        params={"experts": experts, "demos": demos, "length": length, "seed": seed, "source": "generated"},
+        params=params,
     )
 
 

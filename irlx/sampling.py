@@ -3,7 +3,9 @@
 Trajectories are ``(m, L)`` arrays of state indices. Sampling draws one uniform number
 per step and inverts the cumulative row of the chosen ``(s, a)`` in the stacked CSR, all
 episodes advancing together; a mixed policy picks its component once per episode, at
-``t = 0`` (the paper's footnote 3). Randomness enters only through the ``rng`` argument.
+``t = 0`` (the paper's footnote 3). A stochastic policy (a soft expert's, docs/algorithm.md,
+section 9) draws its action the same way, by inverting the policy's cumulative row with one
+more uniform number per step. Randomness enters only through the ``rng`` argument.
 """
 
 from __future__ import annotations
@@ -47,6 +49,48 @@ def sample_mixture(
         raise ModelError("mixture weights must be a distribution with one entry per policy")
     components = rng.choice(policies.shape[0], size=n_episodes, p=weights / weights.sum())
     return _rollout(mdp, policies.astype(np.int64), components, length, rng), components
+
+
+def sample_stochastic(
+    mdp: MDP,
+    policy: np.ndarray,
+    n_episodes: int,
+    length: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """``n_episodes`` trajectories of ``length`` states from ``alpha`` under a stochastic policy.
+
+    ``policy`` is ``(N, M)``, each row ``pi(. | s)`` a distribution. Each step draws the
+    action by inverting the row's cumulative sum, then the successor as for a deterministic
+    policy.
+    """
+    policy = np.asarray(policy, dtype=np.float64)
+    n, m = mdp.n_states, mdp.n_actions
+    if policy.shape != (n, m) or not np.all(np.isfinite(policy)) or np.any(policy < 0):
+        raise ModelError(f"a stochastic policy must be ({n}, {m}) non-negative numbers, got {policy.shape}")
+    if not np.allclose(policy.sum(axis=1), 1.0, rtol=0.0, atol=1e-9):
+        raise ModelError("each row of a stochastic policy must sum to 1")
+    if length < 1 or n_episodes < 1:
+        raise ModelError(f"need at least one episode of at least one step, got {n_episodes} x {length}")
+    action_cum = np.cumsum(policy, axis=1)
+    P = mdp.transitions
+    cum = np.cumsum(mdp.alpha)
+    states = np.minimum(np.searchsorted(cum, rng.random(n_episodes) * cum[-1], side="right"), n - 1)
+    out = np.empty((n_episodes, length), dtype=np.int64)
+    out[:, 0] = states
+    row_cum = _row_cumsum(mdp)
+    for t in range(1, length):
+        rows_cum = action_cum[states]
+        u = rng.random(n_episodes) * rows_cum[:, -1]
+        actions = np.minimum((rows_cum <= u[:, None]).sum(axis=1), m - 1)
+        rows = actions * n + states
+        lo, hi = P.indptr[rows], P.indptr[rows + 1]
+        u = rng.random(n_episodes)
+        before = row_cum[lo] - P.data[lo]
+        targets = before + u * (row_cum[hi - 1] - before)
+        states = P.indices[np.clip(np.searchsorted(row_cum, targets, side="right"), lo, hi - 1)]
+        out[:, t] = states
+    return out
 
 
 def discounts(gamma: float, length: int) -> np.ndarray:

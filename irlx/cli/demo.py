@@ -66,6 +66,9 @@ def demo_generate(
         help="With --hole-experts: random weights tried before a hole without an expert is refused"
              f" [{DEFAULT_MAX_CANDIDATES}].", show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Seed of the weights and the sampling.")] = 0,
+    temperature: Annotated[float | None, typer.Option(
+        help="Soft experts: each samples the maximum causal entropy policy of its unit-L1 weight / T.",
+        show_default=False)] = None,
     force: ForceOpt = False,
     mu_tol: MuTolOpt = None,
     store: StoreOpt = None,
@@ -74,7 +77,7 @@ def demo_generate(
     demo_set = api.generate_demo_set(open_store(store, mu_tol=mu_tol), mdp, name, experts=experts, demos=demos,
                                      length=length, hole_experts=hole_experts, candidates=candidates, seed=seed,
                                      force=force, announce=err.status, min_sinks=min_sinks, min_share=min_share,
-                                     max_candidates=max_candidates)
+                                     max_candidates=max_candidates, temperature=temperature)
     out.print(f"generated demo set [bold]{name}[/]: {len(demo_set.labels)} strategies x {demos} trajectories "
               f"of {demo_set.trajectories.shape[1]} steps on model {mdp}")
 
