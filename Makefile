@@ -4,8 +4,14 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 BENCH_STAMP := $(VENV)/.installed-bench
+# imitation 1.0.1 pins gymnasium~=0.29 (irlx needs >= 1.0): it gets an environment of its own, exchanging
+# arrays with irlx's through .npz files (bench/peers.py). torch is installed first, pinned, so that pip
+# takes the CPU build this machine holds instead of resolving imitation's torch to a CUDA download.
+PEERS := .venv-peers
+PEERS_STAMP := $(PEERS)/.installed
+SINGLE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: test test-all stress bench bench-scale lint reproduce clean
+.PHONY: test test-all stress bench bench-scale bench-peers lint reproduce clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +38,16 @@ bench: $(BENCH_STAMP)  ## side-by-side benchmarks, written to results/bench.json
 bench-scale: $(BENCH_STAMP)  ## 10^6 and 4 x 10^6 states and a 500 x 500 learn, one at a time (needs 16 GB)
 	nice $(BIN)/python -m bench --scale --out results/bench-scale.json
 
+$(PEERS_STAMP):
+	$(PYTHON) -m venv $(PEERS)
+	$(PEERS)/bin/python -m pip install --quiet --upgrade pip
+	$(PEERS)/bin/python -m pip install --quiet torch==2.13.0
+	$(PEERS)/bin/python -m pip install --quiet imitation==1.0.1
+	touch $(PEERS_STAMP)
+
+bench-peers: $(STAMP) $(PEERS_STAMP)  ## MCE IRL against imitation's (own venv): cross-check, speed, 100 x 100; results/bench-peers.json
+	$(SINGLE_THREAD) nice $(BIN)/python -m bench.peers --peers-python $(PEERS)/bin/python --out results/bench-peers.json
+
 lint: $(STAMP)
 	$(BIN)/ruff check irlx tests bench
 
@@ -43,4 +59,4 @@ reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/
 	$(BIN)/irlx report all results
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(PEERS) .pytest_cache .ruff_cache
