@@ -79,6 +79,36 @@ class LearnedStrategy:
         return key.source == self.key.source or np.array_equal(expert_mu, self.expert_mu)
 
 
+@dataclass(frozen=True, eq=False)
+class SoftStrategy:
+    """A strategy learned by maximum causal entropy IRL (docs/algorithm.md, section 9): a library entry of kind soft.
+
+    Its answer is one stochastic policy, the soft-optimal policy of ``r = Phi theta``, which
+    ``theta`` determines; ``theta`` is unnormalised (``||theta||_1`` the inverse temperature).
+    ``mu`` and ``entropy`` (the discounted causal entropy) are that policy's exact ones;
+    ``error`` is ``||mu - mu_E||_2``; ``status`` the fit's (``matched``, ``capped``, ``stopped``).
+    """
+
+    key: StrategyKey
+    expert_mu: np.ndarray
+    theta: np.ndarray
+    mu: np.ndarray
+    entropy: float
+    error: float
+    status: str
+    learned_at: float
+
+    @property
+    def inverse_temperature(self) -> float:
+        """``||theta||_1``."""
+        return float(np.abs(self.theta).sum())
+
+    @property
+    def slack(self) -> float:
+        """``H / ||theta||_1``: by how much any policy can beat this one at its unit-L1 weight."""
+        return float(self.entropy) / self.inverse_temperature if np.any(self.theta) else float("inf")
+
+
 def describe_source(source: str | None) -> str:
     """A source as the user knows it, for messages."""
     if source is None:
@@ -105,6 +135,8 @@ class Library:
         iteration: ``(T,)`` projection iteration that added it (0: the initial random weight).
         added_at: ``(T,)`` Unix time it was added.
         strategies: the strategies learned into the library; one per key, last learning wins.
+        soft: the strategies learned by maximum causal entropy IRL, each with its soft policy's
+            ``theta`` (a library of format 3: docs/store-format.md); one per key, last learning wins.
     """
 
     name: str
@@ -120,6 +152,7 @@ class Library:
     iteration: np.ndarray
     added_at: np.ndarray
     strategies: tuple[LearnedStrategy, ...] = field(default=())
+    soft: tuple[SoftStrategy, ...] = field(default=())
 
     @classmethod
     def empty(cls, name: str, mdp: MDP) -> Library:
@@ -208,6 +241,13 @@ class Library:
             recorded = [s for s in recorded if all(s is not r for r in replaced)] + [new]
         return replace(self, strategies=tuple(recorded))
 
+    def with_soft(self, learned: tuple[SoftStrategy, ...]) -> Library:
+        """Record soft strategies; one learned again (``LearnedStrategy.is_relearned_by``'s rule) replaces its entry."""
+        recorded = list(self.soft)
+        for new in learned:
+            recorded = [s for s in recorded if not _as_record(s).is_relearned_by(new.key, new.expert_mu)] + [new]
+        return replace(self, soft=tuple(recorded))
+
     def tail(self, start: int) -> Library:
         """The policies with ids ``start..T-1``, as a library of their own (what a run added)."""
         sl = slice(start, None)
@@ -222,6 +262,7 @@ class Library:
             iteration=self.iteration[sl],
             added_at=self.added_at[sl],
             strategies=(),
+            soft=(),
         )
 
     def as_json(self) -> dict[str, object]:
@@ -243,12 +284,29 @@ class Library:
              "epsilon": _number_or_none(s.epsilon), "learner": s.learner}
             for s in self.strategies
         ]
-        return {"library": self.name, "fingerprint": self.fingerprint, "policies": policies,
-                "strategies": strategies}
+        document: dict[str, object] = {"library": self.name, "fingerprint": self.fingerprint, "policies": policies,
+                                       "strategies": strategies}
+        if self.soft:
+            document["soft"] = [soft_json(s) for s in self.soft]
+        return document
 
     def value_surface(self, w: np.ndarray) -> np.ndarray:
         """``max_i w^T mu_i`` for each row of ``w`` (the paper's Fig. 2 value surface)."""
         return (np.atleast_2d(w) @ self.mu.T).max(axis=1)
+
+
+def _as_record(soft: SoftStrategy) -> LearnedStrategy:
+    """A soft strategy as a record without policies, for the rule of which record a relearning replaces."""
+    return LearnedStrategy(soft.key, soft.expert_mu, np.zeros(0, np.int64), np.zeros(0), soft.error, float("nan"),
+                           soft.learned_at, "mce")
+
+
+def soft_json(s: SoftStrategy) -> dict[str, object]:
+    """A soft strategy as ``library show --json`` and ``learn --json`` print it."""
+    return {"name": s.key.name, "source": s.key.source, "qualified_name": s.key.qualified_name,
+            "learner": "mce", "kind": "soft", "theta": s.theta.tolist(), "inverse_temperature": s.inverse_temperature,
+            "mu": s.mu.tolist(), "entropy": s.entropy, "slack": s.slack if np.isfinite(s.slack) else None,
+            "error": s.error, "status": s.status, "expert_mu": s.expert_mu.tolist()}
 
 
 def _number_or_none(value: float) -> float | None:

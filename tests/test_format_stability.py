@@ -20,7 +20,7 @@ import pytest
 from irlx.errors import StoreError
 from irlx.planning import feature_expectations
 from irlx.store import FORMAT_VERSION, Store
-from irlx.store.files import USER_BLOCK
+from irlx.store.files import PLAIN_FORMAT, USER_BLOCK
 from tests.helpers_reliability import check_library, edit_store_file, run_cli
 
 DATA = Path(__file__).resolve().parent / "data" / "store-v1"
@@ -145,7 +145,8 @@ def _groups(f: h5py.File) -> list[h5py.Group]:
 
 
 def test_committed_format_2_files_are_sealed_and_every_group_typed() -> None:
-    assert FORMAT_VERSION == 2
+    # format 3 is only a library holding soft strategies (tests/test_learners_soft.py); every other file stays 2
+    assert (FORMAT_VERSION, PLAIN_FORMAT) == (3, 2)
     for kind, relative in FILES.items():
         data = (DATA_V2 / relative).read_bytes()
         assert len(data) < 32_000
@@ -198,20 +199,20 @@ def _claim_format(path: Path, version: int) -> None:
 @pytest.mark.parametrize("kind", sorted(FILES))
 def test_a_file_claiming_a_newer_format_is_refused_before_parsing(store_v2: Store, kind: str) -> None:
     path = store_v2.root / FILES[kind]
-    _claim_format(path, 3)
+    _claim_format(path, 4)
     command = {"mdp": ["mdp", "show", "grid"], "demos": ["demo", "show", "experts"],
                "library": ["library", "show", "grid"]}[kind]
     outcome = run_cli(command, store_v2.root)
     assert outcome.exit_code == 2 and outcome.stdout == ""
     assert outcome.stderr.splitlines() == [
-        f"irlx: error: {path}: written in irlx format 3, newer than this irlx reads (2); upgrade irlx"]
+        f"irlx: error: {path}: written in irlx format 4, newer than this irlx reads (3); upgrade irlx"]
 
 
 def test_a_newer_format_in_the_hdf5_attributes_is_refused_too(store_v2: Store) -> None:
     path = store_v2.root / FILES["library"]
     with edit_store_file(path) as f:
-        f.attrs["irlx_format"] = 3
-    with pytest.raises(StoreError, match=r"written in irlx format 3, newer than this irlx reads \(2\); upgrade irlx"):
+        f.attrs["irlx_format"] = 4
+    with pytest.raises(StoreError, match=r"written in irlx format 4, newer than this irlx reads \(3\); upgrade irlx"):
         store_v2.load_library("grid")
 
 

@@ -26,17 +26,20 @@ from irlx.cli.common import (
     open_store,
     out,
     print_json,
+    say,
     table,
     vector,
 )
 from irlx.errors import UsageError
 from irlx.learners.lpal import write_stationary_policies
+from irlx.learners.mce import THETA_CAP
+from irlx.learners.soft import learn_stored
 from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES, StrategyKey
 from irlx.store import output_path
 from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
 
 MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
-LEARNERS = "|".join(LEARNER_NAMES)
+LEARNERS = "|".join((*LEARNER_NAMES, "mce"))
 
 
 @handled
@@ -82,6 +85,9 @@ def learn(
              "solves).")] = "segment",
     learner: Annotated[str, typer.Option(
         metavar=f"[{LEARNERS}]", help="The feature-matching learner (docs/algorithm.md, section 9).")] = "projection",
+    theta_cap: Annotated[float | None, typer.Option(
+        help=f"With --learner mce: the cap on every |theta_i|, the lowest temperature [{THETA_CAP:g}].",
+        show_default=False)] = None,
     mu_tol: MuTolOpt = None,
     store: StoreOpt = None,
     as_json: JsonOpt = False,
@@ -96,8 +102,15 @@ def learn(
     if no_transfer and (epsilon is not None or step != "segment"):  # the baseline has neither: refused, not ignored
         given = "--epsilon" if epsilon is not None else f"--step {step}"
         raise UsageError(f"{given} belongs to Algorithm 1's transfer; --no-transfer learns without it: give one")
+    if learner == "mce":
+        _learn_mce(mdp, demos, mu, epsilon=epsilon, no_transfer=no_transfer, library=library, max_iter=max_iter,
+                   tol=tol, step=step, relearn=relearn, theta_cap=theta_cap, mu_tol=mu_tol, store=store,
+                   as_json=as_json, wait=wait)
+        return
+    if theta_cap is not None:
+        raise UsageError(f"--theta-cap belongs to the mce learner; --learner {learner} has no theta")
     if learner not in LEARNER_NAMES:
-        raise UsageError(f"--learner must be one of {', '.join(LEARNER_NAMES)}, got {learner!r}")
+        raise UsageError(f"--learner must be one of {LEARNERS.replace('|', ', ')}, got {learner!r}")
     if learner != "projection" and step != "segment":
         raise UsageError(f"--step {step} belongs to the projection learner; --learner {learner} has no step")
     mus = [vector(v, "--mu") for v in mu or []]
@@ -124,6 +137,38 @@ def learn(
     out.print(learned)
     out.print(f"added {len(outcome.added_ids)} policies in {outcome.seconds:.2f} s "
               f"({outcome.cpu_seconds:.2f} CPU s)")
+
+
+def _learn_mce(mdp: str, demos: str | None, mu: list[str] | None, *, epsilon: float | None, no_transfer: bool,
+               library: str, max_iter: int, tol: float, step: str, relearn: bool, theta_cap: float | None,
+               mu_tol: float | None, store: Path | None, as_json: bool, wait: float | None) -> None:
+    """Maximum causal entropy IRL per strategy (irlx.learners.soft), its soft policies stored as the soft kind."""
+    given = [option for option, used in (("--epsilon", epsilon is not None), ("--step", step != "segment"),
+                                          ("--relearn", relearn)) if used]
+    if given:
+        raise UsageError(f"{', '.join(given)}: not for --learner mce, which fits every strategy's theta each run "
+                         "(its transfer is the warm start from the nearest stored theta)")
+    mus = [vector(v, "--mu") for v in mu or []]
+    target = open_store(store, wait, mu_tol)
+    outcome = learn_stored(target, mdp, lambda model: api.strategies_from(target, mdp, model, demos=demos, mus=mus),
+                           library=library, transfer=not no_transfer, tol=tol,
+                           cap=THETA_CAP if theta_cap is None else theta_cap, max_iter=max_iter)
+    if as_json:
+        print_json(outcome.as_json())
+        return
+    learned = table(("strategy", NAME), ("status", WORD), ("error", NUMBER), ("iters", NUMBER), ("start", NAME),
+                    ("||theta||_1", NUMBER), ("H", NUMBER), ("H/||theta||_1", NUMBER),
+                    title=f"library {library} of {mdp}: {len(outcome.library.soft)} soft policies (mce, errors L2)")
+    for report in outcome.strategies:
+        s = report.strategy
+        learned.add_row(s.key.name, s.status, f"{s.error:.4g}", str(report.iterations), report.start,
+                        f"{s.inverse_temperature:.4g}", f"{s.entropy:.4g}", f"{s.slack:.3g}")
+    out.print(learned)
+    capped = [r.strategy.key.name for r in outcome.strategies if r.strategy.status == "capped"]
+    if capped:
+        say(f"irlx: {', '.join(capped)}: theta reached the cap {outcome.cap:g} on |theta_i|: such an expert is (nearly)"
+            " deterministic and has no finite theta; its direction theta/||theta||_1 makes it optimal")
+    out.print(f"fitted {len(outcome.strategies)} strategies in {outcome.cpu_seconds:.2f} CPU s")
 
 
 def _norm_note(learner: str | None) -> str:

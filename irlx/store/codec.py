@@ -21,9 +21,9 @@ import scipy.sparse as sp
 
 from irlx.demos import DemoSet
 from irlx.errors import DemoError, ModelError, StoreError
-from irlx.library import LEARNER_NAMES, LearnedStrategy, Library, StrategyKey
+from irlx.library import LEARNER_NAMES, LearnedStrategy, Library, SoftStrategy, StrategyKey
 from irlx.model import MDP
-from irlx.store.files import FORMAT_VERSION
+from irlx.store.files import FORMAT_VERSION, PLAIN_FORMAT
 
 #: ``encoding-type`` of each group irlx writes, and the ``encoding-version`` it reads.
 ENCODINGS = {
@@ -33,6 +33,8 @@ ENCODINGS = {
     "policy_set": ("irlx.policy_set", "2"),
     "strategy_list": ("irlx.strategy_list", "2"),
     "strategy": ("irlx.strategy", "2"),
+    "soft_list": ("irlx.soft_strategy_list", "3"),
+    "soft_strategy": ("irlx.soft_strategy", "3"),
     "csr_matrix": ("csr_matrix", "0.1.0"),
 }
 
@@ -137,7 +139,7 @@ def stamp(group: h5py.Group, encoding: str, kind: str | None = None) -> None:
     group.attrs["encoding-type"], group.attrs["encoding-version"] = ENCODINGS[encoding]
     if kind is not None:
         group.attrs["irlx_type"] = kind
-        group.attrs["irlx_format"] = FORMAT_VERSION
+        group.attrs["irlx_format"] = PLAIN_FORMAT
         group.attrs["written_at"] = time.time()
 
 
@@ -287,6 +289,50 @@ def write_library(f: h5py.File, library: Library) -> None:
         group.create_dataset("expert_mu", data=learned.expert_mu)
         group.create_dataset("policy_ids", data=learned.policy_ids.astype(np.int64))
         group.create_dataset("mixture", data=learned.mixture)
+    if library.soft:
+        write_soft(f, library.soft)
+
+
+def write_soft(f: h5py.File, soft: tuple[SoftStrategy, ...]) -> None:
+    """The soft strategies (maximum causal entropy IRL's); the file becomes format 3, which format-2 irlx refuses."""
+    f.attrs["irlx_format"] = FORMAT_VERSION
+    entries = f.create_group("soft")
+    stamp(entries, "soft_list")
+    for index, learned in enumerate(soft):
+        group = entries.create_group(f"{index:05d}")
+        stamp(group, "soft_strategy")
+        group.attrs["name"] = learned.key.name
+        if learned.key.source is not None:
+            group.attrs["source"] = learned.key.source
+        group.attrs["entropy"], group.attrs["error"] = learned.entropy, learned.error
+        group.attrs["status"], group.attrs["learned_at"] = learned.status, learned.learned_at
+        for name in ("expert_mu", "theta", "mu"):
+            group.create_dataset(name, data=getattr(learned, name))
+
+
+def read_soft(r: Reader, k: int) -> tuple[SoftStrategy, ...]:
+    if "soft" not in r.f:
+        return ()
+    if r.version < FORMAT_VERSION:
+        raise r.fail(f"group /soft belongs to format {FORMAT_VERSION}, not to this file's format {r.version}")
+    entries = r.group(r.f, "soft", "soft_list")
+    out = []
+    for key in sorted(entries):
+        s = r.group(entries, key, "soft_strategy")
+        source = r.text(s, "source") if "source" in s.attrs else None
+        status = r.text(s, "status")
+        if status not in ("matched", "capped", "stopped"):
+            raise r.fail(f"soft strategy {s.name} has status {status!r}")
+        entropy = r.number(s, "entropy")
+        if entropy < 0:
+            raise r.fail(f"soft strategy {s.name} has a negative entropy {entropy}")
+        out.append(SoftStrategy(
+            key=StrategyKey(source, r.text(s, "name")),
+            expert_mu=r.array(s, "expert_mu", (k,), "f").astype(np.float64),
+            theta=r.array(s, "theta", (k,), "f").astype(np.float64),
+            mu=r.array(s, "mu", (k,), "f").astype(np.float64),
+            entropy=entropy, error=r.number(s, "error"), status=status, learned_at=r.number(s, "learned_at")))
+    return tuple(out)
 
 
 def read_library(r: Reader, n_actions: int | None = None) -> Library:
@@ -312,6 +358,7 @@ def read_library(r: Reader, n_actions: int | None = None) -> Library:
         iteration=r.array(group, "iteration", (t,), "iu").astype(np.int64),
         added_at=r.array(group, "added_at", (t,), "f").astype(np.float64),
         strategies=read_strategies(r, t, k),
+        soft=read_soft(r, k),
     )
     return library
 

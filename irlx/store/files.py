@@ -32,8 +32,11 @@ import h5py
 
 from irlx.errors import IrlxError, LockTimeoutError, StorageError, StoreError
 
-#: The format this version writes; it reads every version up to this one.
-FORMAT_VERSION = 2
+#: The newest format this version reads (every version up to it) and writes: a library holding soft
+#: policies (maximum causal entropy IRL's), which an irlx reading only format 2 must refuse, not rewrite.
+FORMAT_VERSION = 3
+#: The format of every other file: unchanged, so an older irlx reads it as before.
+PLAIN_FORMAT = 2
 USER_BLOCK = 512
 MAGIC = b"IRLX-STORE-FILE\n"
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -63,10 +66,10 @@ def os_refusal(exc: OSError, path: Path | str, doing: str) -> StorageError:
 
 
 # ---- the container -----------------------------------------------------------------------
-def seal(image: bytes | bytearray) -> bytes:
-    """``image`` (an HDF5 file with a 512-byte user block) with irlx's header written into the block."""
+def seal(image: bytes | bytearray, version: int = PLAIN_FORMAT) -> bytes:
+    """``image`` (an HDF5 file with a 512-byte user block) with irlx's header, claiming ``version``, in the block."""
     body = memoryview(image)[USER_BLOCK:]
-    claim = MAGIC + f"format {FORMAT_VERSION}\n".encode()
+    claim = MAGIC + f"format {version}\n".encode()
     header = claim + f"sha256 {_digest(claim, body)}\n".encode()
     return header.ljust(USER_BLOCK, b"\0") + bytes(body)
 
@@ -134,12 +137,13 @@ def write_store_file(path: Path, write: Callable[[h5py.File], None], *, replace:
     try:
         with h5py.File(buffer, "w", userblock_size=USER_BLOCK) as f:
             write(f)
+            version = int(f.attrs.get("irlx_format", PLAIN_FORMAT))  # the header claims the root's format
     except IrlxError:
         raise
     except Exception as exc:  # the store's boundary: h5py refuses some content with many types
         detail = " ".join(str(exc).split())[:200]
         raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") from None
-    image = seal(buffer.getbuffer())
+    image = seal(buffer.getbuffer(), version)
     del buffer
     atomic_write_bytes(path, lambda handle: handle.write(image), replace=replace)
 

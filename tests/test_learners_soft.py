@@ -1,0 +1,140 @@
+"""``irlx learn --learner mce``: the soft library kind (format 3), the fit from scratch and with the warm start,
+checked against a dense soft value iteration and brute force over every deterministic policy of tiny MDPs,
+and through the CLI with bad input refused in one line, exit 2, the store unchanged."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import irlx.store.codec as codec_module
+import irlx.store.files as files_module
+from irlx.cli import app
+from irlx.errors import StoreError
+from irlx.learners.mce import soft_solve
+from irlx.learners.soft import learn_soft
+from irlx.library import Expert, Library, StrategyKey
+from irlx.store import Store
+from tests.conftest import random_mdp
+from tests.learners_reference import all_mus
+from tests.test_learners_mce import dense_soft
+
+runner = CliRunner()
+
+
+def _expert(name: str, mu: np.ndarray) -> Expert:
+    return Expert(StrategyKey("demo", name), mu)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_from_scratch_the_stored_soft_policy_is_the_soft_experts(seed: int) -> None:
+    """A soft expert's exact mu (dense soft value iteration): the stored theta, mu and entropy are its own."""
+    mdp = random_mdp(seed, n_states=5, n_actions=3, n_features=3, gamma=0.8)
+    truth = np.random.default_rng(seed).uniform(-2.0, 2.0, size=3)
+    _, _, mu_expert, entropy = dense_soft(mdp, truth)
+    outcome = learn_soft(mdp, [_expert("e", mu_expert)], Library.empty("lib", mdp), transfer=False)
+    (stored,) = outcome.library.soft
+    assert stored.status == "matched" and stored.error <= 1e-8 * np.sqrt(3)
+    np.testing.assert_allclose(stored.theta, truth, atol=1e-5)
+    assert stored.entropy == pytest.approx(entropy, abs=1e-6)
+    assert len(outcome.library) == 0  # no deterministic policy is stored for a soft strategy
+    assert outcome.strategies[0].start == "zero"
+
+
+def test_with_transfer_a_strategy_starts_from_the_nearest_stored_theta() -> None:
+    mdp = random_mdp(3, n_states=5, n_actions=3, n_features=3, gamma=0.8)
+    first, second = np.array([1.5, -1.0, 0.5]), np.array([1.55, -0.95, 0.5])
+    far = np.array([-2.0, 2.0, -1.0])
+    experts = [_expert(name, soft_solve(mdp, theta).mu) for name, theta in (("a", first), ("z", far), ("b", second))]
+    warm = learn_soft(mdp, experts, Library.empty("lib", mdp), transfer=True)
+    cold = learn_soft(mdp, experts, Library.empty("lib", mdp), transfer=False)
+    by_name = {r.strategy.key.name: r for r in warm.strategies}
+    assert by_name["b"].start == "demo/a"  # a's mu is nearer b's than z's
+    assert by_name["b"].evaluations < cold.strategies[2].evaluations
+    for w, c in zip(warm.strategies, cold.strategies, strict=True):  # the same answers either way
+        np.testing.assert_allclose(w.strategy.theta, c.strategy.theta, atol=1e-5)
+    # learned again: the stored theta matches, one evaluation, and the record is replaced, not added
+    again = learn_soft(mdp, experts[:1], warm.library, transfer=True)
+    assert again.strategies[0].evaluations == 1 and len(again.library.soft) == 3
+
+
+def test_a_deterministic_experts_fit_stops_at_the_cap_pointing_at_a_weight_that_makes_it_optimal() -> None:
+    mdp = random_mdp(4, n_states=4, n_actions=3, n_features=3, gamma=0.9)
+    mus = all_mus(mdp)
+    expert = mus[np.argmax(mus @ np.array([0.5, -0.3, 0.2]))]
+    outcome = learn_soft(mdp, [_expert("hard", expert)], Library.empty("lib", mdp), transfer=False, cap=20.0)
+    (stored,) = outcome.library.soft
+    assert stored.status == "capped" and np.abs(stored.theta).max() == pytest.approx(20.0)
+    direction = stored.theta / np.abs(stored.theta).sum()
+    assert expert @ direction >= (mus @ direction).max() - 1e-9  # brute force: the expert is optimal for it
+    # the soft bound: no deterministic policy beats the stored soft one at its weight by more than H / ||theta||_1
+    assert (mus @ direction).max() - stored.mu @ direction <= stored.slack + 1e-12
+
+
+def test_a_library_with_soft_strategies_is_format_3_round_trips_and_a_format_2_irlx_refuses_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    mdp = random_mdp(5, n_states=4, n_actions=3, n_features=3, gamma=0.8)
+    store = Store.open(tmp_path / "store")
+    store.save_model("m", mdp)
+    store.save_library("m", Library.empty("plain", mdp))
+    outcome = learn_soft(mdp, [_expert("e", soft_solve(mdp, np.array([1.0, 0.5, -1.0])).mu)],
+                         Library.empty("soft", mdp))
+    store.save_library("m", outcome.library)
+    path = store.library_path("m", "soft")
+    assert path.read_bytes().startswith(b"IRLX-STORE-FILE\nformat 3\n")
+    assert store.library_path("m", "plain").read_bytes().startswith(b"IRLX-STORE-FILE\nformat 2\n")
+    (loaded,) = store.load_library("m", "soft", mdp=mdp).soft
+    (written,) = outcome.library.soft
+    for name in ("theta", "mu", "expert_mu"):
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(written, name))
+    assert (loaded.key, loaded.entropy, loaded.status) == (written.key, written.entropy, written.status)
+    for module in (files_module, codec_module):  # an irlx that reads only format 2
+        monkeypatch.setattr(module, "FORMAT_VERSION", 2)
+    with pytest.raises(StoreError, match=r"written in irlx format 3, newer than this irlx reads \(2\)"):
+        store.load_library("m", "soft")
+    store.load_library("m", "plain")
+
+
+@pytest.fixture
+def grid(tmp_path: Path) -> Path:
+    store = tmp_path / "store"
+    for args in (["mdp", "create", "gridworld", "g", "--size", "5", "--seed", "2"],
+                 ["demo", "generate", "g", "d", "--experts", "2", "--demos", "300", "--length", "200",
+                  "--temperature", "0.25", "--seed", "4"]):
+        result = runner.invoke(app, [*args, "--store", str(store)])
+        assert result.exit_code == 0, result.output
+    return store
+
+
+def test_learn_mce_through_the_cli_with_and_without_transfer(grid: Path) -> None:
+    args = ["learn", "g", "d", "--learner", "mce", "--store", str(grid), "--json"]
+    cold = runner.invoke(app, [*args, "--no-transfer"])
+    assert cold.exit_code == 0, cold.output
+    document = json.loads(cold.stdout)
+    assert [s["start"] for s in document["strategies"]] == ["zero", "zero"]
+    assert all(s["status"] == "matched" and s["kind"] == "soft" for s in document["strategies"])
+    warm = json.loads(runner.invoke(app, args).stdout)
+    assert [s["start"] for s in warm["strategies"]] == ["d/expert-0", "d/expert-1"]
+    assert all(s["iterations"] == 0 for s in warm["strategies"])  # each stored theta already matches
+    shown = json.loads(runner.invoke(app, ["library", "show", "g", "--json", "--store", str(grid)]).stdout)
+    assert len(shown["soft"]) == 2 and shown["policies"] == []
+    mdp = Store(grid).load_model("g")
+    for s in shown["soft"]:  # each soft strategy's mu is its theta's soft policy's, recomputed here
+        np.testing.assert_allclose(soft_solve(mdp, np.array(s["theta"])).mu, s["mu"], atol=1e-9)
+        # the experts were soft at T = 0.25 (||theta||_1 = 4): the fit's inverse temperature is near it
+        assert 2.0 < s["inverse_temperature"] < 8.0
+
+
+@pytest.mark.parametrize("extra", [["--learner", "mce", "--epsilon", "0.2"], ["--learner", "mce", "--step", "hull"],
+                                   ["--learner", "mce", "--theta-cap", "0"], ["--theta-cap", "5"],
+                                   ["--learner", "maxent"]])
+def test_bad_mce_input_is_one_line_exit_2_and_changes_nothing(grid: Path, extra: list[str]) -> None:
+    before = {p: p.read_bytes() for p in grid.rglob("*") if p.is_file()}
+    result = runner.invoke(app, ["learn", "g", "d", *extra, "--store", str(grid)])
+    assert result.exit_code == 2, (result.output, result.exception)
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert {p: p.read_bytes() for p in grid.rglob("*") if p.is_file()} == before
