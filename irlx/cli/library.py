@@ -66,6 +66,13 @@ def library_show(mdp: ModelArg, library: LibraryOpt = DEFAULT_LIBRARY, store: St
         learned.add_row(s["name"], s["source"] or "-", f"{s['error']:.4g}", ", ".join(map(str, s["policy_ids"])),
                         fmt(s["lambda"], 3))
     out.print(learned)
+    if shown.get("soft"):  # maximum causal entropy IRL's strategies, each one soft policy (docs/algorithm.md, 9)
+        soft = table(("strategy", NAME), ("source", NAME), ("status", NAME), ("error", NUMBER),
+                     ("||theta||_1", NUMBER), ("theta", TEXT), title="soft strategies (mce)")
+        for s in shown["soft"]:
+            soft.add_row(s["name"], s["source"] or "-", s["status"], f"{s['error']:.4g}",
+                         f"{s['inverse_temperature']:.4g}", fmt(s["theta"], 3))
+        out.print(soft)
 
 
 @app.command("export")
