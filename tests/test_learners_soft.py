@@ -121,6 +121,7 @@ def test_learn_mce_through_the_cli_with_and_without_transfer(grid: Path) -> None
     assert [s["start"] for s in warm["strategies"]] == ["d/expert-0", "d/expert-1"]
     assert all(s["iterations"] == 0 for s in warm["strategies"])  # each stored theta already matches
     shown = json.loads(runner.invoke(app, ["library", "show", "g", "--json", "--store", str(grid)]).stdout)
+    assert "soft strategies (mce)" in runner.invoke(app, ["library", "show", "g", "--store", str(grid)]).stdout
     assert len(shown["soft"]) == 2 and shown["policies"] == []
     mdp = Store(grid).load_model("g")
     for s in shown["soft"]:  # each soft strategy's mu is its theta's soft policy's, recomputed here

@@ -83,7 +83,8 @@ def test_soft_experts_sample_the_soft_policy_of_unit_weight_over_temperature() -
 @pytest.fixture
 def grid(tmp_path: Path) -> Path:
     store = tmp_path / "store"
-    result = runner.invoke(app, ["mdp", "create", "gridworld", "g", "--size", "5", "--seed", "2", "--store", str(store)])
+    result = runner.invoke(app, ["mdp", "create", "gridworld", "g", "--size", "5", "--seed", "2",
+                                 "--store", str(store)])
     assert result.exit_code == 0, result.output
     return store
 

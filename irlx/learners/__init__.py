@@ -5,8 +5,9 @@ the paper's transfer (through :class:`~irlx.learners.working.WorkingLibrary` and
 epsilon-better tests) and without it, and the norm its mixtures are matched in. Every
 learner stores the same thing, a deterministic policy optimal for its unit-L1 weight with
 its certified ``mu``, so every learner's policies share one library. (``mce`` holds maximum
-causal entropy IRL's solver and soft tests; its stochastic policies need a library kind of
-their own before it can be a learner here.)
+causal entropy IRL's solver and soft tests, and ``soft`` runs it per strategy as ``learn
+--learner mce``, storing each stochastic answer as the library's soft kind; it is not behind
+this protocol, which stores deterministic policies.)
 """
 
 from __future__ import annotations
