@@ -245,7 +245,7 @@ class Library:
         """Record soft strategies; one learned again (``LearnedStrategy.is_relearned_by``'s rule) replaces its entry."""
         recorded = list(self.soft)
         for new in learned:
-            recorded = [s for s in recorded if not _as_record(s).is_relearned_by(new.key, new.expert_mu)] + [new]
+            recorded = [s for s in recorded if not soft_as_record(s).is_relearned_by(new.key, new.expert_mu)] + [new]
         return replace(self, soft=tuple(recorded))
 
     def tail(self, start: int) -> Library:
@@ -295,7 +295,7 @@ class Library:
         return (np.atleast_2d(w) @ self.mu.T).max(axis=1)
 
 
-def _as_record(soft: SoftStrategy) -> LearnedStrategy:
+def soft_as_record(soft: SoftStrategy) -> LearnedStrategy:
     """A soft strategy as a record without policies, for the rule of which record a relearning replaces."""
     return LearnedStrategy(soft.key, soft.expert_mu, np.zeros(0, np.int64), np.zeros(0), soft.error, float("nan"),
                            soft.learned_at, "mce")

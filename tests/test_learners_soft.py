@@ -19,7 +19,7 @@ from irlx.learners.mce import soft_solve
 from irlx.learners.soft import learn_soft
 from irlx.library import Expert, Library, StrategyKey
 from irlx.store import Store
-from tests.conftest import random_mdp
+from tests.conftest import dense_transitions, random_mdp
 from tests.learners_reference import all_mus
 from tests.test_learners_mce import dense_soft
 
@@ -139,3 +139,29 @@ def test_bad_mce_input_is_one_line_exit_2_and_changes_nothing(grid: Path, extra:
     assert result.exit_code == 2, (result.output, result.exception)
     assert len(result.stderr.strip().splitlines()) == 1
     assert {p: p.read_bytes() for p in grid.rglob("*") if p.is_file()} == before
+
+
+def test_match_mce_reports_each_stored_soft_policy_and_writes_it_as_one_stationary_policy(grid: Path,
+                                                                                          tmp_path: Path) -> None:
+    learned = runner.invoke(app, ["learn", "g", "d", "--learner", "mce", "--store", str(grid), "--json"])
+    assert learned.exit_code == 0, learned.output
+    errors = {s["name"]: s["error"] for s in json.loads(learned.stdout)["strategies"]}
+    target = tmp_path / "soft.npz"
+    matched = runner.invoke(app, ["match", "g", "d", "--learner", "mce", "--rollouts", "400", "--length", "150",
+                                  "--stationary", str(target), "--store", str(grid), "--json"])
+    assert matched.exit_code == 0, matched.output
+    rows = json.loads(matched.stdout)["strategies"]
+    assert {r["name"]: r["error"] for r in rows} == pytest.approx(errors)
+    assert all(r["empirical_error"] is not None and r["empirical_error"] < 0.5 for r in rows)
+    mdp = Store(grid).load_model("g")
+    dense = dense_transitions(mdp)
+    with np.load(target) as policies:
+        for r in rows:  # the written policy's occupancy, by a dense solve, gives the stored mu
+            pi = policies[r["name"]]
+            np.testing.assert_allclose(pi.sum(axis=1), 1.0, atol=1e-12)
+            P_pi = np.einsum("sa,ast->st", pi, dense)
+            d = np.linalg.solve(np.eye(mdp.n_states) - mdp.gamma * P_pi.T, mdp.alpha)
+            np.testing.assert_allclose(mdp.features.T @ d, r["mu"], atol=1e-9)
+    unknown = runner.invoke(app, ["match", "g", "--mu", "1,1,1,1,1", "--learner", "mce", "--store", str(grid)])
+    assert unknown.exit_code == 2 and len(unknown.stderr.strip().splitlines()) == 1
+    assert "no soft strategy" in unknown.stderr

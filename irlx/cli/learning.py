@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -32,10 +33,12 @@ from irlx.cli.common import (
 )
 from irlx.errors import UsageError
 from irlx.learners.lpal import write_stationary_policies
-from irlx.learners.mce import THETA_CAP
-from irlx.learners.soft import learn_stored
+from irlx.learners.mce import THETA_CAP, soft_solve
+from irlx.learners.soft import learn_stored, match_soft
 from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES, StrategyKey
-from irlx.store import output_path
+from irlx.limits import check_seed
+from irlx.store import output_path, write_output
+from irlx.streams import EVALUATION, stream
 from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
 
 MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
@@ -171,6 +174,34 @@ def _learn_mce(mdp: str, demos: str | None, mu: list[str] | None, *, epsilon: fl
     out.print(f"fitted {len(outcome.strategies)} strategies in {outcome.cpu_seconds:.2f} CPU s")
 
 
+def _match_mce(opened: Any, mdp: str, demos: str | None, mus: list[list[float]], *, library: str, rollouts: int,
+               length: int, seed: int, stationary: Path | None, as_json: bool) -> None:
+    """Each strategy's stored soft policy (``learn --learner mce``): its exact and, with rollouts, empirical error."""
+    if rollouts < 0 or length < 1:
+        raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
+    model = opened.load_model(mdp)
+    experts = api.strategies_from(opened, mdp, model, demos=demos, mus=mus)
+    matches = match_soft(model, opened.load_library(mdp, library, mdp=model), experts, rollouts=rollouts,
+                         length=length, rng=stream(check_seed(seed), EVALUATION))
+    if stationary is not None:  # a soft strategy is one stationary policy already
+        policies = {m.strategy.key.name: soft_solve(model, m.strategy.theta).policy for m in matches}
+        def save(tmp: Path) -> None:
+            with open(tmp, "wb") as handle:
+                np.savez(handle, **policies)
+
+        write_output(stationary, save, suffixes=(".npz",), what="the stationary policies")
+    if as_json:
+        print_json({"mdp": mdp, "library": library, "learner": "mce", "strategies": [m.as_json() for m in matches]})
+        return
+    columns = [("strategy", NAME), ("status", WORD), ("||theta||_1", NUMBER), ("error", NUMBER)]
+    columns += [("empirical\nerror", NUMBER)] if rollouts else []
+    matched = table(*columns, title=f"library {library} of {mdp}: soft strategies (mce, errors L2)")
+    for m in matches:
+        cells = [m.strategy.key.name, m.strategy.status, f"{m.strategy.inverse_temperature:.4g}", f"{m.error:.4g}"]
+        matched.add_row(*cells, *([f"{m.empirical_error:.4g}"] if rollouts else []))
+    out.print(matched)
+
+
 def _norm_note(learner: str | None) -> str:
     """The table title's note on the norm of the errors: none for the projection's L2."""
     return "" if learner in (None, "projection") else f"; {learner}, errors in the sup norm"
@@ -226,11 +257,15 @@ def match(
     would show with the demo set's and the rollouts' sample sizes (docs/experiments.md).
     """
     mus = [vector(v, "--mu") for v in mu or []]
-    if learner is not None and learner not in LEARNER_NAMES:
-        raise UsageError(f"--learner must be one of {', '.join(LEARNER_NAMES)}, got {learner!r}")
+    if learner is not None and learner not in (*LEARNER_NAMES, "mce"):
+        raise UsageError(f"--learner must be one of {LEARNERS.replace('|', ', ')}, got {learner!r}")
     if stationary is not None:
         output_path(stationary, (".npz",), "the stationary policies")  # refused before any work
     opened = open_store(store)
+    if learner == "mce":
+        _match_mce(opened, mdp, demos, mus, library=library, rollouts=rollouts, length=length, seed=seed,
+                   stationary=stationary, as_json=as_json)
+        return
     lib, results = api.match(opened, mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
                              length=length, seed=seed, learner=learner)
     if stationary is not None:

@@ -23,9 +23,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from irlx.errors import UsageError
-from irlx.learners.mce import THETA_CAP, fit
-from irlx.library import Expert, Library, SoftStrategy, soft_json
+from irlx.learners.mce import THETA_CAP, fit, soft_solve
+from irlx.library import Expert, Library, SoftStrategy, soft_as_record, soft_json
 from irlx.model import MDP
+from irlx.sampling import empirical_feature_expectations, sample_stochastic
 
 if TYPE_CHECKING:
     from irlx.store import Store
@@ -114,3 +115,43 @@ def learn_stored(store: Store, mdp_name: str, experts_of: Callable[[MDP], list[E
         fitted = tuple(result.strategy for result in outcome.strategies)
         final = store.update_library(mdp_name, mdp, library, lambda current: current.with_soft(fitted))
     return replace(outcome, library=final, mdp_name=mdp_name)
+
+
+def soft_record(library: Library, expert: Expert) -> SoftStrategy | None:
+    """The soft strategy that learning ``expert`` would replace (the same key, else its relearning rule)."""
+    exact = [s for s in library.soft if s.key == expert.key]
+    return next(iter(exact), None) or next(
+        (s for s in library.soft if soft_as_record(s).is_relearned_by(*expert)), None)
+
+
+@dataclass(frozen=True, eq=False)
+class SoftMatch:
+    """A strategy's stored soft policy against its ``mu_E``: the exact error and, with rollouts, the empirical one."""
+
+    strategy: SoftStrategy
+    expert_mu: np.ndarray
+    error: float
+    empirical_error: float | None
+
+    def as_json(self) -> dict[str, object]:
+        return {**soft_json(self.strategy), "expert_mu": self.expert_mu.tolist(), "error": self.error,
+                "empirical_error": self.empirical_error}
+
+
+def match_soft(mdp: MDP, library: Library, experts: list[Expert], *, rollouts: int = 0, length: int = 50,
+               rng: np.random.Generator | None = None) -> list[SoftMatch]:
+    """Each expert's stored soft policy (``learn --learner mce``); an expert without one is refused in one line."""
+    out = []
+    for expert in experts:
+        mu_expert = library.check_mu(expert.mu, f"expert mu of {expert.key.name!r}")
+        found = soft_record(library, Expert(expert.key, mu_expert))
+        if found is None:
+            raise UsageError(f"library {library.name!r} holds no soft strategy for {expert.key.label()!r}; "
+                             "learn it with `irlx learn --learner mce` first")
+        empirical = None
+        if rollouts:
+            assert rng is not None
+            trajectories = sample_stochastic(mdp, soft_solve(mdp, found.theta).policy, rollouts, length, rng)
+            empirical = float(np.linalg.norm(mu_expert - empirical_feature_expectations(mdp, trajectories)))
+        out.append(SoftMatch(found, mu_expert, float(np.linalg.norm(found.mu - mu_expert)), empirical))
+    return out
