@@ -11,7 +11,9 @@ with the peers' interpreter and compares (docs/algorithm.md, section 9):
 - **speed**: MCE IRL on a 25 x 25 grid from a soft expert's exact discounted occupancy:
   ``imitation``'s ``MCEIRL`` (Adam) for ``--iterations`` steps, then irlx's L-BFGS-B fit to
   the feature error Adam reached, CPU seconds side by side (and to 1e-8);
-- **scale**: irlx's fit on 100 x 100 in a fresh interpreter, CPU seconds and peak memory.
+- **scale**: irlx's fit on 100 x 100 in a fresh interpreter, CPU seconds and peak memory;
+- **transfer** (irlx alone): ``learn --learner mce``'s warm start from the nearest stored
+  ``theta`` against fits from 0, on 10 soft experts of a 25 x 25 grid, side by side.
 
 ``imitation``'s ``MCEIRL._train_step`` takes its occupancy under the *undiscounted* soft policy
 (``mce_occupancy_measures`` calls ``mce_partition_fh`` without the discount) while ``train()``
@@ -119,6 +121,32 @@ def speed(python: str, size: int = 25, iterations: int = 60, lr: float = 1e-2, r
     }
 
 
+def transfer(size: int = 25, strategies: int = 10) -> dict[str, Any]:
+    """10 soft experts (``||theta||_1 = 5``, random directions, exact ``mu_E``) with and without the warm start."""
+    from irlx.learners.soft import learn_soft
+    from irlx.library import Expert, Library, StrategyKey
+    from irlx.streams import EXPERTS, stream
+
+    mdp = gridworld(size, seed=0)
+    rng = stream(0, EXPERTS)
+    experts = []
+    for index in range(strategies):
+        w = rng.uniform(-1.0, 1.0, size=mdp.n_features)
+        experts.append(Expert(StrategyKey("bench", f"expert-{index}"), soft_solve(mdp, 5.0 * w / np.abs(w).sum()).mu))
+    rows = {}
+    for warm in (True, False):
+        began = time.process_time()
+        outcome = learn_soft(mdp, experts, Library.empty("bench", mdp), transfer=warm)
+        rows["transfer" if warm else "cold"] = {
+            "cpu_seconds": time.process_time() - began,
+            "evaluations": sum(r.evaluations for r in outcome.strategies),
+            "iterations": sum(r.iterations for r in outcome.strategies),
+            "max_error_l2": max(r.strategy.error for r in outcome.strategies),
+            "matched": sum(r.strategy.status == "matched" for r in outcome.strategies)}
+    rows["cold_over_transfer_evaluations"] = rows["cold"]["evaluations"] / rows["transfer"]["evaluations"]
+    return rows
+
+
 def large(size: int = 100) -> dict[str, Any]:
     """irlx's fit on ``size x size`` from a soft expert's exact ``mu_E``, in this interpreter."""
     began = time.process_time()
@@ -157,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps({k: v for k, v in document["speed"].items() if k != "imitation"}, indent=1), flush=True)
     document["scale"] = large_in_child(100)
     print(json.dumps(document["scale"], indent=1), flush=True)
+    document["transfer"] = transfer()
+    print(json.dumps(document["transfer"], indent=1), flush=True)
     check = document["crosscheck"]
     measured = {"crosscheck_max_difference": max(check[key] for key in check if key.endswith("_difference")),
                 "speed_ratio_same_error": document["speed"]["ratio_same_error"],
