@@ -169,8 +169,9 @@ def _learn_mce(mdp: str, demos: str | None, mu: list[str] | None, *, epsilon: fl
     out.print(learned)
     capped = [r.strategy.key.name for r in outcome.strategies if r.strategy.status == "capped"]
     if capped:
-        say(f"irlx: {', '.join(capped)}: theta reached the cap {outcome.cap:g} on |theta_i|: such an expert is (nearly)"
-            " deterministic and has no finite theta; its direction theta/||theta||_1 makes it optimal")
+        say(f"irlx: {', '.join(capped)}: theta reached the cap {outcome.cap:g} on |theta_i|: no finite theta matches"
+            " this mu_E (a deterministic expert, or demonstrations too few or too short for their mu to be reached by"
+            " a soft policy); the fit stopped there, and theta/||theta||_1 is the direction it was heading")
     out.print(f"fitted {len(outcome.strategies)} strategies in {outcome.cpu_seconds:.2f} CPU s")
 
 
