@@ -357,19 +357,17 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
                       seed: int = 0, force: bool = False, announce: Announce = _quiet, min_sinks: float | None = None,
                       min_share: float | None = None, max_candidates: int | None = None,
                       temperature: float | None = None) -> DemoSet:
-    """Random experts' demonstrations (or mini-golf's hole experts) stored as ``name``.
+    """Random experts' demonstrations (soft at ``temperature``; or mini-golf's hole experts) stored as ``name``.
 
-    ``experts`` random experts (10), or with ``hole_experts`` one per hole of ``candidates`` (100) weights;
-    ``length`` 125 steps (50 with ``hole_experts``), as in the paper. ``min_sinks``, ``min_share``,
-    ``max_candidates``: the hole experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`),
-    None for its default; ``temperature``: soft random experts. An option of the other kind is refused."""
+    ``experts`` random experts (10), or with ``hole_experts`` one per hole of ``candidates`` (100) weights; ``length``
+    125 steps (50 with ``hole_experts``), as in the paper; ``min_sinks``, ``min_share``, ``max_candidates``: the hole
+    experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`), None for its default. Others' are refused."""
     store.demos_path(name)
     hole_only = {"--candidates": candidates, "--min-sinks": min_sinks, "--min-share": min_share,
                  "--max-candidates": max_candidates}
     given = [option for option, value in hole_only.items() if value is not None]
     if hole_experts and (experts is not None or temperature is not None):
-        raise UsageError(f"{'--experts counts' if temperature is None else '--temperature softens'} random experts; "
-                         "--hole-experts makes one expert per hole: give one of them")
+        raise UsageError("--experts and --temperature shape random experts; --hole-experts, one per hole: give one")
     if not hole_experts and given:
         raise UsageError(f"{', '.join(given)}: only for mini-golf's hole experts; give --hole-experts too")
     experts, candidates = (10 if experts is None else experts), (100 if candidates is None else candidates)
