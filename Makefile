@@ -51,12 +51,12 @@ bench-peers: $(STAMP) $(PEERS_STAMP)  ## MCE IRL against imitation's (own venv):
 lint: $(STAMP)
 	$(BIN)/ruff check irlx tests bench
 
-reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/
+reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/, and README.md's result tables
 	$(BIN)/irlx experiment run experiments/gridworld.toml --jobs 2
 	$(BIN)/irlx experiment run experiments/minigolf.toml --jobs 2
 	$(BIN)/irlx experiment run experiments/surface.toml
 	$(BIN)/irlx experiment run experiments/clustering.toml
-	$(BIN)/irlx report all results
+	$(BIN)/irlx report all results --readme README.md
 
 clean:
 	rm -rf $(VENV) $(PEERS) .pytest_cache .ruff_cache

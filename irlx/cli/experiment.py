@@ -10,6 +10,7 @@ from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedCo
 
 from irlx import api
 from irlx.cli.common import Typer, err, handled, out
+from irlx.errors import require_regular
 
 app = Typer(help="Run the paper's experiments declared in experiments/*.toml.")
 
@@ -32,6 +33,7 @@ def experiment_run(
     Runs go to a local pool of --jobs processes, or with --scheduler to a Dask cluster whose
     workers need only irlx installed; either way this process alone writes runs.jsonl.
     """
+    require_regular(file, "an experiment file")  # a pipe would block its first read for ever
     bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
                    TimeElapsedColumn(), console=err, disable=not err.is_terminal)
     task: list[TaskID] = []
@@ -54,7 +56,10 @@ def report(
                                               "experiment of its environment.")],
     results: Annotated[Path, typer.Argument(help="Results folder holding <experiment>/runs.jsonl.")],
     out_dir: Annotated[Path | None, typer.Option("--out", help="Where to write (default: RESULTS).")] = None,
+    readme: Annotated[Path | None, typer.Option(help="Then fill this file's <!-- irlx report: NAME --> ... "
+                                                     "<!-- /irlx report --> blocks with the reports NAME.md.",
+                                                show_default=False)] = None,
 ) -> None:
     """Render tables and figures from logged records alone, never recomputing."""
-    for path in api.report(which, results, out_dir):
+    for path in api.report(which, results, out_dir, readme):
         out.print(f"wrote {path}")
