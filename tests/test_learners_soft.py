@@ -47,7 +47,7 @@ def test_from_scratch_the_stored_soft_policy_is_the_soft_experts(seed: int) -> N
 
 def test_with_transfer_a_strategy_starts_from_the_nearest_stored_theta() -> None:
     mdp = random_mdp(3, n_states=5, n_actions=3, n_features=3, gamma=0.8)
-    first, second = np.array([1.5, -1.0, 0.5]), np.array([1.55, -0.95, 0.5])
+    first, second = np.array([1.5, -1.0, 0.5]), np.array([1.51, -0.99, 0.5])
     far = np.array([-2.0, 2.0, -1.0])
     experts = [_expert(name, soft_solve(mdp, theta).mu) for name, theta in (("a", first), ("z", far), ("b", second))]
     warm = learn_soft(mdp, experts, Library.empty("lib", mdp), transfer=True)
