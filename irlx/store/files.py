@@ -45,8 +45,11 @@ from irlx.errors import (
 )
 from irlx.store import trust
 
-#: The format this version writes; it reads every version up to this one.
-FORMAT_VERSION = 2
+#: The newest format this version reads (every version up to it) and writes: a library holding soft
+#: policies (maximum causal entropy IRL's), which an irlx reading only format 2 must refuse, not rewrite.
+FORMAT_VERSION = 3
+#: The format of every other file: unchanged, so an older irlx reads it as before.
+PLAIN_FORMAT = 2
 USER_BLOCK = 512
 MAGIC = b"IRLX-STORE-FILE\n"
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -57,10 +60,10 @@ _TEMPORARY = re.compile(r"\..+\.(\d+)\.\d+\.tmp")
 WAIT_NOTICE_SECONDS = 1.0
 
 # ---- the container -----------------------------------------------------------------------
-def seal(image: bytes | bytearray) -> bytes:
-    """``image`` (an HDF5 file with a 512-byte user block) with irlx's header written into the block."""
+def seal(image: bytes | bytearray, version: int = PLAIN_FORMAT) -> bytes:
+    """``image`` (an HDF5 file with a 512-byte user block) with irlx's header, claiming ``version``, in the block."""
     body = memoryview(image)[USER_BLOCK:]
-    claim = MAGIC + f"format {FORMAT_VERSION}\n".encode()
+    claim = MAGIC + f"format {version}\n".encode()
     header = claim + f"sha256 {_digest(claim, body)}\n".encode()
     return header.ljust(USER_BLOCK, b"\0") + bytes(body)
 
@@ -171,6 +174,7 @@ def write_store_file(path: Path, write: Callable[[h5py.File], None], *, kind: st
         try:
             with h5py.File(tmp, "x", userblock_size=USER_BLOCK) as f:
                 write(f)
+                version = int(f.attrs.get("irlx_format", PLAIN_FORMAT))  # the header claims the root's format
         except IrlxError:
             raise
         except Exception as exc:  # the store's boundary: h5py refuses some content with many types
@@ -181,7 +185,7 @@ def write_store_file(path: Path, write: Callable[[h5py.File], None], *, kind: st
             raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") \
                 from None
         with open(tmp, "r+b") as handle:
-            header = _sealed_header(handle)
+            header = _sealed_header(handle, version)
             handle.write(header)
         trust.remember(content_key(header), kind)
 
@@ -192,9 +196,9 @@ def write_store_file(path: Path, write: Callable[[h5py.File], None], *, kind: st
 _DIGEST_BLOCK = 1 << 22
 
 
-def _sealed_header(handle: Any) -> bytes:
-    """irlx's user block for the open file ``handle`` (HDF5 after the block), its digest streamed; at offset 0."""
-    claim = MAGIC + f"format {FORMAT_VERSION}\n".encode()
+def _sealed_header(handle: Any, version: int) -> bytes:
+    """irlx's user block of format ``version`` for the open file ``handle`` (HDF5 after it), its digest streamed."""
+    claim = MAGIC + f"format {version}\n".encode()
     digest = hashlib.sha256(claim)
     handle.seek(USER_BLOCK)
     block = bytearray(_DIGEST_BLOCK)
