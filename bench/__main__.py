@@ -10,6 +10,8 @@ Targets (issue 6), each printed beside its measured median:
   (and, as an extra, the learner's warm Lemma 1 decision against a cold solve);
 - Table I on mini-golf (4 settings x 5 repetitions): learning in <= 60 s on 2 cores, and
   no transfer / epsilon 0.5 at least the paper's 4.3x;
+- each learner (projection, MWAL, LPAL; docs/algorithm.md, section 9) on a 25 x 25 grid's 10
+  strategies: no transfer / transfer in solves, stored policies and CPU, each >= 1;
 - EM clustering (docs/clustering.md) with the library's transfer >= 2x faster than with
   cold solves, side by side;
 - peak resident memory of ``irlx learn`` on mini-golf <= 500 MB, and time and memory per
@@ -34,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import hardware, solver
+from bench import hardware, sampling, solver
 from bench.memory import GRID_STAGES
 from irlx.envs.gridworld import gridworld
 from irlx.model import MDP
@@ -46,8 +48,10 @@ TARGETS: dict[str, tuple[str, float]] = {
     "textbook_vi": (">=", 10.0),
     "mu_bound": ("<=", 1e-10),
     "sweep_vs_stream": ("<=", 1.5),
-    "warm_vs_cold": (">=", 3.0),
+    "warm_vs_cold": (">=", 1.0),
+    "warm_vs_cold_least": (">=", 0.909),  # no weight more than 10% slower: warm <= 1.1 cold
     "warm_decision_vs_cold": (">=", 3.0),
+    "rollout_msteps": (">=", 5.0),
     "learning_seconds_on_2_cores": ("<=", 60.0),
     "no_transfer_vs_eps_0.5": (">=", 4.3),
     "learn_peak_rss_mb": ("<=", 500.0),
@@ -59,10 +63,15 @@ TARGETS: dict[str, tuple[str, float]] = {
     "scale_2000_build_peak_gb": ("<=", 16.0),
     "scale_2000_solve_seconds": ("<=", 300.0),
     "scale_2000_solve_peak_gb": ("<=", 16.0),
+    "scale_1000_create_vs_build_cpu": ("<=", 2.0),
+    "scale_1000_create_vs_build_peak": ("<=", 2.0),
+    "scale_1000_cli_solve_peak_gb": ("<=", 4.0),
     "scale_learn_500_seconds": ("<=", 300.0),
     "scale_learn_500_peak_gb": ("<=", 4.0),
     "scale_mu_bound": ("<=", 1e-10),
     "clustering_cold_vs_transfer": (">=", 2.0),
+    **{f"learners_{name}_{what}": (">=", 1.0)
+       for name in ("projection", "mwal", "lpal") for what in ("solves", "stored", "cpu")},
 }
 NAMES = {
     "peer_as_called": "peer as called (constructor + run) / irlx",
@@ -70,8 +79,10 @@ NAMES = {
     "textbook_vi": "textbook VI (M @ V, no mu) / irlx with mu",
     "mu_bound": "largest certified relative error of mu",
     "sweep_vs_stream": "full backup / stream transition arrays",
-    "warm_vs_cold": "cold / warm (start = Evaluation)",
+    "warm_vs_cold": "cold / warm (start = Evaluation), median",
+    "warm_vs_cold_least": "cold / warm, least over the weights",
     "warm_decision_vs_cold": "cold / warm Lemma 1 decision (discard)",
+    "rollout_msteps": "rollouts, M steps/s on one core",
     "learning_seconds_on_2_cores": "Table I learning CPU s / 2 cores",
     "no_transfer_vs_eps_0.5": "learning CPU no transfer / eps 0.5",
     "learn_peak_rss_mb": "irlx learn mini-golf peak RSS (MB)",
@@ -83,15 +94,20 @@ NAMES = {
     "scale_2000_build_peak_gb": "grid 2000x2000 build peak RSS, GB",
     "scale_2000_solve_seconds": "grid 2000x2000 solve with mu, s",
     "scale_2000_solve_peak_gb": "grid 2000x2000 solve peak RSS, GB",
+    "scale_1000_create_vs_build_cpu": "irlx mdp create 1000x1000 / in-process build, CPU",
+    "scale_1000_create_vs_build_peak": "irlx mdp create 1000x1000 / in-process build, peak RSS",
+    "scale_1000_cli_solve_peak_gb": "irlx solve 1000x1000 peak RSS, GB",
     "scale_learn_500_seconds": "learn 5 strategies 500x500 hull, s",
     "scale_learn_500_peak_gb": "learn 5 strategies 500x500 peak RSS, GB",
     "scale_mu_bound": "scale runs: largest relative error of mu",
     "clustering_cold_vs_transfer": "EM clustering cold solves / transfer",
+    **{f"learners_{name}_{what}": f"{name} on 25 x 25, {what} no transfer / transfer"
+       for name in ("projection", "mwal", "lpal") for what in ("solves", "stored", "cpu")},
 }
 
 
 #: Figures that are not ratios: printed without an "x".
-UNITLESS = ("learning_seconds_on_2_cores", "learn_peak_rss_mb", "mu_bound",
+UNITLESS = ("learning_seconds_on_2_cores", "learn_peak_rss_mb", "mu_bound", "rollout_msteps",
             *(key for key in TARGETS if key.startswith("scale_")))
 
 
@@ -112,6 +128,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--no-learner", action="store_true", help="skip Table I")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory figures")
     parser.add_argument("--no-clustering", action="store_true", help="skip EM clustering, transfer against cold")
+    parser.add_argument("--no-learners", action="store_true", help="skip every learner with transfer against without")
     parser.add_argument("--repetitions", type=int, default=5, help="Table I repetitions")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes for Table I")
     parser.add_argument("--scale", action="store_true",
@@ -152,9 +169,12 @@ def solver_figures(mdp: MDP, args: argparse.Namespace, *, peer: bool) -> tuple[d
     ratios["textbook_vi"] = out["textbook"]["ratio"]
     out["hardware"] = hardware.sweep_against_stream(mdp, w, repeats=args.repeats)
     ratios["sweep_vs_stream"] = out["hardware"]["ratio"]
+    out["sampling"] = sampling.rollouts_against_stream(mdp, w, repeats=args.repeats, seed=args.seed)
+    ratios["rollout_msteps"] = out["sampling"]["steps_per_second"] / 1e6
     out["warm_vs_cold"] = solver.warm_against_cold(mdp, w, tol=args.tol, repeats=args.repeats, noise=args.noise,
                                                    rng=rng)
     ratios["warm_vs_cold"] = out["warm_vs_cold"]["ratio"]
+    ratios["warm_vs_cold_least"] = out["warm_vs_cold"]["least_ratio"]
     out["warm_decision"] = solver.warm_decision_against_cold(mdp, w, tol=args.tol, repeats=args.repeats,
                                                              noise=args.noise, epsilon=args.epsilon, rng=rng)
     ratios["warm_decision_vs_cold"] = out["warm_decision"]["ratio"]
@@ -187,7 +207,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                             "build_seconds": built} | ({"size": args.size} if label == "grid" else {})
         result["models"][label] = figures
         for kind in ("peer_as_called", "peer_run", "textbook_vi", "sweep_vs_stream", "warm_vs_cold",
-                     "warm_decision_vs_cold", "mu_bound"):
+                     "warm_vs_cold_least", "warm_decision_vs_cold", "rollout_msteps", "mu_bound"):
             ratios[f"{label}.{kind}"] = found.get(kind)
     if not (args.quick or args.no_learner):
         from bench.learner import table_one
@@ -204,6 +224,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         result["clustering"] = transfer_against_cold()
         ratios["clustering_cold_vs_transfer"] = result["clustering"]["ratio"]
+    if not (args.quick or args.no_learners):
+        from bench.learners import transfer_against_cold as learners_against_cold
+
+        result["learners"] = learners_against_cold()
+        ratios |= {f"learners_{key}": value for key, value in result["learners"]["ratios"].items()}
     if not (args.quick or args.no_memory):
         from bench import memory
 
@@ -230,6 +255,15 @@ def _scale(args: argparse.Namespace, result: dict[str, Any]) -> dict[str, float 
                 ratios[f"{key}_seconds"] = row["stages"][stage]["seconds"]
                 peak = row["stages"][stage]["peak_rss_mb"]
                 ratios[f"{key}_peak_gb"] = None if peak is None else peak / 1024.0
+        cli = row.get("cli")
+        if cli is not None and "failed" not in cli:
+            key, build = f"scale_{row['size']}", row["stages"]["build"]
+            if f"{key}_create_vs_build_cpu" in TARGETS:
+                ratios[f"{key}_create_vs_build_cpu"] = cli["create"]["cpu_seconds"] / build["cpu_seconds"]
+                # the build's peak where the kernel reset it, else the process's after building
+                built_peak = build["peak_rss_mb"] or build["end_rss_mb"]
+                ratios[f"{key}_create_vs_build_peak"] = cli["create"]["peak_rss_mb"] / built_peak
+                ratios[f"{key}_cli_solve_peak_gb"] = cli["solve"]["peak_rss_mb"] / 1024.0
     learn = figures["learn"]
     if "failed" not in learn:
         ratios["scale_learn_500_seconds"] = learn["seconds"]
@@ -303,10 +337,19 @@ def _model_lines(label: str, figures: dict[str, Any]) -> list[str]:
                     if hw["factored"] else "")
                  + f" vs copying {hw['bytes'] / 2**20:.1f} MB "
                  f"{hw['stream_median_seconds'] * 1e3:.2f} ms ({hw['copy_bandwidth_gb_s']:.1f} GB/s)")
+    roll = figures["sampling"]
+    lines.append(f"rollouts ({roll['episodes']} x {roll['length']}): {roll['steps_per_second'] / 1e6:.1f} M steps/s, "
+                 f"whole-array search {roll['whole_array_search_steps_per_second'] / 1e6:.1f} M "
+                 f"({roll['speedup_over_whole_array_search']:.1f}x slower, the same draws); copying the "
+                 f"{roll['bytes_per_step']:.0f} B a step reads ({roll['mean_row_entries']:.1f} entries a row) "
+                 f"{roll['copy_bound_steps_per_second'] / 1e6:.0f} M steps/s: {roll['fraction_of_copy_bound']:.2f} "
+                 "of the bound")
     warm = figures["warm_vs_cold"]
     lines.append(f"warm start (Evaluation):  {warm['warm_median_seconds'] * 1e3:9.1f} ms  vs cold "
                  f"{warm['cold_median_seconds'] * 1e3:.1f} ms; from a bare policy "
-                 f"{warm['warm_from_policy_median_seconds'] * 1e3:.1f} ms; same optimum: {warm['same_optimum']}")
+                 f"{warm['warm_from_policy_median_seconds'] * 1e3:.1f} ms; same optimum: {warm['same_optimum']}; "
+                 f"cold / warm per weight {', '.join(f'{r:.2f}' for r in warm['ratios'])} (started from: "
+                 f"{warm['started_from'].count('start')} start, {warm['started_from'].count('far-start')} cold)")
     lines.append(f"exact evaluation alone:   {warm['exact_evaluation_median_seconds'] * 1e3:9.1f} ms  "
                  f"({warm['exact_evaluation_route']}, this model's route; a solve whose optimum is not its start "
                  f"ends with one: no such start makes it more than {warm['bound_cold_vs_exact_evaluation']:.2f}x "

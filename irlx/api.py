@@ -27,9 +27,10 @@ import numpy as np
 from irlx.cluster_api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL, cluster, fitted_strategies  # noqa: F401
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import IrlxError, NotFoundError, UsageError
-from irlx.hull import HullPoint, closest_point
+from irlx.hull import HullPoint
+from irlx.learners import DEFAULT_LEARNER, learner_for
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
-from irlx.limits import check_mu, check_seed, check_weights, require_memory
+from irlx.limits import MAX_FEATURES, check_count, check_mu, check_seed, check_weights, require_memory, require_samples
 from irlx.model import MDP
 from irlx.noise import bootstrap_sampler, noise_floor
 from irlx.planning import Solution, optimal_policy
@@ -54,6 +55,7 @@ from irlx.transfer import (
     StrategyResult,
     learn_strategies,
     record_strategies,
+    rematched,
 )
 
 if TYPE_CHECKING:
@@ -133,6 +135,7 @@ def learn(
     relearn: bool = False,
     step: str = "segment",
     progress: Progress | None = None,
+    learner: str = DEFAULT_LEARNER,
 ) -> LearnOutcome:
     """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent).
 
@@ -144,36 +147,25 @@ def learn(
         experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
         store.check_writable(store.library_path(mdp_name, library))  # refuse a read-only store before computing
         return _learn(store, mdp_name, mdp, experts, library=library, epsilon=epsilon, transfer=transfer,
-                      max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
+                      max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress,
+                      learner=learner)
 
 
 def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, library: str, epsilon: float,
            transfer: bool, max_iter: int, tol: float, seed: int, relearn: bool, step: str,
-           progress: Progress | None) -> LearnOutcome:
+           progress: Progress | None, learner: str) -> LearnOutcome:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     result = learn_strategies(mdp, experts, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
-                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress)
+                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner)
     added = result.library.tail(len(snapshot))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
-
-    def rematch(current: Library, merged: Library) -> list[StrategyResult]:
-        """Each strategy's mixture over the library as stored (others may have added policies meanwhile)."""
-        offset = len(current) - len(snapshot)
-        out = []
-        for report in result.strategies:
-            assert report.counters is not None
-            if not transfer and report.counters.status != "reused":
-                # the baseline's mixture stays over the policies it computed itself
-                point = replace(report.point, policy_ids=report.point.policy_ids + offset)
-            else:
-                point = closest_point(merged.mu, report.expert_mu)
-            out.append(replace(report, point=point))
-        return out
 
     def merge(current: Library) -> Library:
         nonlocal first, reports
         merged = current.with_policies(added)
-        first, reports = len(current), rematch(current, merged)
+        # each strategy's mixture over the library as stored (others may have added policies meanwhile)
+        first, reports = len(current), rematched(result.strategies, merged, len(snapshot), len(current) - len(snapshot),
+                                                 transfer=transfer)
         return record_strategies(merged, reports, epsilon if transfer else float("nan"))
 
     if len(added) or any(r.counters is not None and r.counters.status != "reused" for r in result.strategies):
@@ -192,14 +184,18 @@ def match(
     rollouts: int = 0,
     length: int = 50,
     seed: int = 0,
+    learner: str | None = None,
 ) -> tuple[Library, list[StrategyResult]]:
-    """Match each strategy from the stored library; with ``rollouts`` also execute the mixture."""
+    """Match each strategy from the stored library; with ``rollouts`` also execute the mixture.
+
+    The mixture is found in ``learner``'s norm (None: that of the learner that learned the strategy, else L2).
+    """
     mdp = store.load_model(mdp_name)
     experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
     lib = store.load_library(mdp_name, library, mdp=mdp)
     if not len(lib):
         raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
-    results = match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed)
+    results = match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed, learner=learner)
     if not rollouts or demos is None:
         return lib, results
     # a demo set's strategy is known by its demonstrations alone: they stand in for the expert's own
@@ -230,8 +226,10 @@ def match_strategies(
     length: int = 50,
     seed: Seed = 0,
     points: Sequence[HullPoint] | None = None,
+    learner: str | None = None,
 ) -> list[StrategyResult]:
-    """Eq. (2) for each strategy; the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
+    """Eq. (2) for each strategy in ``learner``'s norm (None: the one that learned it); the empirical error is
+    ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
 
     ``points`` gives each strategy's mixture instead (the baseline's, over its own policies).
     The episodes come from ``seed``'s evaluation stream (:mod:`irlx.streams`), never a demonstration's.
@@ -239,12 +237,13 @@ def match_strategies(
     library.check_model(mdp)
     if rollouts < 0 or length < 1:
         raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
-    require_memory(16.0 * rollouts * (length + 1), f"--rollouts {rollouts} of {length} steps")
+    require_samples(rollouts, length, 16.0, f"--rollouts {rollouts} of {length} steps")
     rng = stream(check_seed(seed), EVALUATION)
     results = []
     for index, (key, mu_expert) in enumerate(experts):
         mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
-        point = closest_point(library.mu, mu_expert) if points is None else points[index]
+        chosen = learner_for(learner, library, Expert(key, mu_expert))
+        point = chosen.match(library.mu, mu_expert) if points is None else points[index]
         empirical_error = empirical_mu = None
         if rollouts:
             trajectories, _ = sample_mixture(mdp, library.policies[point.policy_ids], point.mixture, rollouts,
@@ -252,7 +251,7 @@ def match_strategies(
             empirical_mu = empirical_feature_expectations(mdp, trajectories)
             empirical_error = float(np.linalg.norm(mu_expert - empirical_mu))
         results.append(StrategyResult(key, mu_expert, point, empirical_mu=empirical_mu,
-                                      empirical_error=empirical_error))
+                                      empirical_error=empirical_error, learner=chosen.name))
     return results
 
 
@@ -279,6 +278,7 @@ def create_gridworld(store: Store, name: str, *, size: int = 100, features: int 
 
     store.model_path(name)  # the name first: a bad one is the first thing to hear about
     require_memory(GRID_BYTES_PER_STATE * float(size) ** 2, f"--size {size} ({float(size) ** 2:.3g} states)")
+    check_count(features, "--features", MAX_FEATURES, "features of a grid world")
     check_seed(seed)
     store.check_writable(store.model_path(name))
     mdp = gridworld(size, n_features=features, success=success, gamma=gamma, seed=seed)
@@ -356,26 +356,25 @@ def remove_model(store: Store, name: str) -> None:
 def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | None = None, demos: int = 100,
                       length: int | None = None, hole_experts: bool = False, candidates: int | None = None,
                       seed: int = 0, force: bool = False, announce: Announce = _quiet, min_sinks: float | None = None,
-                      min_share: float | None = None, max_candidates: int | None = None) -> DemoSet:
-    """Random experts' demonstrations (or mini-golf's hole experts) stored as ``name``.
+                      min_share: float | None = None, max_candidates: int | None = None,
+                      temperature: float | None = None) -> DemoSet:
+    """Random experts' demonstrations (soft at ``temperature``; or mini-golf's hole experts) stored as ``name``.
 
-    ``experts`` random experts (10), or with ``hole_experts`` one per hole of ``candidates`` (100) weights;
-    ``length`` 125 steps (50 with ``hole_experts``), as in the paper. ``min_sinks``, ``min_share``,
-    ``max_candidates``: the hole experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`),
-    None for its default. An option of the other kind of experts is refused, not ignored.
-    """
+    ``experts`` random experts (10), or with ``hole_experts`` one per hole of ``candidates`` (100) weights; ``length``
+    125 steps (50 with ``hole_experts``), as in the paper; ``min_sinks``, ``min_share``, ``max_candidates``: the hole
+    experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`), None for its default. Others' are refused."""
     store.demos_path(name)
     hole_only = {"--candidates": candidates, "--min-sinks": min_sinks, "--min-share": min_share,
                  "--max-candidates": max_candidates}
     given = [option for option, value in hole_only.items() if value is not None]
-    if hole_experts and experts is not None:
-        raise UsageError("--experts counts random experts; --hole-experts makes one expert per hole: give one of them")
+    if hole_experts and (experts is not None or temperature is not None):
+        raise UsageError("--experts and --temperature shape random experts; --hole-experts, one per hole: give one")
     if not hole_experts and given:
         raise UsageError(f"{', '.join(given)}: only for mini-golf's hole experts; give --hole-experts too")
     experts, candidates = (10 if experts is None else experts), (100 if candidates is None else candidates)
     check_seed(seed)
     episodes = (candidates if hole_experts else experts) * demos
-    require_memory(24.0 * episodes * ((length or 125) + 1), f"{episodes} demonstrations of {length or 125} steps")
+    require_samples(episodes, length or 125, 24.0, f"{episodes} demonstrations of {length or 125} steps")
     model = store.load_model(mdp_name)
     store.check_writable(store.demos_path(name))
     if hole_experts:
@@ -389,7 +388,8 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
     else:
         length = 125 if length is None else length
         with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):
-            demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed)
+            demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed,
+                                      temperature=temperature)
     store.save_demos(name, demo_set, mdp_name=mdp_name, overwrite=force)
     return demo_set
 
@@ -508,7 +508,7 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
     ``strategy`` is a demo label (with ``demos``) or a learned strategy's ``NAME`` or
     ``SOURCE/NAME`` (with ``library``); ``policy`` plays one library policy instead.
     """
-    from irlx.render import PICTURE_SUFFIXES, render
+    from irlx.render import PICTURE_SUFFIXES, check_play_size, render
 
     output_path(out, PICTURE_SUFFIXES, "the picture")
     check_seed(seed)
@@ -519,8 +519,7 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
         raise UsageError("--policy is a policy id of a library: give --library too")
     if strategy is not None and library is None and demos is None:
         raise UsageError("--strategy names a strategy of a library or a demo set: give --library or --demos")
-    if episodes < 1 or length < 1:
-        raise UsageError(f"--episodes and --length must be at least 1, got {episodes} and {length}")
+    check_play_size(model, episodes, length)
     trajectories: list[np.ndarray] = []
     title = mdp_name
     if demos is not None:
@@ -591,8 +590,10 @@ def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force
     return ExperimentRun(settings.name, total, records, results_dir(settings, results) / "runs.jsonl")
 
 
-def report(which: str, results: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Render a report (``table1``, ``fig3``, ``fig5``, ``surface``, ``clustering`` or ``all``) from logged records."""
+def report(which: str, results: str | Path, out_dir: str | Path | None = None,
+           readme: str | Path | None = None) -> list[Path]:
+    """Render a report (``table1``, ``fig3``, ``fig5``, ``surface``, ``clustering`` or ``all``) from logged records;
+    with ``readme``, fill that file's ``<!-- irlx report: NAME -->`` blocks from the reports."""
     from irlx.report import render
 
-    return render(which, results, out_dir)
+    return render(which, results, out_dir, readme)

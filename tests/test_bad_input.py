@@ -202,7 +202,7 @@ CASES = [
     Case("csv-skipped-step", _csv("skip.csv", "strategy,episode,t,state\na,0,0,1\na,0,2,1\n"),
          ("skip.csv", "skips time steps")),
     Case("csv-not-utf8", _bytes_file("latin.csv", b"strategy,episode,t,state\n\xe9,0,0,1\n",
-                                     lambda p: ["demo", "import", "m", "new", str(p)]), ("latin.csv", "cannot read")),
+                                     lambda p: ["demo", "import", "m", "new", str(p)]), ("latin.csv", "not UTF-8")),
     Case("demo-csv-for-learn-out-of-range", _bytes_file("learn.csv", b"strategy,episode,t,state\na,0,0,9\n",
                                                         lambda p: ["learn", "m", str(p)]), ("learn.csv", "state 9")),
     # files of the store itself
@@ -282,7 +282,7 @@ CASES = [
     Case("candidates-without-hole-experts", _args("demo", "generate", "m", "new", "--candidates", "5",
                                                   "--max-candidates", "5"), ("--candidates, --max-candidates",)),
     Case("experts-with-hole-experts", _args("demo", "generate", "m", "new", "--hole-experts", "--experts", "3"),
-         ("--experts counts random experts",)),
+         ("--experts and --temperature shape random experts",)),
     # solve --start: a policy of this model, checked before it indexes anything
     Case("start-too-short", _start(np.zeros(2, dtype=np.int64)), ("start.npy", "must have 5 entries")),
     Case("start-action-too-large", _start(np.full(5, 7)), ("start.npy", "actions must lie in [0, 3)")),
@@ -297,7 +297,7 @@ CASES = [
          ("field.toml: 81 x 56 cells with 100000000 noise samples", "of memory")),
     Case("render-episodes-huge", lambda tmp, store: ["render", "m", str(tmp / "x.png"), "--library", "default",
                                                      "--episodes", "100000000", "--length", "100000000"],
-         ("--episodes 100000000 of 100000000 steps", "of memory")),
+         ("--episodes 100000000 is past its limit of 100",)),
     Case("npz-zero-states", _import("zero.npz", P=np.zeros((3, 0, 0)), phi=np.zeros((0, 3)), alpha=np.zeros(0)),
          ("zero.npz", "non-empty")),
     # outputs: exactly the path given, the format from its extension

@@ -21,9 +21,10 @@ import scipy.sparse as sp
 
 from irlx.demos import DemoSet
 from irlx.errors import DemoError, ModelError, StoreError
-from irlx.library import LearnedStrategy, Library, StrategyKey
+from irlx.library import LEARNER_NAMES, LearnedStrategy, Library, SoftStrategy, StrategyKey
+from irlx.limits import require_memory
 from irlx.model import MDP
-from irlx.store.files import FORMAT_VERSION
+from irlx.store.files import FORMAT_VERSION, PLAIN_FORMAT
 
 #: ``encoding-type`` of each group irlx writes, and the ``encoding-version`` it reads.
 ENCODINGS = {
@@ -33,8 +34,14 @@ ENCODINGS = {
     "policy_set": ("irlx.policy_set", "2"),
     "strategy_list": ("irlx.strategy_list", "2"),
     "strategy": ("irlx.strategy", "2"),
+    "soft_list": ("irlx.soft_strategy_list", "3"),
+    "soft_strategy": ("irlx.soft_strategy", "3"),
     "csr_matrix": ("csr_matrix", "0.1.0"),
 }
+
+
+#: The kinds of store file in words, for messages.
+_KIND_NAMES = {"mdp": "model", "demos": "demo set", "library": "library"}
 
 
 class Reader:
@@ -46,7 +53,7 @@ class Reader:
             raise StoreError(f"{path}: not an irlx file (no irlx_type/irlx_format attributes)")
         found = self.text(f, "irlx_type")
         if found != kind:
-            raise StoreError(f"{path}: holds an irlx {found}, not a {kind}")
+            raise StoreError(f"{path}: holds an irlx {_KIND_NAMES.get(found, repr(found))}, not a {_KIND_NAMES[kind]}")
         self.version = self.integer(f, "irlx_format")
         if self.version > FORMAT_VERSION:
             raise StoreError(f"{path}: written in irlx format {self.version}, newer than this irlx reads"
@@ -89,6 +96,8 @@ class Reader:
         kind = "O" if h5py.check_string_dtype(data.dtype) is not None else data.dtype.kind
         if kind not in kinds:
             raise self.fail(f"{name} holds {data.dtype} values")
+        # a dataset's size comes from its header: an unallocated one of 10^10 entries reads as fill values
+        require_memory(2.0 * data.size * data.dtype.itemsize, f"{self.path}: reading {name} of shape {data.shape}")
         values = data[()]
         if kind == "f" and not np.all(np.isfinite(values[~np.isnan(values)] if "n" in kinds else values)):
             raise self.fail(f"{name} holds infinite or NaN values")
@@ -100,10 +109,12 @@ class Reader:
             raise self.fail(f"attribute {key} of {obj.name} is missing or not text")
         return _as_str(value)
 
-    def integer(self, obj: h5py.HLObject, key: str, minimum: int = -(2**62)) -> int:
+    def integer(self, obj: h5py.HLObject, key: str, minimum: int | None = None) -> int:
         value = obj.attrs.get(key)
-        if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < minimum:
-            raise self.fail(f"attribute {key} of {obj.name} is missing or not an integer >= {minimum}")
+        if not isinstance(value, int | np.integer) or isinstance(value, bool) or (
+                minimum is not None and value < minimum):
+            wanted = "an integer" if minimum is None else f"an integer >= {minimum}"
+            raise self.fail(f"attribute {key} of {obj.name} is missing or not {wanted}")
         return int(value)
 
     def number(self, obj: h5py.HLObject, key: str, *, nan: bool = False, infinite: bool = False) -> float:
@@ -137,7 +148,7 @@ def stamp(group: h5py.Group, encoding: str, kind: str | None = None) -> None:
     group.attrs["encoding-type"], group.attrs["encoding-version"] = ENCODINGS[encoding]
     if kind is not None:
         group.attrs["irlx_type"] = kind
-        group.attrs["irlx_format"] = FORMAT_VERSION
+        group.attrs["irlx_format"] = PLAIN_FORMAT
         group.attrs["written_at"] = time.time()
 
 
@@ -282,9 +293,55 @@ def write_library(f: h5py.File, library: Library) -> None:
         group.attrs["learned_at"] = learned.learned_at
         if learned.key.source is not None:
             group.attrs["source"] = learned.key.source
+        if learned.learner != "projection":  # absent: the projection, as in every file before other learners
+            group.attrs["learner"] = learned.learner
         group.create_dataset("expert_mu", data=learned.expert_mu)
         group.create_dataset("policy_ids", data=learned.policy_ids.astype(np.int64))
         group.create_dataset("mixture", data=learned.mixture)
+    if library.soft:
+        write_soft(f, library.soft)
+
+
+def write_soft(f: h5py.File, soft: tuple[SoftStrategy, ...]) -> None:
+    """The soft strategies (maximum causal entropy IRL's); the file becomes format 3, which format-2 irlx refuses."""
+    f.attrs["irlx_format"] = FORMAT_VERSION
+    entries = f.create_group("soft")
+    stamp(entries, "soft_list")
+    for index, learned in enumerate(soft):
+        group = entries.create_group(f"{index:05d}")
+        stamp(group, "soft_strategy")
+        group.attrs["name"] = learned.key.name
+        if learned.key.source is not None:
+            group.attrs["source"] = learned.key.source
+        group.attrs["entropy"], group.attrs["error"] = learned.entropy, learned.error
+        group.attrs["status"], group.attrs["learned_at"] = learned.status, learned.learned_at
+        for name in ("expert_mu", "theta", "mu"):
+            group.create_dataset(name, data=getattr(learned, name))
+
+
+def read_soft(r: Reader, k: int) -> tuple[SoftStrategy, ...]:
+    if "soft" not in r.f:
+        return ()
+    if r.version < FORMAT_VERSION:
+        raise r.fail(f"group /soft belongs to format {FORMAT_VERSION}, not to this file's format {r.version}")
+    entries = r.group(r.f, "soft", "soft_list")
+    out = []
+    for key in sorted(entries):
+        s = r.group(entries, key, "soft_strategy")
+        source = r.text(s, "source") if "source" in s.attrs else None
+        status = r.text(s, "status")
+        if status not in ("matched", "capped", "stopped"):
+            raise r.fail(f"soft strategy {s.name} has status {status!r}")
+        entropy = r.number(s, "entropy")
+        if entropy < 0:
+            raise r.fail(f"soft strategy {s.name} has a negative entropy {entropy}")
+        out.append(SoftStrategy(
+            key=StrategyKey(source, r.text(s, "name")),
+            expert_mu=r.array(s, "expert_mu", (k,), "f").astype(np.float64),
+            theta=r.array(s, "theta", (k,), "f").astype(np.float64),
+            mu=r.array(s, "mu", (k,), "f").astype(np.float64),
+            entropy=entropy, error=r.number(s, "error"), status=status, learned_at=r.number(s, "learned_at")))
+    return tuple(out)
 
 
 def read_library(r: Reader, n_actions: int | None = None) -> Library:
@@ -310,6 +367,7 @@ def read_library(r: Reader, n_actions: int | None = None) -> Library:
         iteration=r.array(group, "iteration", (t,), "iu").astype(np.int64),
         added_at=r.array(group, "added_at", (t,), "f").astype(np.float64),
         strategies=read_strategies(r, t, k),
+        soft=read_soft(r, k),
     )
     return library
 
@@ -323,6 +381,10 @@ def read_strategies(r: Reader, t: int, k: int) -> tuple[LearnedStrategy, ...]:
         if ids.size and (ids.min() < 0 or ids.max() >= t):
             raise r.fail(f"strategy {s.name} cites policies outside 0..{t - 1}")
         source = r.text(s, "source") if "source" in s.attrs else None  # absent in files before sources
+        learner = r.text(s, "learner") if "learner" in s.attrs else "projection"
+        if learner not in LEARNER_NAMES:
+            raise r.fail(f"strategy {s.name} was learned by {learner!r}, a learner this irlx does not know"
+                         f" ({', '.join(LEARNER_NAMES)}); upgrade irlx")
         out.append(LearnedStrategy(
             key=StrategyKey(source, r.text(s, "name")),
             expert_mu=r.array(s, "expert_mu", (k,), "f").astype(np.float64),
@@ -331,5 +393,6 @@ def read_strategies(r: Reader, t: int, k: int) -> tuple[LearnedStrategy, ...]:
             error=r.number(s, "error", infinite=True),  # older irlx stored inf for an unreachable --mu
             epsilon=r.number(s, "epsilon", nan=True),
             learned_at=r.number(s, "learned_at"),
+            learner=learner,
         ))
     return tuple(out)

@@ -11,7 +11,9 @@ fills in last, before the atomic rename (docs/store-format.md, "The container"):
 A reader reads the whole file, checks this header and the digest, and only then lets HDF5
 parse the bytes, from memory: a damaged file is refused by name before HDF5 reads a byte
 of its structure (a flipped bit inside HDF5's metadata can crash the HDF5 library itself).
-Files written before the checksum (format 1: the HDF5 signature at byte 0) still load.
+Bytes this user's irlx neither wrote nor checked (files written before the checksum, format 1
+with the HDF5 signature at byte 0; files from elsewhere) are parsed in a child process first
+(:mod:`irlx.store.probe`, :mod:`irlx.store.trust`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import hashlib
 import io
 import os
 import re
+import stat
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -30,10 +33,23 @@ from typing import Any
 
 import h5py
 
-from irlx.errors import IrlxError, LockTimeoutError, StorageError, StoreError
+from irlx import interrupts
+from irlx.errors import (
+    OS_REASONS,
+    IrlxError,
+    LockTimeoutError,
+    StorageError,
+    StoreError,
+    os_refusal,
+    require_regular,
+)
+from irlx.store import trust
 
-#: The format this version writes; it reads every version up to this one.
-FORMAT_VERSION = 2
+#: The newest format this version reads (every version up to it) and writes: a library holding soft
+#: policies (maximum causal entropy IRL's), which an irlx reading only format 2 must refuse, not rewrite.
+FORMAT_VERSION = 3
+#: The format of every other file: unchanged, so an older irlx reads it as before.
+PLAIN_FORMAT = 2
 USER_BLOCK = 512
 MAGIC = b"IRLX-STORE-FILE\n"
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -43,30 +59,11 @@ _TEMPORARY = re.compile(r"\..+\.(\d+)\.\d+\.tmp")
 #: How long a locker waits in silence before it says that it is waiting.
 WAIT_NOTICE_SECONDS = 1.0
 
-_REASONS = {
-    errno.ENOSPC: "no space left on the device",
-    errno.EDQUOT: "disk quota exceeded",
-    errno.EROFS: "the file system is read-only",
-    errno.EACCES: "permission denied",
-    errno.EPERM: "operation not permitted (an immutable file or folder?)",
-    errno.EISDIR: "it is a folder, not a file",
-    errno.ENOTDIR: "a part of the path is a file, not a folder",
-    errno.ENAMETOOLONG: "the path is too long",
-    errno.EIO: "input/output error from the device",
-}
-
-
-def os_refusal(exc: OSError, path: Path | str, doing: str) -> StorageError:
-    """One line for an OS error while ``doing`` something to ``path`` (exit status of StorageError)."""
-    reason = _REASONS.get(exc.errno or 0) or (exc.strerror or str(exc)).strip().splitlines()[0]
-    return StorageError(f"{path}: cannot {doing}: {reason}")
-
-
 # ---- the container -----------------------------------------------------------------------
-def seal(image: bytes | bytearray) -> bytes:
-    """``image`` (an HDF5 file with a 512-byte user block) with irlx's header written into the block."""
+def seal(image: bytes | bytearray, version: int = PLAIN_FORMAT) -> bytes:
+    """``image`` (an HDF5 file with a 512-byte user block) with irlx's header, claiming ``version``, in the block."""
     body = memoryview(image)[USER_BLOCK:]
-    claim = MAGIC + f"format {FORMAT_VERSION}\n".encode()
+    claim = MAGIC + f"format {version}\n".encode()
     header = claim + f"sha256 {_digest(claim, body)}\n".encode()
     return header.ljust(USER_BLOCK, b"\0") + bytes(body)
 
@@ -99,20 +96,56 @@ def unseal(data: bytes, path: Path) -> bytes:
     return data
 
 
-def read_file(path: Path, read: Callable[[h5py.File], Any], *, store_file: bool = True) -> Any:
+def read_file(path: Path, read: Callable[[h5py.File], Any], *, kind: str, store_file: bool = True,
+              upgrade: Callable[[bytes], None] | None = None) -> Any:
     """Verify ``path`` (a store file) and apply ``read`` to it; every failure is one IrlxError naming the file.
 
-    A user's HDF5 file (``store_file=False``) has no irlx header to verify: it is parsed as it is.
+    Bytes whose digest is not on this user's trusted list (:mod:`irlx.store.trust`: files this
+    irlx wrote or has checked) are first parsed completely, as a file of ``kind``, in a child
+    process (:mod:`irlx.store.probe`); the parent parses them only once that succeeded. A
+    format-1 store file, checked, is handed to ``upgrade`` (its bytes) to be rewritten in
+    format 2. A user's HDF5 file (``store_file=False``) has no irlx header to verify.
     """
+    require_regular(path, "an HDF5 file")
     try:
         with open(path, "rb") as handle:
-            data = handle.read()
+            data = read_regular(handle, path)
     except FileNotFoundError:
         raise StoreError(f"{path}: vanished while being read (removed by another irlx process?)") from None
     except OSError as exc:
         raise os_refusal(exc, path, "read it") from None
     if store_file:
-        data = unseal(data, path)
+        unseal(data, path)
+    key = content_key(data)
+    if not trust.is_trusted(key, kind):
+        from irlx.store import probe  # here, not above: ``python -m irlx.store.probe`` imports this module first
+
+        probe.check(data, path, kind)
+        trust.remember(key, kind)
+    if store_file and upgrade is not None and data.startswith(HDF5_SIGNATURE):
+        upgrade(data)
+    return parse(data, path, read, store_file=store_file)
+
+
+def read_regular(handle: Any, path: Path) -> bytes:
+    """All of an open file, refused first if it is no regular file (a pipe never ends) or past the memory."""
+    from irlx.limits import require_memory
+
+    info = os.fstat(handle.fileno())
+    if not stat.S_ISREG(info.st_mode):
+        raise IrlxError(f"{path}: not a regular file (a device, a pipe or a socket), so not an HDF5 file")
+    require_memory(2.0 * info.st_size, f"{path}: reading its {info.st_size} bytes")
+    return handle.read()
+
+
+def content_key(data: bytes) -> str:
+    """What the trusted list knows a file's content by: a sealed file's own digest, else the bytes' SHA-256."""
+    found = _HEADER.match(data[:USER_BLOCK]) if data.startswith(MAGIC) else None
+    return found[2].decode("ascii") if found else trust.digest(data)
+
+
+def parse(data: bytes, path: Path, read: Callable[[h5py.File], Any], *, store_file: bool = True) -> Any:
+    """Apply ``read`` to the HDF5 file ``data`` (from memory); any failure is one StoreError naming ``path``."""
     try:
         with h5py.File(io.BytesIO(data), "r") as f:
             return read(f)
@@ -128,34 +161,80 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, store_file: bool 
 
 
 # ---- atomic writes -----------------------------------------------------------------------
-def write_store_file(path: Path, write: Callable[[h5py.File], None], *, replace: bool = True) -> None:
-    """Build the HDF5 file in memory, seal it, write it atomically over (or, without ``replace``, beside) ``path``."""
-    buffer = io.BytesIO()
-    try:
-        with h5py.File(buffer, "w", userblock_size=USER_BLOCK) as f:
-            write(f)
-    except IrlxError:
-        raise
-    except Exception as exc:  # the store's boundary: h5py refuses some content with many types
-        detail = " ".join(str(exc).split())[:200]
-        raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") from None
-    image = seal(buffer.getbuffer())
-    del buffer
-    atomic_write_bytes(path, lambda handle: handle.write(image), replace=replace)
+def write_store_file(path: Path, write: Callable[[h5py.File], None], *, kind: str, replace: bool = True,
+                     done: str | None = None) -> None:
+    """Write the HDF5 file into a temporary beside ``path``, seal it there, move it over (or beside) ``path``.
+
+    The arrays go from memory into the file once: no image of the file is held in memory, and the
+    digest is streamed from the written body in blocks before the header goes into the user block.
+    The digest joins this user's trusted list as a file of ``kind``; ``done`` says what the store
+    holds once it is in place (the line of an interrupt just after the write).
+    """
+    def make(tmp: Path) -> None:
+        try:
+            with h5py.File(tmp, "x", userblock_size=USER_BLOCK) as f:
+                write(f)
+                version = int(f.attrs.get("irlx_format", PLAIN_FORMAT))  # the header claims the root's format
+        except IrlxError:
+            raise
+        except Exception as exc:  # the store's boundary: h5py refuses some content with many types
+            refusal = _os_error(exc)
+            if refusal is not None:
+                raise refusal from None  # the disk, not the content: atomic_write names the reason
+            detail = " ".join(str(exc).split())[:200]
+            raise StoreError(f"{path}: cannot encode the file ({type(exc).__name__}: {detail}); nothing written") \
+                from None
+        with open(tmp, "r+b") as handle:
+            header = _sealed_header(handle, version)
+            handle.write(header)
+        trust.remember(content_key(header), kind)
+
+    atomic_write(path, make, replace=replace, done=done)
+
+
+#: Bytes read at a time while the digest of a written file is computed.
+_DIGEST_BLOCK = 1 << 22
+
+
+def _sealed_header(handle: Any, version: int) -> bytes:
+    """irlx's user block of format ``version`` for the open file ``handle`` (HDF5 after it), its digest streamed."""
+    claim = MAGIC + f"format {version}\n".encode()
+    digest = hashlib.sha256(claim)
+    handle.seek(USER_BLOCK)
+    block = bytearray(_DIGEST_BLOCK)
+    while count := handle.readinto(block):
+        digest.update(memoryview(block)[:count])
+    handle.seek(0)
+    return (claim + f"sha256 {digest.hexdigest()}\n".encode()).ljust(USER_BLOCK, b"\0")
+
+
+def _os_error(exc: BaseException) -> OSError | None:
+    """The operating system's refusal behind an h5py write error (a full disk, a quota), if it names one."""
+    if isinstance(exc, OSError) and exc.errno in OS_REASONS:
+        return exc
+    found = re.search(r"errno = (\d+)", str(exc))
+    if found is not None and int(found[1]) in OS_REASONS:
+        number = int(found[1])
+        return OSError(number, os.strerror(number))
+    return None
 
 
 def atomic_write_bytes(path: Path, fill: Callable[[Any], Any], *, replace: bool = True,
-                       what: str = "write it") -> None:
+                       what: str = "write it", done: str | None = None) -> None:
     """``fill`` an open binary temporary file beside ``path``, then :func:`atomic_write` it into place."""
     def make(tmp: Path) -> None:
         with open(tmp, "xb") as handle:
             fill(handle)
 
-    atomic_write(path, make, replace=replace, what=what)
+    atomic_write(path, make, replace=replace, what=what, done=done)
 
 
-def atomic_write(path: Path, make: Callable[[Path], Any], *, replace: bool = True, what: str = "write it") -> None:
+def atomic_write(path: Path, make: Callable[[Path], Any], *, replace: bool = True, what: str = "write it",
+                 done: str | None = None) -> None:
     """``make`` a temporary file (the path it is given, beside ``path``), fsync it, rename it over ``path``.
+
+    The rename and its record for an interrupt's line (``done``, else "PATH is written") are
+    one step for Ctrl-C (:func:`irlx.interrupts.atomic`).
 
     Without ``replace`` the temporary is hard-linked to ``path``, which fails atomically if
     ``path`` exists (two creators of one name: exactly one wins). Any OS error becomes a
@@ -175,13 +254,14 @@ def atomic_write(path: Path, make: Callable[[Path], Any], *, replace: bool = Tru
             os.fsync(fd)
         finally:
             os.close(fd)
-        if replace:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)
-            except FileExistsError:
-                raise ExistsError(f"{path.name}") from None
+        with interrupts.atomic(done or f"{path} is written"):
+            if replace:
+                os.replace(tmp, path)
+            else:
+                try:
+                    os.link(tmp, path)
+                except FileExistsError:
+                    raise ExistsError(f"{path.name}") from None
         sync_folder(path.parent)
     except OSError as exc:
         raise os_refusal(exc, path, what) from None

@@ -24,7 +24,7 @@ from irlx.envs.minigolf.model import field_of, hole_cells
 from irlx.errors import IrlxError
 from irlx.model import MDP
 from irlx.planning import evaluate, optimal_policy
-from irlx.sampling import sample_mixture, sample_trajectories
+from irlx.sampling import sample_each, sample_mixture, sample_trajectories
 from irlx.streams import DEMOS, EXPERTS, stream
 
 
@@ -131,8 +131,9 @@ def hole_experts(
         """Solve and play each weight of ``batch`` as a candidate; the choice over every candidate so far."""
         nonlocal weights, solutions, counts
         batch_solutions = [optimal_policy(planner, w) for w in batch]
-        batch_counts = np.array([sink_counts(field, sample_trajectories(mdp, s.policy, episodes, length, rng))
-                                 for s in batch_solutions])
+        # every candidate's episodes in one rollout: the draws of one sample_trajectories call each, in turn
+        played = sample_each(mdp, np.array([s.policy for s in batch_solutions]), episodes, length, rng)
+        batch_counts = np.array([sink_counts(field, trajectories) for trajectories in played])
         weights = np.vstack([weights, batch])
         solutions = solutions + batch_solutions
         counts = np.vstack([counts, batch_counts])
