@@ -99,7 +99,12 @@ def seed_sequence(seed: Seed, purpose: str, *path: int) -> np.random.SeedSequenc
 
 def stream(seed: Seed, purpose: str, *path: int) -> np.random.Generator:
     """A generator drawing only for ``purpose`` (see the module's docstring)."""
-    return np.random.Generator(np.random.PCG64(seed_sequence(seed, purpose, *path)))
+    return generator(seed_sequence(seed, purpose, *path))
+
+
+def generator(sequence: np.random.SeedSequence) -> np.random.Generator:
+    """The generator of a purpose's ``SeedSequence`` (one :func:`seed_sequence` gave, kept for provenance)."""
+    return np.random.Generator(np.random.PCG64(sequence))
 
 
 def words(seed: Seed, purpose: str, count: int, *path: int) -> np.ndarray:

@@ -97,9 +97,6 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     def seeds(purpose: str, count: int) -> list[np.random.SeedSequence]:
         return [streams.seed_sequence(unit_root, purpose, i) for i in range(count)]
 
-    def draw(sequence: np.random.SeedSequence) -> np.random.Generator:
-        return np.random.Generator(np.random.PCG64(sequence))
-
     def noise(index: int, mixture: np.ndarray, exact: np.ndarray) -> float | None:
         return sampling_noise(mdp, mixture_sampler(mdp, policies, mixture), exact, episodes=m, length=length,
                               draws=evaluation.noise_draws, rng=streams.stream(unit_root, streams.DEMO_NOISE, index))
@@ -107,7 +104,7 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     demo_seeds = seeds(streams.DEMOS, n)
     train = []
     for j, expert in enumerate(experts):
-        trajectories = sample_trajectories(mdp, policies[j], m, length, draw(demo_seeds[j]))
+        trajectories = sample_trajectories(mdp, policies[j], m, length, streams.generator(demo_seeds[j]))
         mixture = np.eye(n)[j]
         train.append(Strategy(expert.name, mixture, mixture @ mus, trajectories,
                               empirical_feature_expectations(mdp, trajectories), noise(j, mixture, mixture @ mus)))
@@ -116,9 +113,9 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
                                             (streams.TEST_MIXTURES, streams.TEST_DEMOS, streams.HELD_OUT))
     test = []
     for i in range(count):
-        mixture = draw(weight_seeds[i]).dirichlet(np.ones(n))
-        trajectories, _ = sample_mixture(mdp, policies, mixture, m, length, draw(test_seeds[i]))
-        held, _ = sample_mixture(mdp, policies, mixture, m, length, draw(held_seeds[i]))
+        mixture = streams.generator(weight_seeds[i]).dirichlet(np.ones(n))
+        trajectories, _ = sample_mixture(mdp, policies, mixture, m, length, streams.generator(test_seeds[i]))
+        held, _ = sample_mixture(mdp, policies, mixture, m, length, streams.generator(held_seeds[i]))
         test.append(Strategy(f"mixture-{i}", mixture, mixture @ mus, trajectories,
                              empirical_feature_expectations(mdp, trajectories), noise(n + i, mixture, mixture @ mus),
                              held, empirical_feature_expectations(mdp, held)))
