@@ -28,7 +28,8 @@ RECORD_VERSION = 3
 
 @dataclass(frozen=True)
 class Unit:
-    """Runs that share one model, one set of experts and one demo set; ``settings``: the ones to run."""
+    """Runs that share one model, one set of experts and one demo set; ``settings``: the runs to do (a setting,
+    or ``LEARNER:SETTING`` in a file with ``learners``)."""
 
     repetition: int
     demos: int
@@ -49,7 +50,7 @@ def run_id(setting: str, unit: Unit) -> str:
 
 
 def units(settings: ExperimentSettings) -> list[Unit]:
-    return [Unit(rep, m, settings.settings) for rep in range(settings.repetitions) for m in settings.demos.counts]
+    return [Unit(rep, m, settings.runs()) for rep in range(settings.repetitions) for m in settings.demos.counts]
 
 
 def results_dir(settings: ExperimentSettings, root: str | Path = "results") -> Path:

@@ -73,6 +73,14 @@ class ExperimentSettings:
     base_dir: str = "."
     #: the input files read in, ``(path, text)``, for a worker that has none of them (see ``portable``)
     files: tuple[tuple[str, str], ...] = ()
+    #: the file's ``learners`` list; empty when it has none: the projection alone, its records without a learner
+    learners: tuple[str, ...] = ()
+
+    def runs(self) -> tuple[str, ...]:
+        """The runs of a unit: each setting, or with ``learners`` each ``LEARNER:SETTING`` (see :func:`split_run`)."""
+        if not self.learners:
+            return self.settings
+        return tuple(f"{learner}{LEARNER_SEPARATOR}{setting}" for learner in self.learners for setting in self.settings)
 
     @property
     def env(self) -> Environment:
@@ -103,7 +111,7 @@ class ExperimentSettings:
         made valid; changing anything else (a seed, a size, max_iter, the field) makes them stale.
         """
         relevant = dataclasses.asdict(self)
-        for key in ("settings", "repetitions", "source", "base_dir", "files"):
+        for key in ("settings", "repetitions", "source", "base_dir", "files", "learners"):
             relevant.pop(key)
         relevant["demos"].pop("counts")
         carried = dict(self.files)
@@ -116,6 +124,13 @@ class ExperimentSettings:
 
 TOP_KEYS = ("name", "environment", "settings", "repetitions", "seed")
 REQUIRED_KEYS = (*TOP_KEYS, "model")
+LEARNER_SEPARATOR = ":"
+
+
+def split_run(run: str) -> tuple[str | None, str]:
+    """``(learner, setting)`` of a unit's run: ``(None, setting)`` for a file without ``learners``."""
+    learner, separator, setting = run.rpartition(LEARNER_SEPARATOR)
+    return (learner if separator else None), setting
 TABLES = {"demos": DemoSettings, "learning": LearningSettings, "evaluation": EvaluationSettings}
 
 
@@ -167,7 +182,7 @@ def load_experiment(path: str | Path, *, fast: bool = False) -> ExperimentSettin
 
 def _parse(config: dict[str, Any], path: Path, preset: str) -> ExperimentSettings:
     where = f"{path}" + (" [fast]" if preset == "fast" else "")
-    unknown = sorted(set(config) - set(TOP_KEYS) - {"model", "experts", *TABLES})
+    unknown = sorted(set(config) - set(TOP_KEYS) - {"learners", "model", "experts", *TABLES})
     if unknown:
         raise UsageError(f"{where}: unknown key {unknown[0]!r}")
     top = {key: _typed(config[key], hint, f"{key}", where)
@@ -193,9 +208,11 @@ def _parse(config: dict[str, Any], path: Path, preset: str) -> ExperimentSetting
     if parsed["learning"].tol < 0:
         raise UsageError(f"{where}: learning.tol must be non-negative, got {parsed['learning'].tol!r}")
     env.check(parsed["model"], parsed["experts"], path.parent, where)
-    return ExperimentSettings(name=top["name"], environment=top["environment"],
-                              settings=_settings(config["settings"], where), repetitions=top["repetitions"],
-                              seed=top["seed"], **parsed, preset=preset, source=str(path), base_dir=str(path.parent))
+    settings = _settings(config["settings"], where)
+    return ExperimentSettings(name=top["name"], environment=top["environment"], settings=settings,
+                              repetitions=top["repetitions"], seed=top["seed"], **parsed, preset=preset,
+                              source=str(path), base_dir=str(path.parent),
+                              learners=_learners(config["learners"], settings, where) if "learners" in config else ())
 
 
 def _settings(values: Any, where: str) -> tuple[str, ...]:
@@ -209,6 +226,26 @@ def _settings(values: Any, where: str) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise UsageError(f"{where}: a setting appears more than once in {values!r}")
     return names
+
+
+def _learners(values: Any, settings: tuple[str, ...], where: str) -> tuple[str, ...]:
+    """The ``learners`` list: known, distinct, each able to run every setting (the hull step is the projection's)."""
+    from irlx.learners import LEARNER_NAMES, learner_for
+
+    if not isinstance(values, list) or not values or not all(isinstance(v, str) for v in values):
+        raise UsageError(f"{where}: learners must be a non-empty list of {', '.join(map(repr, LEARNER_NAMES))},"
+                         f" got {values!r}")
+    for name in values:
+        if name not in LEARNER_NAMES:
+            raise UsageError(f"{where}: unknown learner {name!r} in learners: give {', '.join(LEARNER_NAMES)}")
+    if len(set(values)) != len(values):
+        raise UsageError(f"{where}: a learner appears more than once in {values!r}")
+    for name in values:
+        hull = next((s for s in settings if parse_setting(s)[2] == "hull"), None)
+        if hull is not None and "step" not in learner_for(name).options:
+            raise UsageError(f"{where}: setting {hull!r} is the projection's hull step, which learner {name!r}"
+                             " has not")
+    return tuple(values)
 
 
 def _valid_setting(setting: Any) -> bool:

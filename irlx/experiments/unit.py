@@ -23,8 +23,9 @@ from irlx import streams
 from irlx.api import match_strategies
 from irlx.envs.registry import Built, ExpertStrategy
 from irlx.experiments.runner import RECORD_VERSION, Unit, run_id
-from irlx.experiments.settings import NO_TRANSFER, ExperimentSettings, parse_setting
+from irlx.experiments.settings import NO_TRANSFER, ExperimentSettings, parse_setting, split_run
 from irlx.hull import closest_point
+from irlx.learners import DEFAULT_LEARNER
 from irlx.library import Expert, Library, StrategyKey
 from irlx.noise import mixture_sampler, sampling_noise
 from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_trajectories
@@ -134,40 +135,46 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     return UnitInputs(built, experts, policies, train, test, provenance)
 
 
-def learn_setting(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, setting: str) -> LearnOutcome:
-    """One setting learned from an empty library over the unit's training strategies (the learner's stream)."""
+def learn_setting(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, setting: str,
+                  learner: str = DEFAULT_LEARNER) -> LearnOutcome:
+    """One setting learned by ``learner`` from an empty library over the unit's training strategies (the learner's
+    stream: the same for every learner)."""
     transfer, epsilon, step = parse_setting(setting)
     learning = settings.learning
     return learn_strategies(
         inputs.built.mdp, [s.expert() for s in inputs.train], Library.empty("experiment", inputs.built.mdp),
         epsilon=epsilon if transfer else 1.0, transfer=transfer, max_iter=learning.max_iter, tol=learning.tol,
-        seed=streams.root(settings.seed, unit.repetition, unit.demos), step=step,
+        seed=streams.root(settings.seed, unit.repetition, unit.demos), step=step, learner=learner,
     )
 
 
 def run_unit(settings: ExperimentSettings, unit: Unit) -> list[dict[str, Any]]:
-    """Every setting of ``unit`` learned from empty and evaluated: one record each.
+    """Every run of ``unit`` (a setting, or a learner's setting) learned from empty and evaluated: one record each.
 
-    A transfer record's same-size baseline needs the no-transfer library of the same unit:
-    learned here (and not logged) when the unit's runs do not include no transfer.
+    A transfer record's same-size baseline needs its learner's no-transfer library of the same
+    unit: learned here (and not logged) when the unit's runs do not include it.
     """
     inputs = unit_inputs(settings, unit)
-    records, pooled = [], None
-    order = sorted(unit.settings, key=lambda s: s != NO_TRANSFER)  # the baseline first: the others use its library
-    for setting in order:
+    records, pooled = {}, {}
+    # each learner's baseline first: its other settings use its library
+    order = sorted(unit.settings, key=lambda run: (split_run(run)[1] != NO_TRANSFER, unit.settings.index(run)))
+    for run in order:
+        learner, setting = split_run(run)
+        chosen = learner or DEFAULT_LEARNER
         began = time.perf_counter()
-        result = learn_setting(settings, unit, inputs, setting)
+        result = learn_setting(settings, unit, inputs, setting, chosen)
         wall = time.perf_counter() - began
         if setting == NO_TRANSFER:
-            pooled = result.library
-        elif pooled is None and inputs.test:
-            pooled = learn_setting(settings, unit, inputs, NO_TRANSFER).library
-        records.append(_record(settings, unit, inputs, setting, result, wall, pooled))
-    return sorted(records, key=lambda r: unit.settings.index(r["setting"]))
+            pooled[chosen] = result.library
+        elif chosen not in pooled and inputs.test:
+            pooled[chosen] = learn_setting(settings, unit, inputs, NO_TRANSFER, chosen).library
+        records[run] = _record(settings, unit, inputs, run, result, wall, pooled.get(chosen))
+    return [records[run] for run in unit.settings]
 
 
-def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, setting: str, result: LearnOutcome,
+def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: str, result: LearnOutcome,
             wall: float, pooled: Library | None) -> dict[str, Any]:
+    learner, setting = split_run(run)
     transfer, epsilon, step = parse_setting(setting)
     mdp, library, evaluation = inputs.built.mdp, result.library, settings.evaluation
     unit_root = streams.root(settings.seed, unit.repetition, unit.demos)
@@ -175,11 +182,12 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, settin
     # the baseline's error is over each strategy's own policies, as `irlx learn --no-transfer` reports it;
     # with transfer, over the whole library, as `irlx match` finds it (eq. 2)
     own = [r.point for r in result.strategies] if not transfer else None
+    # test mixtures matched in the learner's norm (the projection's L2 without learners)
     train = match_strategies(mdp, library, [s.expert() for s in inputs.train], rollouts=rollouts, length=length,
-                             seed=streams.root(unit_root, 0), points=own)
+                             seed=streams.root(unit_root, 0), points=own, learner=learner)
     test = match_strategies(mdp, library, [s.expert() for s in inputs.test], rollouts=rollouts, length=length,
-                            seed=streams.root(unit_root, 1))
-    key = zlib.crc32(setting.encode())  # a setting's own streams, the same whatever else runs
+                            seed=streams.root(unit_root, 1), learner=learner)
+    key = zlib.crc32(setting.encode())  # a setting's own streams, the same whatever else runs (and every learner)
 
     def noise(phase: int, index: int, point: Any) -> float | None:
         sample = mixture_sampler(mdp, library.policies[point.policy_ids], point.mixture)
@@ -194,7 +202,7 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, settin
         "environment": settings.environment,
         "preset": settings.preset,
         "config_hash": settings.config_hash(),
-        "run_id": run_id(setting, unit),
+        "run_id": run_id(run, unit),
         "setting": setting,
         "epsilon": epsilon if transfer else None,
         "step": step,
@@ -222,12 +230,29 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, settin
         "same_size": _same_size(inputs, library, pooled, unit_root) if transfer else None,
     }
     record |= _summary(record)
+    if learner is not None:
+        record |= _learner_record(learner, inputs, train)
     goals = _goal_counts(settings, unit, inputs, library, list(train) + list(test), setting, unit_root)
     if goals is not None:
         record["goals"] = goals
     if evaluation.store_library:
         record["library"] = {"weights": library.weights.tolist(), "mu": library.mu.tolist()}
     return record
+
+
+def _learner_record(learner: str, inputs: UnitInputs, train: list[Any]) -> dict[str, Any]:
+    """A file with ``learners``: the record's learner and each training strategy's regret under its true reward.
+
+    The regret of expert ``E`` is ``w_E^T (mu_E - mu_A)``, exact: ``w_E`` the weight the expert's
+    policy is optimal for, ``mu_E`` its exact feature expectations and ``mu_A`` the learner's
+    mixture's. The record keeps all three, so the regret can be recomputed from it.
+    """
+    rows = []
+    for match, expert in zip(train, inputs.experts, strict=True):
+        regret = float(expert.weight @ (expert.mu - match.point.mu))
+        rows.append({"name": match.key.name, "weight": expert.weight.tolist(), "mu_expert": expert.mu.tolist(),
+                     "mu": match.point.mu.tolist(), "regret": regret})
+    return {"learner": learner, "regret": rows, "train_regret": float(np.mean([r["regret"] for r in rows]))}
 
 
 def _match_record(match: Any, strategy: Strategy, rollout_noise: float | None) -> dict[str, Any]:
