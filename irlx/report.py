@@ -61,9 +61,13 @@ def environment_of(records: list[dict[str, Any]]) -> str | None:
 
 
 def select(results: str | Path, environment: str, what: str, *, keep: Any = None) -> dict[str, list[dict[str, Any]]]:
-    """The experiments of ``environment`` under ``results`` (those ``keep`` accepts); one clear error if none."""
+    """The experiments of ``environment`` under ``results`` (those ``keep`` accepts); one clear error if none.
+
+    An experiment of several learners (records naming theirs) has its own report, ``learners``.
+    """
     chosen = {name: records for name, records in experiments_under(results).items()
-              if environment_of(records) == environment and (keep is None or keep(records))}
+              if environment_of(records) == environment and (keep is None or keep(records))
+              and not all("learner" in r for r in records)}
     if not chosen:
         raise NotFoundError(f"no {environment} records{what} under {results} (run `irlx experiment run` on a"
                             f" {environment} experiment file, e.g. experiments/{environment}.toml)")
@@ -416,7 +420,10 @@ def render(which: str, results: str | Path, out_dir: str | Path | None = None,
 
 
 def _render(which: str, results: str | Path, out_dir: Path) -> list[Path]:
-    makers = {"table1": table1, "fig3": fig3, "fig5": fig5, "surface": surface, "clustering": _clustering}
+    from irlx.experiments.learners_report import learners
+
+    makers = {"table1": table1, "fig3": fig3, "fig5": fig5, "surface": surface, "clustering": _clustering,
+              "learners": learners}
     if which != "all":
         if which not in makers:
             raise IrlxError(f"unknown report {which!r}; choose one of {', '.join(makers)} or all")
@@ -427,7 +434,7 @@ def _render(which: str, results: str | Path, out_dir: Path) -> list[Path]:
                             " run `irlx experiment run FILE` first")
     made, missing = [], []
     jobs = [("table1", table1), ("grid-world table", grid_tables), ("fig3", fig3), ("fig5", fig5),
-            ("surface", surface)]
+            ("surface", surface), ("learners", learners)]
     if clustered:
         jobs.append(("clustering", _clustering))
     for name, job in jobs:

@@ -52,8 +52,8 @@ def experiment_run(
 
 @handled
 def report(
-    which: Annotated[str, typer.Argument(help="table1, fig3, fig5, surface, clustering or all; each covers every "
-                                              "experiment of its environment.")],
+    which: Annotated[str, typer.Argument(help="table1, fig3, fig5, surface, clustering, learners or all; each "
+                                              "covers every experiment of its environment.")],
     results: Annotated[Path, typer.Argument(help="Results folder holding <experiment>/runs.jsonl.")],
     out_dir: Annotated[Path | None, typer.Option("--out", help="Where to write (default: RESULTS).")] = None,
     readme: Annotated[Path | None, typer.Option(help="Then fill this file's <!-- irlx report: NAME --> ... "

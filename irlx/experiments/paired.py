@@ -89,7 +89,8 @@ CLAIMS = (("fewer stored policies", "stored_policies", "stored_policies"),
 PAPER_SIGNS = {"stored_policies": -1, "cpu_seconds": -1, "train": 1, "test": -1}
 
 
-def comparisons(records: list[dict[str, Any]], settings: list[str]) -> list[dict[str, Any]]:
+def comparisons(records: list[dict[str, Any]], settings: list[str],
+                metrics: Sequence[tuple[str, str]] = METRICS) -> list[dict[str, Any]]:
     """Every transfer setting against no transfer (and against its same-size baseline), metric by metric."""
     baseline = {r["repetition"]: r for r in records if r["setting"] == NO_TRANSFER}
     rows = []
@@ -97,7 +98,7 @@ def comparisons(records: list[dict[str, Any]], settings: list[str]) -> list[dict
         if setting == NO_TRANSFER:
             continue
         own = {r["repetition"]: r for r in records if r["setting"] == setting}
-        for key, label in METRICS:
+        for key, label in metrics:
             pairs = [(own[k][key], baseline[k][key]) for k in sorted(own) if k in baseline
                      and own[k].get(key) is not None and baseline[k].get(key) is not None]
             if pairs:
