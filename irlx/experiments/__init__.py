@@ -4,8 +4,9 @@ An experiment file declares the environment, the settings (the no-transfer basel
 each epsilon), the repetitions and seed, the model, experts, demonstrations, learning and
 evaluation; its ``[fast]`` table overrides any of these for the test suite. The runner
 expands it into *units* (a repetition at a demonstration count) that share a model,
-experts and demonstrations; each unit runs every setting and logs one JSON record per
-(setting, demonstrations, repetition) to ``results/<experiment>/runs.jsonl``. Reports are
+experts and demonstrations; each unit runs every setting (of every learner the file lists
+in ``learners``) and logs one JSON record per (learner, setting, demonstrations,
+repetition) to ``results/<experiment>/runs.jsonl``. Reports are
 rendered from those records alone (:mod:`irlx.report`). See docs/experiments.md.
 
 ``settings`` reads and checks the file into typed settings, ``runner`` logs units run by
@@ -34,6 +35,7 @@ from irlx.experiments.settings import (
     load_experiment,
     parse_setting,
     setting_name,
+    split_run,
 )
 from irlx.experiments.unit import (
     EXPERIMENT_SOURCE,
@@ -69,6 +71,7 @@ __all__ = [
     "run_unit",
     "seed_record",
     "setting_name",
+    "split_run",
     "todo",
     "unit_inputs",
     "units",
