@@ -420,7 +420,7 @@ def render(which: str, results: str | Path, out_dir: str | Path | None = None,
 
 
 def _render(which: str, results: str | Path, out_dir: Path) -> list[Path]:
-    from irlx.experiments.learners_report import learners
+    from irlx.experiments.learners_report import learner_experiments, learners
 
     makers = {"table1": table1, "fig3": fig3, "fig5": fig5, "surface": surface, "clustering": _clustering,
               "learners": learners}
@@ -434,7 +434,9 @@ def _render(which: str, results: str | Path, out_dir: Path) -> list[Path]:
                             " run `irlx experiment run FILE` first")
     made, missing = [], []
     jobs = [("table1", table1), ("grid-world table", grid_tables), ("fig3", fig3), ("fig5", fig5),
-            ("surface", surface), ("learners", learners)]
+            ("surface", surface)]
+    if learner_experiments(results):  # not one of the paper's either: rendered when run
+        jobs.append(("learners", learners))
     if clustered:
         jobs.append(("clustering", _clustering))
     for name, job in jobs:

@@ -228,8 +228,8 @@ def test_report_all_lists_what_it_could_not_render(bare: Path, tmp_path: Path) -
 @pytest.mark.parametrize(("args", "fragment"), [
     (["report", "fig3", "{empty}"], "no gridworld records"),
     (["report", "table1", "{empty}"], "no minigolf records"),
-    (["report", "table2", "{empty}"], "unknown report 'table2'; choose one of table1, fig3, fig5, surface, clustering"
-                                       " or all"),
+    (["report", "table2", "{empty}"], "unknown report 'table2'; choose one of table1, fig3, fig5, surface, clustering,"
+                                       " learners or all"),
 ])
 def test_a_report_without_its_records_exits_2_with_one_line(tmp_path: Path, args: list[str], fragment: str) -> None:
     empty = tmp_path / "empty"
