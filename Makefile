@@ -56,6 +56,7 @@ reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/, an
 	$(BIN)/irlx experiment run experiments/minigolf.toml --jobs 2
 	$(BIN)/irlx experiment run experiments/surface.toml
 	$(BIN)/irlx experiment run experiments/clustering.toml
+	$(BIN)/irlx experiment run experiments/learners.toml --jobs 2
 	$(BIN)/irlx report all results --readme README.md
 
 clean:
