@@ -10,7 +10,7 @@ LPAL's eq. 2, docs/algorithm.md, section 9) an LP for it too. Every solve's stat
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import qpsolvers
@@ -57,14 +57,19 @@ def closest_point(mus: np.ndarray, target: np.ndarray) -> HullPoint:
     else:
         moved, goal = (mus - centre) / spread, (target - centre) / spread
         weights = _polish(moved, goal, _solve_lifted_qp(moved, goal, largest=float(np.abs(mus).max())))
+    point = _mixture_point(weights, mus, "hull QP")
+    return replace(point, error=float(np.linalg.norm(point.mu - target)))
+
+
+def _mixture_point(weights: np.ndarray, mus: np.ndarray, solver: str) -> HullPoint:
+    """The mixture of a solver's weights: those below ``LAMBDA_FLOOR`` dropped, the rest renormalised (error unset)."""
     weights = np.where(weights < LAMBDA_FLOOR, 0.0, weights)
     if weights.sum() <= 0:
-        raise SolverError("hull QP returned no positive weight")
+        raise SolverError(f"{solver} returned no positive weight")
     weights /= weights.sum()
     ids = np.flatnonzero(weights)
     mixture = weights[ids]
-    mu = mixture @ mus[ids]
-    return HullPoint(policy_ids=ids, mixture=mixture, mu=mu, error=float(np.linalg.norm(mu - target)))
+    return HullPoint(policy_ids=ids, mixture=mixture, mu=mixture @ mus[ids], error=float("nan"))
 
 
 def _solve_lifted_qp(mus: np.ndarray, target: np.ndarray, *, largest: float) -> np.ndarray:
@@ -233,15 +238,8 @@ def closest_point_sup(mus: np.ndarray, target: np.ndarray) -> SupPoint:
     if result.status != 0 or result.x is None:
         raise SolverError(f"sup-norm LP (eq. 2 in the sup norm) failed in HiGHS: status {result.status},"
                           f" {result.message}")
-    weights = np.clip(result.x[:n_points], 0.0, None)
-    weights = np.where(weights < LAMBDA_FLOOR, 0.0, weights)
-    if weights.sum() <= 0:
-        raise SolverError("sup-norm LP returned no positive weight")
-    weights /= weights.sum()
-    ids = np.flatnonzero(weights)
-    mixture = weights[ids]
-    mu = mixture @ mus[ids]
+    point = _mixture_point(np.clip(result.x[:n_points], 0.0, None), mus, "sup-norm LP")
+    point = replace(point, error=float(np.abs(point.mu - target).max()))
     marginals = result.ineqlin.marginals  # <= 0: the sensitivity of the optimum to each row's bound
     weight = marginals[:k] - marginals[k:]
-    point = HullPoint(policy_ids=ids, mixture=mixture, mu=mu, error=float(np.abs(mu - target).max()))
     return SupPoint(point, weight, float((mus @ weight).max()))
