@@ -35,9 +35,10 @@ from irlx.store.files import check_writable, make_folder
 from irlx.transfer import learn_strategies
 
 KIND = "clustering"
-#: Which random draws a record was made with: 3, the purpose streams of :mod:`irlx.streams` with EM's starts,
-#: restarts and moves keyed by name and place (2: the purpose streams with EM's spawned children; docs/clustering.md).
-RANDOM_STREAMS = 3
+#: Which random draws a record was made with: 4, the purpose streams of :mod:`irlx.streams` with EM's starts,
+#: restarts and moves keyed by name and place and each repetition's model seed keyed too (3: the model of seed + r;
+#: 2: the purpose streams with EM's spawned children; docs/clustering.md).
+RANDOM_STREAMS = 4
 
 
 def is_clustering(path: str | Path) -> bool:
@@ -180,11 +181,12 @@ def run_one(config: dict[str, Any], repetition: int, demos: int) -> dict[str, An
     """One run: model, feature experts' demonstrations, clustering, and both sets learned."""
     model, cluster_cfg = config["model"], config.get("clustering", {})
     # the purpose streams of the other experiments (docs/experiments.md, "Random streams"): the model of
-    # repetition r is built with seed + r, unit (r, demos) is the root of its demos, EM and learner streams
+    # repetition r is built with streams.model_seed(seed, r), unit (r, demos) is the root of its demos, EM and
+    # learner streams
     seed = int(config["seed"])
     unit_root = streams.root(seed, repetition, demos)
     mdp = gridworld(int(model["size"]), n_features=int(model["features"]), success=float(model.get("success", 0.7)),
-                    gamma=float(model.get("gamma", 0.9)), seed=seed + repetition)
+                    gamma=float(model.get("gamma", 0.9)), seed=streams.model_seed(seed, repetition))
     source = feature_expert_demos(mdp, demos=demos, length=int(config["demos"]["length"]), seed=unit_root)
     epsilon = float(cluster_cfg.get("epsilon", 0.1))
     began = time.perf_counter()
@@ -211,7 +213,7 @@ def run_one(config: dict[str, Any], repetition: int, demos: int) -> dict[str, An
                                   - exact[i])) for i in range(mdp.n_features)]
     return {
         "experiment": config["name"], "preset": config["preset"], "config": _settings_of(config),
-        "repetition": repetition, "demos": demos, "seed": seed, "model_seed": seed + repetition,
+        "repetition": repetition, "demos": demos, "seed": seed, "model_seed": streams.model_seed(seed, repetition),
         "trajectories": source.n_trajectories,
         "strategies": fit.n_strategies, "criterion": None if criterion is None else {str(k): v for k, v in
                                                                                     criterion.items()},

@@ -107,6 +107,14 @@ def generator(sequence: np.random.SeedSequence) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(sequence))
 
 
+def model_seed(seed: Seed, repetition: int) -> int:
+    """The integer seed of repetition ``repetition``'s model: the first word of the ``model`` stream at
+    ``(repetition,)``, so that ``irlx mdp create ... --seed`` rebuilds it. Keyed by name and place: seeds
+    2013 and 2014 share no repetition's model, as ``seed + repetition`` would (2013's second is 2014's first).
+    """
+    return int(words(seed, MODEL, 1, repetition)[0])
+
+
 def words(seed: Seed, purpose: str, count: int, *path: int) -> np.ndarray:
     """``count`` 32-bit seed words of ``purpose``, for a library that takes integer seeds (a Gymnasium env's reset).
 

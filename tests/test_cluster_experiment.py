@@ -43,7 +43,7 @@ def test_fast_preset_logs_records_and_reports_them(tmp_path: Path) -> None:
 
 
 def test_a_run_draws_its_model_demos_and_em_from_the_units_purpose_streams(monkeypatch) -> None:
-    """As the other experiments: model seed + r, demos and EM from unit (r, m)'s own streams (docs/experiments.md)."""
+    """As the other experiments: the keyed model seed of r, demos and EM from unit (r, m)'s own streams."""
     from irlx import cluster_experiment, streams
     from irlx.demos import feature_expert_demos
     from irlx.envs.gridworld import gridworld
@@ -59,8 +59,9 @@ def test_a_run_draws_its_model_demos_and_em_from_the_units_purpose_streams(monke
     config = load(EXPERIMENT, fast=True)
     model, seed = config["model"], config["seed"]
     record = cluster_experiment.run_one(config, 1, 3)
-    rebuilt = gridworld(model["size"], n_features=model["features"], seed=seed + 1)  # `mdp create --seed` rebuilds it
-    assert seen["mdp"].fingerprint == rebuilt.fingerprint and record["model_seed"] == seed + 1
+    keyed = int(np.random.SeedSequence(seed, spawn_key=(streams.purpose_key(streams.MODEL), 1)).generate_state(1)[0])
+    rebuilt = gridworld(model["size"], n_features=model["features"], seed=keyed)  # `mdp create --seed` rebuilds it
+    assert seen["mdp"].fingerprint == rebuilt.fingerprint and record["model_seed"] == keyed
     unit = streams.root(seed, 1, 3)
     demos = feature_expert_demos(rebuilt, demos=3, length=config["demos"]["length"], seed=unit)
     np.testing.assert_array_equal(seen["trajectories"], demos.trajectories)

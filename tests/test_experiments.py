@@ -9,9 +9,11 @@ preset takes seconds; the mini-golf ``--jobs`` check is marked slow.
 from __future__ import annotations
 
 import shutil
+import zlib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -92,8 +94,10 @@ def test_fast_preset_logs_one_record_per_run(fast_results: Path, experiment: str
         assert set(record) >= RECORD_KEYS
         assert record["experiment"] == experiment and record["preset"] == "fast"
         assert record["seed"] == config.seed
-        # the seed the model was built with: mini-golf's [model].seed, one model for every repetition
-        model_seed = config.model.seed if experiment == "minigolf" else config.seed + record["repetition"]
+        # the seed the model was built with: mini-golf's [model].seed, one model for every repetition; else the
+        # first word of the "model" purpose's stream at the repetition (keyed by the CRC-32 of the name)
+        keyed = np.random.SeedSequence(config.seed, spawn_key=(zlib.crc32(b"model"), record["repetition"]))
+        model_seed = config.model.seed if experiment == "minigolf" else int(keyed.generate_state(1)[0])
         assert record["model_seed"] == record["provenance"]["model_seed"] == model_seed
         assert record["environment"] == config.environment
         assert record["epsilon"] is None if record["setting"] == NO_TRANSFER else record["epsilon"] > 0

@@ -27,6 +27,10 @@ from irlx.errors import IrlxError, UsageError, require_regular, unreadable
 NO_TRANSFER = "no-transfer"
 HULL_PREFIX = "hull:"
 
+#: How a repetition's model seed is derived where the model has no seed of its own: 2, the keyed
+#: ``irlx.streams.model_seed`` (1 was ``seed + repetition``, which two experiments' seeds could share).
+MODEL_SEEDS = 2
+
 
 @dataclass(frozen=True)
 class DemoSettings:
@@ -114,6 +118,8 @@ class ExperimentSettings:
         for key in ("settings", "repetitions", "source", "base_dir", "files", "learners"):
             relevant.pop(key)
         relevant["demos"].pop("counts")
+        if not hasattr(self.model, "seed"):
+            relevant["model_seeds"] = MODEL_SEEDS  # records of models seeded the earlier way are stale
         carried = dict(self.files)
         relevant["inputs"] = {
             path.name: hashlib.sha256(carried[str(path)].encode("utf-8") if str(path) in carried

@@ -64,9 +64,11 @@ class UnitInputs:
 
 
 def model_seed(settings: ExperimentSettings, unit: Unit) -> int:
-    """The seed a unit's model is built with: ``seed + repetition`` where the model has random parts of its
-    own per repetition (the grid world's RBF centres); mini-golf's is ``[model].seed``, one for all."""
-    return getattr(settings.model, "seed", settings.seed + unit.repetition)
+    """The seed a unit's model is built with: :func:`irlx.streams.model_seed` of the repetition where the model
+    has random parts of its own per repetition (the grid world's RBF centres); mini-golf's is ``[model].seed``."""
+    if hasattr(settings.model, "seed"):
+        return settings.model.seed
+    return streams.model_seed(settings.seed, unit.repetition)
 
 
 def model_command(settings: ExperimentSettings, seed: Any) -> str:
