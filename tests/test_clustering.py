@@ -171,8 +171,10 @@ def test_the_log_likelihood_never_decreases(seed: int, k: int) -> None:
     fit = cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=k, seed=seed, restarts=2)
     trace = np.asarray(fit.trace)
     assert np.all(np.diff(trace) >= -1e-9 * np.abs(trace[1:]))
-    # the most likely run is kept: the restarts, the kept one after its exact phase, then the moves judged by theirs
-    assert fit.restart_log_likelihoods[fit.restart] == max(fit.restart_log_likelihoods)
+    # the most likely run is kept: the restarts, the kept one after its exact phase, then the moves judged by theirs;
+    # to rounding, since a screened move's log-likelihood is its polishing fit's, not an exact phase's (seed 2620,
+    # k 2: a screened move 7e-13 above the kept run's -245.258, a relative 3e-15)
+    assert fit.restart_log_likelihoods[fit.restart] >= max(fit.restart_log_likelihoods) * (1 + 1e-12)
     assert fit.log_likelihood >= max(fit.restart_log_likelihoods) * (1 + 1e-12)  # to rounding (LL < 0)
 
 
