@@ -4,7 +4,7 @@ Hypothesis drives ``MDP.from_arrays`` with malformed arrays (wrong shapes and dt
 negative or non-stochastic rows, strings, ragged lists), ``read_model_file`` with random
 and malformed ``.npz`` and ``.h5`` files, and ``parse_demo_csv`` with malformed text. A
 result that *is* returned must satisfy the model or demo contract. The child-process check
-of HDF5 files (irlx/store/probe.py) runs its complete read in this process here: the same
+of HDF5 files (irlx/store/probe_child.py) runs its complete read in this process here: the same
 code, without a process per example (tests/test_untrusted_files.py starts real ones).
 """
 
@@ -37,11 +37,11 @@ BASE = random_mdp(11, n_states=3, n_actions=2, n_features=2)
 
 @pytest.fixture(scope="module", autouse=True)
 def _check_in_process() -> Any:
-    from irlx.store import probe
+    from irlx.store import probe, probe_child
     from irlx.store.files import parse
 
     def in_process(data: bytes, path: Path, kind: str) -> None:
-        parse(data, path, lambda f: probe.complete_read(f, path, kind), store_file=kind != "import")
+        parse(data, path, lambda f: probe_child.complete_read(f, path, kind), store_file=kind != "import")
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(probe, "check", in_process)

@@ -43,7 +43,7 @@ from irlx.errors import (
     os_refusal,
     require_regular,
 )
-from irlx.store import trust
+from irlx.store import probe, trust
 
 #: The newest format this version reads (every version up to it) and writes: a library holding soft
 #: policies (maximum causal entropy IRL's), which an irlx reading only format 2 must refuse, not rewrite.
@@ -118,8 +118,6 @@ def read_file(path: Path, read: Callable[[h5py.File], Any], *, kind: str, store_
         unseal(data, path)
     key = content_key(data)
     if not trust.is_trusted(key, kind):
-        from irlx.store import probe  # here, not above: ``python -m irlx.store.probe`` imports this module first
-
         probe.check(data, path, kind)
         trust.remember(key, kind)
     if store_file and upgrade is not None and data.startswith(HDF5_SIGNATURE):

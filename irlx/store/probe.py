@@ -2,7 +2,7 @@
 
 libhdf5 is C: damaged metadata can crash it (SIGSEGV) or send it spinning where Ctrl-C cannot
 reach. So a file whose content digest is not on this user's trusted list (:mod:`irlx.store.trust`)
-is handed, as the bytes the parent already read, to ``python -m irlx.store.probe``, which runs
+is handed, as the bytes the parent already read, to ``python -m irlx.store.probe_child``, which runs
 the complete read of its kind (every group, attribute and dataset irlx would use, validated as
 in-process) and exits 0, or 2 printing the one-line refusal. A death by a signal, a parse past
 its CPU-time limit (the hangs spin) or past its wall-clock limit is refused in one line naming
@@ -19,7 +19,6 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 import irlx
 from irlx.errors import StoreError
@@ -48,7 +47,7 @@ def check(data: bytes, path: Path, kind: str) -> None:
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     env.setdefault("OMP_NUM_THREADS", "1")
     try:
-        done = subprocess.run([sys.executable, "-m", "irlx.store.probe", kind, str(path), f"{limit:g}"],
+        done = subprocess.run([sys.executable, "-m", "irlx.store.probe_child", kind, str(path), f"{limit:g}"],
                               input=data, capture_output=True, env=env, timeout=WALL_FACTOR * limit,
                               start_new_session=True, check=False)
     except subprocess.TimeoutExpired:
@@ -66,43 +65,3 @@ def check(data: bytes, path: Path, kind: str) -> None:
         name = signal.Signals(-done.returncode).name
         raise StoreError(f"{path}: {DAMAGED} (HDF5 crashed on it: {name})")
     raise StoreError(f"{path}: {DAMAGED} (its check ended with status {done.returncode})")
-
-
-def complete_read(f: Any, path: Path, kind: str) -> Any:
-    """Everything irlx reads from a file of ``kind``, validated (what the parent may then read in-process)."""
-    from irlx.store import codec
-
-    if kind == "mdp":
-        codec.model_info(codec.Reader(f, path, "mdp"), path.stem)
-        return codec.read_model(codec.Reader(f, path, "mdp"))
-    if kind == "demos":
-        return codec.read_demos(codec.Reader(f, path, "demos"))
-    if kind == "library":
-        return codec.read_library(codec.Reader(f, path, "library"))
-    from irlx.store.imports import read_model_h5
-
-    return read_model_h5(f, path)
-
-
-def _child(argv: list[str]) -> int:
-    import resource
-
-    kind, path, limit = argv[0], Path(argv[1]), float(argv[2])
-    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-    seconds = max(1, int(limit + 0.999))
-    resource.setrlimit(resource.RLIMIT_CPU, (seconds, seconds + 1))
-    from irlx.errors import IrlxError
-    from irlx.store.files import parse
-
-    data = sys.stdin.buffer.read()
-    try:
-        parse(data, path, lambda f: complete_read(f, path, kind), store_file=kind != "import")
-    except IrlxError as exc:
-        sys.stdout.write(" ".join(str(exc).split()) + "\n")
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-    sys.exit(_child(sys.argv[1:]))
