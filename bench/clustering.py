@@ -15,10 +15,10 @@ import time
 from typing import Any
 
 from irlx.clustering import cluster_demonstrations
+from irlx.clustering.partitions import adjusted_rand_index
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
 from irlx.library import Library
-from irlx.partitions import adjusted_rand_index
 
 
 def transfer_against_cold(*, size: int = 25, demos: int = 25, length: int = 60, repeats: int = 3,

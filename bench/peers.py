@@ -38,8 +38,9 @@ import numpy as np
 
 from bench.memory import RUN_MODULE
 from irlx.envs.gridworld import gridworld
-from irlx.learners.mce import fit, soft_solve
+from irlx.learners.mce import fit
 from irlx.model import MDP
+from irlx.planning.soft import soft_solve
 
 PEER_SCRIPT = Path(__file__).with_name("peers_imitation.py")
 #: A soft expert's reward weight (its size the inverse temperature), as in docs/algorithm.md, section 9.

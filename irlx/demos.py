@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from irlx.errors import DemoError, FingerprintError, UsageError, require_regular, unreadable
-from irlx.learners.mce import soft_solve
 from irlx.model import MDP
 from irlx.planning import optimal_policy
+from irlx.planning.soft import soft_solve
 from irlx.sampling import empirical_feature_expectations, sample_stochastic, sample_trajectories
 from irlx.streams import DEMOS, EXPERTS, Seed, stream
 

@@ -58,9 +58,9 @@ EM_STARTS = "em-starts"
 EM_RESTARTS = "em-restarts"
 #: EM's split-and-merge moves: the 2-means that splits a cluster (round, split tried, points split by, run)
 EM_MOVES = "em-moves"
-#: the reset seeds ``irlx.gym_env.run_episodes`` gives an env
+#: the reset seeds ``irlx.as_gymnasium.run_episodes`` gives an env
 GYM_RESETS = "gym-resets"
-#: the deterministic policy each episode of ``irlx.gym_env.run_episodes`` follows
+#: the deterministic policy each episode of ``irlx.as_gymnasium.run_episodes`` follows
 GYM_EPISODES = "gym-episodes"
 
 PURPOSES = (MODEL, EXPERTS, DEMOS, LEARNER, EVALUATION, TEST_MIXTURES, NOISE_FLOOR, HOLE_COUNTS, RENDER, EM,

@@ -5,7 +5,8 @@ Algorithm 1 by default, MWAL or LPAL) over a list of strategies, each with the p
 transfer (the library's hull warm start and its epsilon-better tests: eq. 10, eq. 11 and
 Lemma 1 after a solve warm-started from ``pi_init``, eq. 3) or as the no-transfer baseline,
 and returns the grown library with a report, each strategy matched in its learner's norm;
-it never touches the disk.
+:func:`match_strategies` matches strategies from a library without learning (eq. 2). Neither
+touches the disk.
 """
 
 from __future__ import annotations
@@ -21,12 +22,14 @@ from irlx.errors import IrlxError, UsageError
 from irlx.hull import HullPoint
 from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy, learner_for
 from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
+from irlx.limits import check_seed, require_samples
 from irlx.model import MDP
 from irlx.projection import Progress, StrategyCounters
-from irlx.streams import LEARNER, Seed, stream
+from irlx.sampling import empirical_feature_expectations, sample_mixture
+from irlx.streams import EVALUATION, LEARNER, Seed, stream
 
 __all__ = ["DEFAULT_EPSILON", "DEFAULT_MAX_ITER", "DEFAULT_TOL", "LearnOutcome", "StrategyResult",
-           "epsilon_better_policy", "learn_strategies", "record_strategies", "rematched"]
+           "epsilon_better_policy", "learn_strategies", "match_strategies", "record_strategies", "rematched"]
 
 DEFAULT_EPSILON = 0.1
 DEFAULT_MAX_ITER = 50
@@ -221,3 +224,41 @@ def record_strategies(library: Library, results: Sequence[StrategyResult], epsil
                         r.learner)
         for r in results if r.counters is None or r.counters.status != "reused"
     ))
+
+
+def match_strategies(
+    mdp: MDP,
+    library: Library,
+    experts: Sequence[Expert],
+    *,
+    rollouts: int = 0,
+    length: int = 50,
+    seed: Seed = 0,
+    points: Sequence[HullPoint] | None = None,
+    learner: str | None = None,
+) -> list[StrategyResult]:
+    """Eq. (2) for each strategy in ``learner``'s norm (None: the one that learned it); the empirical error is
+    ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
+
+    ``points`` gives each strategy's mixture instead (the baseline's, over its own policies).
+    The episodes come from ``seed``'s evaluation stream (:mod:`irlx.streams`), never a demonstration's.
+    """
+    library.check_model(mdp)
+    if rollouts < 0 or length < 1:
+        raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
+    require_samples(rollouts, length, 16.0, f"--rollouts {rollouts} of {length} steps")
+    rng = stream(check_seed(seed), EVALUATION)
+    results = []
+    for index, (key, mu_expert) in enumerate(experts):
+        mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
+        chosen = learner_for(learner, library, Expert(key, mu_expert))
+        point = chosen.match(library.mu, mu_expert) if points is None else points[index]
+        empirical_error = empirical_mu = None
+        if rollouts:
+            trajectories, _ = sample_mixture(mdp, library.policies[point.policy_ids], point.mixture, rollouts,
+                                             length, rng)
+            empirical_mu = empirical_feature_expectations(mdp, trajectories)
+            empirical_error = float(np.linalg.norm(mu_expert - empirical_mu))
+        results.append(StrategyResult(key, mu_expert, point, empirical_mu=empirical_mu,
+                                      empirical_error=empirical_error, learner=chosen.name))
+    return results

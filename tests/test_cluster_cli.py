@@ -11,9 +11,9 @@ import pytest
 from typer.testing import CliRunner
 
 from irlx import api
+from irlx.clustering.partitions import adjusted_rand_index
 from irlx.demos import DemoSet
 from irlx.library import Library
-from irlx.partitions import adjusted_rand_index
 from irlx.store import Store
 from tests.conftest import random_mdp
 
@@ -144,7 +144,7 @@ def test_clusters_that_no_trajectory_prefers_are_dropped_with_the_kept_weights_s
 
 def test_auto_says_what_it_dropped_and_marks_the_k_it_fitted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A BIC choice with a cluster no trajectory prefers: said on stderr as for a fixed K, its row marked."""
-    from irlx import cluster_api
+    from irlx.api import clustering as cluster_api
     from irlx.clustering import StrategyChoice, cluster_demonstrations
 
     root = two_trajectories(tmp_path)
@@ -165,7 +165,7 @@ def test_auto_says_what_it_dropped_and_marks_the_k_it_fitted(tmp_path: Path, mon
 
 def test_the_written_log_likelihood_is_that_of_the_clusters_kept() -> None:
     """Dropping a cluster: the kept mixture's log-likelihood from the posterior equals the sum over its clusters."""
-    from irlx.cluster_api import kept_log_likelihood
+    from irlx.api.clustering import kept_log_likelihood
     from irlx.clustering import Clustering, ClusterModel
 
     rng = np.random.default_rng(0)
@@ -230,7 +230,7 @@ def test_seconds_are_the_whole_em_under_auto(store: Path, monkeypatch: pytest.Mo
     """``seconds`` (and the summary's "in X s") is EM's time in all, every K's fits, not the chosen fit's alone."""
     from types import SimpleNamespace
 
-    from irlx import cluster_api
+    from irlx.api import clustering as cluster_api
 
     ticks = iter([100.0, 250.0])
     monkeypatch.setattr(cluster_api, "time", SimpleNamespace(perf_counter=lambda: next(ticks)))

@@ -9,8 +9,8 @@ import numpy as np
 from typer.testing import CliRunner
 
 from irlx.cli import app
-from irlx.cluster_experiment import load
-from irlx.partitions import adjusted_rand_index
+from irlx.clustering.partitions import adjusted_rand_index
+from irlx.experiments.clustering import load
 
 EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "clustering.toml"
 
@@ -44,9 +44,10 @@ def test_fast_preset_logs_records_and_reports_them(tmp_path: Path) -> None:
 
 def test_a_run_draws_its_model_demos_and_em_from_the_units_purpose_streams(monkeypatch) -> None:
     """As the other experiments: the keyed model seed of r, demos and EM from unit (r, m)'s own streams."""
-    from irlx import cluster_experiment, streams
+    from irlx import streams
     from irlx.demos import feature_expert_demos
     from irlx.envs.gridworld import gridworld
+    from irlx.experiments import clustering as cluster_experiment
 
     seen = {}
     real = cluster_experiment.cluster_demonstrations
@@ -71,7 +72,7 @@ def test_a_run_draws_its_model_demos_and_em_from_the_units_purpose_streams(monke
 
 def test_records_of_the_earlier_random_draws_are_rerun(tmp_path: Path) -> None:
     """A record logged before the purpose streams (its config without ``streams``) is not taken as done."""
-    from irlx.cluster_experiment import _settings_of, pending
+    from irlx.experiments.clustering import _settings_of, pending
 
     config = load(EXPERIMENT, fast=True)
     earlier = json.loads(_settings_of(config))

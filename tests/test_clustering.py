@@ -17,8 +17,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irlx import clustering
-from irlx.boltzmann import (
+from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
+from irlx.clustering import em as clustering
+from irlx.clustering.boltzmann import (
     ObservedSteps,
     fit_scaled_weight,
     lookahead,
@@ -26,12 +27,11 @@ from irlx.boltzmann import (
     policy_log_likelihoods,
     trajectory_scores,
 )
-from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
+from irlx.clustering.partitions import adjusted_rand_index, canonical_order, kmeans_starts, partition_key
 from irlx.demos import feature_expert_demos
 from irlx.errors import DemoError, IrlxError
 from irlx.library import Library
 from irlx.model import MDP
-from irlx.partitions import adjusted_rand_index, canonical_order, kmeans_starts, partition_key
 from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
 from irlx.streams import DEMOS, EM_STARTS, stream

@@ -15,12 +15,13 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from irlx import cluster_candidates, clustering
-from irlx.cluster_candidates import Candidates
 from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
+from irlx.clustering import candidates as cluster_candidates
+from irlx.clustering import em as clustering
+from irlx.clustering.candidates import Candidates
+from irlx.clustering.partitions import adjusted_rand_index
 from irlx.library import Library
 from irlx.model import MDP
-from irlx.partitions import adjusted_rand_index
 from irlx.planning import optimal_policy
 from tests.conftest import (
     brute_force,

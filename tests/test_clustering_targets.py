@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from irlx.clustering import choose_strategies, cluster_demonstrations
+from irlx.clustering.partitions import adjusted_rand_index
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
 from irlx.envs.minigolf import field_of
 from irlx.envs.minigolf.experts import absorbing_model, generate_hole_demos
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
-from irlx.partitions import adjusted_rand_index
 from irlx.planning import feature_expectations, optimal_policy
 from irlx.sampling import empirical_feature_expectations
 from irlx.transfer import learn_strategies

@@ -112,15 +112,16 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(inputs: Path, tmp_path: Path
 
 def test_a_read_only_store_is_refused_before_any_computing(inputs: Path, tmp_path: Path,
                                                            monkeypatch: pytest.MonkeyPatch) -> None:
-    import irlx.api
+    import irlx.api.demos
+    import irlx.api.learning
 
     def computing(*args: object, **kwargs: object) -> None:
         raise AssertionError("learn computed before finding it could not write")
 
     import irlx.envs.gridworld
 
-    monkeypatch.setattr(irlx.api, "learn_strategies", computing)
-    monkeypatch.setattr(irlx.api, "generate_demos", computing)
+    monkeypatch.setattr(irlx.api.learning, "learn_strategies", computing)
+    monkeypatch.setattr(irlx.api.demos, "generate_demos", computing)
     monkeypatch.setattr(irlx.envs.gridworld, "gridworld", computing)
     with tmpfs(tmp_path / "disk", "4m") as disk:
         shutil.copytree(inputs / "template", disk / "store")
@@ -153,9 +154,10 @@ def _chattr(folder: Path, immutable: list[Path]) -> None:
 
 def test_an_immutable_store_is_refused_in_one_line(inputs: Path, tmp_path: Path, immutable: list[Path],
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
-    import irlx.api
+    import irlx.api.demos
+    import irlx.api.learning
 
-    monkeypatch.setattr(irlx.api, "learn_strategies", lambda *a, **k: (_ for _ in ()).throw(AssertionError()))
+    monkeypatch.setattr(irlx.api.learning, "learn_strategies", lambda *a, **k: (_ for _ in ()).throw(AssertionError()))
     store = tmp_path / "store"
     shutil.copytree(inputs / "template", store)
     for folder in (store / "mdp", store / "demos", store / "libraries" / "g"):

@@ -13,15 +13,14 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from irlx.api import match_strategies
-from irlx.envs.gymnasium import gymnasium_model
+from irlx.envs.from_gymnasium import gymnasium_model
 from irlx.errors import IrlxError
 from irlx.gym_env import ENV_ID, MixedPolicy, ModelEnv, run_episodes
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.sampling import empirical_feature_expectations
 from irlx.store import Store
-from irlx.transfer import learn_strategies, record_strategies
+from irlx.transfer import learn_strategies, match_strategies, record_strategies
 from tests.conftest import dense_occupancy, dense_transitions, random_mdp
 
 

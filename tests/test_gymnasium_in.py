@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse as sp
 from gymnasium import spaces
 
-from irlx.envs.gymnasium import gymnasium_model, model_from_env, parse_env_kwargs
+from irlx.envs.from_gymnasium import gymnasium_model, model_from_env, parse_env_kwargs
 from irlx.errors import IrlxError, ModelError
 
 

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from irlx.learners.mce import dual, fit, soft_epsilon_better_ruled_out, soft_slack, soft_solve
+from irlx.learners.mce import dual, fit, soft_epsilon_better_ruled_out, soft_slack
+from irlx.planning.soft import soft_solve
 from tests.conftest import dense_transitions, random_mdp
 from tests.learners_reference import all_mus
 

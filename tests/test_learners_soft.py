@@ -15,9 +15,9 @@ import irlx.store.codec as codec_module
 import irlx.store.files as files_module
 from irlx.cli import app
 from irlx.errors import StoreError
-from irlx.learners.mce import soft_solve
 from irlx.learners.soft import learn_soft
 from irlx.library import Expert, Library, StrategyKey
+from irlx.planning.soft import soft_solve
 from irlx.store import Store
 from tests.conftest import dense_transitions, random_mdp
 from tests.learners_reference import all_mus

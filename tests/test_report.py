@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from irlx.cli import app
 from irlx.experiments import NO_TRANSFER, read_records
 from irlx.experiments.paper import PAPER_TABLE1
-from irlx.report import table1
+from irlx.experiments.report import table1
 from tests.helpers_experiments import assert_picture, irlx
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -346,7 +346,7 @@ def test_a_readme_block_without_its_report_exits_2_and_changes_nothing(bare: Pat
 
 
 def test_a_reports_figure_links_are_made_relative_to_the_readme(tmp_path: Path) -> None:
-    from irlx.report import update_readme
+    from irlx.experiments.report import update_readme
 
     out = tmp_path / "results"
     out.mkdir()

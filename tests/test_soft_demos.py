@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from irlx.cli import app
 from irlx.demos import generate_demos
 from irlx.errors import ModelError
-from irlx.learners.mce import soft_solve
+from irlx.planning.soft import soft_solve
 from irlx.sampling import discounts, sample_stochastic
 from irlx.store import Store
 from tests.conftest import dense_transitions, random_mdp, unit_l1

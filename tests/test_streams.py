@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import irlx.api
+import irlx.transfer
 from irlx import streams
 from irlx.demos import generate_demos
 from irlx.envs.gridworld import gridworld
@@ -83,16 +83,16 @@ def test_learner_rollouts_share_no_trajectory_with_the_demos(grid_and_demos: tup
     mdp, demo_set = grid_and_demos
     library = library_of(mdp, demo_set.expert_weights[:1])
     seen: list[np.ndarray] = []
-    original = irlx.api.sample_mixture
+    original = irlx.transfer.sample_mixture
 
     def capture(*args, **kwargs):  # type: ignore[no-untyped-def]
         trajectories, components = original(*args, **kwargs)
         seen.append(trajectories)
         return trajectories, components
 
-    monkeypatch.setattr(irlx.api, "sample_mixture", capture)
+    monkeypatch.setattr(irlx.transfer, "sample_mixture", capture)
     mu = demo_set.feature_expectations(mdp)["expert-0"]
-    (match,) = irlx.api.match_strategies(mdp, library, experts({"expert-0": mu}), rollouts=30, length=60, seed=5)
+    (match,) = irlx.transfer.match_strategies(mdp, library, experts({"expert-0": mu}), rollouts=30, length=60, seed=5)
     (rollouts,) = seen
     demos = demo_set.trajectories
     shared = sum(bool(np.any(np.all(demos == row, axis=1))) for row in rollouts)

@@ -32,11 +32,11 @@ from irlx.cli.common import (
     vector,
 )
 from irlx.errors import UsageError
-from irlx.learners.lpal import write_stationary_policies
-from irlx.learners.mce import THETA_CAP, soft_solve
+from irlx.learners.mce import THETA_CAP
 from irlx.learners.soft import learn_stored, match_soft
 from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES, StrategyKey
 from irlx.limits import check_seed
+from irlx.planning.soft import soft_solve
 from irlx.store import output_path, write_output
 from irlx.streams import EVALUATION, stream
 from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
@@ -271,7 +271,7 @@ def match(
     lib, results = api.match(opened, mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
                              length=length, seed=seed, learner=learner)
     if stationary is not None:
-        write_stationary_policies(stationary, opened.load_model(mdp), lib.policies,
+        api.write_stationary_policies(stationary, opened.load_model(mdp), lib.policies,
                                   [(r.key.name, r.point) for r in results])
     if as_json:
         print_json({"mdp": mdp, "library": library, "strategies": [r.as_json() for r in results]})

@@ -7,24 +7,26 @@ expands it into *units* (a repetition at a demonstration count) that share a mod
 experts and demonstrations; each unit runs every setting (of every learner the file lists
 in ``learners``) and logs one JSON record per (learner, setting, demonstrations,
 repetition) to ``results/<experiment>/runs.jsonl``. Reports are
-rendered from those records alone (:mod:`irlx.report`). See docs/experiments.md.
+rendered from those records alone (:mod:`irlx.experiments.report`). See docs/experiments.md.
 
-``settings`` reads and checks the file into typed settings, ``runner`` logs units run by
-an executor, ``unit`` runs one unit (``run_unit(settings, unit)``, picklable for workers).
+``settings`` reads and checks the file into typed settings, ``records`` holds the log and what
+is still to do, ``runner`` logs units run by an executor, ``unit`` runs one unit
+(``run_unit(settings, unit)``, picklable for workers).
 """
 
-from irlx.experiments.runner import (
+from irlx.experiments.records import (
     RECORD_VERSION,
     Executor,
     Unit,
+    experiments_under,
     pending,
     read_records,
     results_dir,
-    run_experiment,
     run_id,
     todo,
     units,
 )
+from irlx.experiments.runner import run_experiment
 from irlx.experiments.settings import (
     HULL_PREFIX,
     NO_TRANSFER,
@@ -59,6 +61,7 @@ __all__ = [
     "LearningSettings",
     "Unit",
     "UnitInputs",
+    "experiments_under",
     "learn_setting",
     "load_experiment",
     "model_seed",

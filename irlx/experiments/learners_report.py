@@ -21,6 +21,7 @@ import numpy as np
 
 from irlx.errors import NotFoundError
 from irlx.experiments import paired
+from irlx.experiments.records import experiments_under
 from irlx.experiments.settings import NO_TRANSFER, parse_setting
 from irlx.store.files import make_folder
 
@@ -37,8 +38,6 @@ METRICS = (*paired.METRICS, ("train_regret", "regret (exact)"), ("solves", "solv
 
 def learner_experiments(results: str | Path) -> dict[str, list[dict[str, Any]]]:
     """The experiments under ``results`` whose records name their learner."""
-    from irlx.report import experiments_under
-
     return {name: records for name, records in experiments_under(results).items()
             if all("learner" in r for r in records)}
 

@@ -20,16 +20,15 @@ from typing import Any
 import numpy as np
 
 from irlx import streams
-from irlx.api import match_strategies
 from irlx.envs.registry import Built, ExpertStrategy
-from irlx.experiments.runner import RECORD_VERSION, Unit, run_id
+from irlx.experiments.records import RECORD_VERSION, Unit, run_id
 from irlx.experiments.settings import NO_TRANSFER, ExperimentSettings, parse_setting, split_run
 from irlx.hull import closest_point
 from irlx.learners import DEFAULT_LEARNER
 from irlx.library import Expert, Library, StrategyKey
 from irlx.noise import mixture_sampler, sampling_noise
 from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_trajectories
-from irlx.transfer import LearnOutcome, learn_strategies
+from irlx.transfer import LearnOutcome, learn_strategies, match_strategies
 
 #: The source of an experiment's in-memory strategies (they come from no stored demo set).
 EXPERIMENT_SOURCE = "experiment"

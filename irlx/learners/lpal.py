@@ -11,19 +11,15 @@ pricing goes through its epsilon-better tests, so the optimum is reached within 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from pathlib import Path
-
 import numpy as np
 
-from irlx.hull import HullPoint, closest_point_sup
+from irlx.hull import closest_point_sup
 from irlx.learners import Learner, Run, Settings
 from irlx.learners.working import WorkingLibrary, epsilon_better_policy
 from irlx.library import StrategyKey
 from irlx.model import MDP
 from irlx.planning import occupancy, optimal_policy
 from irlx.projection import NewPolicy, StrategyCounters, normalise
-from irlx.store import write_output
 
 #: A priced column must beat the master's bound by this much (times the value scale ``1/(1-gamma)``):
 #: the exact solver's optimality is certified to a tie width of 1e-10 of it (docs/algorithm.md, section 5).
@@ -96,21 +92,6 @@ def stationary_policy(mdp: MDP, policies: np.ndarray, mixture: np.ndarray) -> np
     unvisited = total <= 0.0
     mass[unvisited, np.asarray(policies)[0][unvisited]] = 1.0
     return mass / mass.sum(axis=1, keepdims=True)
-
-
-def write_stationary_policies(path: str | Path, mdp: MDP, policies: np.ndarray,
-                              strategies: Sequence[tuple[str, HullPoint]]) -> Path:
-    """Each strategy's mixture over ``policies`` (the library's ``(T, N)``) as one stationary policy, in an ``.npz``.
-
-    One ``(N, M)`` array ``pi(a | s)`` per strategy, keyed by its name, written atomically at ``path``.
-    """
-    arrays = {name: stationary_policy(mdp, policies[point.policy_ids], point.mixture) for name, point in strategies}
-
-    def save(tmp: Path) -> None:
-        with open(tmp, "wb") as handle:
-            np.savez(handle, **arrays)
-
-    return write_output(path, save, suffixes=(".npz",), what="the stationary policies")
 
 
 def with_transfer(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: np.ndarray, settings: Settings) -> Run:

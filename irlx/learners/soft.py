@@ -23,9 +23,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from irlx.errors import UsageError
-from irlx.learners.mce import THETA_CAP, fit, soft_solve
+from irlx.learners.mce import THETA_CAP, fit
 from irlx.library import Expert, Library, SoftStrategy, soft_as_record, soft_json
 from irlx.model import MDP
+from irlx.planning.soft import soft_solve
 from irlx.sampling import empirical_feature_expectations, sample_stochastic
 
 if TYPE_CHECKING:

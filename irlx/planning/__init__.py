@@ -7,6 +7,7 @@
 - :mod:`~irlx.planning.lu`, :mod:`~irlx.planning.fill_order`, :mod:`~irlx.planning.factor`:
   a policy's sparse LU, the order it is factored in, and the two combined;
 - :mod:`~irlx.planning.certified`: a policy's two systems solved with a certified error bound;
+- :mod:`~irlx.planning.soft`: the soft-optimal (maximum causal entropy) policy of a reward;
 - :mod:`~irlx.planning.cache`: the one per-model cache all of these share.
 """
 

@@ -4,7 +4,7 @@ A mixture of ``K`` strategies in the manner of Babes-Vroman et al. (2011), "Appr
 learning about multiple intentions" (the paper's reference [9]); docs/clustering.md argues
 each choice. Cluster ``c`` is a share ``pi_c`` and a soft policy: Boltzmann over the optimal
 action values of one library policy's own reward weight ``w_c``, at a fitted inverse
-temperature ``beta_c`` (:mod:`irlx.boltzmann`).
+temperature ``beta_c`` (:mod:`irlx.clustering.boltzmann`).
 
 - E-step: each trajectory's posterior over the clusters from its log-likelihood under each
   cluster's soft policy.
@@ -23,7 +23,7 @@ trajectory's score, are judged after an exact phase of their own. That is the fi
 choice of ``K`` compares (BIC; each ``K`` also started from the fit of ``K + 1`` less its
 weakest cluster).
 
-The library is the hypothesis space (:mod:`irlx.cluster_candidates`) and grows where the
+The library is the hypothesis space (:mod:`irlx.clustering.candidates`) and grows where the
 clusters need it; every restart and every ``K`` of :func:`choose_strategies` reuses what
 the others added.
 """
@@ -32,16 +32,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.special import logsumexp
 
-from irlx.cluster_candidates import Candidates, EMCounters, add_counts
+from irlx.clustering.candidates import Candidates, add_counts
+from irlx.clustering.model import Clustering, ClusterModel, StrategyChoice
+from irlx.clustering.partitions import canonical_order, kmeans_starts, partition_key
 from irlx.errors import DemoError, IrlxError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
-from irlx.partitions import canonical_order, kmeans_starts, partition_key
 from irlx.projection import normalise
 from irlx.sampling import discounts
 from irlx.streams import EM_MOVES, EM_RESTARTS, EM_STARTS, Seed, root, seed_sequence
@@ -56,91 +57,6 @@ DEFAULT_MAX_STRATEGIES = 8
 #: ``progress(K, restart, iteration, log_likelihood)`` after each EM iteration; ``restart`` counts on
 #: from ``restarts`` for the split-and-merge moves that follow the restarts.
 ClusterProgress = Callable[[int, int, int, float], None]
-
-
-@dataclass(frozen=True, eq=False)
-class ClusterModel:
-    """One cluster: its share, the library policy whose reward it follows, and how softly.
-
-    Attributes:
-        share: ``pi_c``, the mixture weight (mean posterior).
-        policy_id: the library policy whose reward weight ``w_c`` the soft policy maximises.
-        weight: ``w_c`` (L1-normalised; the library's stored weight of ``policy_id``).
-        beta: the fitted inverse temperature of the Boltzmann policy.
-        mu: the responsibility-weighted empirical feature expectation.
-    """
-
-    share: float
-    policy_id: int
-    weight: np.ndarray
-    beta: float
-    mu: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class Clustering:
-    """The best of several EM restarts, its clusters in canonical order (see :func:`canonical_order`).
-
-    Attributes:
-        posterior: ``(m, K)`` each trajectory's posterior over the clusters.
-        clusters: the ``K`` cluster models, in the posterior's column order.
-        log_likelihood: ``sum_n log sum_c pi_c p(tau_n | c)``, each trajectory given its first state.
-        trace: the log-likelihood after each iteration of the kept restart (non-decreasing).
-        restart: the index in ``restart_log_likelihoods`` of the kept run.
-        restart_log_likelihoods: the final log-likelihood of every restart (the kept one's after
-            its exact phase), then of every split-and-merge move (after the exact phase for the
-            move each round judged; docs/clustering.md, "Split and merge").
-        library: the library with every policy the M-steps added.
-    """
-
-    posterior: np.ndarray
-    clusters: tuple[ClusterModel, ...]
-    log_likelihood: float
-    trace: tuple[float, ...]
-    restart: int
-    restart_log_likelihoods: tuple[float, ...]
-    library: Library
-    counters: EMCounters = field(default_factory=EMCounters)
-    seconds: float = 0.0
-
-    @property
-    def n_strategies(self) -> int:
-        return len(self.clusters)
-
-    @property
-    def iterations(self) -> int:
-        return len(self.trace)
-
-    @property
-    def assignment(self) -> np.ndarray:
-        """``(m,)`` each trajectory's most probable cluster (ties to the lowest index)."""
-        return np.argmax(self.posterior, axis=1)
-
-    def n_parameters(self) -> int:
-        """Free parameters: per cluster a weight on the unit L1 sphere (k - 1), a temperature and a share, less one."""
-        k = self.library.n_features
-        return self.n_strategies * (k + 1) - 1
-
-    def bic(self) -> float:
-        """Schwarz's criterion on the trajectory log-likelihood, ``-2 LL + p ln m`` (lower is better)."""
-        m = self.posterior.shape[0]
-        return -2.0 * self.log_likelihood + self.n_parameters() * float(np.log(m))
-
-
-@dataclass(frozen=True, eq=False)
-class StrategyChoice:
-    """``--strategies auto``: a clustering for each ``K`` and the BIC that chose one."""
-
-    fits: tuple[Clustering, ...]
-
-    @property
-    def criterion(self) -> dict[int, float]:
-        return {fit.n_strategies: fit.bic() for fit in self.fits}
-
-    @property
-    def chosen(self) -> Clustering:
-        """The fit of the lowest BIC (ties: the smaller ``K``)."""
-        return min(self.fits, key=lambda fit: (fit.bic(), fit.n_strategies))
 
 
 def trajectory_feature_expectations(mdp: MDP, trajectories: np.ndarray) -> np.ndarray:
@@ -185,7 +101,7 @@ def cluster_demonstrations(
     """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``restarts`` kept.
 
     Each restart starts from another of the best distinct k-means partitions of the trajectories'
-    mean features (:func:`~irlx.partitions.kmeans_starts`), and stops when an iteration raises the
+    mean features (:func:`~irlx.clustering.partitions.kmeans_starts`), and stops when an iteration raises the
     log-likelihood by at most ``tol`` times its magnitude (after a last phase of full
     temperature fits) or after ``max_iter`` iterations; the kept restart then runs the exact
     phase (docs/clustering.md, "The exact phase"), and split-and-merge moves follow, each

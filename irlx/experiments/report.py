@@ -26,8 +26,10 @@ from typing import Any
 import numpy as np
 
 from irlx.errors import IrlxError, NotFoundError, UsageError
-from irlx.experiments import NO_TRANSFER, paired, parse_setting, read_records
+from irlx.experiments import paired
 from irlx.experiments.paper import PAPER_TABLE1, PAPER_TABLE1_ENVIRONMENT
+from irlx.experiments.records import experiments_under
+from irlx.experiments.settings import NO_TRANSFER, parse_setting
 from irlx.store.files import check_writable, make_folder
 
 SETTING_ORDER = [NO_TRANSFER, "eps-0.1", "eps-0.2", "eps-0.5"]
@@ -35,24 +37,6 @@ SETTING_ORDER = [NO_TRANSFER, "eps-0.1", "eps-0.2", "eps-0.5"]
 LEGACY_ENVIRONMENTS = {"minigolf": "minigolf", "gridworld": "gridworld", "surface": "gridworld"}
 #: the experiment whose report keeps the paper's file name (``table1.md``); others get ``-NAME``
 CANONICAL = {"table1": "minigolf", "table": None, "fig3": "gridworld", "fig5": "minigolf", "surface": "surface"}
-
-
-def experiments_under(results: str | Path) -> dict[str, list[dict[str, Any]]]:
-    """Every experiment's records under ``results`` (``<experiment>/runs.jsonl``, or ``runs.jsonl`` itself).
-
-    A log may hold both presets; the full experiment's records are reported when there are any.
-    """
-    results = Path(results)
-    found: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for log in [results / "runs.jsonl", *sorted(results.glob("*/runs.jsonl"))]:
-        for record in read_records(log):
-            if "experiment" in record and "setting" in record:
-                found[record["experiment"]].append(record)
-    out = {}
-    for name, records in sorted(found.items()):
-        full = [r for r in records if r.get("preset") == "full"]
-        out[name] = full or records
-    return out
 
 
 def environment_of(records: list[dict[str, Any]]) -> str | None:
@@ -450,7 +434,7 @@ def _render(which: str, results: str | Path, out_dir: Path) -> list[Path]:
 
 def _clustering(results: str | Path, out_dir: Path) -> list[Path]:
     """The clustering experiment's table and confusion-matrix figure (docs/clustering.md)."""
-    from irlx.cluster_experiment import report as clustering_report
+    from irlx.experiments.clustering import report as clustering_report
 
     return clustering_report(results, out_dir)
 

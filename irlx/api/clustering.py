@@ -1,22 +1,25 @@
-"""``irlx.api.cluster``: ``irlx demo cluster`` over the store (docs/clustering.md), re-exported by :mod:`irlx.api`."""
+"""``irlx demo cluster`` over the store (docs/clustering.md): EM's outcome written as a labelled demo set."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from irlx.api.demos import demos_source, load_demos
 from irlx.clustering import DEFAULT_MAX_ITER as DEFAULT_CLUSTER_ITER
 from irlx.clustering import (
     DEFAULT_MAX_STRATEGIES,
     DEFAULT_RESTARTS,
     Clustering,
     ClusterProgress,
+    adjusted_rand_index,
     check_steps,
     choose_strategies,
     cluster_demonstrations,
+    labelled_set,
 )
 from irlx.clustering import DEFAULT_TOL as DEFAULT_CLUSTER_TOL
 from irlx.demos import DemoSet
@@ -24,14 +27,63 @@ from irlx.errors import DemoError, IrlxError, UsageError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.limits import check_seed
 from irlx.model import MDP
-from irlx.partitions import ClusteredSet, adjusted_rand_index, labelled_set
 from irlx.streams import EM, seed_sequence
 from irlx.transfer import DEFAULT_EPSILON
 
 if TYPE_CHECKING:
     from irlx.store import Store
 
-__all__ = ["DEFAULT_CLUSTER_ITER", "DEFAULT_CLUSTER_TOL", "cluster", "fitted_strategies", "kept_log_likelihood"]
+__all__ = ["DEFAULT_CLUSTER_ITER", "DEFAULT_CLUSTER_TOL", "ClusteredSet", "cluster", "fitted_strategies",
+           "kept_log_likelihood"]
+
+
+@dataclass(frozen=True, eq=False)
+class ClusteredSet:
+    """``irlx demo cluster``'s outcome: the labelled demo set it made and the clustering behind it.
+
+    Attributes:
+        name: the new demo set's name.
+        demos: the labelled set, trajectories in the source's order, with their posteriors.
+        clustering: the chosen fit (its policy ids are those of ``library`` as stored).
+        criterion: BIC per ``K`` when ``K`` was chosen (``--strategies auto``), else None.
+        source_agreement: the adjusted Rand index against the source set's own labels when
+            it had more than one, else None.
+    """
+
+    name: str
+    mdp_name: str
+    library: str
+    demos: DemoSet
+    clustering: Clustering
+    added_ids: list[int]
+    criterion: dict[int, float] | None = None
+    source_agreement: float | None = None
+
+    def as_json(self) -> dict[str, object]:
+        """The outcome as ``demo cluster --json`` prints it (docs/clustering.md)."""
+        counts = np.bincount(self.demos.strategy, minlength=len(self.demos.labels))
+        fit = self.clustering
+        return {
+            "name": self.name,
+            "mdp": self.mdp_name,
+            "library": self.library,
+            "strategies": [
+                {"name": label, "episodes": int(count), "weight": c.share, "policy_id": c.policy_id,
+                 "reward_weight": c.weight.tolist(), "beta": c.beta, "mu": c.mu.tolist()}
+                for label, count, c in zip(self.demos.labels, counts, fit.clusters, strict=True)
+            ],
+            "assignment": [self.demos.labels[i] for i in self.demos.strategy],
+            "log_likelihood": fit.log_likelihood,
+            "iterations": fit.iterations,
+            "bic": fit.bic(),
+            "criterion": None if self.criterion is None else {str(k): v for k, v in self.criterion.items()},
+            "source_agreement": self.source_agreement,
+            "restart_log_likelihoods": list(fit.restart_log_likelihoods),
+            "policies_added": len(self.added_ids),
+            "added_ids": self.added_ids,
+            "solves": fit.counters.solves,
+            "seconds": fit.seconds,
+        }
 
 
 def cluster(
@@ -65,8 +117,6 @@ def cluster(
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
     check_seed(seed)
     with store.using_model(mdp_name) as mdp:
-        from irlx.api import demos_source, load_demos  # irlx.api re-exports this module's function
-
         source = load_demos(store, mdp_name, mdp, demos)
         try:
             check_steps(source.trajectories)  # before the store's checks and any computing

@@ -1,19 +1,11 @@
-"""Partitions of trajectories: the k-means that starts EM, canonical cluster numbers, the adjusted Rand index,
-and the labelled demo set a clustering makes (``irlx demo cluster``'s outcome)."""
+"""Partitions of trajectories: the k-means that starts EM, canonical cluster numbers, the adjusted Rand index."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-from irlx.demos import DemoSet
 from irlx.errors import IrlxError
 from irlx.streams import Seed, stream
-
-if TYPE_CHECKING:
-    from irlx.clustering import Clustering
 
 #: Lloyd iterations of each k-means run, and k-means++ seedings per start asked of :func:`kmeans_starts`.
 KMEANS_ITERATIONS, KMEANS_SEEDINGS = 20, 10
@@ -102,72 +94,3 @@ def adjusted_rand_index(truth: np.ndarray, labels: np.ndarray) -> float:
     if top == expected:
         return 1.0  # both partitions trivial (one cluster, or all singletons) and equal
     return (index - expected) / (top - expected)
-
-
-@dataclass(frozen=True, eq=False)
-class ClusteredSet:
-    """``irlx demo cluster``'s outcome: the labelled demo set it made and the clustering behind it.
-
-    Attributes:
-        name: the new demo set's name.
-        demos: the labelled set, trajectories in the source's order, with their posteriors.
-        clustering: the chosen fit (its policy ids are those of ``library`` as stored).
-        criterion: BIC per ``K`` when ``K`` was chosen (``--strategies auto``), else None.
-        source_agreement: the adjusted Rand index against the source set's own labels when
-            it had more than one, else None.
-    """
-
-    name: str
-    mdp_name: str
-    library: str
-    demos: DemoSet
-    clustering: Clustering
-    added_ids: list[int]
-    criterion: dict[int, float] | None = None
-    source_agreement: float | None = None
-
-    def as_json(self) -> dict[str, object]:
-        """The outcome as ``demo cluster --json`` prints it (docs/clustering.md)."""
-        counts = np.bincount(self.demos.strategy, minlength=len(self.demos.labels))
-        fit = self.clustering
-        return {
-            "name": self.name,
-            "mdp": self.mdp_name,
-            "library": self.library,
-            "strategies": [
-                {"name": label, "episodes": int(count), "weight": c.share, "policy_id": c.policy_id,
-                 "reward_weight": c.weight.tolist(), "beta": c.beta, "mu": c.mu.tolist()}
-                for label, count, c in zip(self.demos.labels, counts, fit.clusters, strict=True)
-            ],
-            "assignment": [self.demos.labels[i] for i in self.demos.strategy],
-            "log_likelihood": fit.log_likelihood,
-            "iterations": fit.iterations,
-            "bic": fit.bic(),
-            "criterion": None if self.criterion is None else {str(k): v for k, v in self.criterion.items()},
-            "source_agreement": self.source_agreement,
-            "restart_log_likelihoods": list(fit.restart_log_likelihoods),
-            "policies_added": len(self.added_ids),
-            "added_ids": self.added_ids,
-            "solves": fit.counters.solves,
-            "seconds": fit.seconds,
-        }
-
-
-def labelled_set(source: DemoSet, fit: Clustering, params: dict[str, object]) -> tuple[DemoSet, Clustering]:
-    """The source's trajectories labelled ``cluster-0 ...`` by their most probable cluster, posteriors kept.
-
-    A cluster that is no trajectory's most probable one cannot be a strategy of a demo set:
-    it is dropped, with its column of the posteriors and its share (the rest renormalised, so
-    the shares still sum to 1), and so from the returned clustering.
-    """
-    assignment = fit.assignment
-    kept = np.unique(assignment)  # the canonical order numbers clusters with members first
-    posterior = fit.posterior[:, kept]
-    posterior = posterior / posterior.sum(axis=1, keepdims=True)
-    labels = tuple(f"cluster-{c}" for c in range(kept.size))
-    demos = DemoSet(source.trajectories, np.searchsorted(kept, assignment), labels, source.fingerprint,
-                    params=params, posterior=posterior)
-    total = float(sum(fit.clusters[c].share for c in kept))
-    clusters = tuple(replace(fit.clusters[c], share=fit.clusters[c].share / total if total > 0 else 1.0 / kept.size)
-                     for c in kept)
-    return demos, replace(fit, posterior=posterior, clusters=clusters)

@@ -22,13 +22,13 @@ import numpy as np
 
 from irlx import streams
 from irlx.clustering import choose_strategies, cluster_demonstrations
+from irlx.clustering.partitions import adjusted_rand_index
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
 from irlx.errors import IrlxError, UsageError
 from irlx.experiments.settings import read_experiment_file
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
-from irlx.partitions import adjusted_rand_index
 from irlx.planning import feature_expectations, optimal_policy
 from irlx.sampling import empirical_feature_expectations
 from irlx.store.files import check_writable, make_folder

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from irlx.boltzmann import (
+from irlx.clustering.boltzmann import (
     BETA_GRID,
     fit_scaled_weight,
     lookahead,
