@@ -12,76 +12,15 @@ this protocol, which stores deterministic policies.)
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-
-import numpy as np
-
 from irlx.errors import UsageError
-from irlx.hull import HullPoint, closest_point, closest_point_sup
+from irlx.learners import lpal, mwal, projection
+from irlx.learners.protocol import DEFAULT_LEARNER, NORMS, Learner, Run, Settings, match_in
 from irlx.learners.working import WorkingLibrary, epsilon_better_policy
-from irlx.library import LEARNER_NAMES, Expert, Library, StrategyKey
-from irlx.model import MDP
-from irlx.projection import Progress, StrategyCounters
+from irlx.library import LEARNER_NAMES, Expert, Library
 
-DEFAULT_LEARNER = LEARNER_NAMES[0]
-#: The norms a learner matches in: eq. (2)'s L2, or the sup norm of MWAL's game and LPAL's LP.
-NORMS = ("l2", "sup")
-
-
-@dataclass(frozen=True, eq=False)
-class Settings:
-    """The settings of one learning run, shared by its strategies."""
-
-    epsilon: float
-    max_iter: int
-    tol: float
-    rng: np.random.Generator
-    solver_tol: float = 1e-8
-    progress: Progress | None = None
-    step: str = "segment"
-
-
-@dataclass
-class Run:
-    """What learning one strategy did: its counters and, for MWAL, Syed's uniform mixture of its iterates.
-
-    ``uniform`` holds ids into the working library and its error in the learner's norm.
-    """
-
-    counters: StrategyCounters
-    uniform: HullPoint | None = None
-
-
-#: ``(mdp, work, key, mu_E, settings) -> Run``: one strategy learned into the working library in place.
-Learn = Callable[[MDP, WorkingLibrary, StrategyKey, np.ndarray, Settings], Run]
-
-
-@dataclass(frozen=True, eq=False)
-class Learner:
-    """One learner: its name, its norm, and how it learns a strategy with and without transfer.
-
-    ``with_transfer`` may reuse any stored policy and stores a new one only when the
-    epsilon-better tests allow; ``from_scratch`` (the baseline) solves cold and stores every
-    policy it computes. ``options`` names the ``learn`` options beyond the common ones that apply.
-    """
-
-    name: str
-    norm: str
-    with_transfer: Learn
-    from_scratch: Learn
-    options: frozenset[str] = frozenset()
-
-    def match(self, mus: np.ndarray, target: np.ndarray) -> HullPoint:
-        """The mixture of the rows of ``mus`` closest to ``target`` in this learner's norm."""
-        return match_in(self.norm, mus, target)
-
-
-def match_in(norm: str, mus: np.ndarray, target: np.ndarray) -> HullPoint:
-    """Eq. (2) in ``norm``: the L2 closest point (a QP), or the sup-norm one (an LP)."""
-    if norm == "l2":
-        return closest_point(mus, target)
-    return closest_point_sup(mus, target).point
+#: Every learner behind the protocol, by name, in the order the CLI lists them.
+LEARNERS = {module.LEARNER.name: module.LEARNER for module in (projection, mwal, lpal)}
+assert tuple(LEARNERS) == LEARNER_NAMES
 
 
 def learner_for(name: str | None, library: Library | None = None, expert: Expert | None = None) -> Learner:
@@ -89,17 +28,13 @@ def learner_for(name: str | None, library: Library | None = None, expert: Expert
 
     An unknown name is refused in one line.
     """
-    from irlx.learners import lpal, mwal, projection
-
-    known = {module.LEARNER.name: module.LEARNER for module in (projection, mwal, lpal)}
-    assert tuple(known) == LEARNER_NAMES
     if name is None:
         recorded = library.learned(expert) if library is not None and expert is not None else None
         name = recorded.learner if recorded is not None else DEFAULT_LEARNER
-    if name not in known:
-        raise UsageError(f"unknown learner {name!r}: give one of {', '.join(known)}")
-    return known[name]
+    if name not in LEARNERS:
+        raise UsageError(f"unknown learner {name!r}: give one of {', '.join(LEARNERS)}")
+    return LEARNERS[name]
 
 
-__all__ = ["DEFAULT_LEARNER", "LEARNER_NAMES", "NORMS", "Learner", "Run", "Settings", "WorkingLibrary",
+__all__ = ["DEFAULT_LEARNER", "LEARNERS", "LEARNER_NAMES", "NORMS", "Learner", "Run", "Settings", "WorkingLibrary",
            "epsilon_better_policy", "learner_for", "match_in"]

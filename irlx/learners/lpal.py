@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from irlx.hull import closest_point_sup
-from irlx.learners import Learner, Run, Settings
+from irlx.learners.protocol import Learner, Run, Settings
 from irlx.learners.working import WorkingLibrary, epsilon_better_policy
 from irlx.library import StrategyKey
 from irlx.model import MDP

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from irlx.hull import HullPoint
-from irlx.learners import Learner, Run, Settings
+from irlx.learners.protocol import Learner, Run, Settings
 from irlx.learners.working import WorkingLibrary, epsilon_better_policy
 from irlx.library import StrategyKey
 from irlx.model import MDP
