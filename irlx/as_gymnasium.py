@@ -99,7 +99,7 @@ class ModelEnv(gymnasium.Env[np.int64, np.int64]):
 def register_envs() -> None:
     """Register ``irlx/Model-v0`` with Gymnasium (done on import; again is harmless)."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point=ModelEnv)
+        gymnasium.register(id=ENV_ID, entry_point=f"{__name__}:ModelEnv")
 
 
 register_envs()

@@ -61,13 +61,20 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
     model = store.load_model(mdp_name)
     store.check_writable(store.demos_path(name))
     if hole_experts:
-        from irlx.envs.minigolf.experts import generate_hole_demos
+        from irlx.envs.minigolf.experts import (
+            DEFAULT_MAX_CANDIDATES,
+            DEFAULT_MIN_SHARE,
+            DEFAULT_MIN_SINKS,
+            generate_hole_demos,
+        )
 
         length = 50 if length is None else length
         with announce(f"solving {candidates} candidate experts (more while a hole has none) and playing each"):
-            minimum = {"min_sinks": min_sinks, "min_share": min_share, "max_candidates": max_candidates}
-            demo_set = generate_hole_demos(model, candidates=candidates, demos=demos, length=length, seed=seed,
-                                           **{key: value for key, value in minimum.items() if value is not None})
+            demo_set = generate_hole_demos(
+                model, candidates=candidates, demos=demos, length=length, seed=seed,
+                min_sinks=DEFAULT_MIN_SINKS if min_sinks is None else min_sinks,
+                min_share=DEFAULT_MIN_SHARE if min_share is None else min_share,
+                max_candidates=DEFAULT_MAX_CANDIDATES if max_candidates is None else max_candidates)
     else:
         length = 125 if length is None else length
         with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):

@@ -182,6 +182,6 @@ def write_stationary_policies(path: str | Path, mdp: MDP, policies: np.ndarray,
 
     def save(tmp: Path) -> None:
         with open(tmp, "wb") as handle:
-            np.savez(handle, **arrays)
+            np.savez(handle, allow_pickle=False, **arrays)
 
     return write_output(path, save, suffixes=(".npz",), what="the stationary policies")

@@ -244,8 +244,9 @@ class _Command(_ClickHelp, TyperCommand):
 
 
 class _Group(_ClickHelp, TyperGroup):
-    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
-             standalone_mode: bool = True, **extra: Any) -> Any:
+    def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,
+             complete_var: str | None = None, standalone_mode: bool = True, windows_expand_args: bool = True,
+             **extra: Any) -> Any:
         """Usage errors as one line, ``irlx: error: ...`` with the ``--help`` hint; Ctrl-C as one line, exit 130."""
         from typer._click.exceptions import ClickException, NoArgsIsHelpError
         from typer.exceptions import Abort
@@ -253,10 +254,11 @@ class _Group(_ClickHelp, TyperGroup):
         prog_name = prog_name or "irlx"
         try:
             status = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
-                                  standalone_mode=False, **extra)
+                                  standalone_mode=False, windows_expand_args=windows_expand_args, **extra)
         except NoArgsIsHelpError:
             return super().main(args=args, prog_name=prog_name, complete_var=complete_var,
-                                standalone_mode=standalone_mode, **extra)  # shows the help, as usual
+                                standalone_mode=standalone_mode, windows_expand_args=windows_expand_args,
+                                **extra)  # shows the help, as usual
         except ClickException as exc:
             ctx = getattr(exc, "ctx", None)
             where = ctx.command_path if ctx is not None else "irlx"

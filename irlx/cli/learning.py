@@ -188,7 +188,7 @@ def _match_mce(opened: Any, mdp: str, demos: str | None, mus: list[list[float]],
         policies = {m.strategy.key.name: soft_solve(model, m.strategy.theta).policy for m in matches}
         def save(tmp: Path) -> None:
             with open(tmp, "wb") as handle:
-                np.savez(handle, **policies)
+                np.savez(handle, allow_pickle=False, **policies)
 
         write_output(stationary, save, suffixes=(".npz",), what="the stationary policies")
     if as_json:

@@ -6,6 +6,7 @@ EM (:mod:`irlx.clustering.em`) returns a :class:`Clustering`; ``--strategies aut
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -100,7 +101,7 @@ class StrategyChoice:
         return min(self.fits, key=lambda fit: (fit.bic(), fit.n_strategies))
 
 
-def labelled_set(source: DemoSet, fit: Clustering, params: dict[str, object]) -> tuple[DemoSet, Clustering]:
+def labelled_set(source: DemoSet, fit: Clustering, params: Mapping[str, object]) -> tuple[DemoSet, Clustering]:
     """The source's trajectories labelled ``cluster-0 ...`` by their most probable cluster, posteriors kept.
 
     A cluster that is no trajectory's most probable one cannot be a strategy of a demo set:
@@ -113,7 +114,7 @@ def labelled_set(source: DemoSet, fit: Clustering, params: dict[str, object]) ->
     posterior = posterior / posterior.sum(axis=1, keepdims=True)
     labels = tuple(f"cluster-{c}" for c in range(kept.size))
     demos = DemoSet(source.trajectories, np.searchsorted(kept, assignment), labels, source.fingerprint,
-                    params=params, posterior=posterior)
+                    params=dict(params), posterior=posterior)
     total = float(sum(fit.clusters[c].share for c in kept))
     clusters = tuple(replace(fit.clusters[c], share=fit.clusters[c].share / total if total > 0 else 1.0 / kept.size)
                      for c in kept)

@@ -248,10 +248,11 @@ def _importable_from_current_folder() -> Iterator[None]:
 
 
 def _discrete_sizes(env: gymnasium.Env) -> tuple[int, int]:
-    obs, act = env.observation_space, env.action_space
-    for what, space in (("observation", obs), ("action", act)):
+    sizes = []
+    for what, space in (("observation", env.observation_space), ("action", env.action_space)):
         if not isinstance(space, spaces.Discrete):
             raise ModelError(f"the {what} space must be Discrete (a finite set), got {space}")
         if int(space.start) != 0:
             raise ModelError(f"the {what} space must start at 0, got Discrete({space.n}, start={space.start})")
-    return int(obs.n), int(act.n)
+        sizes.append(int(space.n))
+    return sizes[0], sizes[1]

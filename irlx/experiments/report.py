@@ -20,6 +20,7 @@ import math
 import os
 import re
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -417,8 +418,8 @@ def _render(which: str, results: str | Path, out_dir: Path) -> list[Path]:
         raise NotFoundError(f"nothing to render under {results}: no experiment records (<experiment>/runs.jsonl);"
                             " run `irlx experiment run FILE` first")
     made, missing = [], []
-    jobs = [("table1", table1), ("grid-world table", grid_tables), ("fig3", fig3), ("fig5", fig5),
-            ("surface", surface)]
+    jobs: list[tuple[str, Callable[[str | Path, Path], list[Path]]]] = [
+        ("table1", table1), ("grid-world table", grid_tables), ("fig3", fig3), ("fig5", fig5), ("surface", surface)]
     if learner_experiments(results):  # not one of the paper's either: rendered when run
         jobs.append(("learners", learners))
     if clustered:

@@ -16,6 +16,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sp
 
 from irlx.errors import IrlxError, ModelError, require_regular
@@ -176,9 +177,9 @@ def write_library_npz(path: str | Path, library: Library) -> Path:
                       values=library.values)
 
 
-def _write_npz(path: str | Path, **arrays: np.ndarray) -> Path:
+def _write_npz(path: str | Path, **arrays: npt.ArrayLike) -> Path:
     target = output_path(path, (".npz",), "the export")
-    atomic_write_bytes(target, lambda handle: np.savez(handle, **arrays), what="write the export")
+    atomic_write_bytes(target, lambda handle: np.savez(handle, allow_pickle=False, **arrays), what="write the export")
     return target
 
 
