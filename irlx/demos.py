@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from irlx.errors import DemoError, FingerprintError, UsageError, require_regular, unreadable
+from irlx.errors import DemoError, FingerprintError, ParameterError, require_regular, unreadable
 from irlx.model import MDP
 from irlx.planning import optimal_policy
 from irlx.planning.soft import soft_solve
@@ -127,7 +127,7 @@ def generate_demos(
     if experts < 1 or demos < 1 or length < 1:
         raise DemoError(f"need at least one expert, demo and step, got {experts}, {demos}, {length}")
     if temperature is not None and not (np.isfinite(temperature) and temperature > 0):
-        raise UsageError(f"--temperature must be a positive number, got {temperature}")
+        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
     weights = random_expert_weights(mdp, experts, stream(seed, EXPERTS))
     streams = [stream(seed, DEMOS, j) for j in range(experts)]
     trajectories = []

@@ -28,13 +28,15 @@ def check_address(address: str) -> None:
     try:
         from distributed.comm import parse_address, parse_host_port
     except ImportError:
-        raise IrlxError("--scheduler needs Dask's distributed scheduler: pip install 'irlx[dask]'") from None
+        raise IrlxError("{scheduler} needs Dask's distributed scheduler: pip install 'irlx[dask]'",
+                        parameter="scheduler") from None
     try:
         scheme, location = parse_address(address)
         if scheme in ("tcp", "tls"):
             parse_host_port(location)
     except ValueError as exc:
-        raise IrlxError(f"--scheduler {address!r} is not a scheduler address such as tcp://HOST:8786 ({exc})") from None
+        raise IrlxError(f"{{scheduler}} {address!r} is not a scheduler address such as tcp://HOST:8786 ({exc})",
+                        parameter="scheduler") from None
 
 
 @contextlib.contextmanager
@@ -47,7 +49,8 @@ def connect(address: str, *, timeout: float | None = None) -> Iterator[Any]:
     try:
         from distributed import Client
     except ImportError:
-        raise IrlxError("--scheduler needs Dask's distributed scheduler: pip install 'irlx[dask]'") from None
+        raise IrlxError("{scheduler} needs Dask's distributed scheduler: pip install 'irlx[dask]'",
+                        parameter="scheduler") from None
     check_address(address)
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT if timeout is None else timeout, set_as_default=False)

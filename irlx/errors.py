@@ -6,24 +6,78 @@ The CLI turns every :class:`IrlxError` into one line on stderr and the error's
 scheduler that does not answer), 4 when a
 ``--wait`` limit ran out on another process's lock; an interrupt exits 130. Anything
 else escaping the library is a bug (docs/store-format.md, "Failures").
+
+An error about a value given for a parameter names the parameter as Python spells it
+(``rollouts must be >= 0, got -1``) and carries it in ``parameter``; the CLI words the same
+error with the flag the user typed (``--rollouts must be >= 0, got -1``) through
+:meth:`IrlxError.worded`.
 """
 
 from __future__ import annotations
 
 import errno
 import os
+import re
 import stat
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 
 class IrlxError(Exception):
-    """Base class: bad input, a missing name, a file irlx cannot use."""
+    """Base class: bad input, a missing name, a file irlx cannot use.
+
+    ``parameter`` names the parameters whose values the error is about (one name or several);
+    the message says ``{name}`` where it names one, so that each caller can call it as its
+    user knows it: Python by the parameter's name (``str(error)``), the CLI by its flag
+    (:meth:`worded`).
+    """
 
     exit_status = 2
+
+    def __init__(self, message: str = "", *, parameter: str | Sequence[str] = ()) -> None:
+        self.template = message
+        self.parameters: tuple[str, ...] = (parameter,) if isinstance(parameter, str) else tuple(parameter)
+        super().__init__(self.worded({}))
+
+    @property
+    def parameter(self) -> str | None:
+        """The (first) parameter the error is about, as Python spells it; None when it is about no parameter."""
+        return self.parameters[0] if self.parameters else None
+
+    def worded(self, names: Mapping[str, str]) -> str:
+        """The message with each parameter called by ``names`` (the CLI's flags), else as Python spells it.
+
+        ``{force=True}`` in the message is ``force=True`` from Python and the flag (``--force``) by ``names``.
+        """
+        if not self.parameters:
+            return self.template
+        placeholder = re.compile(r"\{(" + "|".join(map(re.escape, self.parameters)) + r")(=[^{}]*)?\}")
+        return placeholder.sub(lambda m: names.get(m[1]) or m[1] + (m[2] or ""), self.template)
+
+    def __reduce__(self) -> tuple[object, ...]:
+        # rebuilt with its parameters after a trip through pickle (an experiment unit's worker process)
+        return _rebuilt, (type(self), self.template, self.parameters)
+
+
+def _rebuilt(cls: type[IrlxError], template: str, parameters: tuple[str, ...]) -> IrlxError:
+    error = cls.__new__(cls)
+    IrlxError.__init__(error, template, parameter=parameters)
+    return error
 
 
 class UsageError(IrlxError):
     """Options that do not go together or a value out of its range (``--episodes 0``, ``--jobs 0``)."""
+
+
+class ParameterError(UsageError):
+    """A value refused for the parameter it was given for: ``ParameterError("rollouts", "must be >= 0, got -1")``.
+
+    Its message is the parameter's name and what is wrong with the value: ``rollouts must be
+    >= 0, got -1`` from Python, ``--rollouts must be >= 0, got -1`` from the CLI.
+    """
+
+    def __init__(self, parameter: str, problem: str) -> None:
+        super().__init__("{" + parameter + "} " + problem, parameter=parameter)
 
 
 class ModelError(IrlxError):

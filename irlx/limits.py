@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from irlx.errors import IrlxError, UsageError
+from irlx.errors import IrlxError, ParameterError, UsageError
 
 
 def available_memory() -> int:
@@ -30,11 +30,15 @@ def available_memory() -> int:
         return 1 << 62
 
 
-def require_memory(nbytes: float, what: str) -> None:
-    """Refuse ``what`` when it would allocate more than the available memory."""
+def require_memory(nbytes: float, what: str, parameter: str | tuple[str, ...] = ()) -> None:
+    """Refuse ``what`` when it would allocate more than the available memory.
+
+    ``what`` may name the ``parameter`` that sized it as ``{name}`` (:class:`irlx.errors.IrlxError`).
+    """
     available = available_memory()
     if not nbytes <= available:
-        raise IrlxError(f"{what} would need {_size(nbytes)} of memory, more than the {_size(available)} available")
+        raise IrlxError(f"{what} would need {_size(nbytes)} of memory, more than the {_size(available)} available",
+                        parameter=parameter)
 
 
 def _size(nbytes: float) -> str:
@@ -58,36 +62,51 @@ MAX_FEATURES = 1000
 MAX_RESETS = 100_000
 
 
-def check_count(value: int, option: str, maximum: int, why: str) -> int:
-    """Refuse a count past its stated limit (docs/cli.md, "Limits") in one line."""
+def check_count(value: int, parameter: str | tuple[str, ...], maximum: int, why: str) -> int:
+    """Refuse a count past its stated limit (docs/cli.md, "Limits") in one line.
+
+    ``parameter`` names the count (``length``), or the counts it is the product of (``("episodes", "length")``).
+    """
+    names = (parameter,) if isinstance(parameter, str) else parameter
     if value > maximum:
-        raise UsageError(f"{option} {value} is past its limit of {maximum:,} ({why}); see docs/cli.md, \"Limits\"")
+        count = " x ".join("{" + name + "}" for name in names)
+        raise UsageError(f"{count} {value} is past its limit of {maximum:,} ({why}); see docs/cli.md, \"Limits\"",
+                         parameter=names)
     return value
 
 
-def require_samples(episodes: float, length: int, bytes_per_step: float, what: str) -> None:
+def require_samples(episodes: float, length: int, bytes_per_step: float, what: str,
+                    parameter: str | tuple[str, ...] = ()) -> None:
     """Refuse sampling ``episodes`` of ``length`` steps: a length past :data:`MAX_LENGTH`, or too little memory."""
-    check_count(length, "--length", MAX_LENGTH, "steps of one demonstration or rollout, one sampler pass each")
-    require_memory(bytes_per_step * episodes * (length + 1), what)
+    check_count(length, "length", MAX_LENGTH, "steps of one demonstration or rollout, one sampler pass each")
+    require_memory(bytes_per_step * episodes * (length + 1), what, parameter)
 
 
-def check_seed(seed: Any, what: str = "--seed") -> Any:
+def check_rollouts(rollouts: int, length: int) -> None:
+    """Refuse ``rollouts`` episodes of ``length`` steps to estimate a mixture's mu: too few, too long, too large."""
+    if rollouts < 0 or length < 1:
+        raise UsageError(f"{{rollouts}} must be >= 0 and {{length}} >= 1, got {rollouts} and {length}",
+                         parameter=("rollouts", "length"))
+    require_samples(rollouts, length, 16.0, f"{{rollouts}} {rollouts} of {length} steps", "rollouts")
+
+
+def check_seed(seed: Any, parameter: str = "seed") -> Any:
     """A seed is a non-negative integer (numpy's SeedSequence takes no other), or a SeedSequence itself."""
     if isinstance(seed, np.random.SeedSequence):
         return seed
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise UsageError(f"{what} must be a non-negative integer, got {seed!r}")
+        raise ParameterError(parameter, f"must be a non-negative integer, got {seed!r}")
     return int(seed)
 
 
-def check_mu(mu: np.ndarray, gamma: float, what: str = "--mu") -> np.ndarray:
+def check_mu(mu: np.ndarray, gamma: float, parameter: str = "mu") -> np.ndarray:
     """An expert feature expectation lies in ``[0, 1/(1 - gamma)]^k``: features lie in [0, 1] (eq. 1)."""
     bound = 1.0 / (1.0 - gamma)
     outside = np.flatnonzero(~((mu >= 0) & (mu <= bound * (1 + 1e-12))))
     if outside.size:
         i = int(outside[0])
-        raise UsageError(f"{what} entries must lie in [0, 1/(1 - gamma)] = [0, {bound:g}] (features lie in [0, 1]),"
-                         f" got {mu[i]:g} at entry {i + 1}")
+        raise ParameterError(parameter, f"entries must lie in [0, 1/(1 - gamma)] = [0, {bound:g}] (features lie in"
+                                        f" [0, 1]), got {mu[i]:g} at entry {i + 1}")
     return mu
 
 

@@ -42,11 +42,12 @@ MAX_DRAWN_STEPS_OTHER = 100_000
 def check_play_size(mdp: MDP, episodes: int, length: int) -> None:
     """Refuse ``--episodes``/``--length`` below 1 or past the picture's limits, in one line, before any work."""
     if episodes < 1 or length < 1:
-        raise UsageError(f"--episodes and --length must be at least 1, got {episodes} and {length}")
-    check_count(episodes, "--episodes", MAX_EPISODES, "a picture shows no more episodes apart")
-    check_count(length, "--length", MAX_LENGTH, "a picture shows no more steps of one episode apart")
+        raise UsageError(f"{{episodes}} and {{length}} must be at least 1, got {episodes} and {length}",
+                         parameter=("episodes", "length"))
+    check_count(episodes, "episodes", MAX_EPISODES, "a picture shows no more episodes apart")
+    check_count(length, "length", MAX_LENGTH, "a picture shows no more steps of one episode apart")
     most = MAX_DRAWN_STEPS.get(mdp.kind, MAX_DRAWN_STEPS_OTHER)
-    check_count(episodes * length, "--episodes x --length", most,
+    check_count(episodes * length, ("episodes", "length"), most,
                 f"the steps one picture of a {mdp.kind} model draws" + (
                     ", each shot simulated through its wall contacts" if mdp.kind == "minigolf" else ""))
 

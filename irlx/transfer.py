@@ -22,7 +22,7 @@ from irlx.errors import IrlxError, UsageError
 from irlx.hull import HullPoint
 from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy, learner_for
 from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
-from irlx.limits import check_seed, require_samples
+from irlx.limits import check_rollouts, check_seed
 from irlx.model import MDP
 from irlx.projection import Progress, StrategyCounters
 from irlx.sampling import empirical_feature_expectations, sample_mixture
@@ -244,9 +244,7 @@ def match_strategies(
     The episodes come from ``seed``'s evaluation stream (:mod:`irlx.streams`), never a demonstration's.
     """
     library.check_model(mdp)
-    if rollouts < 0 or length < 1:
-        raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
-    require_samples(rollouts, length, 16.0, f"--rollouts {rollouts} of {length} steps")
+    check_rollouts(rollouts, length)
     rng = stream(check_seed(seed), EVALUATION)
     results = []
     for index, (key, mu_expert) in enumerate(experts):

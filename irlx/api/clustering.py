@@ -23,7 +23,7 @@ from irlx.clustering import (
 )
 from irlx.clustering import DEFAULT_TOL as DEFAULT_CLUSTER_TOL
 from irlx.demos import DemoSet
-from irlx.errors import DemoError, IrlxError, UsageError
+from irlx.errors import DemoError, ExistsError, ParameterError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.limits import check_seed
 from irlx.model import MDP
@@ -110,10 +110,11 @@ def cluster(
     merges; ``irlx learn MDP NEW`` then learns the clusters from them. EM draws from ``seed``'s
     own ``em`` stream (:mod:`irlx.streams`), unrelated to ``demo generate``'s or ``learn``'s.
     """
-    if strategies != "auto" and isinstance(strategies, (str, bool)):
-        raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}")
+    if strategies != "auto" and (isinstance(strategies, bool) or not isinstance(strategies, int | np.integer)):
+        raise ParameterError("strategies", f"takes a whole number or 'auto', got {strategies!r}")
     if store.demos_path(new).exists() and not force:
-        raise IrlxError(f"demo set {new!r} already exists in {store.root} (remove it first, or --force)")
+        raise ExistsError(f"demo set {new!r} already exists in {store.root} (remove it first, or {{force=True}})",
+                          parameter="force")
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
     check_seed(seed)
     with store.using_model(mdp_name) as mdp:

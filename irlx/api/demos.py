@@ -47,13 +47,15 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
     125 steps (50 with ``hole_experts``), as in the paper; ``min_sinks``, ``min_share``, ``max_candidates``: the hole
     experts' minimum (:func:`irlx.envs.minigolf.experts.hole_experts`), None for its default. Others' are refused."""
     store.demos_path(name)
-    hole_only = {"--candidates": candidates, "--min-sinks": min_sinks, "--min-share": min_share,
-                 "--max-candidates": max_candidates}
+    hole_only = {"candidates": candidates, "min_sinks": min_sinks, "min_share": min_share,
+                 "max_candidates": max_candidates}
     given = [option for option, value in hole_only.items() if value is not None]
     if hole_experts and (experts is not None or temperature is not None):
-        raise UsageError("--experts and --temperature shape random experts; --hole-experts, one per hole: give one")
+        raise UsageError("{experts} and {temperature} shape random experts; {hole_experts=True}, one per hole: give"
+                         " one", parameter=("experts", "temperature", "hole_experts"))
     if not hole_experts and given:
-        raise UsageError(f"{', '.join(given)}: only for mini-golf's hole experts; give --hole-experts too")
+        raise UsageError(", ".join("{" + option + "}" for option in given) + ": only for mini-golf's hole experts;"
+                         " give {hole_experts=True} too", parameter=(*given, "hole_experts"))
     experts, candidates = (10 if experts is None else experts), (100 if candidates is None else candidates)
     check_seed(seed)
     episodes = (candidates if hole_experts else experts) * demos

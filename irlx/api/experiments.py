@@ -39,11 +39,12 @@ def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force
     from irlx.experiments import run_experiment as run
 
     if jobs < 1 or (scheduler is not None and jobs != 1):
-        raise UsageError(f"--jobs must be at least 1, got {jobs}" if jobs < 1 else "give --jobs or --scheduler")
+        raise UsageError(f"{{jobs}} must be at least 1, got {jobs}" if jobs < 1 else "give {jobs} or {scheduler}",
+                         parameter=("jobs", "scheduler"))
     if cluster_experiment.is_clustering(file):
         if jobs != 1 or scheduler is not None:  # its EM runs share one library: one process
-            raise UsageError(f"{file}: the clustering experiment runs in this process; --jobs and --scheduler do not"
-                             " apply to it")
+            raise UsageError(f"{file}: the clustering experiment runs in this process; {{jobs}} and {{scheduler}} do"
+                             " not apply to it", parameter=("jobs", "scheduler"))
         return ExperimentRun(*cluster_experiment.run_file(file, fast=fast, force=force, results=results,
                                                           on_start=on_start, on_record=on_record))
     settings = load_experiment(file, fast=fast)

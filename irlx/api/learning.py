@@ -64,14 +64,16 @@ def strategies_from(
     for mu in mus:
         arr = np.asarray(mu, dtype=np.float64)
         if arr.shape != (mdp.n_features,) or not np.all(np.isfinite(arr)):
-            raise IrlxError(f"--mu must have {mdp.n_features} finite numbers (one per feature), got {arr.size}")
+            raise IrlxError(f"{{mu}} must have {mdp.n_features} finite numbers (one per feature), got {arr.size}",
+                            parameter="mu")
         strategies.append(Expert(StrategyKey(MU_SOURCE, mu_strategy_name(arr)), check_mu(arr, mdp.gamma)))
     if not strategies:
-        raise IrlxError("give a demo set (name or .csv path) or at least one --mu")
+        raise IrlxError("give a demo set (name or .csv path) or at least one {mu}", parameter="mu")
     labels = {s.key.name for s in strategies if s.key.source != MU_SOURCE}
     clash = next((s.key.name for s in strategies if s.key.source == MU_SOURCE and s.key.name in labels), None)
     if clash is not None:
-        raise IrlxError(f"demo label {clash!r} of {demos!r} is also the name of a --mu strategy; rename the label")
+        raise IrlxError(f"demo label {clash!r} of {demos!r} is also the name of a {{mu}} strategy; rename the label",
+                        parameter="mu")
     return strategies
 
 

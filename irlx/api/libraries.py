@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from irlx.api.demos import load_demos
-from irlx.errors import NotFoundError, UsageError
+from irlx.errors import NotFoundError, ParameterError, UsageError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.limits import check_seed, check_weights, require_memory
 from irlx.planning import Solution, optimal_policy
@@ -32,7 +32,7 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
     model = store.load_model(mdp_name)
     start_policy = None if start is None else read_policy_file(start, model)
     if not tol > 0:
-        raise UsageError(f"--tol must be positive, got {tol}")
+        raise ParameterError("tol", f"must be positive, got {tol}")
     w = np.asarray(weights, dtype=np.float64)
     scale = check_weights(w, model.gamma) if w.shape == (model.n_features,) else 1.0
     solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol)
@@ -84,11 +84,12 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
     check_seed(seed)
     model = store.load_model(mdp_name)
     if library is not None and demos is not None:
-        raise UsageError("give --library or --demos, not both")
+        raise UsageError("give {library} or {demos}, not both", parameter=("library", "demos"))
     if policy is not None and library is None:
-        raise UsageError("--policy is a policy id of a library: give --library too")
+        raise UsageError("{policy} is a policy id of a library: give {library} too", parameter=("policy", "library"))
     if strategy is not None and library is None and demos is None:
-        raise UsageError("--strategy names a strategy of a library or a demo set: give --library or --demos")
+        raise UsageError("{strategy} names a strategy of a library or a demo set: give {library} or {demos}",
+                         parameter=("strategy", "library", "demos"))
     check_play_size(model, episodes, length)
     trajectories: list[np.ndarray] = []
     title = mdp_name
@@ -111,7 +112,7 @@ def render_play(store: Store, mdp_name: str, out: str | Path, *, library: str | 
                 wanted = f" {strategy!r}" if strategy else ""
                 raise NotFoundError(f"library {library!r} has no learned strategy{wanted}")
             ids, mixture, title = learned.policy_ids, learned.mixture, title + f": {learned.key.name} from {library}"
-        require_memory(16.0 * episodes * (length + 2), f"--episodes {episodes} of {length} steps")
+        require_memory(16.0 * episodes * (length + 2), f"{{episodes}} {episodes} of {length} steps", "episodes")
         rng = stream(seed, RENDER)
         trajectories = list(sample_mixture(model, lib.policies[ids], mixture, episodes, length + 1, rng)[0])
     return render(model, out, trajectories, title=title)

@@ -32,8 +32,9 @@ def create_gridworld(store: Store, name: str, *, size: int = 100, features: int 
     from irlx.envs.gridworld import gridworld
 
     store.model_path(name)  # the name first: a bad one is the first thing to hear about
-    require_memory(GRID_BYTES_PER_STATE * float(size) ** 2, f"--size {size} ({float(size) ** 2:.3g} states)")
-    check_count(features, "--features", MAX_FEATURES, "features of a grid world")
+    require_memory(GRID_BYTES_PER_STATE * float(size) ** 2, f"{{size}} {size} ({float(size) ** 2:.3g} states)",
+                   "size")
+    check_count(features, "features", MAX_FEATURES, "features of a grid world")
     check_seed(seed)
     store.check_writable(store.model_path(name))
     mdp = gridworld(size, n_features=features, success=success, gamma=gamma, seed=seed)

@@ -10,13 +10,14 @@ progress bars and spinners go to stderr so that stdout stays clean for scripts.
 from __future__ import annotations
 
 import functools
+import inspect
 import json
 import math
 import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, TypeVar, get_args
+from typing import Annotated, Any, TypeVar, get_args, get_type_hints
 
 import numpy as np
 import typer
@@ -25,6 +26,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 from typer.core import TyperArgument, TyperCommand, TyperGroup
+from typer.models import OptionInfo
 
 from irlx import interrupts
 from irlx.errors import IrlxError, UsageError
@@ -67,12 +69,34 @@ MuTolOpt = Annotated[float | None, typer.Option(
          "(`irlx mdp create` says when).")]
 
 
+#: Library parameters a command's option sets under another name: the library's name, the command's parameter.
+RENAMED = {"cap": "theta_cap", "transfer": "no_transfer", "mus": "mu"}
+
+
+def flags(command: Callable[..., Any]) -> dict[str, str]:
+    """Each parameter of a command that is an option, with the flag it is given by (``mu_tol``: ``--mu-tol``)."""
+    hints = get_type_hints(command, include_extras=True)
+    found = {}
+    for name in inspect.signature(command).parameters:
+        info = next((m for m in getattr(hints.get(name), "__metadata__", ()) if isinstance(m, OptionInfo)), None)
+        if info is not None:
+            # in Annotated, typer reads the first argument of typer.Option as a flag, not a default
+            decls = ((info.default,) if isinstance(info.default, str) else ()) + tuple(info.param_decls or ())
+            declared = [d for d in decls if d.startswith("--")]
+            found[name] = declared[0].split("/")[0] if declared else "--" + name.replace("_", "-")
+    found.update({library: found[option] for library, option in RENAMED.items() if option in found})
+    return found
+
+
 def handled(command: F) -> F:
     """Turn library errors into one clear line on stderr and the error's exit status.
 
+    An error about a parameter's value names the command's flag for it (:meth:`IrlxError.worded`):
+    ``--rollouts must be >= 0, got -1`` where Python reads ``rollouts must be >= 0, got -1``.
     Ctrl-C becomes the line of :func:`irlx.interrupts.message`: whether the command wrote
     anything before it was stopped, and what is on disk if it did.
     """
+    options = flags(command)
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -81,7 +105,7 @@ def handled(command: F) -> F:
             return command(*args, **kwargs)
         except IrlxError as exc:
             interrupts.end()
-            say(f"irlx: error: {exc}")
+            say(f"irlx: error: {exc.worded(options)}")
             raise typer.Exit(exc.exit_status) from None
         except KeyboardInterrupt:
             interrupts.end()

@@ -156,16 +156,14 @@ def demo_cluster(
         try:
             wanted = int(str(wanted))
         except ValueError:
-            raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}") from None
+            wanted = strategies  # refused by api.cluster, which checks every value of K
     # options that do not apply are refused, not ignored, as `irlx learn` refuses them
     if no_transfer and epsilon is not None:
         raise UsageError("--epsilon belongs to the library's epsilon-better search; --no-transfer solves every "
                          "policy cold and keeps it: give one")
-    if wanted != "auto" and max_strategies is not None:
+    if isinstance(wanted, int) and max_strategies is not None:
         raise UsageError(f"--max-strategies bounds the K that --strategies auto tries; --strategies {wanted} "
                          "fixes K: give one")
-    if max_strategies is not None and max_strategies < 1:
-        raise UsageError(f"--max-strategies must be at least 1, got {max_strategies}")
     with _ClusterProgress(enabled=not as_json, max_iter=max_iter, restarts=restarts) as progress:
         outcome = api.cluster(open_store(store, mu_tol=mu_tol), mdp, demos, new, strategies=wanted,
                               max_strategies=DEFAULT_MAX_STRATEGIES if max_strategies is None else max_strategies,

@@ -178,8 +178,6 @@ def _learn_mce(mdp: str, demos: str | None, mu: list[str] | None, *, epsilon: fl
 def _match_mce(opened: Any, mdp: str, demos: str | None, mus: list[list[float]], *, library: str, rollouts: int,
                length: int, seed: int, stationary: Path | None, as_json: bool) -> None:
     """Each strategy's stored soft policy (``learn --learner mce``): its exact and, with rollouts, empirical error."""
-    if rollouts < 0 or length < 1:
-        raise UsageError(f"rollouts must be >= 0 and length >= 1, got {rollouts} and {length}")
     model = opened.load_model(mdp)
     experts = api.strategies_from(opened, mdp, model, demos=demos, mus=mus)
     matches = match_soft(model, opened.load_library(mdp, library, mdp=model), experts, rollouts=rollouts,

@@ -40,7 +40,7 @@ from scipy.special import logsumexp
 from irlx.clustering.candidates import Candidates, add_counts
 from irlx.clustering.model import Clustering, ClusterModel, StrategyChoice
 from irlx.clustering.partitions import canonical_order, kmeans_starts, partition_key
-from irlx.errors import DemoError, IrlxError
+from irlx.errors import DemoError, IrlxError, ParameterError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.projection import normalise
@@ -139,7 +139,7 @@ def choose_strategies(
     """
     trajectories = np.asarray(trajectories)
     if max_strategies < 1:
-        raise IrlxError(f"the most strategies to try must be at least 1, got {max_strategies}")
+        raise ParameterError("max_strategies", f"must be at least 1, got {max_strategies}")
     top = min(max_strategies, trajectories.shape[0])
     candidates, sums = _prepare(mdp, trajectories, library, top, restarts, max_iter, tol, source)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
@@ -165,11 +165,12 @@ def _check_settings(trajectories: np.ndarray, strategies: int, restarts: int, ma
         raise IrlxError(f"clustering needs at least two trajectories, the demo set has {m}")
     check_steps(trajectories)
     if not 1 <= strategies <= m:
-        raise IrlxError(f"the number of strategies must lie in 1..{m} (one per trajectory at most), got {strategies}")
+        raise ParameterError("strategies", f"must lie in 1..{m} (one per trajectory at most), got {strategies}")
     if restarts < 1 or max_iter < 1:
-        raise IrlxError(f"restarts and max-iter must be at least 1, got {restarts} and {max_iter}")
+        raise IrlxError(f"{{restarts}} and {{max_iter}} must be at least 1, got {restarts} and {max_iter}",
+                        parameter=("restarts", "max_iter"))
     if not tol >= 0:
-        raise IrlxError(f"the log-likelihood tolerance must be non-negative, got {tol}")
+        raise ParameterError("tol", f"must be non-negative (a fraction of the log-likelihood), got {tol}")
 
 
 def check_steps(trajectories: np.ndarray) -> None:

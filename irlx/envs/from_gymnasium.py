@@ -51,9 +51,11 @@ def parse_env_kwargs(text: str | None) -> dict[str, Any]:
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ModelError(f"--env-kwargs must be a JSON object, got {text!r} ({exc.msg})") from None
+        raise ModelError(f"{{env_kwargs}} must be a JSON object, got {text!r} ({exc.msg})",
+                         parameter="env_kwargs") from None
     if not isinstance(value, dict):
-        raise ModelError(f"--env-kwargs must be a JSON object such as '{{\"is_slippery\": false}}', got {text!r}")
+        raise ModelError(f"{{env_kwargs}} must be a JSON object such as '{{\"is_slippery\": false}}', got {text!r}",
+                         parameter="env_kwargs")
     return value
 
 
@@ -168,8 +170,8 @@ def initial_distribution(env: gymnasium.Env, n_states: int, *, seed: Seed, reset
         return alpha, "initial_state_distrib"
     if resets < 1:
         raise ModelError(f"estimating alpha needs at least one reset, got {resets}")
-    require_memory(8.0 * resets, f"--resets {resets} (one seed word each)")
-    check_count(resets, "--resets", MAX_RESETS, "each reset runs the environment once")
+    require_memory(8.0 * resets, f"{{resets}} {resets} (one seed word each)", "resets")
+    check_count(resets, "resets", MAX_RESETS, "each reset runs the environment once")
     counts = np.zeros(n_states)
     for reset_seed in words(seed, MODEL, resets):
         state, _ = env.reset(seed=int(reset_seed))

@@ -167,7 +167,7 @@ def read_experiment_file(path: Path, *, fast: bool) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"{path}: not valid TOML: {exc}") from None
     if fast and "fast" not in config:  # else --fast would run the whole experiment, labelled fast
-        raise UsageError(f"{path}: no [fast] table, which --fast would use")
+        raise UsageError(f"{path}: no [fast] table, which {{fast=True}} would use", parameter="fast")
     return config
 
 

@@ -22,9 +22,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from irlx.errors import UsageError
+from irlx.errors import ParameterError, UsageError
 from irlx.learners.mce import THETA_CAP, fit
 from irlx.library import Expert, Library, SoftStrategy, soft_as_record, soft_json
+from irlx.limits import check_rollouts
 from irlx.model import MDP
 from irlx.planning.soft import soft_solve
 from irlx.sampling import empirical_feature_expectations, sample_stochastic
@@ -82,11 +83,11 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
     """Fit each expert in turn; each fitted strategy is recorded in the returned library (its soft kind)."""
     library.check_model(mdp)
     if not (tol > 0 and np.isfinite(tol)):
-        raise UsageError(f"--tol must be a positive number for the mce learner, got {tol}")
+        raise ParameterError("tol", f"must be a positive number for the mce learner, got {tol}")
     if not (cap > 0 and np.isfinite(cap)):
-        raise UsageError(f"--theta-cap must be a positive number, got {cap}")
+        raise ParameterError("cap", f"must be a positive number, got {cap}")
     if max_iter < 1:
-        raise UsageError(f"--max-iter must be at least 1, got {max_iter}")
+        raise ParameterError("max_iter", f"must be at least 1, got {max_iter}")
     checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
     began = time.process_time()
     results = []
@@ -142,6 +143,7 @@ class SoftMatch:
 def match_soft(mdp: MDP, library: Library, experts: list[Expert], *, rollouts: int = 0, length: int = 50,
                rng: np.random.Generator | None = None) -> list[SoftMatch]:
     """Each expert's stored soft policy (``learn --learner mce``); an expert without one is refused in one line."""
+    check_rollouts(rollouts, length)
     out = []
     for expert in experts:
         mu_expert = library.check_mu(expert.mu, f"expert mu of {expert.key.name!r}")

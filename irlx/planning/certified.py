@@ -377,8 +377,9 @@ class PolicySystems:
         floor = self.mu_relative_bound(d, self.occupancy_rounding(d))
         why = "" if floor <= 0.5 * mu_tol else (
             f"; at gamma {self.mdp.gamma:.10g} the rounding of double precision alone allows {floor:.3g}, so a "
-            f"looser tolerance (--mu-tol {looser_mu_tol(floor)}) or a smaller gamma is needed")
-        raise SolverError(f"mu cannot be certified to a relative error of {mu_tol:.3g}: the LU reached {best:.3g}{why}")
+            f"looser tolerance ({{mu_tol}} {looser_mu_tol(floor)}) or a smaller gamma is needed")
+        raise SolverError(f"mu cannot be certified to a relative error of {mu_tol:.3g}: the LU reached {best:.3g}{why}",
+                          parameter="mu_tol")
 
     # -- the values ----------------------------------------------------------------------------------------
 

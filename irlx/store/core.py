@@ -20,7 +20,15 @@ from pathlib import Path
 from typing import Any
 
 from irlx.demos import DemoSet
-from irlx.errors import ExistsError, FingerprintError, IrlxError, NotFoundError, StorageError, StoreError
+from irlx.errors import (
+    ExistsError,
+    FingerprintError,
+    IrlxError,
+    NotFoundError,
+    ParameterError,
+    StorageError,
+    StoreError,
+)
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.model import MDP
 from irlx.planning import use_mu_tol
@@ -80,9 +88,9 @@ class Store:
         if path.exists() and not path.is_dir():
             raise StorageError(f"{path}: a file where the store's folder belongs")  # as for its sub-folders
         if wait is not None and not wait >= 0:
-            raise IrlxError(f"--wait must be a number of seconds >= 0, got {wait}")
+            raise ParameterError("wait", f"must be a number of seconds >= 0, got {wait}")
         if mu_tol is not None and not (math.isfinite(mu_tol) and 0.0 < mu_tol < 1.0):
-            raise IrlxError(f"--mu-tol must be a relative error between 0 and 1, got {mu_tol}")
+            raise ParameterError("mu_tol", f"must be a relative error between 0 and 1, got {mu_tol}")
         return cls(path, wait, on_wait, mu_tol)
 
     # ---- paths and locks ---------------------------------------------------------------
@@ -152,7 +160,8 @@ class Store:
         try:
             write_store_file(path, write, kind=kind, replace=False, done=f"{what} is saved in {self.root}")
         except ExistsError:
-            raise ExistsError(f"{what} already exists in {self.root} (remove it first, or --force)") from None
+            raise ExistsError(f"{what} already exists in {self.root} (remove it first, or {{force=True}})",
+                              parameter="force") from None
 
     def load_model(self, name: str) -> MDP:
         path = self._require(self.model_path(name), "model", name, "irlx mdp list")

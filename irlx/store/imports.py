@@ -102,7 +102,8 @@ def read_policy_file(path: str | Path, mdp: MDP) -> np.ndarray:
     path = Path(path)
     with open_input(path, "a policy (.npy of actions)") as handle:
         if handle.read(4) == b"PK\x03\x04":
-            raise IrlxError(f"{path}: not a policy: --start reads an .npy of actions, as --out writes")
+            raise IrlxError(f"{path}: not a policy: {{start}} reads an .npy of actions, as {{out}} writes",
+                            parameter=("start", "out"))
         handle.seek(0)
         shape, dtype, offset = npy_header(handle, path, "a policy (.npy of actions)")
         if shape != (mdp.n_states,):
