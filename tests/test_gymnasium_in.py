@@ -93,7 +93,7 @@ def test_alpha_of_an_env_without_initial_distribution_is_estimated_from_seeded_r
 
 def test_resets_that_would_not_fit_in_memory_are_refused_before_any_reset() -> None:
     """--resets 10^11 allocated every reset's seed word at once: numpy's MemoryError traceback."""
-    with pytest.raises(IrlxError, match=r"--resets 100000000000 .* of memory, more than"):
+    with pytest.raises(IrlxError, match=r"^resets 100000000000 .* of memory, more than"):
         gymnasium_model("irlxtest/Chain-v0", resets=100_000_000_000)
 
 
@@ -170,5 +170,5 @@ def test_env_kwargs_must_be_a_json_object(text) -> None:
 def test_resets_past_their_limit_are_refused_before_any_reset() -> None:
     from irlx.limits import MAX_RESETS
 
-    with pytest.raises(IrlxError, match=rf"--resets {10 * MAX_RESETS} is past its limit of {MAX_RESETS:,}"):
+    with pytest.raises(IrlxError, match=rf"^resets {10 * MAX_RESETS} is past its limit of {MAX_RESETS:,}"):
         gymnasium_model("irlxtest/Chain-v0", resets=10 * MAX_RESETS)

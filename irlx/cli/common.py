@@ -70,7 +70,7 @@ MuTolOpt = Annotated[float | None, typer.Option(
 
 
 #: Library parameters a command's option sets under another name: the library's name, the command's parameter.
-RENAMED = {"cap": "theta_cap", "transfer": "no_transfer", "mus": "mu"}
+RENAMED = {"cap": "theta_cap", "out": "out_file"}
 
 
 def flags(command: Callable[..., Any]) -> dict[str, str]:
