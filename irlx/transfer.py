@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from irlx.errors import IrlxError, UsageError
+from irlx.errors import ParameterError, UsageError
 from irlx.hull import HullPoint
 from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy, learner_for
 from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
@@ -156,15 +156,15 @@ def learn_strategies(
     library.check_model(mdp)
     chosen = learner_for(learner)
     if transfer and not 0 < epsilon < math.inf:  # an infinite epsilon would be recorded as no epsilon (null)
-        raise IrlxError(f"epsilon must be positive and finite, got {epsilon}")
+        raise ParameterError("epsilon", f"must be positive and finite, got {epsilon}")
     if max_iter < 1:
-        raise IrlxError(f"max-iter must be at least 1, got {max_iter}")
+        raise ParameterError("max_iter", f"must be at least 1, got {max_iter}")
     if step not in ("segment", "hull"):
-        raise IrlxError(f"step must be 'segment' or 'hull', got {step!r}")
+        raise ParameterError("step", f"must be 'segment' or 'hull', got {step!r}")
     if step != "segment" and "step" not in chosen.options:
         raise UsageError(f"step {step!r} belongs to the projection learner; learner {learner!r} has no step")
     if not tol >= 0:
-        raise IrlxError(f"tol must be non-negative, got {tol}")
+        raise ParameterError("tol", f"must be non-negative, got {tol}")
     checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
     began, cpu_began = time.perf_counter(), time.process_time()
     settings = Settings(epsilon, max_iter, tol, stream(seed, LEARNER), solver_tol, progress, step)
