@@ -162,7 +162,8 @@ def learn_strategies(
     if step not in ("segment", "hull"):
         raise ParameterError("step", f"must be 'segment' or 'hull', got {step!r}")
     if step != "segment" and "step" not in chosen.options:
-        raise UsageError(f"step {step!r} belongs to the projection learner; learner {learner!r} has no step")
+        raise UsageError(f"{{step}} {step!r} belongs to the projection learner; {{learner}} {learner!r} has no step",
+                         parameter=("step", "learner"))
     if not tol >= 0:
         raise ParameterError("tol", f"must be non-negative, got {tol}")
     checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]

@@ -100,8 +100,6 @@ def learn(
 
     A strategy is its source (demo set or --mu) and name (label): relearning replaces only its own record.
     """
-    if step not in ("segment", "hull"):
-        raise UsageError(f"--step must be segment or hull, got {step!r}")
     if no_transfer and (epsilon is not None or step != "segment"):  # the baseline has neither: refused, not ignored
         given = "--epsilon" if epsilon is not None else f"--step {step}"
         raise UsageError(f"{given} belongs to Algorithm 1's transfer; --no-transfer learns without it: give one")
@@ -114,8 +112,6 @@ def learn(
         raise UsageError(f"--theta-cap belongs to the mce learner; --learner {learner} has no theta")
     if learner not in LEARNER_NAMES:
         raise UsageError(f"--learner must be one of {LEARNERS.replace('|', ', ')}, got {learner!r}")
-    if learner != "projection" and step != "segment":
-        raise UsageError(f"--step {step} belongs to the projection learner; --learner {learner} has no step")
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
         outcome = api.learn(open_store(store, wait, mu_tol), mdp, demos=demos, mus=mus, library=library,
