@@ -66,7 +66,7 @@ def _rebuilt(cls: type[IrlxError], template: str, parameters: tuple[str, ...]) -
 
 
 class UsageError(IrlxError):
-    """Options that do not go together or a value out of its range (``--episodes 0``, ``--jobs 0``)."""
+    """Arguments that do not go together or a value out of its range (``episodes=0``, ``jobs=0``)."""
 
 
 class ParameterError(UsageError):

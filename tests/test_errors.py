@@ -232,7 +232,7 @@ def test_a_library_parameter_set_by_an_option_of_another_name_takes_that_flag(st
         f"irlx: error: {archive}: not a policy: --start reads an .npy of actions, as --out writes")
 
 
-def test_a_parameter_a_command_has_no_flag_for_keeps_its_python_name(tmp_path: Path) -> None:
+def test_a_parameter_a_command_has_no_flag_for_keeps_its_python_name() -> None:
     """``experiment run`` has no ``--seed``: a file's bad seed is named as its key, not as a flag it lacks."""
     from irlx.cli.common import flags
     from irlx.cli.experiment import experiment_run
