@@ -1,6 +1,6 @@
 """Pictures of a model and its plays (``irlx render``) on a grid world; the shot reconstruction.
 
-Mini-golf pictures are checked in ``test_minigolf_cli.py`` (they need the field model);
+Mini-golf pictures are checked in ``tests/cli/test_minigolf.py`` (they need the field model);
 here the grid world, which builds in milliseconds, and ``likely_actions`` on tiny models
 whose most likely moves are known by construction.
 """

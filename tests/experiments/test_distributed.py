@@ -19,7 +19,7 @@ pytest.importorskip("distributed", reason="the Dask extra (pip install 'irlx[das
 from irlx.errors import IrlxError
 from irlx.experiments import load_experiment, read_records, run_experiment
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DASK = Path(sys.executable).with_name("dask")
 TIMINGS = {"wall_seconds", "cpu_seconds"}
 

@@ -21,7 +21,7 @@ from irlx.experiments.paper import PAPER_TABLE1
 from irlx.experiments.report import table1
 from tests.helpers_experiments import assert_picture, irlx
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXPERIMENTS = ("minigolf", "gridworld", "surface")
 FAST_MINIGOLF_SETTINGS = [NO_TRANSFER, "eps-0.1", "eps-0.5"]  # experiments/minigolf.toml [fast]
 STAT_KEYS = ("cpu_seconds", "stored_policies", "solves", "skipped_distance", "skipped_lp", "discarded",

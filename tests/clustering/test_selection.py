@@ -23,6 +23,7 @@ from irlx.clustering.partitions import adjusted_rand_index
 from irlx.library import Library
 from irlx.model import MDP
 from irlx.planning import optimal_policy
+from tests.clustering.test_em import hand_joint, planted
 from tests.conftest import (
     brute_force,
     dense_policy_matrix,
@@ -32,7 +33,6 @@ from tests.conftest import (
     unit_l1,
 )
 from tests.helpers_experiments import library_of
-from tests.test_clustering import hand_joint, planted
 
 EXPERTS = [unit_l1(np.array([1.0, -0.3])), unit_l1(np.array([-0.4, 1.0]))]
 #: the inverse temperatures of the brute-force search

@@ -12,7 +12,7 @@ from irlx.cli import app
 from irlx.clustering.partitions import adjusted_rand_index
 from irlx.experiments.clustering import load
 
-EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "clustering.toml"
+EXPERIMENT = Path(__file__).resolve().parents[2] / "experiments" / "clustering.toml"
 
 
 def test_fast_preset_logs_records_and_reports_them(tmp_path: Path) -> None:

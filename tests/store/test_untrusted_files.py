@@ -27,7 +27,7 @@ from irlx.store import Store, trust
 from irlx.store.files import HDF5_SIGNATURE, seal
 from tests.helpers_reliability import run_subprocess, store_state
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 V1, V2, DAMAGED = DATA / "store-v1", DATA / "store-v2", DATA / "damaged"
 SEGV, HANG = DAMAGED / "grid-segv.h5", DAMAGED / "default-hang.h5"
 

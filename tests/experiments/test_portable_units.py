@@ -9,7 +9,7 @@ from irlx.envs.minigolf import PAPER_FIELD
 from irlx.experiments import Unit, load_experiment, model_seed
 from irlx.model import MDP
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_a_minigolf_unit_needs_no_field_file_on_the_worker(tmp_path: Path, paper_golf: MDP) -> None:

@@ -143,7 +143,7 @@ def test_import_help_says_episodes_keep_their_first_appearance_order(tmp_path: P
 def test_experiment_run_with_an_unreachable_scheduler_is_one_line(tmp_path: Path, monkeypatch) -> None:
     pytest.importorskip("distributed")
     monkeypatch.setattr("irlx.distributed.CONNECT_TIMEOUT", 2.0)
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     results = tmp_path / "results"
     outcome = CliRunner().invoke(app, ["experiment", "run", str(root / "experiments" / "gridworld.toml"), "--fast",
                                        "--results", str(results), "--scheduler", "tcp://127.0.0.1:9"])

@@ -5,7 +5,7 @@ negative or non-stochastic rows, strings, ragged lists), ``read_model_file`` wit
 and malformed ``.npz`` and ``.h5`` files, and ``parse_demo_csv`` with malformed text. A
 result that *is* returned must satisfy the model or demo contract. The child-process check
 of HDF5 files (irlx/store/probe_child.py) runs its complete read in this process here: the same
-code, without a process per example (tests/test_untrusted_files.py starts real ones).
+code, without a process per example (tests/store/test_untrusted_files.py starts real ones).
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ def test_version_is_the_packages() -> None:
     """``irlx --version`` prints the version pyproject.toml declares, and nothing else."""
     import tomllib
 
-    declared = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["version"]
+    declared = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())["project"]["version"]
     result = runner.invoke(app, ["--version"])
     assert result.exit_code == 0 and result.stdout == f"irlx {declared}\n", result.output
 

@@ -23,7 +23,7 @@ from irlx.store import FORMAT_VERSION, Store
 from irlx.store.files import PLAIN_FORMAT, USER_BLOCK
 from tests.helpers_reliability import check_library, edit_store_file, run_cli
 
-DATA = Path(__file__).resolve().parent / "data" / "store-v1"
+DATA = Path(__file__).resolve().parents[1] / "data" / "store-v1"
 FILES = {"mdp": "mdp/grid.h5", "demos": "demos/experts.h5", "library": "libraries/grid/default.h5"}
 FINGERPRINT = "697b51e44e9a3067"
 
@@ -145,7 +145,7 @@ def _groups(f: h5py.File) -> list[h5py.Group]:
 
 
 def test_committed_format_2_files_are_sealed_and_every_group_typed() -> None:
-    # format 3 is only a library holding soft strategies (tests/test_learners_soft.py); every other file stays 2
+    # format 3 is only a library holding soft strategies (tests/learners/test_soft.py); every other file stays 2
     assert (FORMAT_VERSION, PLAIN_FORMAT) == (3, 2)
     for kind, relative in FILES.items():
         data = (DATA_V2 / relative).read_bytes()

@@ -1,4 +1,7 @@
-"""Concurrency: four ``irlx learn`` processes write one library at once and no policy is lost.
+"""Learners writing one library at once lose nothing: the store's locked read-modify-write.
+
+A learner that finishes inside another (a deterministic interleaving through the Python
+API), and four ``irlx learn`` processes at once.
 
 Each writer learns its own strategies (a demo CSV with its own labels). Afterwards the
 library holds every policy each writer reported adding (``added_ids`` of ``--json``,
@@ -18,12 +21,33 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from irlx import api
 from irlx.demos import generate_demos
 from irlx.envs.gridworld import gridworld
+from irlx.planning import optimal_policy
 from irlx.store import Store
 from tests.helpers_reliability import check_library, cli_command, cli_env
 
 WRITERS = 4
+
+
+def expert_mus(mdp, seed: int, n: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    vertices = np.array([optimal_policy(mdp, w / np.abs(w).sum()).mu for w in rng.uniform(-1, 1, size=(6, 5))])
+    return list(rng.dirichlet(np.ones(len(vertices)), size=n) @ vertices)
+
+
+def check_library_holds(library, mdp, reports: list[dict]) -> None:
+    """Every policy each learner reported adding is stored, from its strategies, optimal for its weight."""
+    claimed = [i for report in reports for i in report["added_ids"]]
+    assert sorted(claimed) == list(range(len(library)))  # disjoint, and nothing else in the library
+    for report in reports:
+        names = {s["name"] for s in report["strategies"]}
+        for i in report["added_ids"]:
+            assert library.added_by[i].name in names
+            w = library.weights[i]
+            assert w @ library.mu[i] >= optimal_policy(mdp, w).value - 1e-8
+    assert {s.key.name for s in library.strategies} == {s["name"] for r in reports for s in r["strategies"]}
 
 
 def _write_csv(path: Path, writer: int, mdp_seed_model: object) -> list[str]:
@@ -105,6 +129,9 @@ def _run_writers(tmp_path: Path, size: int) -> None:
 
     library = store.load_library("g", mdp=mdp)
     check_library(library, mdp, sample=len(library))  # every policy's mu is its exact feature expectation
+    for i in range(len(library)):  # and every policy is optimal for its own weight
+        weight = library.weights[i]
+        assert weight @ library.mu[i] >= optimal_policy(mdp, weight).value - 1e-8
     claimed: list[int] = []
     for writer, report in enumerate(reports):
         ids = report["added_ids"]
@@ -128,3 +155,35 @@ def test_four_writers_lose_nothing_and_readers_see_consistent_libraries(tmp_path
 @pytest.mark.stress
 def test_four_writers_on_a_larger_model(tmp_path: Path) -> None:
     _run_writers(tmp_path, size=60)
+
+
+@pytest.mark.parametrize("transfer", [True, False])
+def test_a_learner_that_finishes_inside_another_loses_nothing(tmp_path: Path, transfer: bool) -> None:
+    """Deterministic interleaving: learner B runs and saves while learner A is mid-way through learning."""
+    store = Store.open(tmp_path / "store")
+    mdp = gridworld(12, seed=6)
+    store.save_model("g", mdp)
+    mu_a, mu_b = expert_mus(mdp, 3, 1)[0], expert_mus(mdp, 4, 1)[0]
+    inner: list[api.LearnOutcome] = []
+
+    def during_a(name: str, iteration: int, error: float) -> None:
+        if not inner:
+            inner.append(api.learn(store, "g", mus=[mu_b], max_iter=20, seed=1, transfer=transfer))
+
+    outer = api.learn(store, "g", mus=[mu_a], max_iter=20, seed=0, transfer=transfer, progress=during_a)
+    assert inner, "learner B never ran"
+    b = inner[0]
+    library = store.load_library("g", mdp=mdp)
+    reports = [outcome.as_json() for outcome in (b, outer)]
+    check_library_holds(library, mdp, reports)
+    assert b.added_ids == list(range(len(b.added_ids)))  # B saved first
+    assert outer.added_ids[0] == len(b.added_ids)  # A's policies were renumbered after B's
+    # A's reported mixture is over the library as stored, and reproduces its reported point
+    report = outer.strategies[0]
+    np.testing.assert_allclose(report.point.mixture @ library.mu[report.point.policy_ids], report.point.mu,
+                               atol=1e-12)
+    recorded = library.strategy(report.key.qualified_name)
+    assert recorded is not None
+    np.testing.assert_array_equal(recorded.policy_ids, report.point.policy_ids)
+    if not transfer:  # the baseline's mixture stays over A's own policies, wherever they landed
+        assert set(report.point.policy_ids.tolist()) <= set(outer.added_ids)

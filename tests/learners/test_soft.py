@@ -20,8 +20,8 @@ from irlx.library import Expert, Library, StrategyKey
 from irlx.planning.soft import soft_solve
 from irlx.store import Store
 from tests.conftest import dense_transitions, random_mdp
+from tests.learners.test_mce import dense_soft
 from tests.learners_reference import all_mus
-from tests.test_learners_mce import dense_soft
 
 runner = CliRunner()
 
