@@ -14,11 +14,12 @@ import statistics
 import time
 from typing import Any
 
-from irlx.clustering import cluster_demonstrations
+from irlx.clustering import EMSettings, cluster_demonstrations
 from irlx.clustering.partitions import adjusted_rand_index
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
 from irlx.library import Library
+from irlx.streams import root
 
 
 def transfer_against_cold(*, size: int = 25, demos: int = 25, length: int = 60, repeats: int = 3,
@@ -32,8 +33,9 @@ def transfer_against_cold(*, size: int = 25, demos: int = 25, length: int = 60, 
         order = ("transfer", "cold") if repeat % 2 == 0 else ("cold", "transfer")
         for setting in order:
             began = time.perf_counter()
+            settings = EMSettings(transfer=setting == "transfer", seed=root(seed + repeat))
             fit = cluster_demonstrations(mdp, trajectories, Library.empty("bench", mdp), strategies=4,
-                                         transfer=setting == "transfer", seed=seed + repeat)
+                                         settings=settings)
             runs[setting].append({"seconds": time.perf_counter() - began,
                                   "ari": adjusted_rand_index(truth, fit.assignment),
                                   "log_likelihood": fit.log_likelihood, "solves": fit.counters.solves,

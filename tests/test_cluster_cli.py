@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from irlx import api
+from irlx.clustering import EMSettings
 from irlx.clustering.partitions import adjusted_rand_index
 from irlx.demos import DemoSet
 from irlx.library import Library
@@ -87,8 +89,8 @@ def test_the_source_labels_change_nothing(store: Path) -> None:
     # the same trajectories, their labels renamed and permuted
     relabelled = DemoSet(source.trajectories, (source.strategy + 1) % 3, ("z", "y", "x"), source.fingerprint)
     target.save_demos("d2", relabelled, mdp_name="g")
-    one = api.cluster(target, "g", "d", "c", strategies=3, library="one", seed=4)
-    two = api.cluster(target, "g", "d2", "c2", strategies=3, library="two", seed=4)
+    one = api.cluster(target, "g", "d", "c", strategies=3, library="one", settings=EMSettings.drawing_from(4))
+    two = api.cluster(target, "g", "d2", "c2", strategies=3, library="two", settings=EMSettings.drawing_from(4))
     np.testing.assert_array_equal(one.demos.strategy, two.demos.strategy)
     np.testing.assert_array_equal(one.demos.posterior, two.demos.posterior)
 
@@ -199,17 +201,18 @@ def test_options_that_do_not_apply_are_refused(store: Path, args: list[str], fra
 def test_em_draws_from_the_seeds_own_em_stream(store: Path) -> None:
     """``--seed S`` seeds EM with S's ``em`` purpose stream, not the seed's root that other purposes spawn from."""
     from irlx.clustering import cluster_demonstrations
-    from irlx.streams import EM, seed_sequence
 
+    document = json.loads(ok("demo", "cluster", "g", "d", "c", "--strategies", "3", "--library", "fresh", "--seed",
+                             "7", "--json", store=store).stdout)
     target = Store.open(store)
-    mdp, (source, _) = target.load_model("g"), target.load_demos("d")
-    outcome = api.cluster(target, "g", "d", "c", strategies=3, library="fresh", seed=7)
-    fit = cluster_demonstrations(mdp, source.trajectories, Library.empty("x", mdp), strategies=3,
-                                 seed=seed_sequence(7, EM), source="c")
-    np.testing.assert_array_equal(outcome.demos.strategy, fit.assignment)
-    np.testing.assert_allclose(outcome.clustering.posterior, fit.posterior, rtol=1e-12, atol=1e-15)
-    assert [c.beta for c in outcome.clustering.clusters] == [c.beta for c in fit.clusters]
-    assert outcome.demos.params["clustered"]["seed"] == 7
+    mdp, (source, _), (clustered, _) = target.load_model("g"), target.load_demos("d"), target.load_demos("c")
+    em = np.random.SeedSequence(7, spawn_key=(zlib.crc32(b"em"),))  # the purpose's key (irlx.streams), by hand
+    fit = cluster_demonstrations(mdp, source.trajectories, Library.empty("x", mdp), strategies=3, source="c",
+                                 settings=EMSettings(seed=em))
+    np.testing.assert_array_equal(clustered.strategy, fit.assignment)
+    np.testing.assert_allclose(clustered.posterior, fit.posterior, rtol=1e-12, atol=1e-15)
+    assert [s["beta"] for s in document["strategies"]] == [c.beta for c in fit.clusters]
+    assert clustered.params["clustered"]["seed"] == 7
 
 
 def test_a_set_of_single_states_is_refused_in_one_line(tmp_path: Path) -> None:

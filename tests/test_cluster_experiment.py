@@ -52,9 +52,9 @@ def test_a_run_draws_its_model_demos_and_em_from_the_units_purpose_streams(monke
     seen = {}
     real = cluster_experiment.cluster_demonstrations
 
-    def spy(mdp, trajectories, library, **settings):
-        seen.update(mdp=mdp, trajectories=trajectories, seed=settings["seed"])
-        return real(mdp, trajectories, library, **settings)
+    def spy(mdp, trajectories, library, **arguments):
+        seen.update(mdp=mdp, trajectories=trajectories, seed=arguments["settings"].seed)
+        return real(mdp, trajectories, library, **arguments)
 
     monkeypatch.setattr(cluster_experiment, "cluster_demonstrations", spy)
     config = load(EXPERIMENT, fast=True)

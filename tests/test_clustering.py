@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
+from irlx.clustering import Clustering, EMSettings, choose_strategies, cluster_demonstrations
 from irlx.clustering import em as clustering
 from irlx.clustering.boltzmann import (
     ObservedSteps,
@@ -34,7 +34,7 @@ from irlx.library import Library
 from irlx.model import MDP
 from irlx.planning import evaluate, optimal_policy
 from irlx.sampling import sample_trajectories
-from irlx.streams import DEMOS, EM_STARTS, stream
+from irlx.streams import DEMOS, EM_STARTS, root, stream
 from tests.conftest import dense_policy_matrix, dense_transitions, random_mdp
 from tests.helpers_experiments import library_of
 
@@ -143,7 +143,8 @@ def test_a_planted_mixture_is_recovered_with_the_bayes_posterior(tiny: MDP) -> N
     weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0])]
     assert not np.array_equal(*(optimal_policy(tiny, w).policy for w in weights))
     trajectories, truth = planted(tiny, weights, 12, 25, seed=2)
-    fit = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2, seed=0)
+    fit = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2,
+                                 settings=EMSettings(seed=root(0)))
     assert adjusted_rand_index(truth, fit.assignment) == 1.0
     assert_bayes_posterior(tiny, fit, trajectories)
     assert sum(c.share for c in fit.clusters) == pytest.approx(1.0)
@@ -156,7 +157,8 @@ def test_a_library_given_whole_scores_each_policy_by_its_own_values(tiny: MDP) -
     trajectories, truth = planted(tiny, weights, 12, 25, seed=2)
     # an epsilon this large adds no policy by Algorithm 1: the clusters draw on these three
     library = library_of(tiny, [np.array([0.0, 1.0, -1.0]), weights[1], weights[0]])
-    fit = cluster_demonstrations(tiny, trajectories, library, strategies=2, seed=0, restarts=2, epsilon=1e3)
+    fit = cluster_demonstrations(tiny, trajectories, library, strategies=2,
+                                 settings=EMSettings(seed=root(0), restarts=2, epsilon=1e3))
     assert adjusted_rand_index(truth, fit.assignment) == 1.0
     assert_bayes_posterior(tiny, fit, trajectories)
 
@@ -168,7 +170,8 @@ def test_the_log_likelihood_never_decreases(seed: int, k: int) -> None:
     rng = np.random.default_rng(seed)
     weights = [rng.uniform(-1, 1, 3) for _ in range(3)]
     trajectories, _ = planted(mdp, weights, 5, 15, seed=seed)
-    fit = cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=k, seed=seed, restarts=2)
+    fit = cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=k,
+                                 settings=EMSettings(seed=root(seed), restarts=2))
     trace = np.asarray(fit.trace)
     assert np.all(np.diff(trace) >= -1e-9 * np.abs(trace[1:]))
     # the most likely run is kept: the restarts, the kept one after its exact phase, then the moves judged by theirs;
@@ -181,8 +184,10 @@ def test_the_log_likelihood_never_decreases(seed: int, k: int) -> None:
 def test_the_result_is_seeded_and_its_labels_do_not_depend_on_cluster_numbering(tiny: MDP) -> None:
     weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0]), np.array([0.0, 1.0, -1.0])]
     trajectories, _ = planted(tiny, weights, 6, 20, seed=4)
-    one = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3, seed=5, restarts=2)
-    again = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3, seed=5, restarts=2)
+    one = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3,
+                                 settings=EMSettings(seed=root(5), restarts=2))
+    again = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3,
+                                   settings=EMSettings(seed=root(5), restarts=2))
     np.testing.assert_array_equal(one.posterior, again.posterior)
     # the labels are a function of the partition: clusters numbered by their first trajectory
     first_members = [int(np.flatnonzero(one.assignment == c)[0]) for c in np.unique(one.assignment)]
@@ -212,13 +217,22 @@ def test_ems_draws_are_keyed_by_name_and_place_never_by_spawn_order(tiny: MDP, m
     fits = []
     for restarts in (2, 3, 3):
         seen.clear()
-        fits.append(cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3, seed=given,
-                                           restarts=restarts))
+        fits.append(cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3,
+                                           settings=EMSettings(seed=given, restarts=restarts)))
         key = (4, 3, zlib.crc32(b"em-restarts"))  # the given key, K = 3, the purpose
         assert seen == [(*key, r, c) for r in range(restarts) for c in range(3)]
     assert given.n_children_spawned == 0
     np.testing.assert_array_equal(fits[1].posterior, fits[2].posterior)
     assert fits[1].restart_log_likelihoods == fits[2].restart_log_likelihoods
+
+
+def test_em_settings_take_a_seed_sequence_never_a_number() -> None:
+    """EM's draws are keyed below one ``SeedSequence``: a number is refused, not made into one silently."""
+    with pytest.raises(TypeError, match="SeedSequence"):
+        EMSettings(seed=3)  # type: ignore[arg-type]
+    settings = EMSettings.drawing_from(3, restarts=2)
+    assert (settings.seed.entropy, settings.seed.spawn_key) == (3, (zlib.crc32(b"em"),))  # the em purpose's key
+    assert settings.restarts == 2 and settings.epsilon == EMSettings().epsilon
 
 
 def test_kmeans_starts_are_distinct_partitions_the_best_first() -> None:
@@ -296,7 +310,8 @@ def test_bad_numbers_of_strategies(tiny: MDP, strategies: int, message: str) -> 
 def test_more_clusters_than_distinct_trajectories(tiny: MDP) -> None:
     trajectories = np.tile(sample_trajectories(tiny, np.zeros(6, dtype=np.int64), 1, 8, np.random.default_rng(0)),
                            (3, 1))
-    fit = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3, restarts=1)
+    fit = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=3,
+                                 settings=EMSettings(restarts=1))
     assert fit.posterior.shape == (3, 3) and np.unique(fit.assignment).size == 1
 
 
@@ -308,7 +323,8 @@ def test_one_trajectory_cannot_be_clustered(tiny: MDP) -> None:
 def test_auto_chooses_the_planted_number_and_reports_bic_per_k(tiny: MDP) -> None:
     weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0])]
     trajectories, truth = planted(tiny, weights, 12, 25, seed=2)
-    choice = choose_strategies(tiny, trajectories, Library.empty("x", tiny), max_strategies=4, seed=0, restarts=2)
+    choice = choose_strategies(tiny, trajectories, Library.empty("x", tiny), max_strategies=4,
+                               settings=EMSettings(seed=root(0), restarts=2))
     assert sorted(choice.criterion) == [1, 2, 3, 4]
     for fit in choice.fits:
         m, k = trajectories.shape[0], tiny.n_features
@@ -321,9 +337,10 @@ def test_auto_chooses_the_planted_number_and_reports_bic_per_k(tiny: MDP) -> Non
 def test_transfer_and_cold_solves_find_the_same_partition(tiny: MDP) -> None:
     weights = [np.array([1.0, -0.5, 0.0]), np.array([-0.5, 0.0, 1.0])]
     trajectories, truth = planted(tiny, weights, 10, 25, seed=6)
-    warm = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2, seed=1, restarts=2)
-    cold = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2, seed=1, restarts=2,
-                                  transfer=False)
+    warm = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2,
+                                  settings=EMSettings(seed=root(1), restarts=2))
+    cold = cluster_demonstrations(tiny, trajectories, Library.empty("x", tiny), strategies=2,
+                                  settings=EMSettings(seed=root(1), restarts=2, transfer=False))
     assert adjusted_rand_index(truth, warm.assignment) == adjusted_rand_index(truth, cold.assignment) == 1.0
     assert cold.counters.solves > warm.counters.solves
     assert np.isnan(cold.library.epsilon).any() and not np.isnan(warm.library.epsilon).any()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from irlx.clustering import Clustering, choose_strategies, cluster_demonstrations
+from irlx.clustering import Clustering, EMSettings, choose_strategies, cluster_demonstrations
 from irlx.clustering import candidates as cluster_candidates
 from irlx.clustering import em as clustering
 from irlx.clustering.candidates import Candidates
@@ -23,6 +23,7 @@ from irlx.clustering.partitions import adjusted_rand_index
 from irlx.library import Library
 from irlx.model import MDP
 from irlx.planning import optimal_policy
+from irlx.streams import root
 from tests.conftest import (
     brute_force,
     dense_policy_matrix,
@@ -80,7 +81,8 @@ def test_auto_fits_reach_the_soft_optimal_maximum_from_a_library_that_cannot_gro
     # large stops Algorithm 1 from adding any: only the exact phase can reach the experts' own policies
     rng = np.random.default_rng(model_seed)
     library = library_of(mdp, [w + rng.normal(0.0, 0.3, 2) for w in EXPERTS])
-    choice = choose_strategies(mdp, trajectories, library, max_strategies=4, seed=0, restarts=2, epsilon=1e3)
+    choice = choose_strategies(mdp, trajectories, library, max_strategies=4,
+                               settings=EMSettings(seed=root(0), restarts=2, epsilon=1e3))
     fits = {fit.n_strategies: fit for fit in choice.fits}
     m, k = trajectories.shape[0], mdp.n_features
     assert choice.chosen.n_strategies == 2
@@ -113,7 +115,8 @@ def test_exact_policies_are_stored_once_with_epsilon_zero() -> None:
     trajectories, _ = planted(mdp, EXPERTS, 10, 25, seed=3)
     # one policy, optimal for neither expert, and no growth by Algorithm 1: the exact phase must add
     library = library_of(mdp, [unit_l1(np.array([-1.0, -1.0]))])
-    fit = cluster_demonstrations(mdp, trajectories, library, strategies=2, seed=0, restarts=2, epsilon=1e3)
+    fit = cluster_demonstrations(mdp, trajectories, library, strategies=2,
+                                 settings=EMSettings(seed=root(0), restarts=2, epsilon=1e3))
     added = fit.library.tail(len(library))
     assert len({p.tobytes() for p in fit.library.policies}) == len(fit.library)  # no policy twice
     assert len(added) > 0 and np.all(added.epsilon == 0.0)
@@ -126,8 +129,10 @@ def test_exact_policies_are_stored_once_with_epsilon_zero() -> None:
 def test_the_chosen_fit_is_seeded() -> None:
     mdp = random_mdp(3, n_states=6, n_actions=3, n_features=2)
     trajectories, _ = planted(mdp, EXPERTS, 8, 20, seed=5)
-    one = choose_strategies(mdp, trajectories, Library.empty("x", mdp), max_strategies=3, seed=2, restarts=2)
-    two = choose_strategies(mdp, trajectories, Library.empty("x", mdp), max_strategies=3, seed=2, restarts=2)
+    one = choose_strategies(mdp, trajectories, Library.empty("x", mdp), max_strategies=3,
+                            settings=EMSettings(seed=root(2), restarts=2))
+    two = choose_strategies(mdp, trajectories, Library.empty("x", mdp), max_strategies=3,
+                            settings=EMSettings(seed=root(2), restarts=2))
     assert one.criterion == two.criterion
     np.testing.assert_array_equal(one.chosen.posterior, two.chosen.posterior)
 
@@ -161,7 +166,8 @@ def test_split_and_merge_leaves_a_start_that_merges_two_strategies(model_seed: i
     bound = labelled_bound(mdp, trajectories, truth)
 
     def fit() -> Clustering:
-        return cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=3, restarts=1, seed=0)
+        return cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=3,
+                                      settings=EMSettings(seed=root(0), restarts=1))
 
     assert_reaches(fit(), bound, truth)
     # EM from that start alone stays far below it: the moves are what reach it
@@ -223,7 +229,8 @@ def test_split_moves_by_score_separate_strategies_whose_visits_look_alike(model_
     bound = labelled_bound(mdp, trajectories, truth)
 
     def fit() -> Clustering:
-        return cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=3, restarts=2, seed=0)
+        return cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=3,
+                                      settings=EMSettings(seed=root(0), restarts=2))
 
     assert_reaches(fit(), bound, truth)
     # without the scores the moves have nothing to split by, and the fit stays one cluster far below

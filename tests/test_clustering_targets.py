@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from irlx.clustering import choose_strategies, cluster_demonstrations
+from irlx.clustering import EMSettings, choose_strategies, cluster_demonstrations
 from irlx.clustering.partitions import adjusted_rand_index
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
@@ -15,6 +15,7 @@ from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.planning import feature_expectations, optimal_policy
 from irlx.sampling import empirical_feature_expectations
+from irlx.streams import root
 from irlx.transfer import learn_strategies
 
 pytestmark = pytest.mark.slow
@@ -26,9 +27,10 @@ def test_grid_world_four_feature_experts(seed: int) -> None:
     mdp = gridworld(25, n_features=4, seed=seed)
     source = feature_expert_demos(mdp, demos=25, length=60, seed=seed)
     trajectories, truth = source.trajectories, source.strategy
-    fit = cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=4, seed=seed)
+    fit = cluster_demonstrations(mdp, trajectories, Library.empty("x", mdp), strategies=4,
+                                 settings=EMSettings(seed=root(seed)))
     assert adjusted_rand_index(truth, fit.assignment) >= 0.9
-    choice = choose_strategies(mdp, trajectories, Library.empty("x", mdp), seed=seed)
+    choice = choose_strategies(mdp, trajectories, Library.empty("x", mdp), settings=EMSettings(seed=root(seed)))
     assert choice.chosen.n_strategies == 4
     assert adjusted_rand_index(truth, choice.chosen.assignment) >= 0.9
 
@@ -42,7 +44,8 @@ def _learned_errors(mdp: MDP, trajectories: np.ndarray, labels: np.ndarray) -> d
 
 def test_minigolf_hole_experts_pooled(paper_golf: MDP) -> None:
     demos = generate_hole_demos(paper_golf, seed=0)
-    fit = cluster_demonstrations(paper_golf, demos.trajectories, Library.empty("x", paper_golf), strategies=5, seed=1)
+    fit = cluster_demonstrations(paper_golf, demos.trajectories, Library.empty("x", paper_golf), strategies=5,
+                                 settings=EMSettings(seed=root(1)))
     assert adjusted_rand_index(demos.strategy, fit.assignment) >= 0.9
     # each cluster against the hole expert most of its trajectories came from
     hole_of = {c: int(np.bincount(demos.strategy[fit.assignment == c]).argmax()) for c in np.unique(fit.assignment)}

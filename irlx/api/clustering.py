@@ -12,9 +12,9 @@ from irlx.api.demos import demos_source, load_demos
 from irlx.clustering import DEFAULT_MAX_ITER as DEFAULT_CLUSTER_ITER
 from irlx.clustering import (
     DEFAULT_MAX_STRATEGIES,
-    DEFAULT_RESTARTS,
     Clustering,
     ClusterProgress,
+    EMSettings,
     adjusted_rand_index,
     check_steps,
     choose_strategies,
@@ -25,10 +25,8 @@ from irlx.clustering import DEFAULT_TOL as DEFAULT_CLUSTER_TOL
 from irlx.demos import DemoSet
 from irlx.errors import DemoError, IrlxError, UsageError
 from irlx.library import DEFAULT_LIBRARY, Library
-from irlx.limits import check_seed
 from irlx.model import MDP
-from irlx.streams import EM, seed_sequence
-from irlx.transfer import DEFAULT_EPSILON
+from irlx.streams import EM, purpose_key
 
 if TYPE_CHECKING:
     from irlx.store import Store
@@ -95,27 +93,23 @@ def cluster(
     strategies: int | str,
     max_strategies: int = DEFAULT_MAX_STRATEGIES,
     library: str = DEFAULT_LIBRARY,
-    restarts: int = DEFAULT_RESTARTS,
-    max_iter: int = DEFAULT_CLUSTER_ITER,
-    tol: float = DEFAULT_CLUSTER_TOL,
-    epsilon: float = DEFAULT_EPSILON,
-    transfer: bool = True,
-    seed: int = 0,
+    settings: EMSettings | None = None,
     force: bool = False,
     progress: ClusterProgress | None = None,
 ) -> ClusteredSet:
     """Cluster the trajectories of ``demos`` into ``strategies`` (a number, or ``"auto"``: by BIC) as set ``new``.
 
     The policies EM adds go into the stored library, merged under its lock as ``learn``
-    merges; ``irlx learn MDP NEW`` then learns the clusters from them. EM draws from ``seed``'s
-    own ``em`` stream (:mod:`irlx.streams`), unrelated to ``demo generate``'s or ``learn``'s.
+    merges; ``irlx learn MDP NEW`` then learns the clusters from them. EM draws from
+    ``settings.seed`` (``EMSettings.drawing_from(SEED)``: ``--seed SEED``'s own ``em`` stream,
+    :mod:`irlx.streams`, unrelated to ``demo generate``'s or ``learn``'s); by default seed 0's.
     """
+    settings = EMSettings.drawing_from(0) if settings is None else settings
     if strategies != "auto" and isinstance(strategies, (str, bool)):
         raise UsageError(f"--strategies takes a number or 'auto', got {strategies!r}")
     if store.demos_path(new).exists() and not force:
         raise IrlxError(f"demo set {new!r} already exists in {store.root} (remove it first, or --force)")
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
-    check_seed(seed)
     with store.using_model(mdp_name) as mdp:
         source = load_demos(store, mdp_name, mdp, demos)
         try:
@@ -125,23 +119,23 @@ def cluster(
         for path in (store.demos_path(new), store.library_path(mdp_name, library)):
             store.check_writable(path)  # refuse a read-only store before computing
         return _cluster(store, mdp_name, mdp, source, demos_source(store, demos), new, strategies=strategies,
-                        max_strategies=max_strategies, library=library, force=force, seed=seed,
-                        settings={"restarts": restarts, "max_iter": max_iter, "tol": tol, "epsilon": epsilon,
-                                  "transfer": transfer, "seed": seed_sequence(seed, EM), "source": new,
-                                  "progress": progress})
+                        max_strategies=max_strategies, library=library, force=force, settings=settings,
+                        progress=progress)
 
 
 def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name: str, new: str, *,
-             strategies: int | str, max_strategies: int, library: str, force: bool, seed: int,
-             settings: dict[str, Any]) -> ClusteredSet:
+             strategies: int | str, max_strategies: int, library: str, force: bool, settings: EMSettings,
+             progress: ClusterProgress | None) -> ClusteredSet:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     criterion = None
     began = time.perf_counter()
     if strategies == "auto":
-        choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies, **settings)
+        choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies,
+                                   settings=settings, source=new, progress=progress)
         fit, criterion = choice.chosen, choice.criterion
     else:
-        fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies), **settings)
+        fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies),
+                                     settings=settings, source=new, progress=progress)
     fit = replace(fit, seconds=time.perf_counter() - began)  # EM's time in all: under auto, every K's fits
     added = fit.library.tail(len(snapshot))
     first = len(snapshot)
@@ -158,13 +152,20 @@ def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name
     fitted = len(moved)
     fit = replace(fit, clusters=tuple(moved), log_likelihood=kept_log_likelihood(fit))
     params = {"source": source_name, "clustered": {
-        "strategies": strategies, "fitted_strategies": fitted, "library": library, "seed": seed,
-        "restarts": settings["restarts"], "log_likelihood": fit.log_likelihood, "iterations": fit.iterations}}
+        "strategies": strategies, "fitted_strategies": fitted, "library": library, "seed": _seed_param(settings.seed),
+        "restarts": settings.restarts, "log_likelihood": fit.log_likelihood, "iterations": fit.iterations}}
     demo_set, fit = labelled_set(source, fit, params)
     agreement = adjusted_rand_index(source.strategy, demo_set.strategy) if len(source.labels) > 1 else None
     store.save_demos(new, demo_set, mdp_name=mdp_name, overwrite=force)
     return ClusteredSet(new, mdp_name, library, demo_set, fit, list(range(first, first + len(added))), criterion,
                         agreement)
+
+
+def _seed_param(sequence: np.random.SeedSequence) -> int | dict[str, Any]:
+    """The seed a set's params name: ``--seed``'s number when EM drew from its ``em`` stream, else the sequence."""
+    if sequence.spawn_key == (purpose_key(EM),) and isinstance(sequence.entropy, int):
+        return sequence.entropy
+    return {"entropy": sequence.entropy, "spawn_key": list(sequence.spawn_key)}
 
 
 def kept_log_likelihood(fit: Clustering) -> float:

@@ -30,10 +30,11 @@ from irlx.cli.common import (
     table,
 )
 from irlx.cli.learning import _LearnProgress
-from irlx.clustering import DEFAULT_MAX_STRATEGIES, DEFAULT_RESTARTS
+from irlx.clustering import DEFAULT_MAX_STRATEGIES, DEFAULT_RESTARTS, EMSettings
 from irlx.envs.minigolf.experts import DEFAULT_MAX_CANDIDATES, DEFAULT_MIN_SHARE, DEFAULT_MIN_SINKS
 from irlx.errors import UsageError
 from irlx.library import DEFAULT_LIBRARY
+from irlx.limits import check_seed
 from irlx.transfer import DEFAULT_EPSILON
 
 app = Typer(help="Generate, import and inspect demonstration sets.")
@@ -166,12 +167,13 @@ def demo_cluster(
                          "fixes K: give one")
     if max_strategies is not None and max_strategies < 1:
         raise UsageError(f"--max-strategies must be at least 1, got {max_strategies}")
+    settings = EMSettings.drawing_from(check_seed(seed), restarts=restarts, max_iter=max_iter, tol=tol,
+                                       epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
+                                       transfer=not no_transfer)
     with _ClusterProgress(enabled=not as_json, max_iter=max_iter, restarts=restarts) as progress:
         outcome = api.cluster(open_store(store, mu_tol=mu_tol), mdp, demos, new, strategies=wanted,
                               max_strategies=DEFAULT_MAX_STRATEGIES if max_strategies is None else max_strategies,
-                              library=library, restarts=restarts, max_iter=max_iter, tol=tol,
-                              epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
-                              transfer=not no_transfer, seed=seed, force=force, progress=progress)
+                              library=library, settings=settings, force=force, progress=progress)
     fitted, kept = api.fitted_strategies(outcome), outcome.clustering.n_strategies
     if kept < fitted:
         dropped, which = fitted - kept, "asked for" if wanted != "auto" else "BIC chose"

@@ -13,6 +13,7 @@ from irlx.clustering.em import (
     DEFAULT_RESTARTS,
     DEFAULT_TOL,
     ClusterProgress,
+    EMSettings,
     check_steps,
     choose_strategies,
     cluster_demonstrations,
@@ -23,6 +24,6 @@ from irlx.clustering.partitions import adjusted_rand_index
 
 __all__ = [
     "DEFAULT_MAX_ITER", "DEFAULT_MAX_STRATEGIES", "DEFAULT_RESTARTS", "DEFAULT_TOL", "ClusterModel",
-    "ClusterProgress", "Clustering", "StrategyChoice", "adjusted_rand_index", "check_steps",
+    "ClusterProgress", "Clustering", "EMSettings", "StrategyChoice", "adjusted_rand_index", "check_steps",
     "choose_strategies", "cluster_demonstrations", "labelled_set", "trajectory_feature_expectations",
 ]

@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy.special import logsumexp
@@ -45,7 +46,7 @@ from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.projection import normalise
 from irlx.sampling import discounts
-from irlx.streams import EM_MOVES, EM_RESTARTS, EM_STARTS, Seed, root, seed_sequence
+from irlx.streams import EM, EM_MOVES, EM_RESTARTS, EM_STARTS, Seed, root, seed_sequence
 from irlx.transfer import DEFAULT_EPSILON, learn_strategies
 
 DEFAULT_RESTARTS = 4
@@ -75,12 +76,37 @@ def _e_step(log_likelihoods: np.ndarray, shares: np.ndarray) -> tuple[float, np.
 
 
 @dataclass(frozen=True)
-class _Settings:
-    max_iter: int
-    tol: float
-    epsilon: float
-    transfer: bool
-    progress: ClusterProgress | None
+class EMSettings:
+    """How EM fits a mixture: the same for every ``K`` it tries (docs/clustering.md, "EM" and "Restarts").
+
+    Attributes:
+        restarts: k-means starts per ``K``; the most likely restart is kept.
+        max_iter: EM iterations at most per restart.
+        tol: an iteration that raises the log-likelihood by at most this fraction of its magnitude ends a phase.
+        epsilon: the epsilon of the library's epsilon-better search (Algorithm 1).
+        transfer: False for the no-transfer baseline: every policy from a cold solve, every one stored.
+        seed: EM's own stream (``irlx.streams.seed_sequence(SEED, EM)`` for ``--seed SEED``): the fit of
+            ``K`` clusters draws from its child ``K``, and below that every start, restart and move from
+            its own keyed stream (:func:`_fit`).
+    """
+
+    restarts: int = DEFAULT_RESTARTS
+    max_iter: int = DEFAULT_MAX_ITER
+    tol: float = DEFAULT_TOL
+    epsilon: float = DEFAULT_EPSILON
+    transfer: bool = True
+    seed: np.random.SeedSequence = field(default_factory=lambda: root(0))
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.seed, np.random.SeedSequence):
+            raise TypeError(f"EM's seed is a numpy SeedSequence (EMSettings.drawing_from(SEED) for a number), got "
+                            f"{self.seed!r}")
+
+    @classmethod
+    def drawing_from(cls, seed: Seed, **knobs: Any) -> EMSettings:
+        """Settings whose draws are ``seed``'s ``em`` stream (:mod:`irlx.streams`): ``--seed``'s, or an
+        experiment unit's root's, unrelated to that seed's demonstrations and learner."""
+        return cls(seed=seed_sequence(seed, EM), **knobs)
 
 
 def cluster_demonstrations(
@@ -89,29 +115,23 @@ def cluster_demonstrations(
     library: Library,
     *,
     strategies: int,
-    restarts: int = DEFAULT_RESTARTS,
-    max_iter: int = DEFAULT_MAX_ITER,
-    tol: float = DEFAULT_TOL,
-    epsilon: float = DEFAULT_EPSILON,
-    transfer: bool = True,
-    seed: Seed = 0,
+    settings: EMSettings = EMSettings(),
     source: str | None = None,
     progress: ClusterProgress | None = None,
 ) -> Clustering:
-    """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``restarts`` kept.
+    """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``settings.restarts`` kept.
 
     Each restart starts from another of the best distinct k-means partitions of the trajectories'
     mean features (:func:`~irlx.clustering.partitions.kmeans_starts`), and stops when an iteration raises the
     log-likelihood by at most ``tol`` times its magnitude (after a last phase of full
-    temperature fits) or after ``max_iter`` iterations; the kept restart then runs the exact
-    phase (docs/clustering.md, "The exact phase"), and split-and-merge moves follow, each
-    judged after an exact phase of its own ("Split and merge"). With ``transfer=False`` every policy
+    temperature fits) or after ``max_iter`` iterations (:class:`EMSettings`); the kept restart then
+    runs the exact phase (docs/clustering.md, "The exact phase"), and split-and-merge moves follow,
+    each judged after an exact phase of its own ("Split and merge"). With ``transfer`` False every policy
     comes from a cold solve and is stored (the no-transfer baseline, docs/algorithm.md section 3).
     The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
-    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, restarts, max_iter, tol, source)
-    settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    return _fit(candidates, sums, strategies, restarts, settings, root(seed, strategies))
+    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, settings, source)
+    return _fit(candidates, sums, strategies, settings, root(settings.seed, strategies), progress)
 
 
 def choose_strategies(
@@ -120,18 +140,13 @@ def choose_strategies(
     library: Library,
     *,
     max_strategies: int = DEFAULT_MAX_STRATEGIES,
-    restarts: int = DEFAULT_RESTARTS,
-    max_iter: int = DEFAULT_MAX_ITER,
-    tol: float = DEFAULT_TOL,
-    epsilon: float = DEFAULT_EPSILON,
-    transfer: bool = True,
-    seed: Seed = 0,
+    settings: EMSettings = EMSettings(),
     source: str | None = None,
     progress: ClusterProgress | None = None,
 ) -> StrategyChoice:
     """Cluster for every ``K`` from 1 to ``min(max_strategies, m)`` and choose by BIC (:meth:`Clustering.bic`).
 
-    ``K`` draws from child ``K`` of ``seed``, as :func:`cluster_demonstrations` of ``K`` strategies
+    ``K`` draws from child ``K`` of ``settings.seed``, as :func:`cluster_demonstrations` of ``K`` strategies
     does at the same seed (so both start EM alike), starts from the library the
     smaller ``K`` grew and ends with the exact phase. Then, from the largest ``K`` down, the
     fit of ``K + 1`` less its weakest cluster starts ``K`` again (:func:`_without_weakest`);
@@ -141,9 +156,8 @@ def choose_strategies(
     if max_strategies < 1:
         raise IrlxError(f"the most strategies to try must be at least 1, got {max_strategies}")
     top = min(max_strategies, trajectories.shape[0])
-    candidates, sums = _prepare(mdp, trajectories, library, top, restarts, max_iter, tol, source)
-    settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    fits = [_fit(candidates, sums, k, restarts, settings, root(seed, k)) for k in range(1, top + 1)]
+    candidates, sums = _prepare(mdp, trajectories, library, top, settings, source)
+    fits = [_fit(candidates, sums, k, settings, root(settings.seed, k), progress) for k in range(1, top + 1)]
     for smaller in range(top - 2, -1, -1):
         reduced = _without_weakest(candidates, sums, fits[smaller + 1], settings)
         if reduced.log_likelihood > fits[smaller].log_likelihood:
@@ -151,10 +165,10 @@ def choose_strategies(
     return StrategyChoice(tuple(fits))
 
 
-def _prepare(mdp: MDP, trajectories: np.ndarray, library: Library, strategies: int, restarts: int, max_iter: int,
-             tol: float, source: str | None) -> tuple[Candidates, np.ndarray]:
+def _prepare(mdp: MDP, trajectories: np.ndarray, library: Library, strategies: int, settings: EMSettings,
+             source: str | None) -> tuple[Candidates, np.ndarray]:
     """What every fit starts from, once the input is checked: the candidates and each trajectory's feature sums."""
-    _check_settings(trajectories, strategies, restarts, max_iter, tol)
+    _check_settings(trajectories, strategies, settings.restarts, settings.max_iter, settings.tol)
     library.check_model(mdp)
     return Candidates(mdp, trajectories, library, source), trajectory_feature_expectations(mdp, trajectories)
 
@@ -179,8 +193,8 @@ def check_steps(trajectories: np.ndarray) -> None:
                         "apart by")
 
 
-def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: int, settings: _Settings,
-         seed: Seed) -> Clustering:
+def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, settings: EMSettings,
+         seed: np.random.SeedSequence, progress: ClusterProgress | None) -> Clustering:
     """The restarts, the exact phase of the best, then split-and-merge moves judged after their own exact phase.
 
     Every draw is keyed by its name and place under ``seed`` (:mod:`irlx.streams`): the
@@ -191,12 +205,11 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
     began = time.perf_counter()
     best: tuple[float, int, np.ndarray, list[ClusterModel], list[float]] | None = None
     finals: list[float] = []
-    starts = kmeans_starts(candidates.visits, strategies, restarts, seed, EM_STARTS)
+    starts = kmeans_starts(candidates.visits, strategies, settings.restarts, seed, EM_STARTS)
 
     def reporter(shown: int) -> Callable[[int, float], None] | None:
-        if settings.progress is None:
+        if progress is None:
             return None
-        progress = settings.progress
         return lambda iteration, log_likelihood: progress(strategies, shown, iteration, log_likelihood)
 
     for restart, labels in enumerate(starts):
@@ -246,7 +259,7 @@ SPLIT_ROUNDS, SPLIT_TRIES = 3, 2
 
 
 def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: list[ClusterModel],
-                        seed: Seed, split_round: int) -> list[tuple[np.ndarray, list[ClusterModel]]]:
+                        seed: np.random.SeedSequence, split_round: int) -> list[tuple[np.ndarray, list[ClusterModel]]]:
     """Starts for EM that split a poorly fitted cluster in two and merge away the cheapest other one.
 
     A split-and-merge move (Ueda et al. 2000, "SMEM algorithm for mixture models"): EM
@@ -310,7 +323,7 @@ def _result(candidates: Candidates, posterior: np.ndarray, models: list[ClusterM
     )
 
 
-def _refine(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: _Settings) -> Clustering:
+def _refine(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: EMSettings) -> Clustering:
     """The exact phase from where ``fit`` ended: full fits and exact solves, until the tolerance holds again."""
     began = time.perf_counter()
     models, trace = _em(candidates, sums, fit.posterior, list(fit.clusters), settings, None, None, polishing=True,
@@ -320,7 +333,7 @@ def _refine(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings:
                    finals=fit.restart_log_likelihoods, seconds=fit.seconds + time.perf_counter() - began)
 
 
-def _without_weakest(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: _Settings) -> Clustering:
+def _without_weakest(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: EMSettings) -> Clustering:
     """``fit`` less the cluster whose removal costs the least log-likelihood, then the exact phase.
 
     Removing cluster ``b`` leaves the mixture of the others with their shares renormalised;
@@ -370,7 +383,7 @@ def _em(
     sums: np.ndarray,
     posterior: np.ndarray,
     models: list[ClusterModel] | None,
-    settings: _Settings,
+    settings: EMSettings,
     learner: np.random.SeedSequence | None,
     report: Callable[[int, float], None] | None,
     *,

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from irlx import streams
-from irlx.clustering import choose_strategies, cluster_demonstrations
+from irlx.clustering import EMSettings, choose_strategies, cluster_demonstrations
 from irlx.clustering.partitions import adjusted_rand_index
 from irlx.demos import feature_expert_demos
 from irlx.envs.gridworld import gridworld
@@ -190,16 +190,15 @@ def run_one(config: dict[str, Any], repetition: int, demos: int) -> dict[str, An
     source = feature_expert_demos(mdp, demos=demos, length=int(config["demos"]["length"]), seed=unit_root)
     epsilon = float(cluster_cfg.get("epsilon", 0.1))
     began = time.perf_counter()
-    settings = {"restarts": int(cluster_cfg.get("restarts", 4)), "epsilon": epsilon,
-                "seed": streams.seed_sequence(unit_root, streams.EM)}
+    settings = EMSettings.drawing_from(unit_root, restarts=int(cluster_cfg.get("restarts", 4)), epsilon=epsilon)
     strategies = cluster_cfg.get("strategies", "auto")
     if strategies == "auto":
         choice = choose_strategies(mdp, source.trajectories, Library.empty("em", mdp),
-                                   max_strategies=int(cluster_cfg.get("max_strategies", 8)), **settings)
+                                   max_strategies=int(cluster_cfg.get("max_strategies", 8)), settings=settings)
         fit, criterion = choice.chosen, choice.criterion
     else:
         fit = cluster_demonstrations(mdp, source.trajectories, Library.empty("em", mdp), strategies=int(strategies),
-                                     **settings)
+                                     settings=settings)
         criterion = None
     seconds = time.perf_counter() - began
     assignment = fit.assignment
