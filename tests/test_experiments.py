@@ -303,6 +303,19 @@ MALFORMED_CLUSTERING = [  # each was a traceback, ran anyway, or refused without
                  id="clustering-repeated-count"),
     pytest.param(CLUSTERING.replace("[model]", "[model"), "not valid TOML", id="clustering-toml-error"),
     pytest.param(CLUSTERING[:CLUSTERING.index("[fast]")], "no [fast] table", id="clustering-no-fast-table"),
+    # unknown keys, as the paper's files refuse them: a top key of the paper's, one in a [fast] table
+    pytest.param(CLUSTERING.replace("seed = 2011", 'seed = 2011\nenvironment = "gridworld"'),
+                 "unknown key 'environment'", id="clustering-unknown-top-key"),
+    pytest.param(CLUSTERING.replace("clustering = { restarts = 2,", "clustering = { restart = 2,"),
+                 "[fast]: unknown key clustering.restart", id="clustering-unknown-fast-table-key"),
+    pytest.param(CLUSTERING.replace("[demos]", "[demos]\nepisodes = 3"), "unknown key demos.episodes",
+                 id="clustering-unknown-demos-key"),
+    pytest.param(CLUSTERING.replace('kind = "clustering"', 'kind = "clusters"'), "kind must be 'clustering'",
+                 id="clustering-unknown-kind"),
+    pytest.param(CLUSTERING.replace("strategies = 4 ", "strategies = true "),
+                 "clustering.strategies must be a positive integer or 'auto'", id="clustering-boolean-strategies"),
+    pytest.param(CLUSTERING.replace("strategies = 4 ", "strategies = 0 "),
+                 "clustering.strategies must be a positive integer or 'auto'", id="clustering-no-strategies"),
     pytest.param(GRID[:GRID.index("# --fast")], "no [fast] table", id="grid-no-fast-table"),
 ]
 

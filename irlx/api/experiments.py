@@ -34,18 +34,11 @@ def run_experiment(file: str | Path, *, fast: bool = False, jobs: int = 1, force
     ``on_start(description, total)`` is called once the runs to do are counted, ``on_record``
     after each run (for a progress bar).
     """
-    from irlx.experiments import clustering as cluster_experiment
     from irlx.experiments import load_experiment, pending, results_dir
     from irlx.experiments import run_experiment as run
 
     if jobs < 1 or (scheduler is not None and jobs != 1):
         raise UsageError(f"--jobs must be at least 1, got {jobs}" if jobs < 1 else "give --jobs or --scheduler")
-    if cluster_experiment.is_clustering(file):
-        if jobs != 1 or scheduler is not None:  # its EM runs share one library: one process
-            raise UsageError(f"{file}: the clustering experiment runs in this process; --jobs and --scheduler do not"
-                             " apply to it")
-        return ExperimentRun(*cluster_experiment.run_file(file, fast=fast, force=force, results=results,
-                                                          on_start=on_start, on_record=on_record))
     settings = load_experiment(file, fast=fast)
     total = pending(settings, results, force=force)
     if on_start is not None:

@@ -8,10 +8,13 @@ experts and demonstrations; each unit runs every setting (of every learner the f
 in ``learners``) and logs one JSON record per (learner, setting, demonstrations,
 repetition) to ``results/<experiment>/runs.jsonl``. Reports are
 rendered from those records alone (:mod:`irlx.experiments.report`). See docs/experiments.md.
+A file of ``kind = "clustering"`` (docs/clustering.md, "The experiment") is run by the same
+runner: its unit's one run clusters the pooled demonstrations and learns both sets.
 
 ``settings`` reads and checks the file into typed settings, ``records`` holds the log and what
-is still to do, ``runner`` logs units run by an executor, ``unit`` runs one unit
-(``run_unit(settings, unit)``, picklable for workers).
+is still to do, ``runner`` logs units run by an executor (``run_unit(settings, unit)``, picklable
+for workers, runs one unit of either kind), ``unit`` runs one unit of the paper's experiments,
+``clustering`` one of the clustering experiment.
 """
 
 from irlx.experiments.records import (
@@ -26,12 +29,14 @@ from irlx.experiments.records import (
     todo,
     units,
 )
-from irlx.experiments.runner import run_experiment
+from irlx.experiments.runner import run_experiment, run_unit
 from irlx.experiments.settings import (
     HULL_PREFIX,
     NO_TRANSFER,
+    ClusteringSettings,
     DemoSettings,
     EvaluationSettings,
+    Experiment,
     ExperimentSettings,
     LearningSettings,
     load_experiment,
@@ -44,7 +49,6 @@ from irlx.experiments.unit import (
     UnitInputs,
     learn_setting,
     model_seed,
-    run_unit,
     seed_record,
     unit_inputs,
 )
@@ -54,9 +58,11 @@ __all__ = [
     "HULL_PREFIX",
     "NO_TRANSFER",
     "RECORD_VERSION",
+    "ClusteringSettings",
     "DemoSettings",
     "EvaluationSettings",
     "Executor",
+    "Experiment",
     "ExperimentSettings",
     "LearningSettings",
     "Unit",

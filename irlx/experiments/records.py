@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from irlx.experiments.settings import ExperimentSettings
+from irlx.experiments.settings import Experiment
 
 RECORD_VERSION = 3
 
@@ -35,19 +35,19 @@ class Unit:
 
 
 #: ``executor(run_unit, [(settings, unit), ...])`` yields each unit's records, in any order
-Executor = Callable[[Callable[[ExperimentSettings, Unit], list[dict[str, Any]]],
-                     Sequence[tuple[ExperimentSettings, Unit]]], Iterable[list[dict[str, Any]]]]
+Executor = Callable[[Callable[[Experiment, Unit], list[dict[str, Any]]],
+                     Sequence[tuple[Experiment, Unit]]], Iterable[list[dict[str, Any]]]]
 
 
 def run_id(setting: str, unit: Unit) -> str:
     return f"{setting}-{unit.key}"
 
 
-def units(settings: ExperimentSettings) -> list[Unit]:
+def units(settings: Experiment) -> list[Unit]:
     return [Unit(rep, m, settings.runs()) for rep in range(settings.repetitions) for m in settings.demos.counts]
 
 
-def results_dir(settings: ExperimentSettings, root: str | Path = "results") -> Path:
+def results_dir(settings: Experiment, root: str | Path = "results") -> Path:
     return Path(root) / settings.name
 
 
@@ -64,7 +64,7 @@ def read_records(path: Path) -> list[dict[str, Any]]:
     return records
 
 
-def todo(settings: ExperimentSettings, records: list[dict[str, Any]], *, force: bool = False) -> list[Unit]:
+def todo(settings: Experiment, records: list[dict[str, Any]], *, force: bool = False) -> list[Unit]:
     """The units with runs not logged under the current settings (all, with ``force``), each with those runs."""
     current = settings.config_hash()
     done = set() if force else {r["run_id"] for r in records
@@ -73,7 +73,7 @@ def todo(settings: ExperimentSettings, records: list[dict[str, Any]], *, force: 
     return [u for u in out if u.settings]
 
 
-def pending(settings: ExperimentSettings, root: str | Path = "results", *, force: bool = False) -> int:
+def pending(settings: Experiment, root: str | Path = "results", *, force: bool = False) -> int:
     """How many records a run would produce (for a progress bar)."""
     records = read_records(results_dir(settings, root) / "runs.jsonl")
     return sum(len(u.settings) for u in todo(settings, records, force=force))

@@ -1,7 +1,8 @@
 """The runner: an experiment's units (:mod:`irlx.experiments.records`), run and logged one JSON record per
-(setting, unit).
+(setting, unit), for an experiment of either kind: the paper's (:mod:`irlx.experiments.unit`) or the clustering
+one (:mod:`irlx.experiments.clustering`).
 
-:func:`~irlx.experiments.unit.run_unit` is a picklable top-level function of
+:func:`run_unit` is a picklable top-level function of
 ``(settings, unit)`` so that any executor can ship it to a worker; :func:`run_experiment`
 hands the units to an executor (a map in this process, a process pool for ``jobs > 1``,
 or a caller's own) and appends each record to ``results/<experiment>/runs.jsonl`` as it
@@ -19,14 +20,22 @@ from pathlib import Path
 from typing import Any
 
 from irlx import interrupts
+from irlx.experiments import clustering as clustering_units
+from irlx.experiments import unit as paper_units
 from irlx.experiments.records import Executor, Unit, read_records, results_dir, rewrite, todo
-from irlx.experiments.settings import ExperimentSettings
-from irlx.experiments.unit import run_unit
+from irlx.experiments.settings import ClusteringSettings, Experiment
 from irlx.store.files import check_writable, make_folder
 
 
+def run_unit(settings: Experiment, work: Unit) -> list[dict[str, Any]]:
+    """The records of one unit, each run of ``work.settings``, by the experiment's kind."""
+    if isinstance(settings, ClusteringSettings):
+        return clustering_units.run_unit(settings, work)
+    return paper_units.run_unit(settings, work)
+
+
 def run_experiment(
-    settings: ExperimentSettings,
+    settings: Experiment,
     *,
     root: str | Path = "results",
     jobs: int = 1,
@@ -76,14 +85,14 @@ def run_experiment(
 
 
 def _local(function: Callable[..., list[dict[str, Any]]],
-           work: Sequence[tuple[ExperimentSettings, Unit]]) -> Iterator[list[dict[str, Any]]]:
+           work: Sequence[tuple[Experiment, Unit]]) -> Iterator[list[dict[str, Any]]]:
     for args in work:
         yield function(*args)
 
 
 def _pool(jobs: int) -> Executor:
     def run(function: Callable[..., list[dict[str, Any]]],
-            work: Sequence[tuple[ExperimentSettings, Unit]]) -> Iterator[list[dict[str, Any]]]:
+            work: Sequence[tuple[Experiment, Unit]]) -> Iterator[list[dict[str, Any]]]:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futures = [pool.submit(function, *args) for args in work]
             for future in as_completed(futures):
@@ -93,8 +102,8 @@ def _pool(jobs: int) -> Executor:
 
 
 @contextlib.contextmanager
-def _executor(work: list[tuple[ExperimentSettings, Unit]], *, jobs: int, scheduler: str | None,
-              executor: Executor | None) -> Iterator[tuple[Executor, list[tuple[ExperimentSettings, Unit]]]]:
+def _executor(work: list[tuple[Experiment, Unit]], *, jobs: int, scheduler: str | None,
+              executor: Executor | None) -> Iterator[tuple[Executor, list[tuple[Experiment, Unit]]]]:
     """What runs the units, and the units as it takes them: with a scheduler, connected before the block."""
     if scheduler is None or not work:
         yield executor or (_local if jobs <= 1 or len(work) <= 1 else _pool(jobs)), work
@@ -103,7 +112,7 @@ def _executor(work: list[tuple[ExperimentSettings, Unit]], *, jobs: int, schedul
 
     with connect(scheduler) as client:
         def run(function: Callable[..., list[dict[str, Any]]],
-                units: Sequence[tuple[ExperimentSettings, Unit]]) -> Iterator[list[dict[str, Any]]]:
+                units: Sequence[tuple[Experiment, Unit]]) -> Iterator[list[dict[str, Any]]]:
             yield from run_on_cluster(client, function, [(f"{s.name}-{u.key}", (s, u)) for s, u in units],
                                       address=scheduler)
 

@@ -19,10 +19,12 @@ import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-from irlx.envs.registry import Environment, environment
+from irlx.clustering.em import DEFAULT_MAX_STRATEGIES, DEFAULT_RESTARTS
+from irlx.envs.registry import Environment, GridModel, environment
 from irlx.errors import IrlxError, UsageError, require_regular, unreadable
+from irlx.transfer import DEFAULT_EPSILON
 
 NO_TRANSFER = "no-transfer"
 HULL_PREFIX = "hull:"
@@ -171,18 +173,23 @@ def read_experiment_file(path: Path, *, fast: bool) -> dict[str, Any]:
     return config
 
 
-def load_experiment(path: str | Path, *, fast: bool = False) -> ExperimentSettings:
-    """Read an experiment file; ``fast`` applies its ``[fast]`` overrides. Both presets are checked either way."""
+def load_experiment(path: str | Path, *, fast: bool = False) -> Experiment:
+    """Read an experiment file; ``fast`` applies its ``[fast]`` overrides. Both presets are checked either way.
+
+    A file that names a ``kind`` is that kind's (``clustering``: :class:`ClusteringSettings`); the paper's name none.
+    """
     path = Path(path)
     config = read_experiment_file(path, fast=fast)
     overrides = config.pop("fast", {})
-    for key in REQUIRED_KEYS:  # the full experiment is complete on its own; [fast] only overrides
-        if key not in config:
+    clustering = "kind" in config  # a kind of its own (docs/clustering.md, "The experiment")
+    for key in CLUSTERING_REQUIRED_KEYS if clustering else REQUIRED_KEYS:
+        if key not in config:  # the full experiment is complete on its own; [fast] only overrides
             raise UsageError(f"{path}: missing required key {key!r}")
     if not isinstance(overrides, dict):
         raise UsageError(f"{path}: [fast] must be a table of overrides, got {overrides!r}")
-    full = _parse(config, path, "full")
-    quick = _parse(_merge(config, overrides), path, "fast")
+    parse = _parse_clustering if clustering else _parse
+    full = parse(config, path, "full")
+    quick = parse(_merge(config, overrides), path, "fast")
     return quick if fast else full
 
 
@@ -194,12 +201,7 @@ def _parse(config: dict[str, Any], path: Path, preset: str) -> ExperimentSetting
     top = {key: _typed(config[key], hint, f"{key}", where)
            for key, hint in (("name", str), ("environment", str), ("repetitions", int), ("seed", int))}
     env = environment(top["environment"], where)
-    if not top["name"] or "/" in top["name"] or top["name"].startswith("."):
-        raise UsageError(f"{where}: name must be a plain folder name, got {top['name']!r}")
-    if top["repetitions"] < 1:
-        raise UsageError(f"{where}: repetitions must be a positive integer, got {top['repetitions']!r}")
-    if top["seed"] < 0:
-        raise UsageError(f"{where}: seed must be a non-negative integer, got {top['seed']!r}")
+    _check_top(top, where)
     tables = {"model": env.model_settings, "experts": env.expert_settings, **TABLES}
     parsed = {table: _table(cls, config.get(table, {}), table, where) for table, cls in tables.items()}
     demos, evaluation = parsed["demos"], parsed["evaluation"]
@@ -219,6 +221,16 @@ def _parse(config: dict[str, Any], path: Path, preset: str) -> ExperimentSetting
                               repetitions=top["repetitions"], seed=top["seed"], **parsed, preset=preset,
                               source=str(path), base_dir=str(path.parent),
                               learners=_learners(config["learners"], settings, where) if "learners" in config else ())
+
+
+def _check_top(top: dict[str, Any], where: str) -> None:
+    """The top keys every experiment file has: a plain folder name, repetitions and a seed."""
+    if not top["name"] or "/" in top["name"] or top["name"].startswith("."):
+        raise UsageError(f"{where}: name must be a plain folder name, got {top['name']!r}")
+    if top["repetitions"] < 1:
+        raise UsageError(f"{where}: repetitions must be a positive integer, got {top['repetitions']!r}")
+    if top["seed"] < 0:
+        raise UsageError(f"{where}: seed must be a non-negative integer, got {top['seed']!r}")
 
 
 def _settings(values: Any, where: str) -> tuple[str, ...]:
@@ -314,3 +326,100 @@ def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
         else:
             merged[key] = value
     return merged
+
+
+# ---- the clustering experiment (docs/clustering.md, "The experiment") --------------------------------------------
+CLUSTERING_KIND = "clustering"
+#: The one run of a clustering unit: EM on the pooled demonstrations, then both sets learned.
+CLUSTERING_RUN = "em"
+#: Which random draws a clustering record was made with: 4, the purpose streams of :mod:`irlx.streams` with EM's
+#: starts, restarts and moves keyed by name and place and each repetition's model seed keyed too (3: the model of
+#: seed + r; 2: the purpose streams with EM's spawned children; docs/clustering.md).
+CLUSTERING_STREAMS = 4
+
+
+@dataclass(frozen=True)
+class ClusteringTable:
+    """The ``[clustering]`` table: EM's choices, each default that of the module that owns it."""
+
+    strategies: int | str = "auto"  # a number of clusters, or "auto": BIC over 1..max_strategies
+    restarts: int = DEFAULT_RESTARTS  # EM restarts per K (irlx.clustering.em)
+    epsilon: float = DEFAULT_EPSILON  # of the epsilon-better search, in EM and in both learners (irlx.transfer)
+    max_strategies: int = DEFAULT_MAX_STRATEGIES  # the largest K "auto" tries (irlx.clustering.em)
+
+
+@dataclass(frozen=True)
+class ClusteringSettings:
+    """A clustering experiment file (``kind = "clustering"``), one preset of it: feature experts of a grid world
+    pooled without labels, clustered, then learned (:mod:`irlx.experiments.clustering`)."""
+
+    name: str
+    repetitions: int
+    seed: int
+    model: GridModel
+    demos: DemoSettings = DemoSettings()
+    clustering: ClusteringTable = ClusteringTable()
+    preset: str = "full"
+    source: str = ""
+    kind: ClassVar[str] = CLUSTERING_KIND
+
+    def runs(self) -> tuple[str, ...]:
+        return (CLUSTERING_RUN,)
+
+    def portable(self) -> ClusteringSettings:
+        """These settings for a worker: they read no file."""
+        return self
+
+    def config(self) -> str:
+        """What a record depends on, as JSON: every setting but the repetitions and the demonstration counts,
+        and the version of the random draws (records of other settings, or of earlier draws, are stale)."""
+        relevant = dataclasses.asdict(self)
+        for key in ("repetitions", "source", "demos"):
+            relevant.pop(key)
+        relevant.update(kind=self.kind, length=self.demos.length, streams=CLUSTERING_STREAMS)
+        return json.dumps(relevant, sort_keys=True)
+
+    def config_hash(self) -> str:
+        return hashlib.sha256(self.config().encode()).hexdigest()[:16]
+
+
+#: An experiment file's settings, of either kind; :func:`load_experiment` reads both.
+Experiment = ExperimentSettings | ClusteringSettings
+
+CLUSTERING_TOP_KEYS = ("name", "kind", "repetitions", "seed")
+CLUSTERING_REQUIRED_KEYS = ("name", "repetitions", "seed", "model", "demos")
+CLUSTERING_TABLES = {"model": GridModel, "demos": DemoSettings, "clustering": ClusteringTable}
+
+
+def _parse_clustering(config: dict[str, Any], path: Path, preset: str) -> ClusteringSettings:
+    where = f"{path}" + (" [fast]" if preset == "fast" else "")
+    unknown = sorted(set(config) - set(CLUSTERING_TOP_KEYS) - set(CLUSTERING_TABLES))
+    if unknown:
+        raise UsageError(f"{where}: unknown key {unknown[0]!r}")
+    top = {key: _typed(config[key], hint, key, where)
+           for key, hint in (("name", str), ("kind", str), ("repetitions", int), ("seed", int))}
+    if top["kind"] != CLUSTERING_KIND:
+        raise UsageError(f"{where}: kind must be {CLUSTERING_KIND!r} (the paper's experiments name none), got"
+                         f" {top['kind']!r}")
+    _check_top(top, where)
+    cluster = config.get("clustering", {})
+    strategies = cluster.get("strategies", "auto") if isinstance(cluster, dict) else "auto"
+    if strategies != "auto" and (isinstance(strategies, bool) or not isinstance(strategies, int) or strategies < 1):
+        raise UsageError(f"{where}: clustering.strategies must be a positive integer or 'auto', got {strategies!r}")
+    parsed = {table: _table(cls, config.get(table, {}), table, where) for table, cls in CLUSTERING_TABLES.items()}
+    model, demos, em = parsed["model"], parsed["demos"], parsed["clustering"]
+    problems = [
+        (min(model.size, model.features) >= 1, "model.size and model.features must be positive"),
+        (0 <= model.success <= 1 and 0 < model.gamma < 1, "model.success must lie in [0, 1] and model.gamma in (0, 1)"),
+        (bool(demos.counts) and min(demos.counts) >= 1 and len(set(demos.counts)) == len(demos.counts),
+         f"demos.counts must be a non-empty list of distinct positive integers, got {list(demos.counts)!r}"),
+        (demos.length >= 1, "demos.length must be positive"),
+        (min(em.restarts, em.max_strategies) >= 1,
+         "clustering.restarts and clustering.max_strategies must be positive"),
+        (em.epsilon > 0, "clustering.epsilon must be positive and finite"),
+    ]
+    for holds, message in problems:
+        if not holds:
+            raise UsageError(f"{where}: {message}")
+    return ClusteringSettings(name=top["name"], repetitions=top["repetitions"], seed=top["seed"], **parsed,
+                              preset=preset, source=str(path))
