@@ -102,6 +102,19 @@ def test_dask_sweep_records_equal_the_local_pools(cluster: Cluster, tmp_path: Pa
     assert again == [] and log.read_bytes() == before  # units already logged are skipped
 
 
+def test_the_clustering_experiments_units_run_on_dask_as_in_this_process(cluster: Cluster, tmp_path: Path) -> None:
+    """One runner for both kinds: the clustering units go to the cluster too, and log the same records."""
+    config = load_experiment(ROOT / "experiments" / "clustering.toml", fast=True)
+    here = run_experiment(config, root=tmp_path / "here")
+    remote = run_experiment(config, root=tmp_path / "dask", scheduler=cluster.address)
+
+    def by_run(records: list[dict]) -> dict[str, dict]:
+        return {r["run_id"]: {k: v for k, v in r.items() if k != "em_seconds"} for r in records}
+
+    assert len(here) == len(remote) == config.repetitions * len(config.demos.counts)
+    assert by_run(remote) == by_run(here)
+
+
 def test_a_worker_killed_mid_unit_has_its_unit_rerun(cluster: Cluster, tmp_path: Path) -> None:
     """SIGKILL the worker running a unit; every run is logged exactly once, as a quiet sweep logs it."""
     from distributed import Client
@@ -178,8 +191,7 @@ def test_a_malformed_scheduler_address_is_one_line_in_a_real_process(tmp_path: P
 
 @pytest.mark.parametrize(("experiment", "options", "fragment"), [
     ("gridworld", ["--jobs", "2", "--scheduler", "tcp://127.0.0.1:9"], "give --jobs or --scheduler"),
-    ("clustering", ["--jobs", "2"], "--jobs and --scheduler do not apply to it"),
-    ("clustering", ["--scheduler", "tcp://127.0.0.1:9"], "--jobs and --scheduler do not apply to it"),
+    ("clustering", ["--jobs", "2", "--scheduler", "tcp://127.0.0.1:9"], "give --jobs or --scheduler"),
 ])
 def test_options_an_experiment_would_ignore_are_refused(tmp_path: Path, experiment: str, options: list[str],
                                                         fragment: str) -> None:

@@ -20,18 +20,18 @@ from pathlib import Path
 from typing import Any
 
 from irlx import interrupts
-from irlx.experiments import clustering as clustering_units
-from irlx.experiments import unit as paper_units
+from irlx.experiments.clustering import run_unit as run_clustering_unit
 from irlx.experiments.records import Executor, Unit, read_records, results_dir, rewrite, todo
 from irlx.experiments.settings import ClusteringSettings, Experiment
+from irlx.experiments.unit import run_unit as run_paper_unit
 from irlx.store.files import check_writable, make_folder
 
 
 def run_unit(settings: Experiment, work: Unit) -> list[dict[str, Any]]:
     """The records of one unit, each run of ``work.settings``, by the experiment's kind."""
     if isinstance(settings, ClusteringSettings):
-        return clustering_units.run_unit(settings, work)
-    return paper_units.run_unit(settings, work)
+        return run_clustering_unit(settings, work)
+    return run_paper_unit(settings, work)
 
 
 def run_experiment(
