@@ -170,7 +170,7 @@ def demo_cluster(
     settings = EMSettings.drawing_from(check_seed(seed), restarts=restarts, max_iter=max_iter, tol=tol,
                                        epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
                                        transfer=not no_transfer)
-    with _ClusterProgress(enabled=not as_json, max_iter=max_iter, restarts=restarts) as progress:
+    with _ClusterProgress(enabled=not as_json, max_iter=settings.max_iter, restarts=settings.restarts) as progress:
         outcome = api.cluster(open_store(store, mu_tol=mu_tol), mdp, demos, new, strategies=wanted,
                               max_strategies=DEFAULT_MAX_STRATEGIES if max_strategies is None else max_strategies,
                               library=library, settings=settings, force=force, progress=progress)

@@ -399,9 +399,8 @@ def _em(
     """
     trace: list[float] = []
     for iteration in range(1, settings.max_iter + 1):
-        models = _m_step(candidates, sums, posterior, models, epsilon=settings.epsilon, transfer=settings.transfer,
-                         learner=learner, fit_steps=POLISH_STEPS if polishing else FIT_STEPS,
-                         exact=exact)
+        models = _m_step(candidates, sums, posterior, models, settings, learner=learner,
+                         fit_steps=POLISH_STEPS if polishing else FIT_STEPS, exact=exact)
         log_likelihood, posterior = _posterior(candidates, models)
         trace.append(log_likelihood)
         if report is not None:
@@ -419,9 +418,8 @@ def _m_step(
     sums: np.ndarray,
     posterior: np.ndarray,
     previous: list[ClusterModel] | None,
+    settings: EMSettings,
     *,
-    epsilon: float,
-    transfer: bool,
     learner: np.random.SeedSequence | None,
     fit_steps: int,
     exact: bool = False,
@@ -448,15 +446,15 @@ def _m_step(
         if kept is None:
             assert learner is not None, "a first M-step learns, from its restart's stream"
             expert = Expert(StrategyKey(candidates.source, f"cluster-{c}"), mu)
-            result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=epsilon,
-                                      transfer=transfer, seed=root(learner, c), step="hull")
+            result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=settings.epsilon,
+                                      transfer=settings.transfer, seed=root(learner, c), step="hull")
             learned = result.strategies[0].counters
             assert learned is not None
             add_counts(candidates.counters, learned)
             candidates.counters.learned += 1
             # the learner records mu_c as a learned strategy: a transient of this M-step, not kept
             candidates.extend(replace(result.library, strategies=()))
-        policy_id, scaled = _fit_cluster(candidates, responsibility, kept, epsilon=epsilon, transfer=transfer,
+        policy_id, scaled = _fit_cluster(candidates, responsibility, kept, settings,
                                          origin=f"cluster-{c}", fit_steps=fit_steps, exact=exact)
         beta = float(np.abs(scaled).sum())
         weight = scaled / beta if beta > 0 else candidates.library.weights[policy_id]
@@ -464,8 +462,8 @@ def _m_step(
     return models
 
 
-def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: ClusterModel | None, *,
-                 epsilon: float, transfer: bool, origin: str, fit_steps: int,
+def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: ClusterModel | None,
+                 settings: EMSettings, *, origin: str, fit_steps: int,
                  exact: bool = False) -> tuple[int, np.ndarray]:
     """One cluster's ``(policy_id, beta w)``: never of a lower weighted log-likelihood than ``kept``'s.
 
@@ -496,7 +494,7 @@ def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: Clust
         consider(candidate, start)
     if exact:
         consider(best[0], best[1], spread=True)  # the best policy's other maxima (docs/clustering.md, "Spread fits")
-        solved = candidates.exact_fit(best[0], best[1], responsibility, step_weights, transfer=transfer,
+        solved = candidates.exact_fit(best[0], best[1], responsibility, step_weights, transfer=settings.transfer,
                                       fit_steps=fit_steps, origin=origin)
         if solved is not None and solved[3] > best[2]:
             solution, w_hat, scaled, value, stored = solved
@@ -505,7 +503,7 @@ def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: Clust
         return best[0], best[1]
     w_hat = normalise(best[1])
     if w_hat is not None:
-        drawn = candidates.policy_for(w_hat, epsilon=epsilon, transfer=transfer, origin=origin)
+        drawn = candidates.policy_for(w_hat, epsilon=settings.epsilon, transfer=settings.transfer, origin=origin)
         if drawn != best[0]:
             consider(drawn, best[1])
     return best[0], best[1]
