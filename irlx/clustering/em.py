@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy.special import logsumexp
@@ -45,7 +46,7 @@ from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.projection import normalise
 from irlx.sampling import discounts
-from irlx.streams import EM_MOVES, EM_RESTARTS, EM_STARTS, Seed, root, seed_sequence
+from irlx.streams import EM, EM_MOVES, EM_RESTARTS, EM_STARTS, Seed, root, seed_sequence
 from irlx.transfer import DEFAULT_EPSILON, learn_strategies
 
 DEFAULT_RESTARTS = 4
@@ -75,12 +76,42 @@ def _e_step(log_likelihoods: np.ndarray, shares: np.ndarray) -> tuple[float, np.
 
 
 @dataclass(frozen=True)
-class _Settings:
-    max_iter: int
-    tol: float
-    epsilon: float
-    transfer: bool
-    progress: ClusterProgress | None
+class EMSettings:
+    """How EM fits a mixture: the same for every ``K`` it tries (docs/clustering.md, "EM" and "Restarts").
+
+    Attributes:
+        restarts: k-means starts per ``K``; the most likely restart is kept.
+        max_iter: EM iterations at most per restart.
+        tol: an iteration that raises the log-likelihood by at most this fraction of its magnitude ends a phase.
+        epsilon: the epsilon of the library's epsilon-better search (Algorithm 1).
+        transfer: False for the no-transfer baseline: every policy from a cold solve, every one stored.
+        seed: EM's own stream (``irlx.streams.seed_sequence(SEED, EM)`` for ``--seed SEED``): the fit of
+            ``K`` clusters draws from its child ``K``, and below that every start, restart and move from
+            its own keyed stream (:func:`_fit`).
+    """
+
+    restarts: int = DEFAULT_RESTARTS
+    max_iter: int = DEFAULT_MAX_ITER
+    tol: float = DEFAULT_TOL
+    epsilon: float = DEFAULT_EPSILON
+    transfer: bool = True
+    seed: np.random.SeedSequence = field(default_factory=lambda: root(0))
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.seed, np.random.SeedSequence):
+            raise TypeError(f"EM's seed is a numpy SeedSequence (EMSettings.drawing_from(SEED) for a number), got "
+                            f"{self.seed!r}")
+        if self.restarts < 1 or self.max_iter < 1:
+            raise IrlxError(f"{{restarts}} and {{max_iter}} must be at least 1, got {self.restarts} and "
+                            f"{self.max_iter}", parameter=("restarts", "max_iter"))
+        if not self.tol >= 0:
+            raise ParameterError("tol", f"must be non-negative (a fraction of the log-likelihood), got {self.tol}")
+
+    @classmethod
+    def drawing_from(cls, seed: Seed, **knobs: Any) -> EMSettings:
+        """Settings whose draws are ``seed``'s ``em`` stream (:mod:`irlx.streams`): ``--seed``'s, or an
+        experiment unit's root's, unrelated to that seed's demonstrations and learner."""
+        return cls(seed=seed_sequence(seed, EM), **knobs)
 
 
 def cluster_demonstrations(
@@ -89,29 +120,23 @@ def cluster_demonstrations(
     library: Library,
     *,
     strategies: int,
-    restarts: int = DEFAULT_RESTARTS,
-    max_iter: int = DEFAULT_MAX_ITER,
-    tol: float = DEFAULT_TOL,
-    epsilon: float = DEFAULT_EPSILON,
-    transfer: bool = True,
-    seed: Seed = 0,
+    settings: EMSettings = EMSettings(),
     source: str | None = None,
     progress: ClusterProgress | None = None,
 ) -> Clustering:
-    """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``restarts`` kept.
+    """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``settings.restarts`` kept.
 
     Each restart starts from another of the best distinct k-means partitions of the trajectories'
     mean features (:func:`~irlx.clustering.partitions.kmeans_starts`), and stops when an iteration raises the
     log-likelihood by at most ``tol`` times its magnitude (after a last phase of full
-    temperature fits) or after ``max_iter`` iterations; the kept restart then runs the exact
-    phase (docs/clustering.md, "The exact phase"), and split-and-merge moves follow, each
-    judged after an exact phase of its own ("Split and merge"). With ``transfer=False`` every policy
+    temperature fits) or after ``max_iter`` iterations (:class:`EMSettings`); the kept restart then
+    runs the exact phase (docs/clustering.md, "The exact phase"), and split-and-merge moves follow,
+    each judged after an exact phase of its own ("Split and merge"). With ``transfer`` False every policy
     comes from a cold solve and is stored (the no-transfer baseline, docs/algorithm.md section 3).
     The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
-    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, restarts, max_iter, tol, source)
-    settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    return _fit(candidates, sums, strategies, restarts, settings, root(seed, strategies))
+    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, settings, source)
+    return _fit(candidates, sums, strategies, settings, root(settings.seed, strategies), progress)
 
 
 def choose_strategies(
@@ -120,18 +145,13 @@ def choose_strategies(
     library: Library,
     *,
     max_strategies: int = DEFAULT_MAX_STRATEGIES,
-    restarts: int = DEFAULT_RESTARTS,
-    max_iter: int = DEFAULT_MAX_ITER,
-    tol: float = DEFAULT_TOL,
-    epsilon: float = DEFAULT_EPSILON,
-    transfer: bool = True,
-    seed: Seed = 0,
+    settings: EMSettings = EMSettings(),
     source: str | None = None,
     progress: ClusterProgress | None = None,
 ) -> StrategyChoice:
     """Cluster for every ``K`` from 1 to ``min(max_strategies, m)`` and choose by BIC (:meth:`Clustering.bic`).
 
-    ``K`` draws from child ``K`` of ``seed``, as :func:`cluster_demonstrations` of ``K`` strategies
+    ``K`` draws from child ``K`` of ``settings.seed``, as :func:`cluster_demonstrations` of ``K`` strategies
     does at the same seed (so both start EM alike), starts from the library the
     smaller ``K`` grew and ends with the exact phase. Then, from the largest ``K`` down, the
     fit of ``K + 1`` less its weakest cluster starts ``K`` again (:func:`_without_weakest`);
@@ -141,9 +161,8 @@ def choose_strategies(
     if max_strategies < 1:
         raise ParameterError("max_strategies", f"must be at least 1, got {max_strategies}")
     top = min(max_strategies, trajectories.shape[0])
-    candidates, sums = _prepare(mdp, trajectories, library, top, restarts, max_iter, tol, source)
-    settings = _Settings(max_iter, tol, epsilon, transfer, progress)
-    fits = [_fit(candidates, sums, k, restarts, settings, root(seed, k)) for k in range(1, top + 1)]
+    candidates, sums = _prepare(mdp, trajectories, library, top, settings, source)
+    fits = [_fit(candidates, sums, k, settings, root(settings.seed, k), progress) for k in range(1, top + 1)]
     for smaller in range(top - 2, -1, -1):
         reduced = _without_weakest(candidates, sums, fits[smaller + 1], settings)
         if reduced.log_likelihood > fits[smaller].log_likelihood:
@@ -151,26 +170,21 @@ def choose_strategies(
     return StrategyChoice(tuple(fits))
 
 
-def _prepare(mdp: MDP, trajectories: np.ndarray, library: Library, strategies: int, restarts: int, max_iter: int,
-             tol: float, source: str | None) -> tuple[Candidates, np.ndarray]:
+def _prepare(mdp: MDP, trajectories: np.ndarray, library: Library, strategies: int, settings: EMSettings,
+             source: str | None) -> tuple[Candidates, np.ndarray]:
     """What every fit starts from, once the input is checked: the candidates and each trajectory's feature sums."""
-    _check_settings(trajectories, strategies, restarts, max_iter, tol)
+    _check_input(trajectories, strategies)
     library.check_model(mdp)
     return Candidates(mdp, trajectories, library, source), trajectory_feature_expectations(mdp, trajectories)
 
 
-def _check_settings(trajectories: np.ndarray, strategies: int, restarts: int, max_iter: int, tol: float) -> None:
+def _check_input(trajectories: np.ndarray, strategies: int) -> None:
     m = trajectories.shape[0] if trajectories.ndim == 2 else 0
     if m < 2:
         raise IrlxError(f"clustering needs at least two trajectories, the demo set has {m}")
     check_steps(trajectories)
     if not 1 <= strategies <= m:
         raise ParameterError("strategies", f"must lie in 1..{m} (one per trajectory at most), got {strategies}")
-    if restarts < 1 or max_iter < 1:
-        raise IrlxError(f"{{restarts}} and {{max_iter}} must be at least 1, got {restarts} and {max_iter}",
-                        parameter=("restarts", "max_iter"))
-    if not tol >= 0:
-        raise ParameterError("tol", f"must be non-negative (a fraction of the log-likelihood), got {tol}")
 
 
 def check_steps(trajectories: np.ndarray) -> None:
@@ -180,8 +194,8 @@ def check_steps(trajectories: np.ndarray) -> None:
                         "apart by")
 
 
-def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: int, settings: _Settings,
-         seed: Seed) -> Clustering:
+def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, settings: EMSettings,
+         seed: np.random.SeedSequence, progress: ClusterProgress | None) -> Clustering:
     """The restarts, the exact phase of the best, then split-and-merge moves judged after their own exact phase.
 
     Every draw is keyed by its name and place under ``seed`` (:mod:`irlx.streams`): the
@@ -192,12 +206,11 @@ def _fit(candidates: Candidates, sums: np.ndarray, strategies: int, restarts: in
     began = time.perf_counter()
     best: tuple[float, int, np.ndarray, list[ClusterModel], list[float]] | None = None
     finals: list[float] = []
-    starts = kmeans_starts(candidates.visits, strategies, restarts, seed, EM_STARTS)
+    starts = kmeans_starts(candidates.visits, strategies, settings.restarts, seed, EM_STARTS)
 
     def reporter(shown: int) -> Callable[[int, float], None] | None:
-        if settings.progress is None:
+        if progress is None:
             return None
-        progress = settings.progress
         return lambda iteration, log_likelihood: progress(strategies, shown, iteration, log_likelihood)
 
     for restart, labels in enumerate(starts):
@@ -247,7 +260,7 @@ SPLIT_ROUNDS, SPLIT_TRIES = 3, 2
 
 
 def _split_merge_starts(candidates: Candidates, posterior: np.ndarray, models: list[ClusterModel],
-                        seed: Seed, split_round: int) -> list[tuple[np.ndarray, list[ClusterModel]]]:
+                        seed: np.random.SeedSequence, split_round: int) -> list[tuple[np.ndarray, list[ClusterModel]]]:
     """Starts for EM that split a poorly fitted cluster in two and merge away the cheapest other one.
 
     A split-and-merge move (Ueda et al. 2000, "SMEM algorithm for mixture models"): EM
@@ -311,7 +324,7 @@ def _result(candidates: Candidates, posterior: np.ndarray, models: list[ClusterM
     )
 
 
-def _refine(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: _Settings) -> Clustering:
+def _refine(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: EMSettings) -> Clustering:
     """The exact phase from where ``fit`` ended: full fits and exact solves, until the tolerance holds again."""
     began = time.perf_counter()
     models, trace = _em(candidates, sums, fit.posterior, list(fit.clusters), settings, None, None, polishing=True,
@@ -321,7 +334,7 @@ def _refine(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings:
                    finals=fit.restart_log_likelihoods, seconds=fit.seconds + time.perf_counter() - began)
 
 
-def _without_weakest(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: _Settings) -> Clustering:
+def _without_weakest(candidates: Candidates, sums: np.ndarray, fit: Clustering, settings: EMSettings) -> Clustering:
     """``fit`` less the cluster whose removal costs the least log-likelihood, then the exact phase.
 
     Removing cluster ``b`` leaves the mixture of the others with their shares renormalised;
@@ -371,7 +384,7 @@ def _em(
     sums: np.ndarray,
     posterior: np.ndarray,
     models: list[ClusterModel] | None,
-    settings: _Settings,
+    settings: EMSettings,
     learner: np.random.SeedSequence | None,
     report: Callable[[int, float], None] | None,
     *,
@@ -387,9 +400,8 @@ def _em(
     """
     trace: list[float] = []
     for iteration in range(1, settings.max_iter + 1):
-        models = _m_step(candidates, sums, posterior, models, epsilon=settings.epsilon, transfer=settings.transfer,
-                         learner=learner, fit_steps=POLISH_STEPS if polishing else FIT_STEPS,
-                         exact=exact)
+        models = _m_step(candidates, sums, posterior, models, settings, learner=learner,
+                         fit_steps=POLISH_STEPS if polishing else FIT_STEPS, exact=exact)
         log_likelihood, posterior = _posterior(candidates, models)
         trace.append(log_likelihood)
         if report is not None:
@@ -407,9 +419,8 @@ def _m_step(
     sums: np.ndarray,
     posterior: np.ndarray,
     previous: list[ClusterModel] | None,
+    settings: EMSettings,
     *,
-    epsilon: float,
-    transfer: bool,
     learner: np.random.SeedSequence | None,
     fit_steps: int,
     exact: bool = False,
@@ -436,15 +447,15 @@ def _m_step(
         if kept is None:
             assert learner is not None, "a first M-step learns, from its restart's stream"
             expert = Expert(StrategyKey(candidates.source, f"cluster-{c}"), mu)
-            result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=epsilon,
-                                      transfer=transfer, seed=root(learner, c), step="hull")
+            result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=settings.epsilon,
+                                      transfer=settings.transfer, seed=root(learner, c), step="hull")
             learned = result.strategies[0].counters
             assert learned is not None
             add_counts(candidates.counters, learned)
             candidates.counters.learned += 1
             # the learner records mu_c as a learned strategy: a transient of this M-step, not kept
             candidates.extend(replace(result.library, strategies=()))
-        policy_id, scaled = _fit_cluster(candidates, responsibility, kept, epsilon=epsilon, transfer=transfer,
+        policy_id, scaled = _fit_cluster(candidates, responsibility, kept, settings,
                                          origin=f"cluster-{c}", fit_steps=fit_steps, exact=exact)
         beta = float(np.abs(scaled).sum())
         weight = scaled / beta if beta > 0 else candidates.library.weights[policy_id]
@@ -452,8 +463,8 @@ def _m_step(
     return models
 
 
-def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: ClusterModel | None, *,
-                 epsilon: float, transfer: bool, origin: str, fit_steps: int,
+def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: ClusterModel | None,
+                 settings: EMSettings, *, origin: str, fit_steps: int,
                  exact: bool = False) -> tuple[int, np.ndarray]:
     """One cluster's ``(policy_id, beta w)``: never of a lower weighted log-likelihood than ``kept``'s.
 
@@ -484,7 +495,7 @@ def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: Clust
         consider(candidate, start)
     if exact:
         consider(best[0], best[1], spread=True)  # the best policy's other maxima (docs/clustering.md, "Spread fits")
-        solved = candidates.exact_fit(best[0], best[1], responsibility, step_weights, transfer=transfer,
+        solved = candidates.exact_fit(best[0], best[1], responsibility, step_weights, transfer=settings.transfer,
                                       fit_steps=fit_steps, origin=origin)
         if solved is not None and solved[3] > best[2]:
             solution, w_hat, scaled, value, stored = solved
@@ -493,7 +504,7 @@ def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: Clust
         return best[0], best[1]
     w_hat = normalise(best[1])
     if w_hat is not None:
-        drawn = candidates.policy_for(w_hat, epsilon=epsilon, transfer=transfer, origin=origin)
+        drawn = candidates.policy_for(w_hat, epsilon=settings.epsilon, transfer=settings.transfer, origin=origin)
         if drawn != best[0]:
             consider(drawn, best[1])
     return best[0], best[1]

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 import irlx
 from irlx import api
+from irlx.clustering import EMSettings
 from irlx.errors import ExistsError, IrlxError, ParameterError, UsageError
 from irlx.learners.soft import learn_soft, match_soft
 from irlx.library import Expert, Library
@@ -139,7 +140,8 @@ PYTHON_CASES: list[tuple[str, Callable[[Opened], Any], str, str]] = [
      "strategies must lie in 1..6 (one per trajectory at most), got 7"),
     ("max-strategies", lambda o: api.cluster(o.store, "g", "d", "c", strategies="auto", max_strategies=0),
      "max_strategies", "max_strategies must be at least 1, got 0"),
-    ("restarts", lambda o: api.cluster(o.store, "g", "d", "c", strategies=2, restarts=0), "restarts",
+    ("restarts", lambda o: api.cluster(o.store, "g", "d", "c", strategies=2,
+                                       settings=EMSettings.drawing_from(0, restarts=0)), "restarts",
      "restarts and max_iter must be at least 1, got 0 and 100"),
     ("cluster-force", lambda o: api.cluster(o.store, "g", "d", "d", strategies=2), "force",
      "demo set 'd' already exists in {root} (remove it first, or force=True)"),
