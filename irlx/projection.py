@@ -16,7 +16,7 @@ import numpy as np
 
 from irlx.library import StrategyKey
 from irlx.model import MDP
-from irlx.planning import optimal_policy
+from irlx.planning import Solution, optimal_policy
 
 #: ``||w_new - w||_2`` at or below which the weight counts as unchanged (stalled).
 STALL_TOL = 1e-12
@@ -78,6 +78,50 @@ def project(mu_bar: np.ndarray, mu_new: np.ndarray, mu_expert: np.ndarray) -> np
     return mu_bar + step * d
 
 
+#: One iteration's step: ``(w_hat, iteration, mu_bar) ->`` the moved ``mu_bar``, None when no direction is left.
+Step = Callable[[np.ndarray, int, np.ndarray], "np.ndarray | None"]
+
+
+def random_start(mdp: MDP, rng: np.random.Generator, counters: StrategyCounters,
+                 solver_tol: float) -> tuple[np.ndarray, Solution]:
+    """``pi_0``: the optimal policy of a random unit-L1 weight, one cold solve counted as iteration 1."""
+    w_0 = normalise(rng.uniform(-1.0, 1.0, size=mdp.n_features))
+    assert w_0 is not None
+    solution = optimal_policy(mdp, w_0, tol=solver_tol)
+    counters.iterations += 1
+    counters.solves += 1
+    counters.policies_added += 1
+    counters.certified(solution.mu_bound)
+    return w_0, solution
+
+
+def projection_loop(mu_bar: np.ndarray, mu_expert: np.ndarray, step: Step, counters: StrategyCounters, *,
+                    key: StrategyKey, tol: float, max_iter: int, progress: Progress | None = None) -> None:
+    """Steps 2 to 5 from ``mu_bar``: ``w = mu_E - mu_bar`` until matched, stalled or ``max_iter`` iterations.
+
+    The baseline and the transfer differ only in ``step``: how an iteration gets its policy
+    for ``w_hat`` (a cold solve, or the library's epsilon-better search) and moves ``mu_bar``
+    (the projection of step 4, or the hull step). Iterations already in ``counters`` (a
+    start's solve) count towards ``max_iter``; ``counters.status`` says how the loop ended.
+    """
+    w = mu_expert - mu_bar
+    counters.status = "max_iter"
+    for iteration in range(1, max_iter + 1 - counters.iterations):
+        if np.linalg.norm(w) <= tol:
+            counters.status = "matched"
+            return
+        w_hat = normalise(w)
+        assert w_hat is not None  # ||w|| > tol >= 0
+        counters.iterations += 1
+        moved = step(w_hat, iteration, mu_bar)
+        w_new = next_weight(moved, w, mu_expert, counters, key, iteration, progress)
+        if w_new is None:
+            return
+        mu_bar, w = moved, w_new
+    if np.linalg.norm(w) <= tol:
+        counters.status = "matched"
+
+
 def learn_from_scratch(
     mdp: MDP,
     key: StrategyKey,
@@ -94,41 +138,24 @@ def learn_from_scratch(
     ``pi_0`` is the optimal policy of a random unit-L1 weight (one cold solve, counted as
     iteration 1) and is kept with the others: ``mu_bar`` is a convex combination of
     ``mu_0, mu_1, ...``, so only when every one of them is stored can the strategy's
-    mixture (eq. 2 over its own policies) reach the point the projection matched. A
-    uniformly random ``pi_0`` is optimal for no weight and cannot be stored; leaving it
-    out left "matched" strategies with mixture errors up to ``||mu_E - mu_1||``. A
-    strategy that never converges still adds exactly ``max_iter`` policies (Table I).
+    mixture (eq. 2 over its own policies) reach the point the projection matched; a
+    uniformly random ``pi_0`` is optimal for no weight, so it could not be stored and the
+    mixture could miss that point by up to ``||mu_E - mu_1||``. A strategy that never
+    converges adds exactly ``max_iter`` policies (Table I).
     """
     counters = StrategyCounters()
-    w_0 = normalise(rng.uniform(-1.0, 1.0, size=mdp.n_features))
-    assert w_0 is not None
-    first = optimal_policy(mdp, w_0, tol=solver_tol)
+    w_0, first = random_start(mdp, rng, counters, solver_tol)
     kept: list[NewPolicy] = [NewPolicy(first.policy, w_0, first.mu, key, 0, float("nan"))]
-    counters.iterations = counters.solves = counters.policies_added = 1
-    counters.certified(first.mu_bound)
-    mu_bar = first.mu
-    w = mu_expert - mu_bar
-    counters.status = "max_iter"
-    for iteration in range(1, max_iter):
-        if np.linalg.norm(w) <= tol:
-            counters.status = "matched"
-            break
-        w_hat = normalise(w)
-        assert w_hat is not None  # ||w|| > tol > 0
+
+    def cold_step(w_hat: np.ndarray, iteration: int, mu_bar: np.ndarray) -> np.ndarray | None:
         solution = optimal_policy(mdp, w_hat, tol=solver_tol)
-        counters.iterations += 1
         counters.solves += 1
         counters.certified(solution.mu_bound)
         kept.append(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, float("nan")))
         counters.policies_added += 1
-        moved = project(mu_bar, solution.mu, mu_expert)
-        w_new = next_weight(moved, w, mu_expert, counters, key, iteration, progress)
-        if w_new is None:
-            break
-        mu_bar, w = moved, w_new
-    else:
-        if np.linalg.norm(w) <= tol:
-            counters.status = "matched"
+        return project(mu_bar, solution.mu, mu_expert)
+
+    projection_loop(first.mu, mu_expert, cold_step, counters, key=key, tol=tol, max_iter=max_iter, progress=progress)
     return kept, counters
 
 

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from irlx.hull import closest_point
 from irlx.library import Library
-from irlx.projection import learn_from_scratch, normalise, project
+from irlx.projection import Step, StrategyCounters, learn_from_scratch, normalise, project, projection_loop
 from irlx.transfer import learn_strategies
 from tests.helpers_learn import brute_force, dense_mu, experts, hull_vertices, random_inside, tiny_mdp
 
@@ -93,3 +93,44 @@ def test_baseline_matches_points_inside_the_hull_to_tol(seed: int) -> None:
         origins = {result.library.added_by[i] for i in report.point.policy_ids}
         assert origins == {report.key}
     assert len(result.library) == sum(r.counters.policies_added for r in result.strategies)
+
+
+def _loop(step: Step, *, mu_bar: tuple[float, float] = (0.0, 0.0), done: int = 0, tol: float = 1e-3,
+          max_iter: int = 5) -> tuple[StrategyCounters, list[tuple[int, float]]]:
+    """``projection_loop`` towards ``mu_E = (1, 2)`` from ``mu_bar``, ``done`` iterations already counted."""
+    counters = StrategyCounters(iterations=done)
+    seen: list[tuple[int, float]] = []
+    projection_loop(np.array(mu_bar), np.array([1.0, 2.0]), step, counters, key="s", tol=tol, max_iter=max_iter,
+                    progress=lambda key, iteration, error: seen.append((iteration, error)))
+    return counters, seen
+
+
+def test_projection_loop_ends_matched_stalled_or_at_max_iter_counting_the_start() -> None:
+    """Steps 2 to 5 around any step: the baseline's and the transfer's loop (docs/algorithm.md, sections 3-4)."""
+    target = np.array([1.0, 2.0])
+    asked: list[np.ndarray] = []
+
+    def to_expert(w_hat: np.ndarray, iteration: int, mu_bar: np.ndarray) -> np.ndarray:
+        asked.append(w_hat)
+        return target.copy()
+
+    counters, seen = _loop(to_expert)
+    assert counters.status == "matched" and counters.iterations == 1
+    np.testing.assert_allclose(asked[0], target / 3.0)  # the step sees w_hat = (mu_E - mu_bar) / ||.||_1
+    assert seen == [(1, 0.0)]
+    # no direction left, or a weight that does not change: stalled, after the iteration that found it
+    assert _loop(lambda w_hat, i, mu_bar: None)[0].status == "stalled"
+    counters, _ = _loop(lambda w_hat, i, mu_bar: mu_bar)
+    assert counters.status == "stalled" and counters.iterations == 1
+    # a step that halves the distance never matches at tol 0: max_iter iterations in all, the start's included
+    halve = lambda w_hat, i, mu_bar: (mu_bar + target) / 2  # noqa: E731
+    counters, seen = _loop(halve, tol=0.0, max_iter=5, done=1)
+    assert counters.status == "max_iter" and counters.iterations == 5
+    assert [i for i, _ in seen] == [1, 2, 3, 4]
+    np.testing.assert_allclose([e for _, e in seen], np.linalg.norm(target) / 2.0 ** np.arange(1, 5))
+    # already within tol: matched without calling the step
+    counters, seen = _loop(lambda *args: pytest.fail("no step is needed"), mu_bar=(1.0, 2.0005))
+    assert counters.status == "matched" and counters.iterations == 0 and seen == []
+    # the last iteration's move reaching tol counts as matched
+    counters, _ = _loop(halve, tol=np.linalg.norm(target) / 4 + 1e-12, max_iter=2)
+    assert counters.status == "matched" and counters.iterations == 2

@@ -9,36 +9,20 @@ from irlx.learners import Learner, Run, Settings
 from irlx.learners.working import WorkingLibrary, epsilon_better_policy
 from irlx.library import StrategyKey
 from irlx.model import MDP
-from irlx.planning import optimal_policy
-from irlx.projection import NewPolicy, StrategyCounters, learn_from_scratch, next_weight, normalise, project
+from irlx.projection import NewPolicy, StrategyCounters, learn_from_scratch, project, projection_loop, random_start
 
 
 def with_transfer(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: np.ndarray, settings: Settings) -> Run:
     """Algorithm 1 for one strategy, growing ``work`` in place."""
-    epsilon, tol, solver_tol, progress = settings.epsilon, settings.tol, settings.solver_tol, settings.progress
+    epsilon, solver_tol = settings.epsilon, settings.solver_tol
     counters = StrategyCounters()
-    k = mdp.n_features
     if not len(work):
-        # step 1: an empty library starts from the optimal policy of a random unit-L1 weight
-        w0 = normalise(settings.rng.uniform(-1.0, 1.0, size=k))
-        assert w0 is not None
-        solution = optimal_policy(mdp, w0, tol=solver_tol)
+        # step 1: an empty library starts from the optimal policy of a random unit-L1 weight, the
+        # strategy's first iteration (as in the baseline)
+        w0, solution = random_start(mdp, settings.rng, counters, solver_tol)
         work.add(NewPolicy(solution.policy, w0, solution.mu, key, 0, epsilon), solution.evaluation())
-        counters.iterations += 1
-        counters.solves += 1
-        counters.policies_added += 1
-        counters.certified(solution.mu_bound)
-    mu_bar = closest_point(work.mus(), mu_expert).mu
-    w = mu_expert - mu_bar
-    counters.status = "max_iter"
-    # the initial solve of an empty library is this strategy's first iteration, as in the baseline
-    for iteration in range(1, settings.max_iter + 1 - counters.iterations):
-        if np.linalg.norm(w) <= tol:
-            counters.status = "matched"
-            break
-        w_hat = normalise(w)
-        assert w_hat is not None
-        counters.iterations += 1
+
+    def transfer_step(w_hat: np.ndarray, iteration: int, mu_bar: np.ndarray) -> np.ndarray | None:
         init, solution = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
                                                start=lambda i: work.evaluation(mdp, i), counters=counters,
                                                solver_tol=solver_tol)
@@ -48,16 +32,11 @@ def with_transfer(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: n
             counters.policies_added += 1
             mu_new = solution.mu
         if settings.step == "hull":
-            moved = closest_point(work.mus(), mu_expert).mu
-        else:
-            moved = project(mu_bar, mu_new, mu_expert)
-        w_new = next_weight(moved, w, mu_expert, counters, key, iteration, progress)
-        if w_new is None:
-            break
-        mu_bar, w = moved, w_new
-    else:
-        if np.linalg.norm(w) <= tol:
-            counters.status = "matched"
+            return closest_point(work.mus(), mu_expert).mu
+        return project(mu_bar, mu_new, mu_expert)
+
+    projection_loop(closest_point(work.mus(), mu_expert).mu, mu_expert, transfer_step, counters, key=key,
+                    tol=settings.tol, max_iter=settings.max_iter, progress=settings.progress)
     return Run(counters)
 
 
