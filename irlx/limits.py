@@ -1,8 +1,9 @@
-"""Inputs refused before any work: sizes against what they would allocate, seeds, mu and weights in range.
+"""Inputs refused before any work: sizes against what they would allocate, seeds and mu in range.
 
 A size a user gives (a grid's side, a number of demonstrations or rollouts, a CSV's time
 index, an npz member) is refused with one line when the arrays it implies would not fit in
 the memory this machine has available, instead of failing (or thrashing) mid-allocation.
+Weights are checked by the model they weigh (:func:`irlx.model.check_weights`).
 """
 
 from __future__ import annotations
@@ -89,12 +90,3 @@ def check_mu(mu: np.ndarray, gamma: float, what: str = "--mu") -> np.ndarray:
         raise UsageError(f"{what} entries must lie in [0, 1/(1 - gamma)] = [0, {bound:g}] (features lie in [0, 1]),"
                          f" got {mu[i]:g} at entry {i + 1}")
     return mu
-
-
-def check_weights(w: np.ndarray, gamma: float, what: str = "--weights") -> float:
-    """``||w||_1``, refused where the values ``|w . mu| <= ||w||_1 / (1 - gamma)`` would overflow."""
-    with np.errstate(over="ignore"):
-        scale = float(np.abs(w).sum()) if np.all(np.isfinite(w)) else float("inf")
-    if not np.isfinite(scale / (1.0 - gamma) * 1e6):
-        raise UsageError(f"{what} are too large: values up to ||w||_1 / (1 - gamma) would overflow a float")
-    return scale

@@ -139,12 +139,22 @@ class MDP:
 
 
 def check_weights(mdp: MDP, w: Any, what: str = "weights") -> np.ndarray:
-    """A finite weight vector with one entry per feature, or a ModelError."""
+    """A reward weight for ``mdp`` as a float array, or a ModelError naming ``what``.
+
+    One finite entry per feature, and ``||w||_1`` small enough that every value
+    ``|w . mu| <= ||w||_1 / (1 - gamma)`` stays a factor ``1e6`` below a float's overflow,
+    so that every reward and value of it is a finite float. The model's
+    rewards, the solvers, the Gymnasium view and ``irlx solve`` check their weights here.
+    """
     arr = np.asarray(w, dtype=np.float64)
     if arr.ndim != 1 or arr.shape[0] != mdp.n_features:
         raise ModelError(f"{what} must have {mdp.n_features} entries (one per feature), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ModelError(f"{what} must be finite")
+    with np.errstate(over="ignore"):
+        largest_value = float(np.abs(arr).sum()) / (1.0 - mdp.gamma) * 1e6
+    if not np.isfinite(largest_value):
+        raise ModelError(f"{what} are too large: values up to ||w||_1 / (1 - gamma) would overflow a float")
     return arr
 
 

@@ -188,3 +188,27 @@ def test_scaled_rows_are_always_refused(seed: int, n: int, m: int, scale: float)
     P[a, s] *= scale
     with pytest.raises(ModelError, match=f"state {s}, action {a} sums to"):
         MDP.from_arrays(P, mdp.features, mdp.alpha, mdp.gamma)
+
+
+def test_every_use_of_a_weight_refuses_it_alike() -> None:
+    """One weight check (irlx.model.check_weights) behind the rewards, the solvers, values and the Gymnasium view."""
+    from irlx.as_gymnasium import ModelEnv
+    from irlx.planning import optimal_policy, policy_value
+
+    mdp = random_mdp(4)
+    def value(w: np.ndarray) -> float:
+        return policy_value(mdp, np.zeros(mdp.n_states, dtype=np.int64), w)
+
+    uses = (mdp.reward, lambda w: optimal_policy(mdp, w), value, lambda w: ModelEnv(mdp=mdp, weights=w))
+    # values are at most ||w||_1 / (1 - gamma): refused once that is within a factor 1e6 of a float's overflow
+    limit = np.finfo(np.float64).max * (1.0 - mdp.gamma) / 1e6
+    for use in uses:
+        for bad, message in (([1.0, 2.0], "must have 3 entries"), ([0.0, np.nan, 1.0], "must be finite"),
+                             ([np.inf, 0.0, 0.0], "must be finite"), ([limit, limit, 0.0], "too large"),
+                             ([1e308, 1e308, 1e308], "too large")):
+            with pytest.raises(ModelError, match=message):
+                use(np.array(bad))
+    accepted = np.array([limit / 2.01, -limit / 2.01, 0.0])  # ||w||_1 just under the limit
+    assert np.all(np.isfinite(mdp.reward(accepted)))
+    assert np.isfinite(value(accepted))
+    assert np.all(np.isfinite(ModelEnv(mdp=mdp, weights=accepted).rewards))

@@ -12,7 +12,8 @@ import numpy as np
 from irlx.api.demos import load_demos
 from irlx.errors import NotFoundError, UsageError
 from irlx.library import DEFAULT_LIBRARY, Library
-from irlx.limits import check_seed, check_weights, require_memory
+from irlx.limits import check_seed, require_memory
+from irlx.model import check_weights
 from irlx.planning import Solution, optimal_policy
 from irlx.sampling import sample_mixture
 from irlx.store import Store, output_path, read_policy_file, write_library_npz, write_policy_file
@@ -33,8 +34,8 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
     start_policy = None if start is None else read_policy_file(start, model)
     if not tol > 0:
         raise UsageError(f"--tol must be positive, got {tol}")
-    w = np.asarray(weights, dtype=np.float64)
-    scale = check_weights(w, model.gamma) if w.shape == (model.n_features,) else 1.0
+    w = check_weights(model, weights, "--weights")
+    scale = float(np.abs(w).sum())
     solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol)
     if scale > 0:
         solution = replace(solution, value=float(w @ solution.mu))
