@@ -14,6 +14,7 @@ from irlx.sampling import (
     STEP_BLOCK,
     discounts,
     empirical_feature_expectations,
+    episode_features,
     sample_each,
     sample_mixture,
     sample_trajectories,
@@ -126,6 +127,19 @@ def test_padding_contributes_nothing(tiny_mdp: MDP) -> None:
     g = tiny_mdp.gamma
     expected = (tiny_mdp.features[0] + g * tiny_mdp.features[1] + tiny_mdp.features[2]) / 2
     np.testing.assert_allclose(empirical_feature_expectations(tiny_mdp, traj), expected)
+
+
+def test_episode_features_are_each_episodes_own_discounted_sum(tiny_mdp: MDP) -> None:
+    """Per episode, as EM's k-means and likelihood scores use them: a plain sum over each episode's own steps."""
+    rng = np.random.default_rng(3)
+    traj = rng.integers(0, tiny_mdp.n_states, size=(6, 5))
+    for i, length in enumerate([5, 1, 3, 2, 4, 5]):
+        traj[i, length:] = -1
+    expected = [sum(tiny_mdp.gamma ** t * tiny_mdp.features[s] for t, s in enumerate(row) if s >= 0) for row in traj]
+    np.testing.assert_allclose(episode_features(tiny_mdp, traj), expected, rtol=1e-14)
+    for malformed in (np.zeros(3, dtype=int), np.zeros((0, 3), dtype=int), np.zeros((2, 3, 1), dtype=int)):
+        with pytest.raises(ModelError, match="non-empty"):
+            episode_features(tiny_mdp, malformed)
 
 
 def test_bad_sampling_arguments(tiny_mdp: MDP) -> None:

@@ -16,7 +16,6 @@ from irlx.clustering.em import (
     check_steps,
     choose_strategies,
     cluster_demonstrations,
-    trajectory_feature_expectations,
 )
 from irlx.clustering.model import Clustering, ClusterModel, StrategyChoice, labelled_set
 from irlx.clustering.partitions import adjusted_rand_index
@@ -24,5 +23,5 @@ from irlx.clustering.partitions import adjusted_rand_index
 __all__ = [
     "DEFAULT_MAX_ITER", "DEFAULT_MAX_STRATEGIES", "DEFAULT_RESTARTS", "DEFAULT_TOL", "ClusterModel",
     "ClusterProgress", "Clustering", "StrategyChoice", "adjusted_rand_index", "check_steps",
-    "choose_strategies", "cluster_demonstrations", "labelled_set", "trajectory_feature_expectations",
+    "choose_strategies", "cluster_demonstrations", "labelled_set",
 ]

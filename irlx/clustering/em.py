@@ -44,7 +44,7 @@ from irlx.errors import DemoError, IrlxError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
 from irlx.projection import normalise
-from irlx.sampling import discounts
+from irlx.sampling import episode_features
 from irlx.streams import EM_MOVES, EM_RESTARTS, EM_STARTS, Seed, root, seed_sequence
 from irlx.transfer import DEFAULT_EPSILON, learn_strategies
 
@@ -57,13 +57,6 @@ DEFAULT_MAX_STRATEGIES = 8
 #: ``progress(K, restart, iteration, log_likelihood)`` after each EM iteration; ``restart`` counts on
 #: from ``restarts`` for the split-and-merge moves that follow the restarts.
 ClusterProgress = Callable[[int, int, int, float], None]
-
-
-def trajectory_feature_expectations(mdp: MDP, trajectories: np.ndarray) -> np.ndarray:
-    """``(m, k)`` each trajectory's discounted feature sum ``sum_t gamma^t phi(s_t)`` (padding ``-1`` adds 0)."""
-    trajectories = np.asarray(trajectories)
-    weights = discounts(mdp.gamma, trajectories.shape[1])[None, :] * (trajectories >= 0)
-    return np.einsum("it,itk->ik", weights, mdp.features[np.maximum(trajectories, 0)])
 
 
 def _e_step(log_likelihoods: np.ndarray, shares: np.ndarray) -> tuple[float, np.ndarray]:
@@ -156,7 +149,7 @@ def _prepare(mdp: MDP, trajectories: np.ndarray, library: Library, strategies: i
     """What every fit starts from, once the input is checked: the candidates and each trajectory's feature sums."""
     _check_settings(trajectories, strategies, restarts, max_iter, tol)
     library.check_model(mdp)
-    return Candidates(mdp, trajectories, library, source), trajectory_feature_expectations(mdp, trajectories)
+    return Candidates(mdp, trajectories, library, source), episode_features(mdp, trajectories)
 
 
 def _check_settings(trajectories: np.ndarray, strategies: int, restarts: int, max_iter: int, tol: float) -> None:
