@@ -44,8 +44,9 @@ def mu_strategy_name(mu: np.ndarray) -> str:
     """The name of a strategy given as ``--mu``: from its values, so the same ``mu`` always gets the same name.
 
     A library records strategies by source and name, and a name learned again from the same
-    source replaces its entry; a positional name (``mu-0`` for the first ``--mu`` of every
-    run) made a later run, or a concurrent one, overwrite the record of a different strategy.
+    source replaces its entry: named by its values, a different ``mu`` gets an entry of its
+    own in whichever run, or concurrent run, learns it, where a name by position (``mu-0`` for
+    every run's first ``--mu``) would overwrite the record of a different strategy.
     """
     digest = hashlib.sha256(np.ascontiguousarray(mu, dtype=np.float64).tobytes()).hexdigest()
     return f"mu-{digest[:10]}"
