@@ -238,6 +238,30 @@ def test_kmeans_starts_are_distinct_partitions_the_best_first() -> None:
     assert partition_key(np.array([2, 2, 0, 1])) == partition_key(np.array([0, 0, 1, 2])) == (0, 0, 1, 2)
 
 
+def test_kmeans_best_start_is_the_brute_force_optimum_and_degenerate_points_are_quiet() -> None:
+    """The best 2-means start of a few points is the split of least within-cluster sum of squares over every
+    split (brute force); points with fewer distinct values than k give a partition without a warning."""
+    import itertools
+    import warnings
+
+    def wss(points: np.ndarray, labels: np.ndarray) -> float:
+        return float(sum(((points[labels == c] - points[labels == c].mean(axis=0)) ** 2).sum()
+                         for c in np.unique(labels)))
+
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        points = rng.normal(size=(9, 2)) + np.repeat([[0.0, 0.0], [2.0, 1.0]], [5, 4], axis=0)
+        splits = [np.array((0, *bits)) for bits in itertools.product((0, 1), repeat=8) if any(bits)]
+        best = min(wss(points, labels) for labels in splits)
+        start = kmeans_starts(points, 2, 1, seed, EM_STARTS)[0]
+        assert wss(points, start) == pytest.approx(best, rel=1e-12)
+    twice = np.repeat(np.array([[0.0, 1.0], [1.0, 0.0]]), 3, axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for k in (2, 3, 4):
+            assert partition_key(kmeans_starts(twice, k, 2, 0, EM_STARTS)[0]) == (0, 0, 0, 1, 1, 1)
+
+
 def test_feature_experts_draw_from_the_demos_stream() -> None:
     # not from SeedSequence(seed)'s own children, which EM's restarts at the same seed spawn
     mdp = random_mdp(1, n_states=6, n_actions=3, n_features=3)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
+from scipy.cluster.vq import kmeans2, vq
 
 from irlx.errors import IrlxError
 from irlx.streams import Seed, stream
@@ -17,17 +20,19 @@ def kmeans_starts(points: np.ndarray, k: int, count: int, seed: Seed, purpose: s
     Run ``j`` draws from ``stream(seed, purpose, *path, j)`` alone, so the runs behind fewer
     starts are the first runs behind more: a run's draws never depend on how many came before.
 
-    ``KMEANS_SEEDINGS * count`` runs of k-means++ seeding (Arthur and Vassilvitskii 2007) and
-    Lloyd's iterations; runs that end in a partition already found (whatever its cluster
-    numbers) count once. A single run puts two seeds in one group often enough (about one
-    run in five on the grid world of docs/clustering.md) that EM restarts from single runs
-    all inherited a merged pair on some seeds; the best of many runs alone would give every
-    restart the same start, which with few trajectories per strategy is often not the
-    strategies' partition. Distinct local optima, best first, give both.
+    ``KMEANS_SEEDINGS * count`` runs of scipy's ``kmeans2``: k-means++ seeding (Arthur and
+    Vassilvitskii 2007), then Lloyd's iterations; runs that end in a partition already found
+    (whatever its cluster numbers) count once, as the run of the lowest sum of squares, whose
+    cluster numbers EM's per-cluster draws then follow (docs/clustering.md, "Restarts"). A
+    single run puts two seeds in one group often enough (about one run in five on the grid
+    world of docs/clustering.md) that EM restarts from single runs all inherit a merged pair
+    on some seeds; the best of many runs alone would give every restart the same start, which
+    with few trajectories per strategy is often not the strategies' partition. Distinct local
+    optima, best first, give both.
     """
     found: dict[tuple[int, ...], tuple[float, np.ndarray]] = {}
     for run in range(KMEANS_SEEDINGS * count):
-        labels, inertia = _lloyd(points, k, stream(seed, purpose, *path, run))
+        labels, inertia = _kmeans_run(points, k, stream(seed, purpose, *path, run))
         key = partition_key(labels)
         if key not in found or inertia < found[key][0]:
             found[key] = (inertia, labels)
@@ -40,23 +45,19 @@ def partition_key(labels: np.ndarray) -> tuple[int, ...]:
     return tuple(numbers.setdefault(int(label), len(numbers)) for label in labels)
 
 
-def _lloyd(points: np.ndarray, k: int, rng: np.random.Generator) -> tuple[np.ndarray, float]:
-    """One k-means++ seeding and Lloyd's iterations: the labels and their within-cluster sum of squares."""
-    m = points.shape[0]
-    centres = [points[rng.integers(m)]]
-    for _ in range(1, k):
-        d2 = np.min([((points - c) ** 2).sum(axis=1) for c in centres], axis=0)
-        total = d2.sum()
-        centres.append(points[rng.choice(m, p=d2 / total)] if total > 0 else points[rng.integers(m)])
-    centre_array = np.asarray(centres)
-    labels = np.zeros(m, dtype=np.int64)
-    for _ in range(KMEANS_ITERATIONS):
-        labels = np.argmin(((points[:, None, :] - centre_array[None]) ** 2).sum(axis=2), axis=1)
-        for c in range(k):
-            if np.any(labels == c):
-                centre_array[c] = points[labels == c].mean(axis=0)
-    labels = np.argmin(((points[:, None, :] - centre_array[None]) ** 2).sum(axis=2), axis=1)
-    return labels, float(((points - centre_array[labels]) ** 2).sum())
+def _kmeans_run(points: np.ndarray, k: int, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """One run of scipy's ``kmeans2`` (k-means++ seeding, ``KMEANS_ITERATIONS`` Lloyd iterations).
+
+    The labels are those of the final centres and the score is the sum of squared distances to
+    them (``kmeans2``'s own labels are those of the centres one update before).
+    """
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+        # fewer distinct points than k: the seeding's distances all vanish and a cluster stays empty (it keeps
+        # its centre), which the partition then simply does not use
+        warnings.filterwarnings("ignore", "One of the clusters is empty", UserWarning)
+        centres, _ = kmeans2(points, k, iter=KMEANS_ITERATIONS, minit="++", rng=rng)
+    labels, distances = vq(points, centres)
+    return labels.astype(np.int64), float((distances ** 2).sum())
 
 
 def canonical_order(posterior: np.ndarray) -> np.ndarray:
