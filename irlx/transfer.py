@@ -18,19 +18,22 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from irlx.errors import IrlxError, UsageError
-from irlx.hull import HullPoint
+from irlx.hull import HullPoint, closest_point
 from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy, learner_for
 from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
 from irlx.model import MDP
 from irlx.projection import Progress, StrategyCounters
 from irlx.streams import LEARNER, Seed, stream
 
-__all__ = ["DEFAULT_EPSILON", "DEFAULT_MAX_ITER", "DEFAULT_TOL", "LearnOutcome", "StrategyResult",
-           "epsilon_better_policy", "learn_strategies", "record_strategies", "rematched"]
+__all__ = ["DEFAULT_EPSILON", "DEFAULT_MAX_ITER", "DEFAULT_TOL", "MCE", "LearnOutcome", "StrategyResult",
+           "epsilon_better_policy", "learn_strategies", "record_strategies", "rematched", "soft_matches"]
 
 DEFAULT_EPSILON = 0.1
 DEFAULT_MAX_ITER = 50
 DEFAULT_TOL = 1e-3
+#: Maximum causal entropy IRL: not behind the learners' protocol (its answers are soft policies, the library's
+#: soft kind), run by :func:`learn_strategies` through :mod:`irlx.learners.soft`.
+MCE = "mce"
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,7 +143,8 @@ def learn_strategies(
     """Learn each expert ``(key, mu_E)`` in turn into ``library`` (Algorithm 1, or the baseline).
 
     ``learner`` names the feature-matching learner (:mod:`irlx.learners`: ``projection``,
-    ``mwal``, ``lpal``); each runs with the paper's transfer or, with ``transfer=False``, from
+    ``mwal``, ``lpal``, or ``mce``, whose soft policies the library stores as its soft kind,
+    see :func:`_learn_mce`); each runs with the paper's transfer or, with ``transfer=False``, from
     scratch storing every policy it computes, and each strategy's mixture is matched in its norm.
     A strategy the library records under the expert's key, by the same learner, with the same
     expert ``mu`` is reused, not relearned (no solve), unless ``relearn``. ``step="segment"`` projects as Algorithm 1
@@ -151,6 +155,10 @@ def learn_strategies(
     (:mod:`irlx.streams`), never from the streams that drew the demonstrations.
     """
     library.check_model(mdp)
+    if learner == MCE:
+        if step != "segment":
+            raise UsageError(f"step {step!r} belongs to the projection learner; learner {learner!r} has no step")
+        return _learn_mce(mdp, experts, library, epsilon=epsilon, transfer=transfer, max_iter=max_iter, tol=tol)
     chosen = learner_for(learner)
     if transfer and not 0 < epsilon < math.inf:  # an infinite epsilon would be recorded as no epsilon (null)
         raise IrlxError(f"epsilon must be positive and finite, got {epsilon}")
@@ -188,6 +196,43 @@ def learn_strategies(
     grown = record_strategies(work.result(), reports, epsilon if transfer else float("nan"))
     return LearnOutcome(grown, list(range(len(library), len(grown))), reports, epsilon if transfer else None,
                         time.perf_counter() - began, time.process_time() - cpu_began)
+
+
+def _learn_mce(mdp: MDP, experts: Sequence[Expert], library: Library, *, epsilon: float, transfer: bool,
+               max_iter: int, tol: float) -> LearnOutcome:
+    """Maximum causal entropy IRL behind :func:`learn_strategies` (:func:`irlx.learners.soft.learn_soft`).
+
+    With transfer, the warm start and the soft epsilon-better tests at ``epsilon``; without, a
+    fit from 0 per strategy. Each result's mixture is over the returned library's soft entries
+    (``policy_ids`` index ``library.soft``), L2; its counters' solves are soft solves.
+    """
+    from irlx.learners.soft import learn_soft
+
+    if transfer and not 0 < epsilon < math.inf:
+        raise IrlxError(f"epsilon must be positive and finite, got {epsilon}")
+    began = time.perf_counter()
+    outcome = learn_soft(mdp, list(experts), library, transfer=transfer, epsilon=epsilon if transfer else None,
+                         tol=tol if tol > 0 else DEFAULT_TOL, max_iter=max_iter)
+    reports = []
+    for result in outcome.strategies:
+        result.counters.seconds = result.cpu_seconds
+        reports.append(StrategyResult(result.key, result.expert_mu, result.point, result.counters, learner=MCE))
+    return LearnOutcome(outcome.library, [], reports, epsilon if transfer else None, time.perf_counter() - began,
+                        outcome.cpu_seconds)
+
+
+def soft_matches(library: Library, experts: Sequence[Expert],
+                 points: Sequence[HullPoint] | None = None) -> list[StrategyResult]:
+    """Eq. (2) over the library's soft policies (L2) for each strategy, or the ``points`` given (MCE's own answers).
+
+    A mixture of soft policies picks one per episode, as a mixture of deterministic ones
+    does (section 1), so its exact ``mu`` is the mixture of theirs.
+    """
+    mus = np.array([s.mu for s in library.soft]).reshape(-1, library.n_features)
+    if not len(mus):
+        raise UsageError(f"library {library.name!r} holds no soft policy to match over")
+    return [StrategyResult(key, mu, closest_point(mus, mu) if points is None else points[i], learner=MCE)
+            for i, (key, mu) in enumerate(experts)]
 
 
 def rematched(results: Sequence[StrategyResult], merged: Library, first: int, offset: int, *,

@@ -15,9 +15,10 @@ import irlx.store.codec as codec_module
 import irlx.store.files as files_module
 from irlx.cli import app
 from irlx.errors import StoreError
+from irlx.hull import closest_point
 from irlx.learners.mce import soft_solve
 from irlx.learners.soft import learn_soft
-from irlx.library import Expert, Library, StrategyKey
+from irlx.library import Expert, Library, SoftStrategy, StrategyKey
 from irlx.store import Store
 from tests.conftest import dense_transitions, random_mdp
 from tests.learners_reference import all_mus
@@ -165,3 +166,89 @@ def test_match_mce_reports_each_stored_soft_policy_and_writes_it_as_one_stationa
     unknown = runner.invoke(app, ["match", "g", "--mu", "1,1,1,1,1", "--learner", "mce", "--store", str(grid)])
     assert unknown.exit_code == 2 and len(unknown.stderr.strip().splitlines()) == 1
     assert "no soft strategy" in unknown.stderr
+
+
+def _soft_library(mdp, thetas: list[np.ndarray]) -> Library:
+    """A library holding the soft-optimal policy of each ``theta`` as a stored soft strategy."""
+    entries = []
+    for i, theta in enumerate(thetas):
+        solution = soft_solve(mdp, theta)
+        entries.append(SoftStrategy(StrategyKey("stored", f"s{i}"), solution.mu, theta, solution.mu,
+                                    solution.entropy, 0.0, "matched", 0.0))
+    return Library.empty("lib", mdp).with_soft(tuple(entries))
+
+
+def test_with_epsilon_mce_skips_or_drops_a_fit_only_when_brute_force_finds_nothing_epsilon_better() -> None:
+    """The soft tests wired into MCE's library use (learn_soft with an epsilon), against every deterministic policy.
+
+    For each new expert (a soft expert of a random theta, or a mixture of the stored soft
+    policies): at ``w_hat = normalise(mu_E - p)``, ``p`` the stored hull's closest point, a
+    strategy answered without a fit has no policy epsilon-better than the stored best (brute
+    force) and its hull error is below ``epsilon sqrt(k)``; a fit not stored is not
+    epsilon-better itself; a stored fit is. Each outcome occurs.
+    """
+    outcomes: dict[str, int] = {"ruled-out": 0, "discarded": 0, "stored": 0}
+    for seed in range(4):
+        mdp = random_mdp(10 + seed, n_states=4, n_actions=3, n_features=3, gamma=0.8)
+        every = all_mus(mdp)
+        rng = np.random.default_rng(seed)
+        stored = [rng.uniform(-1.0, 1.0, size=3) * scale for scale in (1.0, 4.0, 12.0, 30.0)]
+        library = _soft_library(mdp, stored)
+        mus = np.array([s.mu for s in library.soft])
+        targets = [soft_solve(mdp, rng.uniform(-1.0, 1.0, size=3) * rng.choice([1.0, 5.0, 20.0])).mu
+                   for _ in range(6)]
+        targets += [rng.dirichlet(np.ones(4)) @ mus + rng.normal(scale=0.05, size=3) for _ in range(3)]
+        for epsilon in (0.02, 0.2, 1.0):
+            for j, mu_expert in enumerate(targets):
+                outcome = learn_soft(mdp, [_expert(f"e{j}", mu_expert)], library, transfer=True, epsilon=epsilon,
+                                     tol=1e-6, cap=200.0, max_iter=200)
+                (result,) = outcome.strategies
+                point = closest_point(mus, mu_expert)
+                error = mu_expert - point.mu
+                if not np.any(np.abs(error) > 1e-6):
+                    continue
+                w_hat = error / np.abs(error).sum()
+                init = int(np.argmax(mus @ w_hat))
+                lead = (every @ w_hat).max() - mus[init] @ w_hat  # the best policy's lead over pi_init
+                if result.strategy is None:
+                    outcomes["ruled-out"] += 1
+                    assert result.counters.status == "ruled-out" and result.counters.solves == 0
+                    assert lead < epsilon
+                    assert np.linalg.norm(result.point.mu - point.mu) <= 1e-6
+                    if mu_expert @ w_hat <= (every @ w_hat).max():  # mu_E is some policy's: the bound applies
+                        assert np.linalg.norm(error) < epsilon * np.sqrt(3)
+                elif not result.stored:
+                    outcomes["discarded"] += 1
+                    assert w_hat @ (result.strategy.mu - mus[init]) < epsilon
+                    assert len(outcome.library.soft) == len(library.soft)
+                else:
+                    outcomes["stored"] += 1
+                    assert w_hat @ (result.strategy.mu - mus[init]) >= epsilon
+                    assert len(outcome.library.soft) == len(library.soft) + 1
+                    # the answer is the grown hull's closest point, no worse than the stored hull's
+                    assert result.point.error <= point.error + 1e-9
+    assert all(count > 0 for count in outcomes.values()), outcomes
+
+
+def test_learn_strategies_runs_mce_with_the_soft_tests_and_without_transfer() -> None:
+    """learn_strategies(learner='mce'): without transfer one stored soft policy per strategy, each its own answer;
+    with transfer a strategy that is a mixture of earlier ones is answered by the library with no solve."""
+    from irlx.transfer import learn_strategies
+
+    mdp = random_mdp(7, n_states=5, n_actions=3, n_features=3, gamma=0.8)
+    thetas = [np.array([2.0, -1.0, 0.5]), np.array([-1.5, 2.0, 1.0]), np.array([0.5, 0.5, -2.5])]
+    mus = [soft_solve(mdp, theta).mu for theta in thetas]
+    experts = [_expert(f"e{i}", mu) for i, mu in enumerate(mus)] + [_expert("mix", 0.5 * mus[0] + 0.5 * mus[1])]
+    cold = learn_strategies(mdp, experts, Library.empty("lib", mdp), transfer=False, learner="mce", tol=1e-8,
+                            max_iter=200)
+    assert len(cold.library.soft) == 4 and len(cold.library) == 0
+    for i, report in enumerate(cold.strategies):
+        assert report.learner == "mce" and report.point.policy_ids.tolist() == [i]
+        assert report.counters.solves > 0 and report.counters.policies_added == 1
+    for report, theta in zip(cold.strategies[:3], thetas, strict=False):
+        np.testing.assert_allclose(cold.library.soft[report.point.policy_ids[0]].theta, theta, atol=1e-4)
+    warm = learn_strategies(mdp, experts, Library.empty("lib", mdp), epsilon=1e-3, learner="mce", tol=1e-6,
+                            max_iter=200)
+    mix = warm.strategies[3]
+    assert mix.counters.solves == 0 and mix.counters.policies_added == 0 and len(warm.library.soft) == 3
+    assert mix.point.error <= 1e-6 and sorted(mix.point.policy_ids.tolist()) == [0, 1]

@@ -29,7 +29,11 @@ _GOLF_MODELS: dict[tuple[str, str, float, int], tuple[MDP, Any]] = {}
 
 @dataclass(frozen=True, eq=False)
 class ExpertStrategy:
-    """One expert: its name, deterministic policy, exact feature expectations and reward weight."""
+    """One expert: its name, policy, exact feature expectations and reward weight.
+
+    The policy is deterministic, ``(N,)`` actions, or with ``[experts] temperature`` soft,
+    ``(N, M)`` the soft-optimal ``pi(a | s)`` of ``theta = (w / ||w||_1) / T``.
+    """
 
     name: str
     policy: np.ndarray
@@ -85,6 +89,32 @@ class GridModel:
 @dataclass(frozen=True)
 class GridExperts:
     count: int = 10  # random experts, weights uniform in [-1, 1]^k
+    temperature: float = 0.0  # 0: each the optimal policy of its weight; T > 0: the soft-optimal one of w/||w||_1/T
+
+
+def random_experts(mdp: MDP, experts: GridExperts, rng: np.random.Generator) -> list[ExpertStrategy]:
+    """``experts.count`` random experts: optimal for a weight uniform in [-1, 1]^k, or soft at ``temperature``."""
+    weights = random_expert_weights(mdp, experts.count, rng)
+    out = []
+    for j, w in enumerate(weights):
+        w_hat = w / np.abs(w).sum()
+        if experts.temperature > 0:
+            from irlx.learners.mce import soft_solve
+
+            soft = soft_solve(mdp, w_hat / experts.temperature)
+            out.append(ExpertStrategy(f"expert-{j}", soft.policy, soft.mu, w))
+        else:
+            solution = optimal_policy(mdp, w_hat)
+            out.append(ExpertStrategy(f"expert-{j}", solution.policy, solution.mu, w))
+    return out
+
+
+def check_random_experts(experts: GridExperts, where: str) -> None:
+    if experts.count < 1:
+        raise UsageError(f"{where}: experts.count must be positive")
+    if not experts.temperature >= 0:
+        raise UsageError(f"{where}: experts.temperature must be >= 0 (0: deterministic experts), got"
+                         f" {experts.temperature:g}")
 
 
 class GridWorld:
@@ -93,8 +123,9 @@ class GridWorld:
     expert_settings = GridExperts
 
     def check(self, model: GridModel, experts: GridExperts, base_dir: Path, where: str) -> None:
-        if model.size < 1 or model.features < 1 or experts.count < 1:
-            raise UsageError(f"{where}: model.size, model.features and experts.count must be positive")
+        if model.size < 1 or model.features < 1:
+            raise UsageError(f"{where}: model.size and model.features must be positive")
+        check_random_experts(experts, where)
         if not 0.0 <= model.success <= 1.0 or not 0.0 < model.gamma < 1.0:
             raise UsageError(f"{where}: model.success must lie in [0, 1] and model.gamma in (0, 1)")
 
@@ -109,10 +140,7 @@ class GridWorld:
 
     def experts(self, built: Built, experts: GridExperts, length: int,
                 rng: np.random.Generator) -> list[ExpertStrategy]:
-        weights = random_expert_weights(built.mdp, experts.count, rng)
-        solutions = [optimal_policy(built.mdp, w / np.abs(w).sum()) for w in weights]
-        return [ExpertStrategy(f"expert-{j}", s.policy, s.mu, w)
-                for j, (s, w) in enumerate(zip(solutions, weights, strict=True))]
+        return random_experts(built.mdp, experts, rng)
 
     def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
                     rng: np.random.Generator) -> np.ndarray | None:
@@ -191,8 +219,61 @@ class MiniGolf:
         return hole_success_counts(built.mdp, built.context, policies, mixture, episodes, length, rng)
 
 
+# ---- a Gymnasium toy-text env (irlx.envs.gymnasium) ---------------------------------------
+@dataclass(frozen=True)
+class GymModel:
+    env: str = ""  # the registered env id (required), e.g. FrozenLake8x8-v1
+    features: str = "onehot"  # onehot, tiles or MODULE:FUNCTION (irlx.envs.gymnasium)
+    env_kwargs: str = ""  # gymnasium.make's keywords as a JSON object, e.g. '{"is_slippery": false}'
+    gamma: float = 0.9
+    seed: int = 0  # the resets that estimate alpha for an env without initial_state_distrib (one model)
+
+
+class Gymnasium:
+    """Any Gymnasium env with toy-text dynamics (``unwrapped.P``), as ``irlx mdp create gymnasium`` builds it;
+    random experts as the grid world's."""
+
+    name = "gymnasium"
+    model_settings = GymModel
+    expert_settings = GridExperts
+
+    def check(self, model: GymModel, experts: GridExperts, base_dir: Path, where: str) -> None:
+        from irlx.envs.gymnasium import parse_env_kwargs
+        from irlx.errors import ModelError
+
+        if not model.env:
+            raise UsageError(f"{where}: a gymnasium experiment needs model.env, a registered env id such as"
+                             " 'FrozenLake8x8-v1'")
+        if not 0.0 < model.gamma < 1.0:
+            raise UsageError(f"{where}: model.gamma must lie in (0, 1), got {model.gamma}")
+        from irlx.envs.gymnasium import make_env
+
+        try:
+            make_env(model.env, parse_env_kwargs(model.env_kwargs)).close()
+        except ModelError as exc:
+            raise UsageError(f"{where}: model: {exc}") from None
+        check_random_experts(experts, where)
+
+    def inputs(self, model: GymModel, base_dir: Path) -> list[Path]:
+        return []
+
+    def build(self, model: GymModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
+        from irlx.envs.gymnasium import gymnasium_model, parse_env_kwargs
+
+        return Built(gymnasium_model(model.env, features=model.features, gamma=model.gamma,
+                                     env_kwargs=parse_env_kwargs(model.env_kwargs), seed=model.seed))
+
+    def experts(self, built: Built, experts: GridExperts, length: int,
+                rng: np.random.Generator) -> list[ExpertStrategy]:
+        return random_experts(built.mdp, experts, rng)
+
+    def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
+                    rng: np.random.Generator) -> np.ndarray | None:
+        return None
+
+
 #: the environments an experiment file may name, by ``environment = "..."``
-ENVIRONMENTS: dict[str, Environment] = {env.name: env for env in (GridWorld(), MiniGolf())}
+ENVIRONMENTS: dict[str, Environment] = {env.name: env for env in (GridWorld(), MiniGolf(), Gymnasium())}
 
 
 def environment(name: str, where: str) -> Environment:

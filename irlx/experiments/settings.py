@@ -218,7 +218,8 @@ def _parse(config: dict[str, Any], path: Path, preset: str) -> ExperimentSetting
     return ExperimentSettings(name=top["name"], environment=top["environment"], settings=settings,
                               repetitions=top["repetitions"], seed=top["seed"], **parsed, preset=preset,
                               source=str(path), base_dir=str(path.parent),
-                              learners=_learners(config["learners"], settings, where) if "learners" in config else ())
+                              learners=_learners(config["learners"], settings, evaluation, where)
+                              if "learners" in config else ())
 
 
 def _settings(values: Any, where: str) -> tuple[str, ...]:
@@ -234,23 +235,32 @@ def _settings(values: Any, where: str) -> tuple[str, ...]:
     return names
 
 
-def _learners(values: Any, settings: tuple[str, ...], where: str) -> tuple[str, ...]:
-    """The ``learners`` list: known, distinct, each able to run every setting (the hull step is the projection's)."""
-    from irlx.learners import LEARNER_NAMES, learner_for
+def _learners(values: Any, settings: tuple[str, ...], evaluation: EvaluationSettings, where: str) -> tuple[str, ...]:
+    """The ``learners`` list: known, distinct, each able to run every setting (the hull step is the projection's).
 
+    ``mce`` (maximum causal entropy IRL, whose answers are soft policies) has no hull step and
+    no rollouts here: its errors are exact, so a file listing it sets ``evaluation.rollouts = 0``.
+    """
+    from irlx.learners import LEARNER_NAMES, learner_for
+    from irlx.transfer import MCE
+
+    known = (*LEARNER_NAMES, MCE)
     if not isinstance(values, list) or not values or not all(isinstance(v, str) for v in values):
-        raise UsageError(f"{where}: learners must be a non-empty list of {', '.join(map(repr, LEARNER_NAMES))},"
+        raise UsageError(f"{where}: learners must be a non-empty list of {', '.join(map(repr, known))},"
                          f" got {values!r}")
     for name in values:
-        if name not in LEARNER_NAMES:
-            raise UsageError(f"{where}: unknown learner {name!r} in learners: give {', '.join(LEARNER_NAMES)}")
+        if name not in known:
+            raise UsageError(f"{where}: unknown learner {name!r} in learners: give {', '.join(known)}")
     if len(set(values)) != len(values):
         raise UsageError(f"{where}: a learner appears more than once in {values!r}")
     for name in values:
         hull = next((s for s in settings if parse_setting(s)[2] == "hull"), None)
-        if hull is not None and "step" not in learner_for(name).options:
+        if hull is not None and (name == MCE or "step" not in learner_for(name).options):
             raise UsageError(f"{where}: setting {hull!r} is the projection's hull step, which learner {name!r}"
                              " has not")
+    if MCE in values and evaluation.rollouts:
+        raise UsageError(f"{where}: learner 'mce' is evaluated exactly, without rollouts: set evaluation.rollouts"
+                         f" = 0 (got {evaluation.rollouts})")
     return tuple(values)
 
 

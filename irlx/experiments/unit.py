@@ -11,6 +11,7 @@ from (``provenance``) and the seed its model was built with (``model_seed``).
 from __future__ import annotations
 
 import dataclasses
+import shlex
 import time
 import zlib
 from dataclasses import dataclass
@@ -28,8 +29,8 @@ from irlx.hull import closest_point
 from irlx.learners import DEFAULT_LEARNER
 from irlx.library import Expert, Library, StrategyKey
 from irlx.noise import mixture_sampler, sampling_noise
-from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_trajectories
-from irlx.transfer import LearnOutcome, learn_strategies
+from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_stochastic, sample_trajectories
+from irlx.transfer import MCE, LearnOutcome, learn_strategies, soft_matches
 
 #: The source of an experiment's in-memory strategies (they come from no stored demo set).
 EXPERIMENT_SOURCE = "experiment"
@@ -57,7 +58,7 @@ class Strategy:
 class UnitInputs:
     built: Built
     experts: list[ExpertStrategy]
-    policies: np.ndarray  # (experts, N)
+    policies: np.ndarray  # (experts, N) deterministic, or (experts, N, M) soft experts' pi(a | s)
     train: list[Strategy]
     test: list[Strategy]
     provenance: dict[str, Any]  # the seed sequences each input was drawn from (see seed_record)
@@ -77,7 +78,8 @@ def model_command(settings: ExperimentSettings, seed: Any) -> str:
     if "field" in options:  # relative to the experiment file, as the file gives it
         options["field"] = (Path(settings.base_dir) / options["field"]).as_posix()
     options["seed"] = seed
-    return f"irlx mdp create {settings.environment} NAME " + " ".join(f"--{k} {v}" for k, v in options.items())
+    return f"irlx mdp create {settings.environment} NAME " + " ".join(
+        f"--{k.replace('_', '-')} {shlex.quote(str(v))}" for k, v in options.items() if v not in ("", None))
 
 
 def seed_record(sequence: np.random.SeedSequence) -> dict[str, Any]:
@@ -101,13 +103,16 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
         return [streams.seed_sequence(unit_root, purpose, i) for i in range(count)]
 
     def noise(index: int, mixture: np.ndarray, exact: np.ndarray) -> float | None:
-        return sampling_noise(mdp, mixture_sampler(mdp, policies, mixture), exact, episodes=m, length=length,
+        sampler = mixture_sampler(mdp, policies, mixture) if policies.ndim == 2 else (
+            lambda episodes, steps, rng: _sample_soft_mixture(mdp, policies, mixture, episodes, steps, rng))
+        return sampling_noise(mdp, sampler, exact, episodes=m, length=length,
                               draws=evaluation.noise_draws, rng=streams.stream(unit_root, streams.DEMO_NOISE, index))
 
     demo_seeds = seeds(streams.DEMOS, n)
     train = []
     for j, expert in enumerate(experts):
-        trajectories = sample_trajectories(mdp, policies[j], m, length, streams.generator(demo_seeds[j]))
+        sample_one = sample_trajectories if policies.ndim == 2 else sample_stochastic
+        trajectories = sample_one(mdp, policies[j], m, length, streams.generator(demo_seeds[j]))
         mixture = np.eye(n)[j]
         train.append(Strategy(expert.name, mixture, mixture @ mus, trajectories,
                               empirical_feature_expectations(mdp, trajectories), noise(j, mixture, mixture @ mus)))
@@ -117,8 +122,11 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     test = []
     for i in range(count):
         mixture = streams.generator(weight_seeds[i]).dirichlet(np.ones(n))
-        trajectories, _ = sample_mixture(mdp, policies, mixture, m, length, streams.generator(test_seeds[i]))
-        held, _ = sample_mixture(mdp, policies, mixture, m, length, streams.generator(held_seeds[i]))
+        sample = sample_mixture if policies.ndim == 2 else _sample_soft_mixture
+        trajectories = sample(mdp, policies, mixture, m, length, streams.generator(test_seeds[i]))
+        held = sample(mdp, policies, mixture, m, length, streams.generator(held_seeds[i]))
+        if policies.ndim == 2:
+            trajectories, held = trajectories[0], held[0]
         test.append(Strategy(f"mixture-{i}", mixture, mixture @ mus, trajectories,
                              empirical_feature_expectations(mdp, trajectories), noise(n + i, mixture, mixture @ mus),
                              held, empirical_feature_expectations(mdp, held)))
@@ -132,6 +140,17 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
         "held_out": [seed_record(s) for s in held_seeds],
     }
     return UnitInputs(built, experts, policies, train, test, provenance)
+
+
+def _sample_soft_mixture(mdp: Any, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
+                         rng: np.random.Generator) -> np.ndarray:
+    """``(episodes, length)`` states of a mixture of soft policies ``(p, N, M)``: a component drawn per episode."""
+    components = rng.choice(len(policies), size=episodes, p=mixture / mixture.sum())
+    out = np.empty((episodes, length), dtype=np.int64)
+    for c in np.unique(components):
+        rows = components == c
+        out[rows] = sample_stochastic(mdp, policies[c], int(rows.sum()), length, rng)
+    return out
 
 
 def learn_setting(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, setting: str,
@@ -182,13 +201,19 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
     # with transfer, over the whole library, as `irlx match` finds it (eq. 2)
     own = [r.point for r in result.strategies] if not transfer else None
     # test mixtures matched in the learner's norm (the projection's L2 without learners)
-    train = match_strategies(mdp, library, [s.expert() for s in inputs.train], rollouts=rollouts, length=length,
-                             seed=streams.root(unit_root, 0), points=own, learner=learner)
-    test = match_strategies(mdp, library, [s.expert() for s in inputs.test], rollouts=rollouts, length=length,
-                            seed=streams.root(unit_root, 1), learner=learner)
+    if learner == MCE:  # over the stored soft policies, L2 (the file has no rollouts: settings refuse them)
+        train = soft_matches(library, [s.expert() for s in inputs.train], own)
+        test = soft_matches(library, [s.expert() for s in inputs.test]) if inputs.test else []
+    else:
+        train = match_strategies(mdp, library, [s.expert() for s in inputs.train], rollouts=rollouts, length=length,
+                                 seed=streams.root(unit_root, 0), points=own, learner=learner)
+        test = match_strategies(mdp, library, [s.expert() for s in inputs.test], rollouts=rollouts, length=length,
+                                seed=streams.root(unit_root, 1), learner=learner)
     key = zlib.crc32(setting.encode())  # a setting's own streams, the same whatever else runs (and every learner)
 
     def noise(phase: int, index: int, point: Any) -> float | None:
+        if learner == MCE:
+            return None
         sample = mixture_sampler(mdp, library.policies[point.policy_ids], point.mixture)
         return sampling_noise(mdp, sample, point.mu, episodes=rollouts, length=length,
                               draws=evaluation.rollout_noise_draws,
@@ -215,7 +240,7 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
         "features": mdp.n_features,
         "cpu_seconds": result.cpu_seconds,
         "wall_seconds": wall,
-        "stored_policies": len(library),
+        "stored_policies": len(stored_mus(library, learner)),
         "solves": sum(c.solves for c in counters),
         "iterations": sum(c.iterations for c in counters),
         "skipped_distance": sum(c.skipped_distance for c in counters),
@@ -226,7 +251,7 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
         "test": [_match_record(m, s, noise(1, i, m.point)) | {"lambda_expert": s.mixture.tolist()}
                  for i, (m, s) in enumerate(zip(test, inputs.test, strict=True))],
         "strategies": [s.name for s in inputs.train],
-        "same_size": _same_size(inputs, library, pooled, unit_root) if transfer else None,
+        "same_size": _same_size(inputs, stored_mus(library, learner), pooled, unit_root, learner) if transfer else None,
     }
     record |= _summary(record)
     if learner is not None:
@@ -235,7 +260,11 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
     if goals is not None:
         record["goals"] = goals
     if evaluation.store_library:
-        record["library"] = {"weights": library.weights.tolist(), "mu": library.mu.tolist()}
+        if learner == MCE:
+            record["library"] = {"theta": [s.theta.tolist() for s in library.soft],
+                                 "mu": stored_mus(library, learner).tolist()}
+        else:
+            record["library"] = {"weights": library.weights.tolist(), "mu": library.mu.tolist()}
     return record
 
 
@@ -281,8 +310,15 @@ def _match_record(match: Any, strategy: Strategy, rollout_noise: float | None) -
     return out
 
 
-def _same_size(inputs: UnitInputs, library: Library, pooled: Library | None,
-               unit_root: np.random.SeedSequence) -> dict[str, Any] | None:
+def stored_mus(library: Library, learner: str | None) -> np.ndarray:
+    """The ``mu`` of what ``learner`` stores: MCE's soft policies, else the deterministic policies."""
+    if learner == MCE:
+        return np.array([s.mu for s in library.soft]).reshape(-1, library.n_features)
+    return library.mu
+
+
+def _same_size(inputs: UnitInputs, mus: np.ndarray, pooled: Library | None,
+               unit_root: np.random.SeedSequence, learner: str | None) -> dict[str, Any] | None:
     """The test mixtures matched over a random subset of the unit's no-transfer library of this library's size.
 
     The baseline of the same hull size: a transfer library of 15 policies set beside 15 of
@@ -291,17 +327,19 @@ def _same_size(inputs: UnitInputs, library: Library, pooled: Library | None,
     """
     if pooled is None or not inputs.test:
         return None
-    size = min(len(library), len(pooled))
-    ids = np.sort(streams.stream(unit_root, streams.SAME_SIZE, size).choice(len(pooled), size=size, replace=False))
+    pooled_mus = stored_mus(pooled, learner)
+    size = min(len(mus), len(pooled_mus))
+    ids = np.sort(streams.stream(unit_root, streams.SAME_SIZE, size).choice(len(pooled_mus), size=size,
+                                                                             replace=False))
     rows = []
     for strategy in inputs.test:
-        point = closest_point(pooled.mu[ids], strategy.empirical_mu)
+        point = closest_point(pooled_mus[ids], strategy.empirical_mu)
         assert strategy.held_out_mu is not None
         rows.append({"name": strategy.name, "error_exact": float(np.linalg.norm(point.mu - strategy.exact_mu)),
                      "error_fit": point.error,
                      "error_held_out": float(np.linalg.norm(point.mu - strategy.held_out_mu)),
                      "policy_ids": ids[point.policy_ids].tolist(), "lambda": point.mixture.tolist()})
-    return {"size": size, "of": len(pooled), "policy_ids": ids.tolist(), "test": rows}
+    return {"size": size, "of": len(pooled_mus), "policy_ids": ids.tolist(), "test": rows}
 
 
 #: the per-strategy figures a record also holds as means (``train_error_exact``, ...)

@@ -154,17 +154,23 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
     k = mdp.n_features
     theta0 = np.zeros(k) if start is None else np.clip(np.asarray(start, dtype=np.float64), -cap, cap)
     evaluations = 0
+    last: list[SoftSolution] = []  # the latest evaluation: the answer's, when L-BFGS-B ends there
 
     def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
         nonlocal evaluations
         evaluations += 1
-        value, gradient, _ = dual(mdp, theta, mu_expert)
+        value, gradient, solution = dual(mdp, np.array(theta, dtype=np.float64), mu_expert)
+        last[:] = [solution]
         return value, gradient
 
     result = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=[(-cap, cap)] * k,
                       options={"gtol": tol, "ftol": 0.0, "maxiter": max_iterations, "maxcor": 20})
     theta = np.asarray(result.x, dtype=np.float64)
-    solution = soft_solve(mdp, theta)
+    if last and np.array_equal(last[0].theta, theta):
+        solution = last[0]
+    else:
+        evaluations += 1
+        solution = soft_solve(mdp, theta)
     error = float(np.linalg.norm(solution.mu - mu_expert))
     if float(np.abs(solution.mu - mu_expert).max()) <= tol:
         status = "matched"

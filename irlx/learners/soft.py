@@ -6,10 +6,15 @@ it as a :class:`~irlx.library.SoftStrategy` (``theta``, the soft policy's exact 
 discounted causal entropy, the fit's status), never as deterministic policies: a library
 holding one is written in format 3, which an irlx reading only format 2 refuses.
 
-Without transfer the dual is fitted from ``theta = 0`` (the uniform policy). With transfer
-the fit starts from the ``theta`` of the stored soft strategy whose ``mu`` is nearest
-``mu_E`` (L2); a library without soft strategies starts it from 0, as without transfer. A
-deterministic expert has no finite ``theta``: the fit stops at the cap on ``|theta_i|``
+Without transfer the dual is fitted from ``theta = 0`` (the uniform policy) and every fit is
+stored. With transfer the fit starts from the ``theta`` of the stored soft strategy whose
+``mu`` is nearest ``mu_E`` (L2); a library without soft strategies starts it from 0. Given an
+``epsilon``, the transfer also runs the paper's tests in their soft forms, as the hard learners
+do (:func:`library_answer`): at ``w_hat = (mu_E - p) / ||mu_E - p||_1``, ``p`` the closest point
+of the stored soft policies' hull, the soft distance and LP tests may prove that no policy is
+epsilon-better than the library's best (then no fit: the strategy's answer is the hull's
+mixture), and a fitted policy is stored only if it is epsilon-better there (Lemma 1's rule).
+A deterministic expert has no finite ``theta``: the fit stops at the cap on ``|theta_i|``
 (status ``capped``), whose direction ``theta / ||theta||_1`` still makes the expert optimal.
 """
 
@@ -23,9 +28,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from irlx.errors import UsageError
-from irlx.learners.mce import THETA_CAP, fit, soft_solve
-from irlx.library import Expert, Library, SoftStrategy, soft_as_record, soft_json
+from irlx.hull import HullPoint, closest_point
+from irlx.learners.mce import THETA_CAP, fit, soft_epsilon_better_ruled_out, soft_solve
+from irlx.library import Expert, Library, SoftStrategy, StrategyKey, soft_as_record, soft_json
 from irlx.model import MDP
+from irlx.projection import StrategyCounters, normalise
 from irlx.sampling import empirical_feature_expectations, sample_stochastic
 
 if TYPE_CHECKING:
@@ -37,17 +44,33 @@ DEFAULT_SOFT_TOL = 1e-8
 
 @dataclass(frozen=True, eq=False)
 class SoftResult:
-    """One strategy's fit: the stored entry, where it started, and the optimiser's counts and CPU."""
+    """One strategy: its fit (None when the library answered it), whether that was stored, and its answer.
 
-    strategy: SoftStrategy
+    ``point`` is the strategy's answer, a mixture over the returned library's soft entries
+    (``policy_ids`` index ``library.soft``), its ``error`` L2; ``counters`` count the soft
+    solves (dual evaluations), the fits the soft tests skipped and the fits not stored.
+    """
+
+    key: StrategyKey
+    expert_mu: np.ndarray
+    strategy: SoftStrategy | None
+    stored: bool
+    point: HullPoint
+    counters: StrategyCounters
     start: str
     iterations: int
     evaluations: int
     cpu_seconds: float
 
     def as_json(self) -> dict[str, object]:
-        return {**soft_json(self.strategy), "start": self.start, "iterations": self.iterations,
-                "evaluations": self.evaluations, "cpu_seconds": self.cpu_seconds}
+        fitted = soft_json(self.strategy) if self.strategy is not None else {
+            "name": self.key.name, "source": self.key.source, "qualified_name": self.key.qualified_name,
+            "learner": "mce", "kind": "soft", "status": self.counters.status}
+        return {**fitted, "stored": self.stored, "answer_error": self.point.error,
+                "answer_policy_ids": self.point.policy_ids.tolist(), "answer_lambda": self.point.mixture.tolist(),
+                "start": self.start, "iterations": self.iterations, "evaluations": self.evaluations,
+                "skipped_distance": self.counters.skipped_distance, "skipped_lp": self.counters.skipped_lp,
+                "discarded": self.counters.discarded, "cpu_seconds": self.cpu_seconds}
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,10 +83,11 @@ class SoftOutcome:
     cap: float
     cpu_seconds: float
     mdp_name: str | None = None
+    epsilon: float | None = None
 
     def as_json(self) -> dict[str, object]:
         return {"mdp": self.mdp_name, "library": self.library.name, "learner": "mce", "transfer": self.transfer,
-                "theta_cap": self.cap, "cpu_seconds": self.cpu_seconds,
+                "epsilon": self.epsilon, "theta_cap": self.cap, "cpu_seconds": self.cpu_seconds,
                 "strategies": [s.as_json() for s in self.strategies]}
 
 
@@ -76,9 +100,65 @@ def nearest_start(library: Library, mu_expert: np.ndarray) -> tuple[np.ndarray |
     return nearest.theta.copy(), nearest.key.label()
 
 
+@dataclass(frozen=True, eq=False)
+class LibraryAnswer:
+    """What the stored soft policies say of ``mu_E`` before a fit (:func:`library_answer`).
+
+    ``point`` is the closest point of their hull; ``w_hat`` the unit-L1 direction
+    ``mu_E - point.mu`` (None: matched within tol); ``init`` the index of the best stored
+    policy at ``w_hat`` (eq. 3); ``ruled_out`` the soft test that proves no policy is
+    epsilon-better than it (``distance``, ``lp``), or None.
+    """
+
+    point: HullPoint
+    w_hat: np.ndarray | None
+    init: int
+    ruled_out: str | None
+
+
+def soft_arrays(library: Library) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stored soft policies' ``mu``, unit-L1 weights ``theta_i / ||theta_i||_1`` and slacks ``H_i / ||theta_i||_1``.
+
+    A ``theta = 0`` (the uniform policy) has no direction: its weight is 0 and its slack
+    infinite, so no test leans on it.
+    """
+    k = library.n_features
+    mus = np.array([s.mu for s in library.soft]).reshape(-1, k)
+    weights = np.array([s.theta / max(float(np.abs(s.theta).sum()), 1e-300) for s in library.soft]).reshape(-1, k)
+    slacks = np.array([s.slack for s in library.soft])
+    return mus, weights, slacks
+
+
+def library_answer(mdp: MDP, library: Library, mu_expert: np.ndarray, *, epsilon: float,
+                   tol: float) -> LibraryAnswer:
+    """The paper's transfer over the stored soft policies: the hull start (eq. 2), then the soft tests at its direction.
+
+    ``w_hat = normalise(mu_E - p)`` for the hull point ``p`` closest to ``mu_E`` (the direction
+    the projection would solve for next, section 4). If no policy is epsilon-better than the
+    stored best ``pi_init`` at ``w_hat``, the expert's own policy is not either, so
+    ``||mu_E - p||_2^2 / ||mu_E - p||_1 <= w_hat^T (mu_E - mu_init) < epsilon`` (``p`` is the
+    closest point, so ``w_hat^T mu_init <= w_hat^T p``): ``||mu_E - p||_2 < epsilon sqrt(k)``.
+    """
+    mus, weights, slacks = soft_arrays(library)
+    point = closest_point(mus, mu_expert)
+    w_hat = normalise(mu_expert - point.mu)
+    if w_hat is None or float(np.abs(mu_expert - point.mu).max()) <= tol:
+        return LibraryAnswer(point, None, int(point.policy_ids[0]), None)
+    init = int(np.argmax(mus @ w_hat))
+    return LibraryAnswer(point, w_hat, init, soft_epsilon_better_ruled_out(mdp, w_hat, mus, weights, slacks, epsilon))
+
+
 def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: bool = True,
-               tol: float = DEFAULT_SOFT_TOL, cap: float = THETA_CAP, max_iter: int = 500) -> SoftOutcome:
-    """Fit each expert in turn; each fitted strategy is recorded in the returned library (its soft kind)."""
+               epsilon: float | None = None, tol: float = DEFAULT_SOFT_TOL, cap: float = THETA_CAP,
+               max_iter: int = 500) -> SoftOutcome:
+    """Fit each expert in turn; each stored fit is recorded in the returned library (its soft kind).
+
+    Without transfer every strategy is fitted from 0 and stored, its answer its own soft
+    policy. With transfer each fit starts from the nearest stored ``theta``; with an
+    ``epsilon`` too, the soft tests of :func:`library_answer` decide whether to fit and
+    whether to store (the module's docstring), and a strategy's answer is the mixture of the
+    stored soft policies closest to ``mu_E`` (eq. 2, L2), its own fit included when stored.
+    """
     library.check_model(mdp)
     if not (tol > 0 and np.isfinite(tol)):
         raise UsageError(f"--tol must be a positive number for the mce learner, got {tol}")
@@ -86,18 +166,65 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
         raise UsageError(f"--theta-cap must be a positive number, got {cap}")
     if max_iter < 1:
         raise UsageError(f"--max-iter must be at least 1, got {max_iter}")
+    if epsilon is not None and not (epsilon > 0 and np.isfinite(epsilon)):
+        raise UsageError(f"--epsilon must be a positive number, got {epsilon}")
+    tested = transfer and epsilon is not None
     checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
     began = time.process_time()
-    results = []
+    results: list[tuple[Expert, SoftStrategy | None, bool, HullPoint, list[SoftStrategy], StrategyCounters, str,
+                        int, int, float]] = []
     for key, mu_expert in checked:
-        start, origin = nearest_start(library, mu_expert) if transfer else (None, "zero")
         cpu = time.process_time()
+        counters = StrategyCounters(iterations=1)
+        answer = library_answer(mdp, library, mu_expert, epsilon=epsilon, tol=tol) if (
+            tested and library.soft) else None
+        if answer is not None and (answer.w_hat is None or answer.ruled_out is not None):
+            counters.status = "matched" if answer.w_hat is None else "ruled-out"
+            counters.skipped_distance += answer.ruled_out == "distance"
+            counters.skipped_lp += answer.ruled_out == "lp"
+            results.append((Expert(key, mu_expert), None, False, answer.point,
+                            [library.soft[i] for i in answer.point.policy_ids], counters, "library", 0, 0,
+                            time.process_time() - cpu))
+            continue
+        start, origin = nearest_start(library, mu_expert) if transfer else (None, "zero")
         fitted = fit(mdp, mu_expert, start=start, tol=tol, cap=cap, max_iterations=max_iter)
+        counters.solves += fitted.evaluations
+        counters.certified(fitted.solution.mu_bound)
+        counters.status = fitted.status
         entry = SoftStrategy(key, mu_expert, fitted.theta, fitted.solution.mu, fitted.solution.entropy, fitted.error,
                              fitted.status, time.time())
-        library = library.with_soft((entry,))
-        results.append(SoftResult(entry, origin, fitted.iterations, fitted.evaluations, time.process_time() - cpu))
-    return SoftOutcome(library, results, transfer, cap, time.process_time() - began)
+        if answer is not None:  # Lemma 1's rule: stored only when epsilon-better than pi_init at w_hat
+            assert answer.w_hat is not None and epsilon is not None
+            mus = soft_arrays(library)[0]
+            keep = float(answer.w_hat @ (fitted.solution.mu - mus[answer.init])) >= epsilon
+        else:
+            keep = True
+        if keep:
+            library = library.with_soft((entry,))
+            counters.policies_added += 1
+            index = next(i for i, s in enumerate(library.soft) if s is entry)
+        else:
+            counters.discarded += 1
+            counters.status = "discarded"
+        if tested:
+            point = closest_point(soft_arrays(library)[0], mu_expert)
+        else:  # its own soft policy
+            point = HullPoint(np.array([index]), np.ones(1), entry.mu.copy(), entry.error)
+        results.append((Expert(key, mu_expert), entry, keep, point, [library.soft[i] for i in point.policy_ids],
+                        counters, origin, fitted.iterations, fitted.evaluations, time.process_time() - cpu))
+    final = {id(s): i for i, s in enumerate(library.soft)}
+    strategies = []
+    for expert, entry, stored, point, members, counters, origin, iterations, evaluations, seconds in results:
+        # ids into the final library; an entry that a later strategy of the run replaced: matched again
+        if all(id(m) in final for m in members):
+            point = replace(point, policy_ids=np.array([final[id(m)] for m in members], dtype=np.int64))
+        else:
+            point = closest_point(soft_arrays(library)[0], expert.mu)
+        counters.cpu_seconds = seconds
+        strategies.append(SoftResult(expert.key, expert.mu, entry, stored, point, counters, origin, iterations,
+                                     evaluations, seconds))
+    return SoftOutcome(library, strategies, transfer, cap, time.process_time() - began,
+                       epsilon=epsilon if tested else None)
 
 
 def learn_stored(store: Store, mdp_name: str, experts_of: Callable[[MDP], list[Expert]], *, library: str,
