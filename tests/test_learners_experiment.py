@@ -23,10 +23,16 @@ from irlx.cli import app
 from irlx.experiments import NO_TRANSFER, load_experiment, read_records, units
 from irlx.experiments.learners_report import COLUMNS, METRICS
 from irlx.library import LEARNER_NAMES
+from irlx.transfer import MCE
 from tests.helpers_experiments import EXPERIMENTS, by_run_id, irlx, run_fast
 
 LEARNERS = EXPERIMENTS / "learners.toml"
+#: the grid world's learners: every one, maximum causal entropy IRL among them
+ALL = (*LEARNER_NAMES, MCE)
+LINE = 'learners = ["projection", "mwal", "lpal", "mce"]'
 FAST_SETTINGS = ["no-transfer", "eps-0.1", "eps-0.5"]
+#: T log(M) / (1 - gamma) for the file's soft experts: how much any policy may beat one per unit of ||w||_1
+SOFT_SLACK = 0.2 * math.log(9) / (1 - 0.9)
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +52,8 @@ def records(cwd: Path) -> list[dict]:
 def test_a_record_per_learner_setting_and_repetition(learner_run: Path) -> None:
     got = records(learner_run)
     settings = load_experiment(LEARNERS, fast=True)
-    assert settings.learners == LEARNER_NAMES
-    expected = {(learner, setting, rep) for learner in LEARNER_NAMES for setting in FAST_SETTINGS
+    assert settings.learners == ALL
+    expected = {(learner, setting, rep) for learner in ALL for setting in FAST_SETTINGS
                 for rep in range(settings.repetitions)}
     assert {(r["learner"], r["setting"], r["repetition"]) for r in got} == expected
     assert len(got) == len(expected) == len(by_run_id(got))
@@ -68,7 +74,7 @@ def test_the_learners_differ(learner_run: Path) -> None:
 
 def test_the_projections_records_are_those_of_a_file_without_learners(learner_run: Path, tmp_path: Path) -> None:
     text = LEARNERS.read_text(encoding="utf-8")
-    plain = text.replace('learners = ["projection", "mwal", "lpal"]\n', "")
+    plain = text.replace(LINE + "\n", "")
     assert plain != text
     (tmp_path / "plain.toml").write_text(plain, encoding="utf-8")
     outcome = irlx(["experiment", "run", tmp_path / "plain.toml", "--fast", "--results", "results"], tmp_path)
@@ -91,8 +97,9 @@ def test_regret_is_its_closed_form_from_the_stored_weight_and_mus(learner_run: P
             assert row["regret"] == pytest.approx(float(w @ mu_e - w @ mu), abs=1e-12)
             # the stored mus are the ones whose distance the record's exact error is
             assert train["error_exact"] == pytest.approx(float(np.linalg.norm(mu - mu_e)), abs=1e-12)
-            # the expert is optimal for w: no mixture of policies earns more under it
-            assert row["regret"] >= -1e-8
+            # a soft expert (temperature T) maximises theta^T mu + H for theta = (w / ||w||_1) / T, and
+            # 0 <= H <= log(M) / (1 - gamma): no policy earns more than T log(M) / (1 - gamma) per unit of ||w||_1
+            assert row["regret"] >= -float(np.abs(w).sum()) * SOFT_SLACK - 1e-8
         assert record["train_regret"] == pytest.approx(np.mean([row["regret"] for row in rows]), abs=1e-12)
 
 
@@ -100,7 +107,7 @@ def test_the_report_rows_are_recomputed_from_the_records(learner_run: Path) -> N
     report = json.loads((learner_run / "out" / "learners.json").read_text())
     got = records(learner_run)
     assert [(row["learner"], row["setting"]) for row in report["rows"]] == [
-        (learner, setting) for learner in LEARNER_NAMES for setting in FAST_SETTINGS]
+        (learner, setting) for learner in ALL for setting in FAST_SETTINGS]
     for row in report["rows"]:
         group = [r for r in got if r["learner"] == row["learner"] and r["setting"] == row["setting"]]
         assert row["runs"] == len(group) == 2
@@ -117,7 +124,7 @@ def test_the_paired_intervals_are_against_the_learners_own_no_transfer(learner_r
     got = records(learner_run)
     compared = [c for c in report["comparisons"] if c["against"] == "no transfer"]
     assert {(c["learner"], c["setting"], c["metric"]) for c in compared} == {
-        (learner, setting, key) for learner in LEARNER_NAMES for setting in FAST_SETTINGS[1:] for key, _ in METRICS}
+        (learner, setting, key) for learner in ALL for setting in FAST_SETTINGS[1:] for key, _ in METRICS}
     for row in compared:
         def by_rep(setting: str, row: dict = row) -> dict[int, float]:
             return {r["repetition"]: r[row["metric"]] for r in got
@@ -135,7 +142,7 @@ def test_the_paired_intervals_are_against_the_learners_own_no_transfer(learner_r
 
 def test_the_markdown_names_every_learner_and_setting(learner_run: Path) -> None:
     text = (learner_run / "out" / "learners.md").read_text()
-    for learner in LEARNER_NAMES:
+    for learner in ALL:
         for setting in FAST_SETTINGS:
             assert f"| {learner} | {setting} |" in text
     assert "regret" in text and "95% interval" in text
@@ -163,12 +170,34 @@ BAD_LEARNERS = [
     pytest.param('learners = "mwal"', "learners must be a non-empty list", id="not-a-list"),
     pytest.param('learners = ["projection", "lpal"]\nsettings = ["no-transfer", "hull:0.1"]',
                  "'eps-0.1-hull' is the projection's hull step, which learner 'lpal' has not", id="hull-for-lpal"),
+    pytest.param('learners = ["mce"]\nsettings = ["no-transfer", "hull:0.1"]',
+                 "'eps-0.1-hull' is the projection's hull step, which learner 'mce' has not", id="hull-for-mce"),
 ]
+BAD_FAST = [
+    pytest.param("evaluation = { test_mixtures = 3, noise_draws = 5, rollouts = 5 }",
+                 "learner 'mce' is evaluated exactly, without rollouts", id="mce-rollouts"),
+    pytest.param("experts = { count = 3, temperature = -1.0 }", "experts.temperature must be >= 0",
+                 id="negative-temperature"),
+]
+
+
+@pytest.mark.parametrize(("line", "fragment"), BAD_FAST)
+def test_a_bad_fast_override_for_mce_exits_2_with_one_line(tmp_path: Path, line: str, fragment: str) -> None:
+    text = LEARNERS.read_text(encoding="utf-8")
+    key = line.split(" =")[0]
+    old = next(row for row in text.splitlines() if row.startswith(f"{key} = {{"))
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, line), encoding="utf-8")
+    result = CliRunner().invoke(app, ["experiment", "run", str(path), "--fast", "--results", str(tmp_path / "r")])
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.toml" in lines[0] and fragment in lines[0], result.stderr
+    assert not (tmp_path / "r").exists()
 
 
 @pytest.mark.parametrize(("line", "fragment"), BAD_LEARNERS)
 def test_a_bad_learners_entry_exits_2_with_one_line(tmp_path: Path, line: str, fragment: str) -> None:
-    text = LEARNERS.read_text(encoding="utf-8").replace('learners = ["projection", "mwal", "lpal"]', line)
+    text = LEARNERS.read_text(encoding="utf-8").replace(LINE, line)
     if "settings = " in line:
         text = text.replace('settings = ["no-transfer", 0.1, 0.5]\n', "", 1)
     path = tmp_path / "bad.toml"
@@ -184,6 +213,7 @@ def test_mwal_is_not_given_a_hull_step_in_the_shipped_files() -> None:
     for name in ("learners.toml", "learners-minigolf.toml"):
         for fast in (False, True):
             settings = load_experiment(EXPERIMENTS / name, fast=fast)
-            assert settings.learners == LEARNER_NAMES and settings.repetitions >= (2 if fast else 5)
+            assert settings.learners == (ALL if name == "learners.toml" else LEARNER_NAMES)
+            assert settings.repetitions >= (2 if fast else 5)
             assert not any(s.endswith("-hull") for s in settings.settings)
             assert math.prod((len(settings.learners), len(settings.settings))) == len(units(settings)[0].settings)

@@ -16,7 +16,7 @@ import irlx.store.files as files_module
 from irlx.cli import app
 from irlx.errors import StoreError
 from irlx.hull import closest_point
-from irlx.learners.mce import soft_solve
+from irlx.learners.mce import fit, soft_solve
 from irlx.learners.soft import learn_soft
 from irlx.library import Expert, Library, SoftStrategy, StrategyKey
 from irlx.store import Store
@@ -184,10 +184,11 @@ def test_with_epsilon_mce_skips_or_drops_a_fit_only_when_brute_force_finds_nothi
     For each new expert (a soft expert of a random theta, or a mixture of the stored soft
     policies): at ``w_hat = normalise(mu_E - p)``, ``p`` the stored hull's closest point, a
     strategy answered without a fit has no policy epsilon-better than the stored best (brute
-    force) and its hull error is below ``epsilon sqrt(k)``; a fit not stored is not
-    epsilon-better itself; a stored fit is. Each outcome occurs.
+    force) and its hull error is below ``epsilon sqrt(k)``; one whose ``mu_E`` leads the stored
+    best by less than ``epsilon - tol`` is not fitted, and its fit (run here) would not lead by
+    epsilon either; a fit not stored is not epsilon-better itself; a stored fit is. Each occurs.
     """
-    outcomes: dict[str, int] = {"ruled-out": 0, "discarded": 0, "stored": 0}
+    outcomes: dict[str, int] = {"ruled-out": 0, "predicted": 0, "discarded": 0, "stored": 0}
     for seed in range(4):
         mdp = random_mdp(10 + seed, n_states=4, n_actions=3, n_features=3, gamma=0.8)
         every = all_mus(mdp)
@@ -210,7 +211,14 @@ def test_with_epsilon_mce_skips_or_drops_a_fit_only_when_brute_force_finds_nothi
                 w_hat = error / np.abs(error).sum()
                 init = int(np.argmax(mus @ w_hat))
                 lead = (every @ w_hat).max() - mus[init] @ w_hat  # the best policy's lead over pi_init
-                if result.strategy is None:
+                if result.strategy is None and result.counters.status == "discarded":
+                    outcomes["predicted"] += 1  # mu_E's own lead is short of epsilon: the fit, run here, is too
+                    assert result.counters.solves == 0 and len(outcome.library.soft) == len(library.soft)
+                    assert w_hat @ (mu_expert - mus[init]) + 1e-6 < epsilon
+                    fitted = fit(mdp, mu_expert, tol=1e-6, cap=200.0, max_iterations=200)
+                    if fitted.status == "matched":
+                        assert w_hat @ (fitted.solution.mu - mus[init]) < epsilon
+                elif result.strategy is None:
                     outcomes["ruled-out"] += 1
                     assert result.counters.status == "ruled-out" and result.counters.solves == 0
                     assert lead < epsilon

@@ -14,6 +14,8 @@ do (:func:`library_answer`): at ``w_hat = (mu_E - p) / ||mu_E - p||_1``, ``p`` t
 of the stored soft policies' hull, the soft distance and LP tests may prove that no policy is
 epsilon-better than the library's best (then no fit: the strategy's answer is the hull's
 mixture), and a fitted policy is stored only if it is epsilon-better there (Lemma 1's rule).
+A fit matches ``mu_E`` within ``tol`` (sup norm), so when ``mu_E`` itself leads the best stored
+policy at ``w_hat`` by less than ``epsilon - tol`` the fit would be dropped: it is not run.
 A deterministic expert has no finite ``theta``: the fit stops at the cap on ``|theta_i|``
 (status ``capped``), whose direction ``theta / ||theta||_1`` still makes the expert optimal.
 """
@@ -186,6 +188,18 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
                             [library.soft[i] for i in answer.point.policy_ids], counters, "library", 0, 0,
                             time.process_time() - cpu))
             continue
+        if answer is not None:
+            assert answer.w_hat is not None and epsilon is not None
+            lead = float(answer.w_hat @ (mu_expert - soft_arrays(library)[0][answer.init]))
+            if lead + tol < epsilon:
+                # a fit that matches mu_E within tol (sup) leads pi_init by at most lead + tol at the unit-L1
+                # w_hat: below epsilon, so Lemma 1's rule would drop it; the fit is not run
+                counters.discarded += 1
+                counters.status = "discarded"
+                results.append((Expert(key, mu_expert), None, False, answer.point,
+                                [library.soft[i] for i in answer.point.policy_ids], counters, "library", 0, 0,
+                                time.process_time() - cpu))
+                continue
         start, origin = nearest_start(library, mu_expert) if transfer else (None, "zero")
         fitted = fit(mdp, mu_expert, start=start, tol=tol, cap=cap, max_iterations=max_iter)
         counters.solves += fitted.evaluations
@@ -195,7 +209,7 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
                              fitted.status, time.time())
         if answer is not None:  # Lemma 1's rule: stored only when epsilon-better than pi_init at w_hat
             assert answer.w_hat is not None and epsilon is not None
-            mus = soft_arrays(library)[0]
+            mus = soft_arrays(library)[0]  # (a fit short of tol may still fall below epsilon)
             keep = float(answer.w_hat @ (fitted.solution.mu - mus[answer.init])) >= epsilon
         else:
             keep = True
