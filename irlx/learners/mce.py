@@ -116,9 +116,13 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None, 
                         mu_bound=residual, iterations=iterations)
 
 
-def dual(mdp: MDP, theta: np.ndarray, mu_expert: np.ndarray) -> tuple[float, np.ndarray, SoftSolution]:
-    """The convex dual ``alpha^T V_theta - theta^T mu_E``, its gradient ``mu_theta - mu_E``, and the solution."""
-    solution = soft_solve(mdp, theta)
+def dual(mdp: MDP, theta: np.ndarray, mu_expert: np.ndarray, *,
+         start: np.ndarray | None = None) -> tuple[float, np.ndarray, SoftSolution]:
+    """The convex dual ``alpha^T V_theta - theta^T mu_E``, its gradient ``mu_theta - mu_E``, and the solution.
+
+    ``start`` guesses the soft values (a nearby ``theta``'s): fewer soft policy iterations, the same answer.
+    """
+    solution = soft_solve(mdp, theta, start=start)
     return solution.value - float(theta @ mu_expert), solution.mu - mu_expert, solution
 
 
@@ -159,7 +163,8 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
     def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
         nonlocal evaluations
         evaluations += 1
-        value, gradient, solution = dual(mdp, np.array(theta, dtype=np.float64), mu_expert)
+        value, gradient, solution = dual(mdp, np.array(theta, dtype=np.float64), mu_expert,
+                                         start=last[0].values if last else None)
         last[:] = [solution]
         return value, gradient
 
@@ -170,7 +175,7 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
         solution = last[0]
     else:
         evaluations += 1
-        solution = soft_solve(mdp, theta)
+        solution = soft_solve(mdp, theta, start=last[0].values if last else None)
     error = float(np.linalg.norm(solution.mu - mu_expert))
     if float(np.abs(solution.mu - mu_expert).max()) <= tol:
         status = "matched"
