@@ -12,8 +12,9 @@ with the peers' interpreter and compares (docs/algorithm.md, section 9):
   ``imitation``'s ``MCEIRL`` (Adam) for ``--iterations`` steps, then irlx's L-BFGS-B fit to
   the feature error Adam reached, CPU seconds side by side (and to 1e-8);
 - **scale**: irlx's fit on 100 x 100 in a fresh interpreter, CPU seconds and peak memory;
-- **transfer** (irlx alone): ``learn --learner mce``'s warm start from the nearest stored
-  ``theta`` against fits from 0, on 10 soft experts of a 25 x 25 grid, side by side.
+- **transfer** (irlx alone): MCE's transfer (the warm start from the nearest stored ``theta``
+  and the soft epsilon-better tests), the warm start alone, and fits from 0, on 10 soft experts
+  of a 25 x 25 grid, side by side.
 
 ``imitation``'s ``MCEIRL._train_step`` takes its occupancy under the *undiscounted* soft policy
 (``mce_occupancy_measures`` calls ``mce_partition_fh`` without the discount) while ``train()``
@@ -121,8 +122,9 @@ def speed(python: str, size: int = 25, iterations: int = 60, lr: float = 1e-2, r
     }
 
 
-def transfer(size: int = 25, strategies: int = 10) -> dict[str, Any]:
-    """10 soft experts (``||theta||_1 = 5``, random directions, exact ``mu_E``) with and without the warm start."""
+def transfer(size: int = 25, strategies: int = 10, epsilon: float = 0.1) -> dict[str, Any]:
+    """10 soft experts (``||theta||_1 = 5``, random directions, exact ``mu_E``): the transfer (warm start and the
+    soft epsilon-better tests at ``epsilon``), the warm start alone, and fits from 0, side by side."""
     from irlx.learners.soft import learn_soft
     from irlx.library import Expert, Library, StrategyKey
     from irlx.streams import EXPERTS, stream
@@ -133,17 +135,19 @@ def transfer(size: int = 25, strategies: int = 10) -> dict[str, Any]:
     for index in range(strategies):
         w = rng.uniform(-1.0, 1.0, size=mdp.n_features)
         experts.append(Expert(StrategyKey("bench", f"expert-{index}"), soft_solve(mdp, 5.0 * w / np.abs(w).sum()).mu))
-    rows = {}
-    for warm in (True, False):
+    rows: dict[str, Any] = {"epsilon": epsilon}
+    for name, warm, tested in (("transfer", True, epsilon), ("warm_start", True, None), ("cold", False, None)):
         began = time.process_time()
-        outcome = learn_soft(mdp, experts, Library.empty("bench", mdp), transfer=warm)
-        rows["transfer" if warm else "cold"] = {
+        outcome = learn_soft(mdp, experts, Library.empty("bench", mdp), transfer=warm, epsilon=tested)
+        rows[name] = {
             "cpu_seconds": time.process_time() - began,
             "evaluations": sum(r.evaluations for r in outcome.strategies),
             "iterations": sum(r.iterations for r in outcome.strategies),
-            "max_error_l2": max(r.strategy.error for r in outcome.strategies),
-            "matched": sum(r.strategy.status == "matched" for r in outcome.strategies)}
-    rows["cold_over_transfer_evaluations"] = rows["cold"]["evaluations"] / rows["transfer"]["evaluations"]
+            "stored": len(outcome.library.soft),
+            "max_error_l2": max(r.point.error for r in outcome.strategies),
+            "statuses": sorted(r.counters.status for r in outcome.strategies)}
+    for name in ("transfer", "warm_start"):
+        rows[f"cold_over_{name}_evaluations"] = rows["cold"]["evaluations"] / max(rows[name]["evaluations"], 1)
     return rows
 
 

@@ -20,6 +20,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from irlx.hull import epsilon_better_possible
 from irlx.model import MDP
 from irlx.planning import evaluate, optimal_policy, optimal_policy_above
 from tests.conftest import BruteForce, brute_force, dense_occupancy, dense_state_values, random_mdp, unit_l1
@@ -135,3 +136,52 @@ def test_duplicated_actions_tie_to_the_lowest_index_even_under_a_floor(seed: int
         for solution in (cold, kept):
             _assert_optimal(mdp, w, brute, scale, solution)
             assert not np.any(solution.policy == 2)
+
+
+@settings(max_examples=120, deadline=None)
+@given(models, st.floats(-2.0, 2.0))
+def test_the_searchs_upper_bound_is_never_below_the_optimum(params: dict, gap: float) -> None:
+    """``optimal_policy_above(..., upper=)`` reports a bound on ``max_pi w^T mu_pi`` whatever the floor."""
+    mdp, w, brute, scale, rng = _case(params)
+    for name, start in _starts(mdp, brute, rng).items():
+        proved: list[float] = []
+        optimal_policy_above(mdp, w, brute.best_value + gap * scale, start=start, upper=proved)
+        assert len(proved) == 1 and proved[0] >= brute.best_value - VALUE_TOL * scale, name
+
+
+def test_bounds_carried_to_other_weights_never_rule_out_an_epsilon_better_policy() -> None:
+    """Every search's bound is kept (UpperBounds) and used at later weights by epsilon_better_policy: each
+    carried bound is at least the brute-force optimum there, and no question it rules out has an epsilon-better
+    policy; the bounds rule some out (the test would pass vacuously otherwise)."""
+    from irlx.learners.working import UpperBounds, epsilon_better_policy
+    from irlx.projection import StrategyCounters
+    from tests.learners_reference import all_mus
+
+    ruled = 0
+    for seed in range(12):
+        mdp = random_mdp(seed, n_states=4, n_actions=3, n_features=3, gamma=0.9)
+        every = all_mus(mdp)
+        upper = 1.0 / (1.0 - mdp.gamma)
+        rng = np.random.default_rng(seed)
+        stored = [unit_l1(rng.uniform(-1.0, 1.0, size=3)) for _ in range(2)]
+        solutions = [optimal_policy(mdp, w) for w in stored]
+        mus, weights = np.array([s.mu for s in solutions]), np.array(stored)
+        bounds = UpperBounds()
+        w = unit_l1(rng.uniform(-1.0, 1.0, size=3))
+        for _ in range(40):  # a slowly moving weight, as MWAL's
+            w = unit_l1(w + rng.normal(scale=0.05, size=3))
+            if bounds.values:
+                assert bounds.best(w, upper) >= (every @ w).max() - 1e-9
+            epsilon = float(rng.choice([0.01, 0.1, 0.5]))
+            counters = StrategyCounters()
+            init, found = epsilon_better_policy(mdp, mus, weights, w, epsilon=epsilon,
+                                                start=lambda i, m=mdp, s=solutions: evaluate(m, s[i].policy),
+                                                counters=counters, bounds=bounds)
+            better = (every @ w).max() >= mus[init] @ w + epsilon
+            if counters.skipped_lp or counters.skipped_distance or counters.discarded:
+                assert found is None and not better
+            if counters.skipped_lp and epsilon_better_possible(w, mus[init], weights, mus, epsilon, upper):
+                ruled += 1  # ruled out by a carried bound where the stored rows alone could not
+            if found is not None:
+                assert better
+    assert ruled > 0

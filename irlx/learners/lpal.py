@@ -62,7 +62,7 @@ def column_generation(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_exper
         if transfer:
             _, found = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
                                              start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                             solver_tol=settings.solver_tol)
+                                             bounds=work.bounds, solver_tol=settings.solver_tol)
         else:
             found = optimal_policy(mdp, w_hat, tol=settings.solver_tol)
             counters.solves += 1

@@ -106,7 +106,7 @@ def _best_response(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: 
     elif transfer and len(work):
         init, found = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
                                             start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                            solver_tol=settings.solver_tol)
+                                            bounds=work.bounds, solver_tol=settings.solver_tol)
         if found is None:
             return init
         counters.policies_added += 1

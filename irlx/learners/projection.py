@@ -41,7 +41,7 @@ def with_transfer(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: n
         counters.iterations += 1
         init, solution = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
                                                start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                               solver_tol=solver_tol)
+                                               bounds=work.bounds, solver_tol=solver_tol)
         mu_new = work.mu[init]
         if solution is not None:
             work.add(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, epsilon), solution.evaluation())

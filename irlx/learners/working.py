@@ -21,6 +21,45 @@ from irlx.model import MDP
 from irlx.planning import Evaluation, Solution, evaluate, optimal_policy_above
 from irlx.projection import NewPolicy, StrategyCounters
 
+#: Rounding allowance on a searched upper bound, times the value scale ``1 / (1 - gamma)``.
+BOUND_MARGIN = 1e-9
+#: The searched bounds the LP test takes as rows beside the stored policies': those nearest the weight asked.
+LP_BOUNDS = 10
+
+
+class UpperBounds:
+    """Certified upper bounds ``max_pi w_j^T mu_pi <= u_j`` that earlier searches proved, for unit-L1 ``w_j``.
+
+    Every Lemma 1 search yields one (its Bellman bound when it stops early, else the optimum's
+    value). They hold for every policy of the model, so any later question may use them: with
+    ``mu`` in ``[0, upper]^k``, ``w^T mu <= u_j + upper sum_i max(0, w_i - w_ji)`` (docs/algorithm.md, section 4).
+    """
+
+    def __init__(self) -> None:
+        self.weights: list[np.ndarray] = []
+        self.values: list[float] = []
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def add(self, w: np.ndarray, value: float) -> None:
+        self.weights.append(np.asarray(w, dtype=np.float64))
+        self.values.append(float(value))
+
+    def at(self, w_hat: np.ndarray, upper: float) -> np.ndarray:
+        """Each bound carried to ``w_hat``: ``u_j + upper sum_i max(0, w_hat_i - w_ji)`` (plus the margin)."""
+        gaps = np.clip(w_hat[None, :] - np.asarray(self.weights).reshape(-1, w_hat.shape[0]), 0.0, None).sum(axis=1)
+        return np.asarray(self.values) + upper * (gaps + BOUND_MARGIN)
+
+    def best(self, w_hat: np.ndarray, upper: float) -> float:
+        """The least bound they give on ``max_pi w_hat^T mu_pi`` (infinite when there are none)."""
+        return float(np.min(self.at(w_hat, upper))) if self.values else float("inf")
+
+    def nearest(self, w_hat: np.ndarray, upper: float, count: int) -> np.ndarray:
+        """The indices of the ``count`` bounds that carry to the least at ``w_hat``."""
+        carried = self.at(w_hat, upper)
+        return np.argsort(carried, kind="stable")[:count]
+
 
 class WorkingLibrary:
     """The library being grown during one run: arrays appended in place, evaluations cached.
@@ -36,6 +75,7 @@ class WorkingLibrary:
         self.mu = list(library.mu)
         self.new: list[NewPolicy] = []
         self.evaluations: dict[int, Evaluation] = {}
+        self.bounds = UpperBounds()
 
     def __len__(self) -> int:
         return len(self.policies)
@@ -93,6 +133,7 @@ def epsilon_better_policy(
     start: Callable[[int], Evaluation],
     counters: StrategyCounters,
     solver_tol: float = 1e-8,
+    bounds: UpperBounds | None = None,
 ) -> tuple[int, Solution | None]:
     """Steps 2a and 2b of Algorithm 1 for one unit-L1 weight: ``pi_init`` and, if one exists, a better policy.
 
@@ -104,21 +145,35 @@ def epsilon_better_policy(
     test ended the search, the solve, the certified bounds of the ``mu`` compared, and a discard.
     Whatever the answer, the policy returned (the new one, else ``pi_init``) is within
     ``epsilon`` of optimal at ``w_hat``: the guarantee MWAL and LPAL build on (section 9).
+    With ``bounds`` (the upper bounds earlier searches proved) the LP test also has their rows
+    ``w_j^T mu <= u_j``, after the one-row check :meth:`UpperBounds.best`; the search's own bound joins them.
     """
     upper = 1.0 / (1.0 - mdp.gamma)
     radius = epsilon * (1.0 - mdp.gamma) / np.sqrt(mdp.n_features)  # eq. (10)
     init = int(np.argmax(mus @ w_hat))
+    floor = float(w_hat @ mus[init]) + epsilon
     if np.min(np.linalg.norm(weights - w_hat, axis=1)) < radius:
         counters.skipped_distance += 1
         return init, None
-    if not epsilon_better_possible(w_hat, mus[init], weights, mus, epsilon, upper):
+    if bounds is not None and bounds.best(w_hat, upper) < floor:
+        counters.skipped_lp += 1
+        return init, None
+    rows_w, rows_mu, slack = weights, mus, None
+    if bounds is not None and len(bounds):  # the nearest bounds' rows as stored rows: mu_j = 0, slack u_j
+        near = bounds.nearest(w_hat, upper, LP_BOUNDS)
+        rows_w = np.vstack([weights, np.asarray(bounds.weights)[near]])
+        rows_mu = np.vstack([mus, np.zeros((len(near), mus.shape[1]))])
+        slack = np.concatenate([np.zeros(len(mus)), np.asarray(bounds.values)[near] + BOUND_MARGIN * upper])
+    if not epsilon_better_possible(w_hat, mus[init], rows_w, rows_mu, epsilon, upper, slack=slack):
         counters.skipped_lp += 1
         return init, None
     # Lemma 1 (eq. 4): keep the optimal policy only if epsilon-better than pi_init; the solver
     # stops early, with None, once its upper bound proves that no policy can be
-    floor = float(w_hat @ mus[init]) + epsilon
     start_evaluation = start(init)
-    solution = optimal_policy_above(mdp, w_hat, floor, start=start_evaluation, tol=solver_tol)
+    proved: list[float] = []
+    solution = optimal_policy_above(mdp, w_hat, floor, start=start_evaluation, tol=solver_tol, upper=proved)
+    if bounds is not None:
+        bounds.add(w_hat, proved[0])
     counters.solves += 1
     counters.certified(start_evaluation.mu_bound)
     if solution is not None:

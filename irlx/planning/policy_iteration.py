@@ -131,6 +131,7 @@ def optimal_policy_above(
     tol: float = 1e-8,
     mu_tol: float | None = None,
     max_iterations: int = 10_000,
+    upper: list[float] | None = None,
 ) -> Solution | None:
     """:func:`optimal_policy` if its value reaches ``floor``, else None: Lemma 1's decision.
 
@@ -141,10 +142,13 @@ def optimal_policy_above(
     evaluation. A search that ends at the exact optimum first (a start already optimal, or a
     floor within the tolerance of ``V*``) answers from that optimum's exact value. This
     decides Lemma 1 (eq. 4) for ``floor = V_init + epsilon``, at the cost of a few sweeps
-    when the answer is "discard".
+    when the answer is "discard". ``upper``, if given, receives a certified upper bound on
+    ``max_pi w^T mu_pi`` (the optimum's value): the backup's bound at an early stop, else the optimum's.
     """
-    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=model_mu_tol(mdp, mu_tol),
-                       floor=float(floor)).run(max_iterations)
+    search = _Search(mdp, w, start=start, tol=tol, mu_tol=model_mu_tol(mdp, mu_tol), floor=float(floor))
+    solution = search.run(max_iterations)
+    if upper is not None:
+        upper.append(search.bound if solution is None else solution.value)
     return None if solution is None or solution.value < floor else solution
 
 
@@ -264,7 +268,8 @@ class _Search:
 
     def below_floor(self, best: np.ndarray, residual: float) -> bool:
         """Whether the upper bound ``alpha^T (T V) + gamma / (1 - gamma) residual`` is below the floor."""
-        return self.floor is not None and self.mdp.alpha @ best + self.lookahead * residual < self.floor
+        self.bound = float(self.mdp.alpha @ best + self.lookahead * residual)
+        return self.floor is not None and self.bound < self.floor
 
     def settled(self, policy: np.ndarray, best: np.ndarray) -> bool:
         """Whether the greedy policy repeats, so that the exact test is worth its LU.
