@@ -3,7 +3,7 @@
 The fast preset is run once through the CLI; its records are checked against what they
 must hold (one per learner, setting, repetition; the projection's the same as a file
 without ``learners``; each regret its closed form from the stored weight and feature
-expectations, never below 0 as the expert is optimal for its weight), and the report's
+expectations, bounded below by what a soft expert may leave), and the report's
 rows against a recomputation from the records (numpy for the spreads, scipy's paired t
 test for the intervals).
 """
@@ -217,3 +217,45 @@ def test_mwal_is_not_given_a_hull_step_in_the_shipped_files() -> None:
             assert settings.repetitions >= (2 if fast else 5)
             assert not any(s.endswith("-hull") for s in settings.settings)
             assert math.prod((len(settings.learners), len(settings.settings))) == len(units(settings)[0].settings)
+
+
+FROZENLAKE = EXPERIMENTS / "learners-frozenlake.toml"
+
+
+def test_a_gymnasium_experiments_model_is_the_one_mdp_create_gymnasium_stores(tmp_path: Path) -> None:
+    """learners-frozenlake.toml: the unit's model has the fingerprint of the stored model its provenance command
+    builds, and each soft expert's exact mu is its policy's, by a dense solve of the occupancy."""
+    from irlx.experiments.unit import model_command, unit_inputs
+    from irlx.store import Store
+
+    settings = load_experiment(FROZENLAKE, fast=True)
+    assert settings.environment == "gymnasium" and settings.learners == ALL and settings.experts.temperature > 0
+    inputs = unit_inputs(settings, units(settings)[0])
+    mdp = inputs.built.mdp
+    command = model_command(settings, mdp.params.get("seed")).split()
+    assert command[:4] == ["irlx", "mdp", "create", "gymnasium"]
+    store = tmp_path / "store"
+    result = CliRunner().invoke(app, ["mdp", "create", "gymnasium", "lake", *command[5:], "--store", str(store)])
+    assert result.exit_code == 0, result.output
+    assert Store(store).load_model("lake").fingerprint == mdp.fingerprint
+    P = mdp.transitions.toarray().reshape(mdp.n_actions, mdp.n_states, mdp.n_states)
+    for expert in inputs.experts:
+        policy = expert.policy  # (N, M) soft
+        np.testing.assert_allclose(policy.sum(axis=1), 1.0, atol=1e-12)
+        P_pi = np.einsum("sa,ast->st", policy, P)
+        d = np.linalg.solve(np.eye(mdp.n_states) - mdp.gamma * P_pi.T, mdp.alpha)
+        np.testing.assert_allclose(expert.mu, mdp.features.T @ d, atol=1e-9)
+
+
+@pytest.mark.parametrize(("old", "new", "fragment"), [
+    ('env = "FrozenLake8x8-v1"', 'env = "NoSuchLake-v0"', "cannot make Gymnasium env 'NoSuchLake-v0'"),
+    ('env = "FrozenLake8x8-v1"', 'env = "FrozenLake8x8-v1"\nenv_kwargs = "[1]"', "must be a JSON object"),
+])
+def test_a_bad_gymnasium_model_exits_2_with_one_line(tmp_path: Path, old: str, new: str, fragment: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(FROZENLAKE.read_text(encoding="utf-8").replace(old, new), encoding="utf-8")
+    result = CliRunner().invoke(app, ["experiment", "run", str(path), "--fast", "--results", str(tmp_path / "r")])
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.toml" in lines[0] and fragment in lines[0], result.stderr
+    assert not (tmp_path / "r").exists()
