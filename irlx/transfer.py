@@ -1,11 +1,11 @@
 """Learning many strategies with transfer: Algorithm 1 of the paper (docs/algorithm.md, sections 4 and 9).
 
 :func:`learn_strategies` runs one learner of :mod:`irlx.learners` (the projection of
-Algorithm 1 by default, MWAL or LPAL) over a list of strategies, each with the paper's
-transfer (the library's hull warm start and its epsilon-better tests: eq. 10, eq. 11 and
-Lemma 1 after a solve warm-started from ``pi_init``, eq. 3) or as the no-transfer baseline,
-and returns the grown library with a report, each strategy matched in its learner's norm;
-it never touches the disk.
+Algorithm 1 by default, MWAL, LPAL, or MCE through :mod:`irlx.learners.soft`) over a list
+of strategies, each with the paper's transfer (the library's hull warm start and its
+epsilon-better tests: eq. 10, eq. 11 and Lemma 1 after a solve warm-started from
+``pi_init``, eq. 3) or as the no-transfer baseline, and returns the grown library with a
+report, each strategy matched in its learner's norm; it never touches the disk.
 """
 
 from __future__ import annotations

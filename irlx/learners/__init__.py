@@ -7,7 +7,8 @@ learner stores the same thing, a deterministic policy optimal for its unit-L1 we
 its certified ``mu``, so every learner's policies share one library. (``mce`` holds maximum
 causal entropy IRL's solver and soft tests, and ``soft`` runs it per strategy as ``learn
 --learner mce``, storing each stochastic answer as the library's soft kind; it is not behind
-this protocol, which stores deterministic policies.)
+this protocol, which stores deterministic policies: ``irlx.transfer.learn_strategies`` runs it
+by name, ``mce``.)
 """
 
 from __future__ import annotations
