@@ -253,7 +253,7 @@ def learn_stored(store: Store, mdp_name: str, experts_of: Callable[[MDP], list[E
         store.check_writable(store.library_path(mdp_name, library))
         snapshot = store.load_or_empty_library(mdp_name, mdp, library)
         outcome = learn_soft(mdp, experts, snapshot, transfer=transfer, tol=tol, cap=cap, max_iter=max_iter)
-        fitted = tuple(result.strategy for result in outcome.strategies)
+        fitted = tuple(r.strategy for r in outcome.strategies if r.stored and r.strategy is not None)
         final = store.update_library(mdp_name, mdp, library, lambda current: current.with_soft(fitted))
     return replace(outcome, library=final, mdp_name=mdp_name)
 
