@@ -259,3 +259,18 @@ def test_a_bad_gymnasium_model_exits_2_with_one_line(tmp_path: Path, old: str, n
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.toml" in lines[0] and fragment in lines[0], result.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_deterministic_experts_hash_as_before_the_temperature_key(tmp_path: Path) -> None:
+    """``[experts] temperature = 0`` is the experts every grid file had before the key: its records stay valid
+    (the same config hash as the file without the key), and a soft temperature makes them stale."""
+    text = (EXPERIMENTS / "gridworld.toml").read_text(encoding="utf-8")
+    assert "[experts]\n" in text and "temperature" not in text
+    hashes = {}
+    for name, extra in (("none", ""), ("zero", "temperature = 0.0\n"), ("soft", "temperature = 0.2\n")):
+        path = tmp_path / f"{name}.toml"
+        path.write_text(text.replace("[experts]\n", "[experts]\n" + extra), encoding="utf-8")
+        settings = load_experiment(path)
+        assert settings.experts.temperature == (0.2 if name == "soft" else 0.0)
+        hashes[name] = settings.config_hash()
+    assert hashes["none"] == hashes["zero"] != hashes["soft"]

@@ -120,6 +120,8 @@ class ExperimentSettings:
         relevant["demos"].pop("counts")
         if not hasattr(self.model, "seed"):
             relevant["model_seeds"] = MODEL_SEEDS  # records of models seeded the earlier way are stale
+        if relevant["experts"].get("temperature") == 0.0:  # deterministic experts, as before the key existed
+            relevant["experts"].pop("temperature")
         carried = dict(self.files)
         relevant["inputs"] = {
             path.name: hashlib.sha256(carried[str(path)].encode("utf-8") if str(path) in carried
