@@ -10,6 +10,7 @@ test for the intervals).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -274,3 +275,11 @@ def test_deterministic_experts_hash_as_before_the_temperature_key(tmp_path: Path
         assert settings.experts.temperature == (0.2 if name == "soft" else 0.0)
         hashes[name] = settings.config_hash()
     assert hashes["none"] == hashes["zero"] != hashes["soft"]
+
+    @dataclasses.dataclass(frozen=True)
+    class ExpertsBeforeTheKey:  # the grid world's [experts] table as it was: its count alone
+        count: int
+
+    plain = load_experiment(tmp_path / "none.toml")
+    before = dataclasses.replace(plain, experts=ExpertsBeforeTheKey(plain.experts.count))
+    assert before.config_hash() == hashes["none"]
