@@ -101,7 +101,7 @@ class MDP:
         h.update(json.dumps([list(P.shape), list(self.features.shape)]).encode())
         for array in (P.indptr.astype(np.int64, copy=False), P.indices.astype(np.int64, copy=False), P.data,
                       self.features, self.alpha):
-            h.update(memoryview(np.ascontiguousarray(array)))  # its C-order bytes, as tobytes(), without a copy
+            h.update(np.ascontiguousarray(array).data)  # its C-order bytes, as tobytes(), without a copy
         h.update(np.float64(self.gamma).tobytes())
         return h.hexdigest()[:16]
 

@@ -115,7 +115,7 @@ def projection_loop(mu_bar: np.ndarray, mu_expert: np.ndarray, step: Step, count
         counters.iterations += 1
         moved = step(w_hat, iteration, mu_bar)
         w_new = next_weight(moved, w, mu_expert, counters, key, iteration, progress)
-        if w_new is None:
+        if w_new is None or moved is None:  # stalled (a None move gives no new weight)
             return
         mu_bar, w = moved, w_new
     if np.linalg.norm(w) <= tol:

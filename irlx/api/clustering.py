@@ -57,7 +57,7 @@ class ClusteredSet:
     criterion: dict[int, float] | None = None
     source_agreement: float | None = None
 
-    def as_json(self) -> dict[str, object]:
+    def as_json(self) -> dict[str, Any]:
         """The outcome as ``demo cluster --json`` prints it (docs/clustering.md)."""
         counts = np.bincount(self.demos.strategy, minlength=len(self.demos.labels))
         fit = self.clustering

@@ -210,6 +210,9 @@ class _ClusterProgress(_LearnProgress):
         self.task: Any = None
         self.current: tuple[int, int] | None = None
 
+    def __enter__(self) -> _ClusterProgress | None:
+        return self if super().__enter__() is not None else None
+
     def __call__(self, strategies: int, restart: int, iteration: int, log_likelihood: float) -> None:  # type: ignore[override]
         if self.current != (strategies, restart):
             if self.task is not None:

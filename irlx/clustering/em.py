@@ -495,9 +495,9 @@ def _fit_cluster(candidates: Candidates, responsibility: np.ndarray, kept: Clust
             policy_id = stored if stored is not None else candidates.adopt(solution, w_hat, origin=origin)
             best = (policy_id, scaled, value)
         return best[0], best[1]
-    w_hat = normalise(best[1])
-    if w_hat is not None:
-        drawn = candidates.policy_for(w_hat, epsilon=settings.epsilon, transfer=settings.transfer, origin=origin)
+    direction = normalise(best[1])
+    if direction is not None:
+        drawn = candidates.policy_for(direction, epsilon=settings.epsilon, transfer=settings.transfer, origin=origin)
         if drawn != best[0]:
             consider(drawn, best[1])
     return best[0], best[1]

@@ -118,9 +118,9 @@ def check_random_experts(experts: GridExperts, where: str) -> None:
 
 
 class GridWorld:
-    name = "gridworld"
-    model_settings = GridModel
-    expert_settings = GridExperts
+    name: ClassVar[str] = "gridworld"
+    model_settings: ClassVar[type] = GridModel
+    expert_settings: ClassVar[type] = GridExperts
 
     def check(self, model: GridModel, experts: GridExperts, base_dir: Path, where: str) -> None:
         if model.size < 1 or model.features < 1:
@@ -166,9 +166,9 @@ class GolfExperts:
 
 
 class MiniGolf:
-    name = "minigolf"
-    model_settings = GolfModel
-    expert_settings = GolfExperts
+    name: ClassVar[str] = "minigolf"
+    model_settings: ClassVar[type] = GolfModel
+    expert_settings: ClassVar[type] = GolfExperts
 
     def check(self, model: GolfModel, experts: GolfExperts, base_dir: Path, where: str) -> None:
         if not model.field:
@@ -233,9 +233,9 @@ class Gymnasium:
     """Any Gymnasium env with toy-text dynamics (``unwrapped.P``), as ``irlx mdp create gymnasium`` builds it;
     random experts as the grid world's."""
 
-    name = "gymnasium"
-    model_settings = GymModel
-    expert_settings = GridExperts
+    name: ClassVar[str] = "gymnasium"
+    model_settings: ClassVar[type] = GymModel
+    expert_settings: ClassVar[type] = GridExperts
 
     def check(self, model: GymModel, experts: GridExperts, base_dir: Path, where: str) -> None:
         from irlx.envs.from_gymnasium import parse_env_kwargs

@@ -83,7 +83,10 @@ def model_command(settings: ExperimentSettings, seed: Any) -> str:
 
 def seed_record(sequence: np.random.SeedSequence) -> dict[str, Any]:
     """A seed sequence as JSON: ``np.random.SeedSequence(entropy, spawn_key=tuple(spawn_key))`` rebuilds it."""
-    return {"entropy": int(sequence.entropy), "spawn_key": [int(k) for k in sequence.spawn_key]}
+    entropy = sequence.entropy
+    if not isinstance(entropy, int):  # irlx.streams draws every sequence from one integer seed
+        raise TypeError(f"a seed sequence of one integer's entropy is recorded, got {entropy!r}")
+    return {"entropy": entropy, "spawn_key": [int(k) for k in sequence.spawn_key]}
 
 
 def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
@@ -121,11 +124,8 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     test = []
     for i in range(count):
         mixture = streams.generator(weight_seeds[i]).dirichlet(np.ones(n))
-        sample = sample_mixture if policies.ndim == 2 else _sample_soft_mixture
-        trajectories = sample(mdp, policies, mixture, m, length, streams.generator(test_seeds[i]))
-        held = sample(mdp, policies, mixture, m, length, streams.generator(held_seeds[i]))
-        if policies.ndim == 2:
-            trajectories, held = trajectories[0], held[0]
+        trajectories = _sample_any_mixture(mdp, policies, mixture, m, length, streams.generator(test_seeds[i]))
+        held = _sample_any_mixture(mdp, policies, mixture, m, length, streams.generator(held_seeds[i]))
         test.append(Strategy(f"mixture-{i}", mixture, mixture @ mus, trajectories,
                              empirical_feature_expectations(mdp, trajectories), noise(n + i, mixture, mixture @ mus),
                              held, empirical_feature_expectations(mdp, held)))
@@ -139,6 +139,14 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
         "held_out": [seed_record(s) for s in held_seeds],
     }
     return UnitInputs(built, experts, policies, train, test, provenance)
+
+
+def _sample_any_mixture(mdp: Any, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
+                        rng: np.random.Generator) -> np.ndarray:
+    """Episodes of a mixture of deterministic ``(p, N)`` or soft ``(p, N, M)`` experts' policies."""
+    if policies.ndim == 2:
+        return sample_mixture(mdp, policies, mixture, episodes, length, rng)[0]
+    return _sample_soft_mixture(mdp, policies, mixture, episodes, length, rng)
 
 
 def _sample_soft_mixture(mdp: Any, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
@@ -218,7 +226,7 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
                               draws=evaluation.rollout_noise_draws,
                               rng=streams.stream(unit_root, streams.ROLLOUT_NOISE, key, phase, index))
 
-    counters = [r.counters for r in result.strategies]
+    counters = [c for r in result.strategies if (c := r.counters) is not None]  # every learned strategy has them
     record: dict[str, Any] = {
         "version": RECORD_VERSION,
         "experiment": settings.name,
