@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ import scipy.sparse as sp
 from irlx.errors import SolverError
 from irlx.model import MDP
 from irlx.planning import certified, evaluate, optimal_policy, optimal_policy_above
-from irlx.planning.certified import PolicySystems
+from irlx.planning.certified import PolicySystems, use_krylov
 from tests.conftest import brute_force, dense_occupancy, dense_state_values, random_mdp, unit_l1
 
 TOLERANCES = (1e-6, 1e-10)
@@ -35,36 +36,46 @@ def _assert_within_bound(mdp: MDP, result, tol: float) -> None:
 ROUTES = {"krylov": ("krylov",), "lu": ("lu",), "sweeps": ("sweeps",), "krylov-large": ("krylov", "sweeps")}
 
 
+@dataclass(frozen=True)
+class Route:
+    """The routes a test's models certify by; :meth:`on` applies the setting to a model made in the test."""
+
+    methods: tuple[str, ...]
+    krylov: bool
+
+    def on(self, mdp: MDP) -> MDP:
+        use_krylov(mdp, self.krylov)
+        return mdp
+
+
 @pytest.fixture(params=list(ROUTES))
-def route(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> tuple[str, ...]:
+def route(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Route:
     """Run a test on small models as they are (BiCGSTAB, then the LU), with the LU only, and as if they were large
     (no LU before the iterative routes fail: certified sweeps alone, or BiCGSTAB then sweeps)."""
     if request.param in ("sweeps", "krylov-large"):
         monkeypatch.setattr(certified, "DIRECT_MAX_STATES", 0)
-    if request.param in ("sweeps", "lu"):
-        monkeypatch.setattr(certified, "KRYLOV", False)
-    return ROUTES[request.param]
+    return Route(ROUTES[request.param], krylov=request.param not in ("sweeps", "lu"))
 
 
 @pytest.mark.parametrize("seed", range(16))
 @pytest.mark.parametrize("tol", TOLERANCES)
-def test_every_solve_is_within_its_bound_and_optimal(seed: int, tol: float, route: tuple[str, ...]) -> None:
-    mdp = random_mdp(seed, n_states=6, n_actions=3, gamma=[0.5, 0.9, 0.95, 0.99][seed % 4])
+def test_every_solve_is_within_its_bound_and_optimal(seed: int, tol: float, route: Route) -> None:
+    mdp = route.on(random_mdp(seed, n_states=6, n_actions=3, gamma=[0.5, 0.9, 0.95, 0.99][seed % 4]))
     w = unit_l1(np.random.default_rng(seed).uniform(-1.0, 1.0, mdp.n_features))
     solution = optimal_policy(mdp, w, mu_tol=tol)
     _assert_within_bound(mdp, solution, tol)
     brute = brute_force(mdp, w)
     assert solution.value == pytest.approx(brute.best_value, rel=max(tol, 1e-9) * 10)
     np.testing.assert_allclose(dense_state_values(mdp, solution.policy, w), brute.best_state_values, atol=1e-9)
-    if route == ("lu",) or mdp.gamma <= 0.95:  # at 0.99 the values' rounding allowance sends the search to the LU
-        assert solution.certificate.method in route
+    if route.methods == ("lu",) or mdp.gamma <= 0.95:  # at 0.99 the values' rounding allowance sends it to the LU
+        assert solution.certificate.method in route.methods
     evaluation = evaluate(mdp, np.random.default_rng(seed).integers(mdp.n_actions, size=mdp.n_states), mu_tol=tol)
     _assert_within_bound(mdp, evaluation, tol)
 
 
 @pytest.mark.parametrize("seed", range(8))
-def test_warm_starts_near_far_and_optimal(seed: int, route: tuple[str, ...]) -> None:
-    mdp = random_mdp(seed, n_states=30, n_actions=4, gamma=0.95, sparsity=0.8)
+def test_warm_starts_near_far_and_optimal(seed: int, route: Route) -> None:
+    mdp = route.on(random_mdp(seed, n_states=30, n_actions=4, gamma=0.95, sparsity=0.8))
     rng = np.random.default_rng(seed)
     w = unit_l1(rng.uniform(-1.0, 1.0, mdp.n_features))
     cold = optimal_policy(mdp, w)
@@ -84,11 +95,11 @@ def test_warm_starts_near_far_and_optimal(seed: int, route: tuple[str, ...]) -> 
 
 
 @pytest.mark.parametrize(("gamma", "tol"), [(0.999, 1e-10), (0.9999, 1e-9)])
-def test_gamma_near_one(gamma: float, tol: float, route: tuple[str, ...]) -> None:
+def test_gamma_near_one(gamma: float, tol: float, route: Route) -> None:
     # a nearly singular system: the sweeps would need too many steps and give way to the LU, still certified
     # (at 0.9999 the rounding of the residual itself, a 1e-10-sized allowance here, sets the floor of a bound)
     mdp, w = _near_one(gamma)
-    solution = optimal_policy(mdp, w, mu_tol=tol)
+    solution = optimal_policy(route.on(mdp), w, mu_tol=tol)
     _assert_within_bound(mdp, solution, tol)
     assert solution.value == pytest.approx(_near_one_best(gamma), rel=1e-8)
 

@@ -47,8 +47,6 @@ STALL_SWEEPS = 60
 DIRECT_MAX_STATES = 50_000
 #: Sweeps are tried only when at most this many are predicted (``log(tol / r0) / log(gamma)``).
 MAX_SWEEPS = 3000
-#: False switches BiCGSTAB off (a test comparing the routes; no user setting).
-KRYLOV = True
 #: BiCGSTAB's iterations at most where an LU is the next route (mini-golf certifies in 10-15; docs/planning.md).
 KRYLOV_ITERATIONS = 40
 #: Where an LU is the next route, BiCGSTAB stops an occupancy at this fraction of the accuracy mu asks (or ten
@@ -77,6 +75,14 @@ def use_mu_tol(mdp: MDP, mu_tol: float) -> None:
     if not (math.isfinite(mu_tol) and 0.0 < mu_tol < 1.0):
         raise ValueError(f"mu_tol must be a relative error between 0 and 1, got {mu_tol}")
     planning_cache(mdp).put("mu_tol", float(mu_tol))
+
+
+def use_krylov(mdp: MDP, on: bool) -> None:
+    """Whether ``mdp``'s certified solves may try BiCGSTAB (on unless switched off: a test comparing the routes).
+
+    A setting of the model's planning cache, like every other thing its solves keep.
+    """
+    planning_cache(mdp).put("krylov", bool(on))
 
 
 def model_mu_tol(mdp: MDP, mu_tol: float | None = None) -> float:
@@ -169,7 +175,7 @@ def krylov_worth_trying(mdp: MDP, system: str) -> bool:
     sweeps) BiCGSTAB has shown the model's spectrum does not suit it, and a policy whose
     occupancy needs its LU gets its values from that LU at the cost of one triangular solve.
     """
-    if not KRYLOV:
+    if not planning_cache(mdp).get("krylov", lambda: True):
         return False
     occupancy = krylov_record(mdp, "occupancy").worth_trying()
     return occupancy if system == "occupancy" else occupancy and krylov_record(mdp, "values").worth_trying()
