@@ -34,6 +34,9 @@ from irlx.planning.certified import MU_TOL, PolicySystems, sweeps_first
 from irlx.planning.evaluation import certified_mu
 from irlx.planning.krylov import bicgstab
 
+#: Alternating cold and warm solves timed per weight in :func:`warm_against_cold`, the fastest of each kept.
+PAIRS = 3
+
 
 def random_weight(rng: np.random.Generator, k: int) -> np.ndarray:
     """A weight uniform in [-1, 1]^k, L1-normalised (docs/algorithm.md, section 2)."""
@@ -173,10 +176,13 @@ def warm_against_cold(
     """Solves of ``w`` warm-started from the optimum of a nearby weight, against cold solves.
 
     Each repetition draws a fresh nearby weight; its optimal policy and exact evaluation
-    are prepared untimed (the learner has them from its library). Timed twice, alternating, the
-    faster of each kept: a cold solve and a warm solve from the :class:`Evaluation` (a free
-    start); once, a solve from the bare policy (which pays one exact evaluation first). The
-    ratio is the median over the weights of cold / warm, printed beside the least. Also timed:
+    are prepared untimed (the learner has them from its library). Timed ``PAIRS`` times, alternating,
+    the fastest of each kept: a cold solve and a warm solve from the :class:`Evaluation` (a free
+    start); once, a solve from the bare policy (which pays one exact evaluation first). These are
+    CPU times of the process (``time.process_time``: the solves are single-threaded), since on a
+    shared machine a wall time also counts the waits for a core, which alone moved single weights'
+    ratios from 1.3x to 0.7x. The ratio is the median over the weights of cold / warm, printed beside
+    the least. Also timed:
     the certified evaluation of the optimum alone (:func:`ending_evaluation`, by the route the
     model's solves take), which every solve ends with unless its start is already the optimum;
     ``cold / exact`` is therefore the most a start that is not the optimum can gain while ``mu``
@@ -188,18 +194,18 @@ def warm_against_cold(
     for _ in range(repeats):
         start = evaluate(mdp, optimal_policy(mdp, nearby_weight(w, rng, noise), tol=tol).policy)
         pair: dict[str, list[float]] = {"cold": [], "warm": []}
-        for _ in range(2):
-            began = time.perf_counter()
+        for _ in range(PAIRS):
+            began = time.process_time()
             c = optimal_policy(mdp, w, tol=tol)
-            pair["cold"].append(time.perf_counter() - began)
-            began = time.perf_counter()
+            pair["cold"].append(time.process_time() - began)
+            began = time.process_time()
             h = optimal_policy(mdp, w, tol=tol, start=start)
-            pair["warm"].append(time.perf_counter() - began)
+            pair["warm"].append(time.process_time() - began)
         cold.append(min(pair["cold"]))
         warm.append(min(pair["warm"]))
-        began = time.perf_counter()
+        began = time.process_time()
         p = optimal_policy(mdp, w, tol=tol, start=start.policy)
-        warm_policy.append(time.perf_counter() - began)
+        warm_policy.append(time.process_time() - began)
         seconds, route = ending_evaluation(mdp, w, c.policy, start)
         exact.append(seconds)
         routes.add(route)
@@ -243,12 +249,12 @@ def ending_evaluation(mdp: MDP, w: np.ndarray, policy: np.ndarray, start: Evalua
     """
     reward = mdp.features @ w
     noise = policy_iteration.NOISE_TOL * float(np.max(np.abs(reward))) / (1.0 - mdp.gamma)
-    began = time.perf_counter()
+    began = time.process_time()  # CPU time, as the solves it is held against (warm_against_cold)
     systems = PolicySystems(mdp, policy)
     _, values = systems.values(reward, policy_iteration.VALUE_TOL * noise, guess=start.state_mu @ w,
                                sweeps_first=sweeps_first(mdp))
     _, _, occupancy = certified_mu(mdp, systems, MU_TOL, guess=start.occupancy)
-    return time.perf_counter() - began, f"values-{values.method} + occupancy-{occupancy.method}"
+    return time.process_time() - began, f"values-{values.method} + occupancy-{occupancy.method}"
 
 
 #: The functions a solve's profile is split by, found in cProfile's table by their code objects.
