@@ -16,8 +16,9 @@ from typer.testing import CliRunner
 from irlx.cli import app
 from irlx.envs.gridworld import gridworld
 from irlx.planning import MU_TOL, evaluate, model_mu_tol, mu_rounding_floor, use_mu_tol
+from irlx.planning.certified import mu_rounding_floor_at_most
 from irlx.store import Store
-from tests.conftest import dense_policy_matrix
+from tests.conftest import dense_policy_matrix, random_mdp
 
 runner = CliRunner()
 NEAR_ONE = 0.99999  # double precision certifies mu to about 5e-10 here, above MU_TOL = 1e-10
@@ -80,6 +81,14 @@ def test_the_estimate_is_what_a_policy_meets_and_a_tolerance_is_per_model() -> N
     assert floor / 3 < evaluation.mu_bound <= 1e-8  # what the policy met is of the estimate's order
     other = gridworld(6, n_features=3, gamma=NEAR_ONE)
     assert model_mu_tol(mdp) == 1e-8 and model_mu_tol(other) == MU_TOL
+
+
+@pytest.mark.parametrize("gamma", [0.9, 0.999, NEAR_ONE])
+def test_the_screen_of_the_notice_bounds_the_floor(gamma: float) -> None:
+    # mdp create skips the union of the actions' patterns when the bound counting every stored entry is small
+    for mdp in (gridworld(6, n_features=3, gamma=gamma), random_mdp(3, n_states=20, n_actions=4, gamma=gamma)):
+        floor, bound = mu_rounding_floor(mdp), mu_rounding_floor_at_most(mdp)
+        assert floor <= bound <= mdp.n_actions * 1.01 * floor  # each column counted at most once per action
 
 
 def test_a_gamma_no_tolerance_serves_is_said_so(tmp_path: Path) -> None:

@@ -65,6 +65,8 @@ def test_model_round_trip(mdp: MDP, params: dict[str, object]) -> None:
         loaded = store.load_model("m")
         _assert_same_model(loaded, mdp)
         assert loaded.params == params and loaded.kind == "custom"
+        with h5py.File(store.model_path("m"), "r") as f:  # positions in 32 bits: a quarter less to write
+            assert f["transitions/indices"].dtype == np.int32 and f["transitions/indptr"].dtype == np.int32
         info = store.model_info("m")
         assert info["fingerprint"] == mdp.fingerprint
         assert (info["states"], info["actions"], info["features"]) == (mdp.n_states, mdp.n_actions, mdp.n_features)

@@ -99,9 +99,21 @@ def mu_rounding_floor(mdp: MDP) -> float:
     ``1 / (1 - gamma)``: about ``5e-10`` at gamma 0.99999 on the grid world, above the default
     ``MU_TOL``; a solve that cannot reach its tolerance says so with the policy's own figure.
     """
+    return _rounding_floor(mdp, int(np.max(np.bincount(union_pattern(mdp).indices, minlength=mdp.n_states),
+                                           initial=0)))
+
+
+def mu_rounding_floor_at_most(mdp: MDP) -> float:
+    """An upper bound of :func:`mu_rounding_floor` without the union of the actions' patterns: a stored entry
+    counts in its column once per action that reaches it, not once per state (a pass over the indices)."""
+    return _rounding_floor(mdp, int(np.max(np.bincount(mdp.transitions.indices, minlength=mdp.n_states),
+                                           initial=0)))
+
+
+def _rounding_floor(mdp: MDP, column: int) -> float:
+    """:func:`mu_rounding_floor` where at most ``column`` stored entries share a column of a policy's matrix."""
     gamma = mdp.gamma
-    n = mdp.n_states
-    width = int(np.max(np.bincount(union_pattern(mdp).indices, minlength=n), initial=0)) + 2
+    width = column + 2
     n_u = width * _EPS
     mass = 1.0 / (1.0 - gamma)
     absolute = n_u / (1.0 - n_u) * (1.0 + (1.0 + gamma) * mass) / (1.0 - gamma)

@@ -195,9 +195,9 @@ def read_model(r: Reader) -> MDP:
     rows = n_states * n_actions
     try:
         transitions = sp.csr_matrix(
-            (r.array(group, "data", (nnz,), "f").astype(np.float64),
-             r.array(group, "indices", (nnz,), "iu").astype(np.int64),
-             r.array(group, "indptr", (rows + 1,), "iu").astype(np.int64)), shape=(rows, n_states))
+            (r.array(group, "data", (nnz,), "f").astype(np.float64, copy=False),
+             _positions(r.array(group, "indices", (nnz,), "iu")),
+             _positions(r.array(group, "indptr", (rows + 1,), "iu"))), shape=(rows, n_states))
         transitions.check_format(full_check=True)
     except ValueError as exc:
         raise r.fail(f"transitions are not a valid CSR matrix ({exc})") from None
@@ -212,14 +212,23 @@ def read_model(r: Reader) -> MDP:
     return mdp
 
 
+def _positions(values: np.ndarray) -> np.ndarray:
+    """CSR positions as read, if signed 32 or 64 bits (scipy keeps 32, or narrows 64 where they fit), else 64."""
+    return values if values.dtype in (np.int32, np.int64) else values.astype(np.int64)
+
+
 def write_csr(f: h5py.Group, key: str, matrix: sp.csr_matrix) -> None:
     group = f.create_group(key)
     stamp(group, "csr_matrix")
     group.attrs["irlx_type"] = "csr_matrix"
     group.attrs["shape"] = np.array(matrix.shape, dtype=np.int64)
     group.create_dataset("data", data=matrix.data)
-    group.create_dataset("indices", data=matrix.indices)
-    group.create_dataset("indptr", data=matrix.indptr)
+    # 32-bit positions where they fit (the reader widens them): a quarter less to write and checksum, and HDF5
+    # converts through its own small buffer, so no narrowed copy of the arrays is made (a valid CSR's indices lie
+    # below its columns, its indptr at most its entries)
+    narrow = max(matrix.shape[1], matrix.nnz) <= np.iinfo(np.int32).max
+    group.create_dataset("indices", data=matrix.indices, dtype=np.int32 if narrow else matrix.indices.dtype)
+    group.create_dataset("indptr", data=matrix.indptr, dtype=np.int32 if narrow else matrix.indptr.dtype)
 
 
 # ---- demo sets ---------------------------------------------------------------------------
