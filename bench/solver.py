@@ -50,12 +50,13 @@ def nearby_weight(w: np.ndarray, rng: np.random.Generator, noise: float) -> np.n
     return near / np.abs(near).sum()
 
 
-def _median_seconds(run: Callable[[], Any], repeats: int) -> tuple[float, list[float], Any]:
+def _median_seconds(run: Callable[[], Any], repeats: int,
+                    clock: Callable[[], float] = time.perf_counter) -> tuple[float, list[float], Any]:
     times, result = [], None
     for _ in range(repeats):
-        began = time.perf_counter()
+        began = clock()
         result = run()
-        times.append(time.perf_counter() - began)
+        times.append(clock() - began)
     return statistics.median(times), times, result
 
 
@@ -85,15 +86,17 @@ def peer_value_iteration(mdp: MDP, w: np.ndarray, *, tol: float, runs: int) -> d
     """pymdptoolbox ``ValueIteration``: constructor once, then ``run`` ``runs`` times from V = 0.
 
     The peer's runs alternate with irlx cold solves of the same reward, so both medians
-    see the same machine state (other load drifts over the minute the constructor takes).
+    see the same machine state (other load drifts over the minute the constructor takes), and
+    both are timed in process CPU (both are single-threaded): on a shared machine a wall time
+    also counts the waits for a core.
     """
     from mdptoolbox.mdp import ValueIteration
 
     transitions = [sp.csr_matrix(mdp.action_matrix(a)) for a in range(mdp.n_actions)]
     reward = np.asarray(mdp.features @ w)
-    began = time.perf_counter()
+    began = time.process_time()
     peer = ValueIteration(transitions, reward, mdp.gamma, epsilon=tol)
-    constructor = time.perf_counter() - began
+    constructor = time.process_time() - began
 
     def run() -> tuple[np.ndarray, int]:
         peer.V = np.zeros(mdp.n_states)  # run() leaves V as a tuple: restart from its own initial value
@@ -104,8 +107,8 @@ def peer_value_iteration(mdp: MDP, w: np.ndarray, *, tol: float, runs: int) -> d
     ours = _cold_solve(mdp, w, tol)
     peer_times, irlx_times = [], []
     for _ in range(runs):
-        irlx_times.append(_median_seconds(ours, 1)[0])
-        seconds, _, (policy, iterations) = _median_seconds(run, 1)
+        irlx_times.append(_median_seconds(ours, 1, time.process_time)[0])
+        seconds, _, (policy, iterations) = _median_seconds(run, 1, time.process_time)
         peer_times.append(seconds)
     return {
         "constructor_seconds": constructor,
