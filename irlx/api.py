@@ -156,7 +156,8 @@ def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, libr
            progress: Progress | None, learner: str) -> LearnOutcome:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     result = learn_strategies(mdp, experts, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
-                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner)
+                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner,
+                              mu_tol=store.mu_tol)
     added = result.library.tail(len(snapshot))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
 
@@ -384,12 +385,13 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
         with announce(f"solving {candidates} candidate experts (more while a hole has none) and playing each"):
             minimum = {"min_sinks": min_sinks, "min_share": min_share, "max_candidates": max_candidates}
             demo_set = generate_hole_demos(model, candidates=candidates, demos=demos, length=length, seed=seed,
+                                           mu_tol=store.mu_tol,
                                            **{key: value for key, value in minimum.items() if value is not None})
     else:
         length = 125 if length is None else length
         with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):
             demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed,
-                                      temperature=temperature)
+                                      temperature=temperature, mu_tol=store.mu_tol)
     store.save_demos(name, demo_set, mdp_name=mdp_name, overwrite=force)
     return demo_set
 
@@ -463,7 +465,7 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
         raise UsageError(f"--tol must be positive, got {tol}")
     w = np.asarray(weights, dtype=np.float64)
     scale = check_weights(w, model.gamma) if w.shape == (model.n_features,) else 1.0
-    solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol)
+    solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol, mu_tol=store.mu_tol)
     if scale > 0:
         solution = replace(solution, value=float(w @ solution.mu))
     if out is not None:

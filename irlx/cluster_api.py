@@ -88,10 +88,12 @@ def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name
     criterion = None
     began = time.perf_counter()
     if strategies == "auto":
-        choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies, **settings)
+        choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies,
+                                   mu_tol=store.mu_tol, **settings)
         fit, criterion = choice.chosen, choice.criterion
     else:
-        fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies), **settings)
+        fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies),
+                                     mu_tol=store.mu_tol, **settings)
     fit = replace(fit, seconds=time.perf_counter() - began)  # EM's time in all: under auto, every K's fits
     added = fit.library.tail(len(snapshot))
     first = len(snapshot)

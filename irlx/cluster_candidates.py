@@ -64,8 +64,9 @@ class Candidates:
     library is one product with the responsibilities.
     """
 
-    def __init__(self, mdp: MDP, trajectories: np.ndarray, library: Library, source: str | None) -> None:
-        self.mdp, self.source, self.counters = mdp, source, EMCounters()
+    def __init__(self, mdp: MDP, trajectories: np.ndarray, library: Library, source: str | None,
+                 mu_tol: float | None = None) -> None:
+        self.mdp, self.source, self.counters, self.mu_tol = mdp, source, EMCounters(), mu_tol
         self.steps = steps = observed_steps(mdp, trajectories)
         self.library = library.tail(len(library))
         self.state_mu: list[np.ndarray] = []
@@ -87,7 +88,7 @@ class Candidates:
             if state_mu is not None and i == len(library) - 1:
                 psi = state_mu
             else:
-                psi = evaluate(self.mdp, library.policies[i]).state_mu
+                psi = evaluate(self.mdp, library.policies[i], mu_tol=self.mu_tol).state_mu
                 self.counters.evaluations += 1
             self.state_mu.append(psi)
             self.ids.setdefault(library.policies[i].tobytes(), i)
@@ -169,7 +170,7 @@ class Candidates:
             w_hat = normalise(scaled)
             if w_hat is None:
                 break
-            solution = optimal_policy(self.mdp, w_hat, start=current if transfer else None)
+            solution = optimal_policy(self.mdp, w_hat, start=current if transfer else None, mu_tol=self.mu_tol)
             self.counters.solves += 1
             stored = None if transfer else self.add(solution.policy, w_hat, solution.mu, solution.state_mu,
                                                     origin=origin, epsilon=float("nan"))
@@ -208,12 +209,13 @@ class Candidates:
         if transfer:
             found = StrategyCounters()
             init, solution = epsilon_better_policy(self.mdp, self.library.mu, self.library.weights, w_hat,
-                                                   epsilon=epsilon, start=self.evaluation, counters=found)
+                                                   epsilon=epsilon, start=self.evaluation, counters=found,
+                                                   mu_tol=self.mu_tol)
             add_counts(self.counters, found)
             if solution is None:
                 return init
         else:
-            solution = optimal_policy(self.mdp, w_hat)
+            solution = optimal_policy(self.mdp, w_hat, mu_tol=self.mu_tol)
             self.counters.solves += 1
         return self.add(solution.policy, w_hat, solution.mu, solution.state_mu, origin=origin,
                         epsilon=epsilon if transfer else float("nan"))

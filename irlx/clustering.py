@@ -181,6 +181,7 @@ def cluster_demonstrations(
     seed: Seed = 0,
     source: str | None = None,
     progress: ClusterProgress | None = None,
+    mu_tol: float | None = None,
 ) -> Clustering:
     """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``restarts`` kept.
 
@@ -193,7 +194,8 @@ def cluster_demonstrations(
     comes from a cold solve and is stored (the no-transfer baseline, docs/algorithm.md section 3).
     The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
-    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, restarts, max_iter, tol, source)
+    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, restarts, max_iter, tol, source,
+                                mu_tol)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
     return _fit(candidates, sums, strategies, restarts, settings, root(seed, strategies))
 
@@ -212,6 +214,7 @@ def choose_strategies(
     seed: Seed = 0,
     source: str | None = None,
     progress: ClusterProgress | None = None,
+    mu_tol: float | None = None,
 ) -> StrategyChoice:
     """Cluster for every ``K`` from 1 to ``min(max_strategies, m)`` and choose by BIC (:meth:`Clustering.bic`).
 
@@ -225,7 +228,7 @@ def choose_strategies(
     if max_strategies < 1:
         raise IrlxError(f"the most strategies to try must be at least 1, got {max_strategies}")
     top = min(max_strategies, trajectories.shape[0])
-    candidates, sums = _prepare(mdp, trajectories, library, top, restarts, max_iter, tol, source)
+    candidates, sums = _prepare(mdp, trajectories, library, top, restarts, max_iter, tol, source, mu_tol)
     settings = _Settings(max_iter, tol, epsilon, transfer, progress)
     fits = [_fit(candidates, sums, k, restarts, settings, root(seed, k)) for k in range(1, top + 1)]
     for smaller in range(top - 2, -1, -1):
@@ -236,11 +239,11 @@ def choose_strategies(
 
 
 def _prepare(mdp: MDP, trajectories: np.ndarray, library: Library, strategies: int, restarts: int, max_iter: int,
-             tol: float, source: str | None) -> tuple[Candidates, np.ndarray]:
+             tol: float, source: str | None, mu_tol: float | None) -> tuple[Candidates, np.ndarray]:
     """What every fit starts from, once the input is checked: the candidates and each trajectory's feature sums."""
     _check_settings(trajectories, strategies, restarts, max_iter, tol)
     library.check_model(mdp)
-    return Candidates(mdp, trajectories, library, source), trajectory_feature_expectations(mdp, trajectories)
+    return Candidates(mdp, trajectories, library, source, mu_tol), trajectory_feature_expectations(mdp, trajectories)
 
 
 def _check_settings(trajectories: np.ndarray, strategies: int, restarts: int, max_iter: int, tol: float) -> None:
@@ -520,7 +523,7 @@ def _m_step(
             assert learner is not None, "a first M-step learns, from its restart's stream"
             expert = Expert(StrategyKey(candidates.source, f"cluster-{c}"), mu)
             result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=epsilon,
-                                      transfer=transfer, seed=root(learner, c), step="hull")
+                                      transfer=transfer, seed=root(learner, c), step="hull", mu_tol=candidates.mu_tol)
             learned = result.strategies[0].counters
             assert learned is not None
             add_counts(candidates.counters, learned)

@@ -112,6 +112,7 @@ def generate_demos(
     length: int = 125,
     seed: int = 0,
     temperature: float | None = None,
+    mu_tol: float | None = None,
 ) -> DemoSet:
     """``experts`` random experts, each demonstrating ``demos`` trajectories of ``length`` steps.
 
@@ -134,7 +135,8 @@ def generate_demos(
     for w, rng in zip(weights, streams, strict=True):
         unit = w / max(np.abs(w).sum(), 1e-300)
         if temperature is None:
-            trajectories.append(sample_trajectories(mdp, optimal_policy(mdp, unit).policy, demos, length, rng))
+            policy = optimal_policy(mdp, unit, mu_tol=mu_tol).policy
+            trajectories.append(sample_trajectories(mdp, policy, demos, length, rng))
         else:
             soft = soft_solve(mdp, unit / temperature).policy
             trajectories.append(sample_stochastic(mdp, soft, demos, length, rng))

@@ -88,6 +88,7 @@ def learn_from_scratch(
     rng: np.random.Generator,
     solver_tol: float = 1e-8,
     progress: Progress | None = None,
+    mu_tol: float | None = None,
 ) -> tuple[list[NewPolicy], StrategyCounters]:
     """The no-transfer baseline: projection from a random ``pi_0``, cold solves, every solved policy kept.
 
@@ -102,7 +103,7 @@ def learn_from_scratch(
     counters = StrategyCounters()
     w_0 = normalise(rng.uniform(-1.0, 1.0, size=mdp.n_features))
     assert w_0 is not None
-    first = optimal_policy(mdp, w_0, tol=solver_tol)
+    first = optimal_policy(mdp, w_0, tol=solver_tol, mu_tol=mu_tol)
     kept: list[NewPolicy] = [NewPolicy(first.policy, w_0, first.mu, key, 0, float("nan"))]
     counters.iterations = counters.solves = counters.policies_added = 1
     counters.certified(first.mu_bound)
@@ -115,7 +116,7 @@ def learn_from_scratch(
             break
         w_hat = normalise(w)
         assert w_hat is not None  # ||w|| > tol > 0
-        solution = optimal_policy(mdp, w_hat, tol=solver_tol)
+        solution = optimal_policy(mdp, w_hat, tol=solver_tol, mu_tol=mu_tol)
         counters.iterations += 1
         counters.solves += 1
         counters.certified(solution.mu_bound)

@@ -136,6 +136,7 @@ def learn_strategies(
     progress: Progress | None = None,
     step: str = "segment",
     learner: str = DEFAULT_LEARNER,
+    mu_tol: float | None = None,
 ) -> LearnOutcome:
     """Learn each expert ``(key, mu_E)`` in turn into ``library`` (Algorithm 1, or the baseline).
 
@@ -164,8 +165,8 @@ def learn_strategies(
         raise IrlxError(f"tol must be non-negative, got {tol}")
     checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
     began, cpu_began = time.perf_counter(), time.process_time()
-    settings = Settings(epsilon, max_iter, tol, stream(seed, LEARNER), solver_tol, progress, step)
-    work = WorkingLibrary(library)
+    settings = Settings(epsilon, max_iter, tol, stream(seed, LEARNER), solver_tol, progress, step, mu_tol)
+    work = WorkingLibrary(library, mu_tol)
     reports: list[StrategyResult] = []
     for expert in checked:
         key, mu_expert = expert

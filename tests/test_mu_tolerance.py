@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from irlx.cli import app
 from irlx.envs.gridworld import gridworld
-from irlx.planning import MU_TOL, evaluate, model_mu_tol, mu_rounding_floor, use_mu_tol
+from irlx.planning import MU_TOL, evaluate, mu_rounding_floor, resolve_mu_tol
 from irlx.planning.certified import mu_rounding_floor_at_most
 from irlx.store import Store
 from tests.conftest import dense_policy_matrix, random_mdp
@@ -61,6 +61,22 @@ def test_create_names_the_limit_and_the_suggested_tolerance_certifies(tmp_path: 
         assert np.abs(mu - reference).sum() <= 1e-8 * np.abs(reference).sum()
 
 
+def test_the_tolerance_reaches_every_learner_and_the_generated_experts(tmp_path: Path) -> None:
+    # each command's --mu-tol is passed to its solves as an argument: at this gamma any solve left at MU_TOL fails
+    assert invoke(tmp_path, "mdp", "create", "gridworld", "g", "--size", "6", "--features", "3",
+                  "--gamma", str(NEAR_ONE)).exit_code == 0
+    assert invoke(tmp_path, "demo", "generate", "g", "d", "--experts", "2", "--demos", "5").exit_code == 2
+    generated = invoke(tmp_path, "demo", "generate", "g", "d", "--experts", "2", "--demos", "5", "--mu-tol", "1e-8")
+    assert generated.exit_code == 0, generated.output
+    for learner, extra in (("projection", []), ("projection", ["--no-transfer"]), ("mwal", []), ("lpal", [])):
+        args = ["learn", "g", "d", "--learner", learner, "--library", f"{learner}{len(extra)}", *extra]
+        refused = invoke(tmp_path, *args)
+        assert refused.exit_code == 2 and "--mu-tol 1e-8" in refused.stderr, (learner, refused.output)
+        learned = invoke(tmp_path, *args, "--mu-tol", "1e-8", "--json")
+        assert learned.exit_code == 0, (learner, learned.output)
+        assert 0.0 < json.loads(learned.stdout)["mu_bound"] <= 1e-8
+
+
 def test_a_usual_gamma_creates_without_a_word_and_bad_tolerances_are_refused(tmp_path: Path) -> None:
     created = invoke(tmp_path, "mdp", "create", "gridworld", "g", "--size", "6", "--features", "3")
     assert created.exit_code == 0 and created.stderr == "", created.stderr
@@ -69,18 +85,24 @@ def test_a_usual_gamma_creates_without_a_word_and_bad_tolerances_are_refused(tmp
         assert refused.exit_code == 2 and "--mu-tol" in refused.stderr, (value, refused.output)
 
 
-def test_the_estimate_is_what_a_policy_meets_and_a_tolerance_is_per_model() -> None:
+def test_the_estimate_is_what_a_policy_meets_and_a_tolerance_is_an_argument(tmp_path: Path) -> None:
     mdp = gridworld(6, n_features=3, gamma=NEAR_ONE)
     floor = mu_rounding_floor(mdp)
     assert 0.5 * MU_TOL < floor < 1e-8
     assert mu_rounding_floor(gridworld(6, n_features=3, gamma=0.9)) < 1e-12
+    policy = np.zeros(mdp.n_states, dtype=np.int64)
     with pytest.raises(Exception, match="cannot be certified"):
-        evaluate(mdp, np.zeros(mdp.n_states, dtype=np.int64))
-    use_mu_tol(mdp, 1e-8)
-    evaluation = evaluate(mdp, np.zeros(mdp.n_states, dtype=np.int64))  # the model's tolerance, not MU_TOL
+        evaluate(mdp, policy)
+    evaluation = evaluate(mdp, policy, mu_tol=1e-8)
     assert floor / 3 < evaluation.mu_bound <= 1e-8  # what the policy met is of the estimate's order
-    other = gridworld(6, n_features=3, gamma=NEAR_ONE)
-    assert model_mu_tol(mdp) == 1e-8 and model_mu_tol(other) == MU_TOL
+    # nothing is left on the model, nor on one loaded by a store opened with a tolerance: a solve without one
+    # certifies to MU_TOL
+    store = Store.open(tmp_path, mu_tol=1e-8)
+    store.save_model("g", mdp)
+    for model in (mdp, store.load_model("g")):
+        with pytest.raises(Exception, match="cannot be certified"):
+            evaluate(model, policy)
+    assert resolve_mu_tol(None) == MU_TOL and resolve_mu_tol(1e-8) == 1e-8
 
 
 @pytest.mark.parametrize("gamma", [0.9, 0.999, NEAR_ONE])

@@ -40,6 +40,8 @@ class Settings:
     solver_tol: float = 1e-8
     progress: Progress | None = None
     step: str = "segment"
+    #: the relative error every solve certifies mu to (None: ``irlx.planning.MU_TOL``)
+    mu_tol: float | None = None
 
 
 @dataclass

@@ -43,7 +43,7 @@ def column_generation(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_exper
     if not transfer or not len(work):
         w0 = normalise(settings.rng.uniform(-1.0, 1.0, size=mdp.n_features))
         assert w0 is not None
-        solution = optimal_policy(mdp, w0, tol=settings.solver_tol)
+        solution = optimal_policy(mdp, w0, tol=settings.solver_tol, mu_tol=settings.mu_tol)
         work.add(NewPolicy(solution.policy, w0, solution.mu, key, 0, epsilon), solution.evaluation())
         counters.iterations = counters.solves = counters.policies_added = 1
         counters.certified(solution.mu_bound)
@@ -62,9 +62,9 @@ def column_generation(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_exper
         if transfer:
             _, found = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
                                              start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                             solver_tol=settings.solver_tol)
+                                             solver_tol=settings.solver_tol, mu_tol=settings.mu_tol)
         else:
-            found = optimal_policy(mdp, w_hat, tol=settings.solver_tol)
+            found = optimal_policy(mdp, w_hat, tol=settings.solver_tol, mu_tol=settings.mu_tol)
             counters.solves += 1
             counters.certified(found.mu_bound)
             bound = master.bound / float(np.abs(master.weight).sum())

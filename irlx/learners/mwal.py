@@ -106,12 +106,12 @@ def _best_response(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: 
     elif transfer and len(work):
         init, found = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
                                             start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                            solver_tol=settings.solver_tol)
+                                            solver_tol=settings.solver_tol, mu_tol=settings.mu_tol)
         if found is None:
             return init
         counters.policies_added += 1
         return work.add(NewPolicy(found.policy, w_hat, found.mu, key, t, epsilon), found.evaluation())
-    solution = optimal_policy(mdp, w_hat, tol=settings.solver_tol)
+    solution = optimal_policy(mdp, w_hat, tol=settings.solver_tol, mu_tol=settings.mu_tol)
     counters.solves += 1
     counters.policies_added += 1
     counters.certified(solution.mu_bound)

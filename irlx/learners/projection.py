@@ -22,7 +22,7 @@ def with_transfer(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: n
         # step 1: an empty library starts from the optimal policy of a random unit-L1 weight
         w0 = normalise(settings.rng.uniform(-1.0, 1.0, size=k))
         assert w0 is not None
-        solution = optimal_policy(mdp, w0, tol=solver_tol)
+        solution = optimal_policy(mdp, w0, tol=solver_tol, mu_tol=settings.mu_tol)
         work.add(NewPolicy(solution.policy, w0, solution.mu, key, 0, epsilon), solution.evaluation())
         counters.iterations += 1
         counters.solves += 1
@@ -41,7 +41,7 @@ def with_transfer(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: n
         counters.iterations += 1
         init, solution = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
                                                start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                               solver_tol=solver_tol)
+                                               solver_tol=solver_tol, mu_tol=settings.mu_tol)
         mu_new = work.mu[init]
         if solution is not None:
             work.add(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, epsilon), solution.evaluation())
@@ -64,7 +64,8 @@ def with_transfer(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: n
 def from_scratch(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: np.ndarray, settings: Settings) -> Run:
     """The paper's baseline (section 3): projection from a random ``pi_0``, every solved policy stored."""
     kept, counters = learn_from_scratch(mdp, key, mu_expert, tol=settings.tol, max_iter=settings.max_iter,
-                                        rng=settings.rng, solver_tol=settings.solver_tol, progress=settings.progress)
+                                        rng=settings.rng, solver_tol=settings.solver_tol, progress=settings.progress,
+                                        mu_tol=settings.mu_tol)
     for new in kept:
         work.add(new)
     return Run(counters)

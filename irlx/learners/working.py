@@ -29,8 +29,8 @@ class WorkingLibrary:
     a warm start from it free: ``V = Psi w`` for any new weight.
     """
 
-    def __init__(self, library: Library) -> None:
-        self.base = library
+    def __init__(self, library: Library, mu_tol: float | None = None) -> None:
+        self.base, self.mu_tol = library, mu_tol
         self.policies = list(library.policies)
         self.weights = list(library.weights)
         self.mu = list(library.mu)
@@ -58,7 +58,7 @@ class WorkingLibrary:
 
     def evaluation(self, mdp: MDP, index: int) -> Evaluation:
         if index not in self.evaluations:
-            self.evaluations[index] = evaluate(mdp, self.policies[index])
+            self.evaluations[index] = evaluate(mdp, self.policies[index], mu_tol=self.mu_tol)
         return self.evaluations[index]
 
     def result(self) -> Library:
@@ -93,6 +93,7 @@ def epsilon_better_policy(
     start: Callable[[int], Evaluation],
     counters: StrategyCounters,
     solver_tol: float = 1e-8,
+    mu_tol: float | None = None,
 ) -> tuple[int, Solution | None]:
     """Steps 2a and 2b of Algorithm 1 for one unit-L1 weight: ``pi_init`` and, if one exists, a better policy.
 
@@ -118,7 +119,7 @@ def epsilon_better_policy(
     # stops early, with None, once its upper bound proves that no policy can be
     floor = float(w_hat @ mus[init]) + epsilon
     start_evaluation = start(init)
-    solution = optimal_policy_above(mdp, w_hat, floor, start=start_evaluation, tol=solver_tol)
+    solution = optimal_policy_above(mdp, w_hat, floor, start=start_evaluation, tol=solver_tol, mu_tol=mu_tol)
     counters.solves += 1
     counters.certified(start_evaluation.mu_bound)
     if solution is not None:

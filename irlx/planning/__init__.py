@@ -11,7 +11,7 @@
 """
 
 from irlx.planning.cache import PlanningCache, planning_cache
-from irlx.planning.certified import MU_TOL, Certificate, PolicySystems, model_mu_tol, mu_rounding_floor, use_mu_tol
+from irlx.planning.certified import MU_TOL, Certificate, PolicySystems, mu_rounding_floor, resolve_mu_tol
 from irlx.planning.evaluation import (
     Evaluation,
     evaluate,
@@ -41,7 +41,6 @@ __all__ = [
     "feature_expectations",
     "fill_order",
     "mixture_feature_expectations",
-    "model_mu_tol",
     "mu_rounding_floor",
     "occupancy",
     "optimal_policy",
@@ -49,5 +48,5 @@ __all__ = [
     "ordered_systems",
     "planning_cache",
     "policy_value",
-    "use_mu_tol",
+    "resolve_mu_tol",
 ]

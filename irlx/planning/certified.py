@@ -67,16 +67,6 @@ KRYLOV_GIVE_UP = 2
 _EPS = float(np.finfo(np.float64).eps)
 
 
-def use_mu_tol(mdp: MDP, mu_tol: float) -> None:
-    """Make ``mu_tol`` the tolerance of ``mdp``'s solves that ask for none (``--mu-tol``; :func:`model_mu_tol`).
-
-    Kept in the model's planning cache, so it lasts as long as this model object and touches no other.
-    """
-    if not (math.isfinite(mu_tol) and 0.0 < mu_tol < 1.0):
-        raise ValueError(f"mu_tol must be a relative error between 0 and 1, got {mu_tol}")
-    planning_cache(mdp).put("mu_tol", float(mu_tol))
-
-
 def use_krylov(mdp: MDP, on: bool) -> None:
     """Whether ``mdp``'s certified solves may try BiCGSTAB (on unless switched off: a test comparing the routes).
 
@@ -85,9 +75,9 @@ def use_krylov(mdp: MDP, on: bool) -> None:
     planning_cache(mdp).put("krylov", bool(on))
 
 
-def model_mu_tol(mdp: MDP, mu_tol: float | None = None) -> float:
-    """``mu_tol`` if given, else the tolerance :func:`use_mu_tol` set for ``mdp``, else ``MU_TOL``."""
-    return mu_tol if mu_tol is not None else planning_cache(mdp).get("mu_tol", lambda: MU_TOL)
+def resolve_mu_tol(mu_tol: float | None) -> float:
+    """``mu_tol`` if given (a caller's ``--mu-tol``), else ``MU_TOL``."""
+    return MU_TOL if mu_tol is None else mu_tol
 
 
 def mu_rounding_floor(mdp: MDP) -> float:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from irlx.model import MDP, check_policy, check_weights
-from irlx.planning.certified import Certificate, PolicySystems, model_mu_tol, sweeps_first
+from irlx.planning.certified import Certificate, PolicySystems, resolve_mu_tol, sweeps_first
 
 #: Sup-norm accuracy of each column of ``Psi`` when it is swept rather than factorised, relative to its scale
 #: ``1 / (1 - gamma)`` (the features lie in [0, 1]).
@@ -42,7 +42,7 @@ class Evaluation:
 def occupancy(mdp: MDP, policy: np.ndarray, *, mu_tol: float | None = None) -> np.ndarray:
     """Discounted state occupancy ``d_pi = (I - gamma P_pi^T)^{-1} alpha`` (length N), certified to ``mu_tol``."""
     policy = check_policy(mdp, policy)
-    d, _ = PolicySystems(mdp, policy).occupancy(model_mu_tol(mdp, mu_tol), sweeps_first=sweeps_first(mdp))
+    d, _ = PolicySystems(mdp, policy).occupancy(resolve_mu_tol(mu_tol), sweeps_first=sweeps_first(mdp))
     return d
 
 
@@ -73,19 +73,19 @@ def state_mu_of(mdp: MDP, systems: PolicySystems) -> np.ndarray:
 def evaluate(mdp: MDP, policy: np.ndarray, *, mu_tol: float | None = None) -> Evaluation:
     """Certified ``Psi`` and ``mu`` of a deterministic policy (``mu``'s relative error at most ``mu_tol``).
 
-    ``mu_tol`` None (in every function here) is the model's tolerance, :func:`~irlx.planning.use_mu_tol`.
+    ``mu_tol`` None (in every function here) is ``MU_TOL``.
     """
     policy = check_policy(mdp, policy)
     systems = PolicySystems(mdp, policy)
     state_mu = state_mu_of(mdp, systems)
-    mu, d, certificate = certified_mu(mdp, systems, model_mu_tol(mdp, mu_tol))
+    mu, d, certificate = certified_mu(mdp, systems, resolve_mu_tol(mu_tol))
     return Evaluation(policy=policy, state_mu=state_mu, mu=mu, mu_bound=certificate.bound, occupancy=d)
 
 
 def feature_expectations(mdp: MDP, policy: np.ndarray, *, mu_tol: float | None = None) -> np.ndarray:
     """``mu_pi = Phi^T d_pi`` (length k), certified to ``mu_tol`` relative error."""
     policy = check_policy(mdp, policy)
-    return certified_mu(mdp, PolicySystems(mdp, policy), model_mu_tol(mdp, mu_tol))[0]
+    return certified_mu(mdp, PolicySystems(mdp, policy), resolve_mu_tol(mu_tol))[0]
 
 
 def policy_value(mdp: MDP, policy: np.ndarray, w: np.ndarray) -> float:

@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from irlx.errors import SolverError
 from irlx.model import MDP, check_weights
 from irlx.planning.cache import planning_cache
-from irlx.planning.certified import Certificate, PolicySystems, model_mu_tol, sweeps_first
+from irlx.planning.certified import Certificate, PolicySystems, resolve_mu_tol, sweeps_first
 from irlx.planning.evaluation import Evaluation, certified_mu, state_mu_of
 from irlx.planning.operator import bellman_operator
 
@@ -107,7 +107,7 @@ def optimal_policy(
     LU) and accepted only if it is greedy for its own exact value (the policy-iteration
     optimality test); otherwise policy iteration goes on from there. The returned policy
     is thus optimal up to the tie width (``TIE_TOL``, ``NOISE_TOL``), and its ``mu`` certified:
-    its relative error is at most ``mu_tol`` (None: the model's, :func:`~irlx.planning.use_mu_tol`), bounded by
+    its relative error is at most ``mu_tol`` (None: ``MU_TOL``), bounded by
     the residual of the occupancy system
     (``Solution.mu_bound``). On large models the exact evaluations are certified sweeps
     rather than LUs (docs/planning.md, "Certified evaluation").
@@ -117,7 +117,7 @@ def optimal_policy(
     iteration starting from pi_init"; its occupancy is the first guess of the new policy's.
     Ties break towards the lowest action index.
     """
-    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=model_mu_tol(mdp, mu_tol), floor=None).run(max_iterations)
+    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=resolve_mu_tol(mu_tol), floor=None).run(max_iterations)
     assert solution is not None  # no floor: the search always ends with a solution
     return solution
 
@@ -143,7 +143,7 @@ def optimal_policy_above(
     decides Lemma 1 (eq. 4) for ``floor = V_init + epsilon``, at the cost of a few sweeps
     when the answer is "discard".
     """
-    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=model_mu_tol(mdp, mu_tol),
+    solution = _Search(mdp, w, start=start, tol=tol, mu_tol=resolve_mu_tol(mu_tol),
                        floor=float(floor)).run(max_iterations)
     return None if solution is None or solution.value < floor else solution
 

@@ -23,7 +23,6 @@ from irlx.demos import DemoSet
 from irlx.errors import ExistsError, FingerprintError, IrlxError, NotFoundError, StorageError, StoreError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.model import MDP
-from irlx.planning import use_mu_tol
 from irlx.store import codec
 from irlx.store.files import check_writable, locked, names_in, parse, read_file, unlink_lock, write_store_file
 
@@ -61,9 +60,9 @@ class Store:
     """A store folder. Methods raise :class:`NotFoundError` for unknown names.
 
     ``wait`` bounds how long an operation waits for another process's lock (None: as long
-    as it takes); ``on_wait`` is told, once, when a wait has lasted a second. ``mu_tol``,
-    when given, is the relative error every solve on a model this store loads certifies mu
-    to (``--mu-tol``; :func:`irlx.planning.use_mu_tol`), instead of ``irlx.planning.MU_TOL``.
+    as it takes); ``on_wait`` is told, once, when a wait has lasted a second. ``mu_tol`` is
+    the caller's ``--mu-tol``, held for the API's solves, which pass it on as an argument
+    (None: ``irlx.planning.MU_TOL``); the store itself never sets a solver's tolerance.
     """
 
     root: Path
@@ -158,8 +157,6 @@ class Store:
         path = self._require(self.model_path(name), "model", name, "irlx mdp list")
         mdp = read_file(path, lambda f: codec.read_model(codec.Reader(f, path, "mdp")), kind="mdp",
                         upgrade=lambda data: self._upgrade(path, "mdp", data))
-        if self.mu_tol is not None:
-            use_mu_tol(mdp, self.mu_tol)
         return mdp
 
     def model_names(self) -> list[str]:

@@ -97,6 +97,7 @@ def hole_experts(
     min_sinks: float = DEFAULT_MIN_SINKS,
     min_share: float = DEFAULT_MIN_SHARE,
     max_candidates: int = DEFAULT_MAX_CANDIDATES,
+    mu_tol: float | None = None,
 ) -> list[HoleExpert]:
     """One expert per hole, chosen among the optimal policies of random weights (Sec. IV-B).
 
@@ -130,7 +131,7 @@ def hole_experts(
     def play(batch: np.ndarray) -> list[int | None]:
         """Solve and play each weight of ``batch`` as a candidate; the choice over every candidate so far."""
         nonlocal weights, solutions, counts
-        batch_solutions = [optimal_policy(planner, w) for w in batch]
+        batch_solutions = [optimal_policy(planner, w, mu_tol=mu_tol) for w in batch]
         # every candidate's episodes in one rollout: the draws of one sample_trajectories call each, in turn
         played = sample_each(mdp, np.array([s.policy for s in batch_solutions]), episodes, length, rng)
         batch_counts = np.array([sink_counts(field, trajectories) for trajectories in played])
@@ -168,7 +169,7 @@ def hole_experts(
         if planner is mdp:
             mu, value = solutions[c].mu, solutions[c].value
         else:
-            mu = evaluate(mdp, solutions[c].policy).mu
+            mu = evaluate(mdp, solutions[c].policy, mu_tol=mu_tol).mu
             value = float(weights[c] @ mu)
         experts.append(HoleExpert(hole, solutions[c].policy, weights[c], mu, value, counts[c]))
     return experts
@@ -211,6 +212,7 @@ def generate_hole_demos(
     min_sinks: float = DEFAULT_MIN_SINKS,
     min_share: float = DEFAULT_MIN_SHARE,
     max_candidates: int = DEFAULT_MAX_CANDIDATES,
+    mu_tol: float | None = None,
 ) -> DemoSet:
     """A demo set of the hole experts: ``demos`` episodes of ``length`` shots per hole (labels ``hole-1``...).
 
@@ -219,7 +221,7 @@ def generate_hole_demos(
     field = field_of(mdp)
     experts = hole_experts(mdp, field, candidates=candidates, episodes=selection_episodes, length=length,
                            rng=stream(seed, EXPERTS), min_sinks=min_sinks, min_share=min_share,
-                           max_candidates=max_candidates)
+                           max_candidates=max_candidates, mu_tol=mu_tol)
     # each hole's demonstrations from its own stream, none from the experts' (docs/experiments.md)
     trajectories = [sample_trajectories(mdp, e.policy, demos, length, stream(seed, DEMOS, e.hole)) for e in experts]
     return DemoSet(
