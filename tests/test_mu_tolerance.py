@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from irlx.cli import app
 from irlx.envs.gridworld import gridworld
 from irlx.planning import MU_TOL, evaluate, mu_rounding_floor, resolve_mu_tol
-from irlx.planning.certified import mu_rounding_floor_at_most
+from irlx.planning.certified import union_pattern
 from irlx.store import Store
 from tests.conftest import dense_policy_matrix, random_mdp
 
@@ -105,12 +105,14 @@ def test_the_estimate_is_what_a_policy_meets_and_a_tolerance_is_an_argument(tmp_
     assert resolve_mu_tol(None) == MU_TOL and resolve_mu_tol(1e-8) == 1e-8
 
 
-@pytest.mark.parametrize("gamma", [0.9, 0.999, NEAR_ONE])
-def test_the_screen_of_the_notice_bounds_the_floor(gamma: float) -> None:
-    # mdp create skips the union of the actions' patterns when the bound counting every stored entry is small
-    for mdp in (gridworld(6, n_features=3, gamma=gamma), random_mdp(3, n_states=20, n_actions=4, gamma=gamma)):
-        floor, bound = mu_rounding_floor(mdp), mu_rounding_floor_at_most(mdp)
-        assert floor <= bound <= mdp.n_actions * 1.01 * floor  # each column counted at most once per action
+def test_the_union_of_the_patterns_is_the_sum_of_the_blocks() -> None:
+    # blocks of the same pattern are skipped: the union is still every (s, s') some action reaches, each once
+    for mdp in (gridworld(6, n_features=3), random_mdp(3, n_states=20, n_actions=4, gamma=0.9)):
+        n = mdp.n_states
+        dense = sum((dense_policy_matrix(mdp, np.full(n, a)) != 0).astype(int) for a in range(mdp.n_actions))
+        union = union_pattern(mdp)
+        np.testing.assert_array_equal(union.toarray() > 0, dense > 0)
+        assert union.nnz == np.count_nonzero(dense)
 
 
 def test_a_gamma_no_tolerance_serves_is_said_so(tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ from irlx.cli.common import (
 )
 from irlx.model import MDP
 from irlx.planning import MU_TOL, mu_rounding_floor
-from irlx.planning.certified import looser_mu_tol, mu_rounding_floor_at_most
+from irlx.planning.certified import looser_mu_tol
 
 app = Typer(help="Create, import, inspect and remove models.")
 create_app = Typer(help="Build a built-in environment into the store.")
@@ -44,8 +44,6 @@ GammaOpt = Annotated[float, typer.Option(help="Discount factor in (0, 1); near 1
 
 def _tolerance_notice(mdp: MDP) -> None:
     """Say on stderr when this gamma leaves double precision too little room to certify mu to the default."""
-    if mu_rounding_floor_at_most(mdp) <= 0.5 * MU_TOL:  # one pass over the indices, not the union
-        return
     floor = mu_rounding_floor(mdp)
     if not (math.isfinite(floor) and floor > 0.5 * MU_TOL):
         return

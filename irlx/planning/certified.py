@@ -89,21 +89,9 @@ def mu_rounding_floor(mdp: MDP) -> float:
     ``1 / (1 - gamma)``: about ``5e-10`` at gamma 0.99999 on the grid world, above the default
     ``MU_TOL``; a solve that cannot reach its tolerance says so with the policy's own figure.
     """
-    return _rounding_floor(mdp, int(np.max(np.bincount(union_pattern(mdp).indices, minlength=mdp.n_states),
-                                           initial=0)))
-
-
-def mu_rounding_floor_at_most(mdp: MDP) -> float:
-    """An upper bound of :func:`mu_rounding_floor` without the union of the actions' patterns: a stored entry
-    counts in its column once per action that reaches it, not once per state (a pass over the indices)."""
-    return _rounding_floor(mdp, int(np.max(np.bincount(mdp.transitions.indices, minlength=mdp.n_states),
-                                           initial=0)))
-
-
-def _rounding_floor(mdp: MDP, column: int) -> float:
-    """:func:`mu_rounding_floor` where at most ``column`` stored entries share a column of a policy's matrix."""
     gamma = mdp.gamma
-    width = column + 2
+    n = mdp.n_states
+    width = int(np.max(np.bincount(union_pattern(mdp).indices, minlength=n), initial=0)) + 2
     n_u = width * _EPS
     mass = 1.0 / (1.0 - gamma)
     absolute = n_u / (1.0 - n_u) * (1.0 + (1.0 + gamma) * mass) / (1.0 - gamma)
@@ -115,13 +103,18 @@ def _rounding_floor(mdp: MDP, column: int) -> float:
 def union_pattern(mdp: MDP) -> sp.csr_matrix:
     """``(N, N)``: an entry ``(s, s')`` wherever some action moves ``s`` to ``s'`` (stored zeros too), each once.
 
-    Summed one action's block at a time, so that it takes memory for the union, not for every stacked entry.
+    Summed one action's block at a time, so that it takes memory for the union, not for every stacked entry; a
+    block whose pattern is the first block's (every action of the grid world reaches the same cells) adds nothing
+    and is skipped after one comparison.
     """
     P, n = mdp.transitions, mdp.n_states
     union = sp.csr_matrix((n, n), dtype=np.int32)
+    first = slice(P.indptr[0], P.indptr[n])
     for a in range(mdp.n_actions):
         lo, hi = P.indptr[a * n], P.indptr[(a + 1) * n]
         indptr = P.indptr[a * n:(a + 1) * n + 1] - lo
+        if a and np.array_equal(indptr, P.indptr[:n + 1]) and np.array_equal(P.indices[lo:hi], P.indices[first]):
+            continue  # the same pattern as the first block
         block = sp.csr_matrix((np.ones(hi - lo, dtype=np.int32), P.indices[lo:hi], indptr), shape=(n, n))
         union = union + block  # ones: no sum is zero, so no entry drops out
     return union
