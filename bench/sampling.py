@@ -46,7 +46,11 @@ def whole_array_search(mdp: MDP, policy: np.ndarray, episodes: int, length: int,
 
 
 def rollouts_against_stream(mdp: MDP, w: np.ndarray, *, repeats: int, seed: int = 0) -> dict[str, Any]:
-    """Steps per second of the sampler, of the whole-array search and of the copy bound, on one core."""
+    """Steps per second of the sampler, of the whole-array search and of the copy bound, on one core.
+
+    Timed in process CPU (each is single-threaded): on a shared machine a wall time also counts the waits for
+    a core, which at a load of 10 on 2 cores halved the grid's figure.
+    """
     policy = optimal_policy(mdp, w).policy
     sample_trajectories(mdp, policy, 10, 2, np.random.default_rng(seed))  # the cached running sum
     trajectories = sample_trajectories(mdp, policy, EPISODES, LENGTH, np.random.default_rng(seed))
@@ -56,15 +60,15 @@ def rollouts_against_stream(mdp: MDP, w: np.ndarray, *, repeats: int, seed: int 
     source, target = np.ones(read // 8), np.empty(read // 8)
     ours, reference, stream = [], [], []
     for r in range(max(repeats, 1)):
-        began = time.perf_counter()
+        began = time.process_time()
         got = sample_trajectories(mdp, policy, EPISODES, LENGTH, np.random.default_rng(seed + r))
-        ours.append(time.perf_counter() - began)
-        began = time.perf_counter()
+        ours.append(time.process_time() - began)
+        began = time.process_time()
         want = whole_array_search(mdp, policy, EPISODES, LENGTH, np.random.default_rng(seed + r))
-        reference.append(time.perf_counter() - began)
-        began = time.perf_counter()
+        reference.append(time.process_time() - began)
+        began = time.process_time()
         np.copyto(target, source)
-        stream.append(time.perf_counter() - began)
+        stream.append(time.process_time() - began)
         if not np.array_equal(got, want):
             raise AssertionError("the row-wise search and the whole-array search drew different trajectories")
     steps = visited.size
