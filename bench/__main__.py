@@ -1,14 +1,15 @@
 """``python -m bench [--quick] [--size N]``: side-by-side benchmarks, printed and written to JSON.
 
-Targets (issue 6), each printed beside its measured median:
+Targets, each printed beside its measured median:
 
 - irlx ``optimal_policy`` >= 100x faster than pymdptoolbox ``ValueIteration`` as a user
   calls it (constructor + run) and >= 5x faster than its ``run`` alone, on the 100 x 100
   grid world and on mini-golf;
 - one full Bellman backup within 1.5x of streaming the transition arrays once;
-- a solve warm-started from the optimum of a nearby weight >= 3x faster than a cold one
-  (and, as an extra, the learner's warm Lemma 1 decision against a cold solve);
-- Table I on mini-golf (4 settings x 5 repetitions): learning in <= 60 s on 2 cores, and
+- a solve warm-started from the optimum of a nearby weight at least as fast as a cold one (median
+  over the weights, and no weight's more than 1.1x slower), the cold solve within 1.5x of its own
+  certified evaluation (and, as an extra, the learner's warm Lemma 1 decision against a cold solve);
+- Table I on mini-golf (4 settings x 5 repetitions): learning in <= 20 s on 2 cores, and
   no transfer / epsilon 0.5 at least the paper's 4.3x;
 - each learner (projection, MWAL, LPAL; docs/algorithm.md, section 9) on a 25 x 25 grid's 10
   strategies: no transfer / transfer in solves, stored policies and CPU, each >= 1;
@@ -50,9 +51,10 @@ TARGETS: dict[str, tuple[str, float]] = {
     "sweep_vs_stream": ("<=", 1.5),
     "warm_vs_cold": (">=", 1.0),
     "warm_vs_cold_least": (">=", 0.909),  # no weight more than 10% slower: warm <= 1.1 cold
+    "cold_vs_exact_evaluation": ("<=", 1.5),
     "warm_decision_vs_cold": (">=", 3.0),
     "rollout_msteps": (">=", 5.0),
-    "learning_seconds_on_2_cores": ("<=", 60.0),
+    "learning_seconds_on_2_cores": ("<=", 20.0),
     "no_transfer_vs_eps_0.5": (">=", 4.3),
     "learn_peak_rss_mb": ("<=", 500.0),
     "grid_memory_per_transition_growth": ("<=", 1.5),
@@ -81,6 +83,7 @@ NAMES = {
     "sweep_vs_stream": "full backup / stream transition arrays",
     "warm_vs_cold": "cold / warm (start = Evaluation), median",
     "warm_vs_cold_least": "cold / warm, least over the weights",
+    "cold_vs_exact_evaluation": "cold solve / its certified evaluation alone",
     "warm_decision_vs_cold": "cold / warm Lemma 1 decision (discard)",
     "rollout_msteps": "rollouts, M steps/s on one core",
     "learning_seconds_on_2_cores": "Table I learning CPU s / 2 cores",
@@ -175,6 +178,7 @@ def solver_figures(mdp: MDP, args: argparse.Namespace, *, peer: bool) -> tuple[d
                                                    rng=rng)
     ratios["warm_vs_cold"] = out["warm_vs_cold"]["ratio"]
     ratios["warm_vs_cold_least"] = out["warm_vs_cold"]["least_ratio"]
+    ratios["cold_vs_exact_evaluation"] = out["warm_vs_cold"]["bound_cold_vs_exact_evaluation"]
     out["warm_decision"] = solver.warm_decision_against_cold(mdp, w, tol=args.tol, repeats=args.repeats,
                                                              noise=args.noise, epsilon=args.epsilon, rng=rng)
     ratios["warm_decision_vs_cold"] = out["warm_decision"]["ratio"]
@@ -207,7 +211,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                             "build_seconds": built} | ({"size": args.size} if label == "grid" else {})
         result["models"][label] = figures
         for kind in ("peer_as_called", "peer_run", "textbook_vi", "sweep_vs_stream", "warm_vs_cold",
-                     "warm_vs_cold_least", "warm_decision_vs_cold", "rollout_msteps", "mu_bound"):
+                     "warm_vs_cold_least", "cold_vs_exact_evaluation", "warm_decision_vs_cold", "rollout_msteps",
+                     "mu_bound"):
             ratios[f"{label}.{kind}"] = found.get(kind)
     if not (args.quick or args.no_learner):
         from bench.learner import table_one
