@@ -82,12 +82,12 @@ def project(mu_bar: np.ndarray, mu_new: np.ndarray, mu_expert: np.ndarray) -> np
 Step = Callable[[np.ndarray, int, np.ndarray], "np.ndarray | None"]
 
 
-def random_start(mdp: MDP, rng: np.random.Generator, counters: StrategyCounters,
-                 solver_tol: float) -> tuple[np.ndarray, Solution]:
+def random_start(mdp: MDP, rng: np.random.Generator, counters: StrategyCounters, solver_tol: float,
+                 mu_tol: float | None = None) -> tuple[np.ndarray, Solution]:
     """``pi_0``: the optimal policy of a random unit-L1 weight, one cold solve counted as iteration 1."""
     w_0 = normalise(rng.uniform(-1.0, 1.0, size=mdp.n_features))
     assert w_0 is not None
-    solution = optimal_policy(mdp, w_0, tol=solver_tol)
+    solution = optimal_policy(mdp, w_0, tol=solver_tol, mu_tol=mu_tol)
     counters.iterations += 1
     counters.solves += 1
     counters.policies_added += 1
@@ -132,6 +132,7 @@ def learn_from_scratch(
     rng: np.random.Generator,
     solver_tol: float = 1e-8,
     progress: Progress | None = None,
+    mu_tol: float | None = None,
 ) -> tuple[list[NewPolicy], StrategyCounters]:
     """The no-transfer baseline: projection from a random ``pi_0``, cold solves, every solved policy kept.
 
@@ -144,11 +145,11 @@ def learn_from_scratch(
     converges adds exactly ``max_iter`` policies (Table I).
     """
     counters = StrategyCounters()
-    w_0, first = random_start(mdp, rng, counters, solver_tol)
+    w_0, first = random_start(mdp, rng, counters, solver_tol, mu_tol)
     kept: list[NewPolicy] = [NewPolicy(first.policy, w_0, first.mu, key, 0, float("nan"))]
 
     def cold_step(w_hat: np.ndarray, iteration: int, mu_bar: np.ndarray) -> np.ndarray | None:
-        solution = optimal_policy(mdp, w_hat, tol=solver_tol)
+        solution = optimal_policy(mdp, w_hat, tol=solver_tol, mu_tol=mu_tol)
         counters.solves += 1
         counters.certified(solution.mu_bound)
         kept.append(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, float("nan")))

@@ -132,11 +132,11 @@ def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name
     began = time.perf_counter()
     if strategies == "auto":
         choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies,
-                                   settings=settings, source=new, progress=progress)
+                                   settings=settings, source=new, progress=progress, mu_tol=store.mu_tol)
         fit, criterion = choice.chosen, choice.criterion
     else:
         fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies),
-                                     settings=settings, source=new, progress=progress)
+                                     settings=settings, source=new, progress=progress, mu_tol=store.mu_tol)
     fit = replace(fit, seconds=time.perf_counter() - began)  # EM's time in all: under auto, every K's fits
     added = fit.library.tail(len(snapshot))
     first = len(snapshot)

@@ -76,12 +76,13 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
                 model, candidates=candidates, demos=demos, length=length, seed=seed,
                 min_sinks=DEFAULT_MIN_SINKS if min_sinks is None else min_sinks,
                 min_share=DEFAULT_MIN_SHARE if min_share is None else min_share,
-                max_candidates=DEFAULT_MAX_CANDIDATES if max_candidates is None else max_candidates)
+                max_candidates=DEFAULT_MAX_CANDIDATES if max_candidates is None else max_candidates,
+                mu_tol=store.mu_tol)
     else:
         length = 125 if length is None else length
         with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):
             demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed,
-                                      temperature=temperature)
+                                      temperature=temperature, mu_tol=store.mu_tol)
     store.save_demos(name, demo_set, mdp_name=mdp_name, overwrite=force)
     return demo_set
 

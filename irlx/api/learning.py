@@ -114,7 +114,8 @@ def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, libr
            progress: Progress | None, learner: str) -> LearnOutcome:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     result = learn_strategies(mdp, experts, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
-                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner)
+                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner,
+                              mu_tol=store.mu_tol)
     added = result.library.tail(len(snapshot))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
 

@@ -36,7 +36,7 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
         raise ParameterError("tol", f"must be positive, got {tol}")
     w = check_weights(model, weights)
     scale = float(np.abs(w).sum())
-    solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol)
+    solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol, mu_tol=store.mu_tol)
     if scale > 0:
         solution = replace(solution, value=float(w @ solution.mu))
     if out is not None:

@@ -116,6 +116,7 @@ def cluster_demonstrations(
     settings: EMSettings = EMSettings(),
     source: str | None = None,
     progress: ClusterProgress | None = None,
+    mu_tol: float | None = None,
 ) -> Clustering:
     """EM for a ``strategies``-cluster mixture over ``(m, L)`` trajectories; the best of ``settings.restarts`` kept.
 
@@ -128,7 +129,7 @@ def cluster_demonstrations(
     comes from a cold solve and is stored (the no-transfer baseline, docs/algorithm.md section 3).
     The policies EM adds are recorded as added by ``(source, "cluster-c")``.
     """
-    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, settings, source)
+    candidates, sums = _prepare(mdp, np.asarray(trajectories), library, strategies, settings, source, mu_tol)
     return _fit(candidates, sums, strategies, settings, root(settings.seed, strategies), progress)
 
 
@@ -141,6 +142,7 @@ def choose_strategies(
     settings: EMSettings = EMSettings(),
     source: str | None = None,
     progress: ClusterProgress | None = None,
+    mu_tol: float | None = None,
 ) -> StrategyChoice:
     """Cluster for every ``K`` from 1 to ``min(max_strategies, m)`` and choose by BIC (:meth:`Clustering.bic`).
 
@@ -154,7 +156,7 @@ def choose_strategies(
     if max_strategies < 1:
         raise ParameterError("max_strategies", f"must be at least 1, got {max_strategies}")
     top = min(max_strategies, trajectories.shape[0])
-    candidates, sums = _prepare(mdp, trajectories, library, top, settings, source)
+    candidates, sums = _prepare(mdp, trajectories, library, top, settings, source, mu_tol)
     fits = [_fit(candidates, sums, k, settings, root(settings.seed, k), progress) for k in range(1, top + 1)]
     for smaller in range(top - 2, -1, -1):
         reduced = _without_weakest(candidates, sums, fits[smaller + 1], settings)
@@ -164,11 +166,11 @@ def choose_strategies(
 
 
 def _prepare(mdp: MDP, trajectories: np.ndarray, library: Library, strategies: int, settings: EMSettings,
-             source: str | None) -> tuple[Candidates, np.ndarray]:
+             source: str | None, mu_tol: float | None) -> tuple[Candidates, np.ndarray]:
     """What every fit starts from, once the input is checked: the candidates and each trajectory's feature sums."""
     _check_input(trajectories, strategies)
     library.check_model(mdp)
-    return Candidates(mdp, trajectories, library, source), episode_features(mdp, trajectories)
+    return Candidates(mdp, trajectories, library, source, mu_tol), episode_features(mdp, trajectories)
 
 
 def _check_input(trajectories: np.ndarray, strategies: int) -> None:
@@ -441,7 +443,8 @@ def _m_step(
             assert learner is not None, "a first M-step learns, from its restart's stream"
             expert = Expert(StrategyKey(candidates.source, f"cluster-{c}"), mu)
             result = learn_strategies(candidates.mdp, [expert], candidates.library, epsilon=settings.epsilon,
-                                      transfer=settings.transfer, seed=root(learner, c), step="hull")
+                                      transfer=settings.transfer, seed=root(learner, c), step="hull",
+                                      mu_tol=candidates.mu_tol)
             learned = result.strategies[0].counters
             assert learned is not None
             add_counts(candidates.counters, learned)

@@ -68,8 +68,8 @@ class WorkingLibrary:
     a warm start from it free: ``V = Psi w`` for any new weight.
     """
 
-    def __init__(self, library: Library) -> None:
-        self.base = library
+    def __init__(self, library: Library, mu_tol: float | None = None) -> None:
+        self.base, self.mu_tol = library, mu_tol
         self.policies = list(library.policies)
         self.weights = list(library.weights)
         self.mu = list(library.mu)
@@ -98,7 +98,7 @@ class WorkingLibrary:
 
     def evaluation(self, mdp: MDP, index: int) -> Evaluation:
         if index not in self.evaluations:
-            self.evaluations[index] = evaluate(mdp, self.policies[index])
+            self.evaluations[index] = evaluate(mdp, self.policies[index], mu_tol=self.mu_tol)
         return self.evaluations[index]
 
     def result(self) -> Library:
@@ -134,6 +134,7 @@ def epsilon_better_policy(
     counters: StrategyCounters,
     solver_tol: float = 1e-8,
     bounds: UpperBounds | None = None,
+    mu_tol: float | None = None,
 ) -> tuple[int, Solution | None]:
     """Steps 2a and 2b of Algorithm 1 for one unit-L1 weight: ``pi_init`` and, if one exists, a better policy.
 
@@ -171,7 +172,8 @@ def epsilon_better_policy(
     # stops early, with None, once its upper bound proves that no policy can be
     start_evaluation = start(init)
     proved: list[float] = []
-    solution = optimal_policy_above(mdp, w_hat, floor, start=start_evaluation, tol=solver_tol, upper=proved)
+    solution = optimal_policy_above(mdp, w_hat, floor, start=start_evaluation, tol=solver_tol, upper=proved,
+                                    mu_tol=mu_tol)
     if bounds is not None:
         bounds.add(w_hat, proved[0])
     counters.solves += 1

@@ -47,8 +47,6 @@ STALL_SWEEPS = 60
 DIRECT_MAX_STATES = 50_000
 #: Sweeps are tried only when at most this many are predicted (``log(tol / r0) / log(gamma)``).
 MAX_SWEEPS = 3000
-#: False switches BiCGSTAB off (a test comparing the routes; no user setting).
-KRYLOV = True
 #: BiCGSTAB's iterations at most where an LU is the next route (mini-golf certifies in 10-15; docs/planning.md).
 KRYLOV_ITERATIONS = 40
 #: Where an LU is the next route, BiCGSTAB stops an occupancy at this fraction of the accuracy mu asks (or ten
@@ -69,19 +67,17 @@ KRYLOV_GIVE_UP = 2
 _EPS = float(np.finfo(np.float64).eps)
 
 
-def use_mu_tol(mdp: MDP, mu_tol: float) -> None:
-    """Make ``mu_tol`` the tolerance of ``mdp``'s solves that ask for none (``--mu-tol``; :func:`model_mu_tol`).
+def use_krylov(mdp: MDP, on: bool) -> None:
+    """Whether ``mdp``'s certified solves may try BiCGSTAB (on unless switched off: a test comparing the routes).
 
-    Kept in the model's planning cache, so it lasts as long as this model object and touches no other.
+    A setting of the model's planning cache, like every other thing its solves keep.
     """
-    if not (math.isfinite(mu_tol) and 0.0 < mu_tol < 1.0):
-        raise ValueError(f"mu_tol must be a relative error between 0 and 1, got {mu_tol}")
-    planning_cache(mdp).put("mu_tol", float(mu_tol))
+    planning_cache(mdp).put("krylov", bool(on))
 
 
-def model_mu_tol(mdp: MDP, mu_tol: float | None = None) -> float:
-    """``mu_tol`` if given, else the tolerance :func:`use_mu_tol` set for ``mdp``, else ``MU_TOL``."""
-    return mu_tol if mu_tol is not None else planning_cache(mdp).get("mu_tol", lambda: MU_TOL)
+def resolve_mu_tol(mu_tol: float | None) -> float:
+    """``mu_tol`` if given (a caller's ``--mu-tol``), else ``MU_TOL``."""
+    return MU_TOL if mu_tol is None else mu_tol
 
 
 def mu_rounding_floor(mdp: MDP) -> float:
@@ -107,13 +103,18 @@ def mu_rounding_floor(mdp: MDP) -> float:
 def union_pattern(mdp: MDP) -> sp.csr_matrix:
     """``(N, N)``: an entry ``(s, s')`` wherever some action moves ``s`` to ``s'`` (stored zeros too), each once.
 
-    Summed one action's block at a time, so that it takes memory for the union, not for every stacked entry.
+    Summed one action's block at a time, so that it takes memory for the union, not for every stacked entry; a
+    block whose pattern is the first block's (every action of the grid world reaches the same cells) adds nothing
+    and is skipped after one comparison.
     """
     P, n = mdp.transitions, mdp.n_states
     union = sp.csr_matrix((n, n), dtype=np.int32)
+    first = slice(P.indptr[0], P.indptr[n])
     for a in range(mdp.n_actions):
         lo, hi = P.indptr[a * n], P.indptr[(a + 1) * n]
         indptr = P.indptr[a * n:(a + 1) * n + 1] - lo
+        if a and np.array_equal(indptr, P.indptr[:n + 1]) and np.array_equal(P.indices[lo:hi], P.indices[first]):
+            continue  # the same pattern as the first block
         block = sp.csr_matrix((np.ones(hi - lo, dtype=np.int32), P.indices[lo:hi], indptr), shape=(n, n))
         union = union + block  # ones: no sum is zero, so no entry drops out
     return union
@@ -169,7 +170,7 @@ def krylov_worth_trying(mdp: MDP, system: str) -> bool:
     sweeps) BiCGSTAB has shown the model's spectrum does not suit it, and a policy whose
     occupancy needs its LU gets its values from that LU at the cost of one triangular solve.
     """
-    if not KRYLOV:
+    if not planning_cache(mdp).get("krylov", lambda: True):
         return False
     occupancy = krylov_record(mdp, "occupancy").worth_trying()
     return occupancy if system == "occupancy" else occupancy and krylov_record(mdp, "values").worth_trying()
