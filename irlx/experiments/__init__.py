@@ -18,7 +18,6 @@ for workers, runs one unit of either kind), ``unit`` runs one unit of the paper'
 """
 
 from irlx.experiments.records import (
-    RECORD_VERSION,
     Executor,
     Unit,
     experiments_under,
@@ -33,6 +32,7 @@ from irlx.experiments.runner import run_experiment, run_unit
 from irlx.experiments.settings import (
     HULL_PREFIX,
     NO_TRANSFER,
+    RECORD_VERSION,
     ClusteringSettings,
     DemoSettings,
     EvaluationSettings,

@@ -17,8 +17,6 @@ from typing import Any
 
 from irlx.experiments.settings import Experiment
 
-RECORD_VERSION = 3
-
 
 @dataclass(frozen=True)
 class Unit:

@@ -32,6 +32,10 @@ HULL_PREFIX = "hull:"
 #: How a repetition's model seed is derived where the model has no seed of its own: 2, the keyed
 #: ``irlx.streams.model_seed`` (1 was ``seed + repetition``, which two experiments' seeds could share).
 MODEL_SEEDS = 2
+#: What a record holds and how the learners compute its figures; part of every paper-kind config hash, so
+#: records made under another version are stale and rerun. 4: the Lemma 1 searches' upper bounds are kept
+#: across a run's weights (docs/algorithm.md), which changes the solves a transfer setting counts.
+RECORD_VERSION = 4
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,7 @@ class ExperimentSettings:
         relevant["demos"].pop("counts")
         if not hasattr(self.model, "seed"):
             relevant["model_seeds"] = MODEL_SEEDS  # records of models seeded the earlier way are stale
+        relevant["record_version"] = RECORD_VERSION
         if relevant["experts"].get("temperature") == 0.0:  # deterministic experts, as before the key existed
             relevant["experts"].pop("temperature")
         carried = dict(self.files)

@@ -22,8 +22,8 @@ import numpy as np
 
 from irlx import streams
 from irlx.envs.registry import Built, ExpertStrategy
-from irlx.experiments.records import RECORD_VERSION, Unit, run_id
-from irlx.experiments.settings import NO_TRANSFER, ExperimentSettings, parse_setting, split_run
+from irlx.experiments.records import Unit, run_id
+from irlx.experiments.settings import NO_TRANSFER, RECORD_VERSION, ExperimentSettings, parse_setting, split_run
 from irlx.hull import closest_point
 from irlx.learners import DEFAULT_LEARNER
 from irlx.library import Expert, Library, StrategyKey

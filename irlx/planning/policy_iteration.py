@@ -75,11 +75,13 @@ class Solution:
     @property
     def state_mu(self) -> np.ndarray:
         """``Psi = (I - gamma P_pi)^{-1} Phi``; ``V_pi = Psi @ w`` for any reward weight ``w``."""
-        if self._state_mu is None:
-            assert self._systems is not None
-            object.__setattr__(self, "_state_mu", state_mu_of(self._systems.mdp, self._systems))
-            object.__setattr__(self, "_systems", None)  # the LU is no longer needed once Psi is known
-        return self._state_mu
+        if self._state_mu is not None:
+            return self._state_mu
+        assert self._systems is not None
+        computed = state_mu_of(self._systems.mdp, self._systems)
+        object.__setattr__(self, "_state_mu", computed)
+        object.__setattr__(self, "_systems", None)  # the LU is no longer needed once Psi is known
+        return computed
 
     def evaluation(self) -> Evaluation:
         """The solution as the certified :class:`Evaluation` of its policy (a free warm start)."""
@@ -310,6 +312,7 @@ class _Search:
         exact = self.exact
         assert exact is not None
         evaluation = exact.evaluation
+        state_mu: np.ndarray | None  # known when the start's evaluation already holds it
         if evaluation is not None and evaluation.mu_bound <= self.mu_tol and evaluation.occupancy is not None:
             mu, d, bound = evaluation.mu, evaluation.occupancy, evaluation.mu_bound
             certificate, state_mu, systems = Certificate(bound, "start"), evaluation.state_mu, None
