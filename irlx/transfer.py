@@ -15,10 +15,11 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from irlx.errors import IrlxError, ParameterError, UsageError
+from irlx.errors import ParameterError, UsageError
 from irlx.hull import HullPoint, closest_point
 from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy, learner_for
 from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
@@ -28,9 +29,12 @@ from irlx.projection import Progress, StrategyCounters
 from irlx.sampling import empirical_feature_expectations, sample_mixture
 from irlx.streams import EVALUATION, LEARNER, Seed, stream
 
+if TYPE_CHECKING:
+    from irlx.learners.soft import SoftResult
+
 __all__ = ["DEFAULT_EPSILON", "DEFAULT_MAX_ITER", "DEFAULT_TOL", "MCE", "LearnOutcome", "StrategyResult",
            "epsilon_better_policy", "learn_strategies", "match_strategies", "record_strategies", "rematched",
-           "soft_matches"]
+           "soft_matches", "soft_rematched"]
 
 DEFAULT_EPSILON = 0.1
 DEFAULT_MAX_ITER = 50
@@ -60,6 +64,8 @@ class StrategyResult:
     learner: str = DEFAULT_LEARNER
     #: MWAL's output beside the re-match: Syed's uniform mixture of its iterates
     uniform: HullPoint | None = None
+    #: MCE's: the strategy's fit (None when the library answered it) and whether it was stored
+    fit: SoftResult | None = None
 
     def as_json(self) -> dict[str, object]:
         """The strategy as ``learn --json`` and ``match --json`` print it (docs/cli.md)."""
@@ -94,6 +100,8 @@ class StrategyResult:
                 "cpu_seconds": c.cpu_seconds,
                 "mu_bound": c.mu_bound,
             }
+        if self.fit is not None:  # MCE's fit (its iterations are L-BFGS-B's)
+            doc |= self.fit.fit_json()
         return doc
 
 
@@ -112,10 +120,15 @@ class LearnOutcome:
     seconds: float = 0.0
     cpu_seconds: float = 0.0
     mdp_name: str | None = None
+    learner: str = DEFAULT_LEARNER
+    #: MCE's cap on every ``|theta_i|`` (None for the other learners)
+    theta_cap: float | None = None
 
     def as_json(self) -> dict[str, object]:
         """The outcome as ``learn --json`` prints it (docs/cli.md)."""
-        return {
+        soft = {"learner": MCE, "transfer": self.epsilon is not None, "theta_cap": self.theta_cap,
+                "soft_policies": len(self.library.soft)} if self.learner == MCE else {}
+        return {**soft,
             "mdp": self.mdp_name,
             "library": self.library.name,
             "epsilon": self.epsilon,
@@ -143,6 +156,7 @@ def learn_strategies(
     progress: Progress | None = None,
     step: str = "segment",
     learner: str = DEFAULT_LEARNER,
+    theta_cap: float | None = None,
 ) -> LearnOutcome:
     """Learn each expert ``(key, mu_E)`` in turn into ``library`` (Algorithm 1, or the baseline).
 
@@ -156,13 +170,22 @@ def learn_strategies(
     (eq. 2) after every iteration, so the strategy ends as soon as the tests find nothing
     epsilon-better, instead of zigzagging between library points (the projection only). The random
     choices (the first weight, the baseline's ``pi_0``) come from ``seed``'s learner stream
-    (:mod:`irlx.streams`), never from the streams that drew the demonstrations.
+    (:mod:`irlx.streams`), never from the streams that drew the demonstrations. ``theta_cap`` is
+    MCE's cap on every ``|theta_i|`` (None: :data:`irlx.learners.mce.THETA_CAP`); MCE fits every
+    strategy each run (with transfer, the library may answer it), so it takes no ``relearn``.
     """
     library.check_model(mdp)
     if learner == MCE:
-        if step != "segment":
-            raise UsageError(f"step {step!r} belongs to the projection learner; learner {learner!r} has no step")
-        return _learn_mce(mdp, experts, library, epsilon=epsilon, transfer=transfer, max_iter=max_iter, tol=tol)
+        given = [name for name, used in (("step", step != "segment"), ("relearn", relearn)) if used]
+        if given:
+            raise UsageError(f"{', '.join('{' + g + '}' for g in given)}: not for {{learner}} 'mce', which fits "
+                             "every strategy's theta each run (with transfer the library may answer it)",
+                             parameter=(*given, "learner"))
+        return _learn_mce(mdp, experts, library, epsilon=epsilon, transfer=transfer, max_iter=max_iter, tol=tol,
+                          cap=theta_cap)
+    if theta_cap is not None:
+        raise UsageError(f"{{theta_cap}} belongs to the mce learner; {{learner}} {learner!r} has no theta",
+                         parameter=("theta_cap", "learner"))
     chosen = learner_for(learner)
     if transfer and not 0 < epsilon < math.inf:  # an infinite epsilon would be recorded as no epsilon (null)
         raise ParameterError("epsilon", f"must be positive and finite, got {epsilon}")
@@ -204,26 +227,29 @@ def learn_strategies(
 
 
 def _learn_mce(mdp: MDP, experts: Sequence[Expert], library: Library, *, epsilon: float, transfer: bool,
-               max_iter: int, tol: float) -> LearnOutcome:
+               max_iter: int, tol: float, cap: float | None) -> LearnOutcome:
     """Maximum causal entropy IRL behind :func:`learn_strategies` (:func:`irlx.learners.soft.learn_soft`).
 
     With transfer, the warm start and the soft epsilon-better tests at ``epsilon``; without, a
     fit from 0 per strategy. Each result's mixture is over the returned library's soft entries
     (``policy_ids`` index ``library.soft``), L2; its counters' solves are soft solves.
     """
+    from irlx.learners.mce import THETA_CAP
     from irlx.learners.soft import learn_soft
 
     if transfer and not 0 < epsilon < math.inf:
-        raise IrlxError(f"epsilon must be positive and finite, got {epsilon}")
+        raise ParameterError("epsilon", f"must be positive and finite, got {epsilon}")
+    cap = THETA_CAP if cap is None else cap
     began = time.perf_counter()
     outcome = learn_soft(mdp, list(experts), library, transfer=transfer, epsilon=epsilon if transfer else None,
-                         tol=tol if tol > 0 else DEFAULT_TOL, max_iter=max_iter)
+                         tol=tol if tol > 0 else DEFAULT_TOL, cap=cap, max_iter=max_iter)
     reports = []
     for result in outcome.strategies:
         result.counters.seconds = result.cpu_seconds
-        reports.append(StrategyResult(result.key, result.expert_mu, result.point, result.counters, learner=MCE))
+        reports.append(StrategyResult(result.key, result.expert_mu, result.point, result.counters, learner=MCE,
+                                      fit=result))
     return LearnOutcome(outcome.library, [], reports, epsilon if transfer else None, time.perf_counter() - began,
-                        outcome.cpu_seconds)
+                        outcome.cpu_seconds, learner=MCE, theta_cap=cap)
 
 
 def soft_matches(library: Library, experts: Sequence[Expert],
@@ -235,9 +261,28 @@ def soft_matches(library: Library, experts: Sequence[Expert],
     """
     mus = np.array([s.mu for s in library.soft]).reshape(-1, library.n_features)
     if not len(mus):
-        raise UsageError(f"library {library.name!r} holds no soft policy to match over")
+        raise UsageError(f"library {library.name!r} holds no soft policy to match over; "
+                         "learn with `irlx learn --learner mce` first")
     return [StrategyResult(key, mu, closest_point(mus, mu) if points is None else points[i], learner=MCE)
             for i, (key, mu) in enumerate(experts)]
+
+
+def soft_rematched(results: Sequence[StrategyResult], merged: Library, *, transfer: bool) -> list[StrategyResult]:
+    """MCE's ``results`` over ``merged``: the run's soft policies merged into the library as stored now.
+
+    A baseline's answer stays its own soft policy (renumbered); every other strategy is
+    matched again (eq. 2, L2) over all of ``merged``'s soft policies, others' included.
+    """
+    index = {id(s): i for i, s in enumerate(merged.soft)}
+    out = []
+    for report in results:
+        own = report.fit.strategy if report.fit is not None and report.fit.stored else None
+        if not transfer and own is not None and id(own) in index:
+            point = HullPoint(np.array([index[id(own)]]), np.ones(1), own.mu.copy(), own.error)
+        else:
+            point = soft_matches(merged, [Expert(report.key, report.expert_mu)])[0].point
+        out.append(replace(report, point=point))
+    return out
 
 
 def rematched(results: Sequence[StrategyResult], merged: Library, first: int, offset: int, *,
@@ -293,6 +338,8 @@ def match_strategies(
     library.check_model(mdp)
     check_rollouts(rollouts, length)
     rng = stream(check_seed(seed), EVALUATION)
+    if learner == MCE:
+        return _match_soft(mdp, library, experts, rollouts=rollouts, length=length, rng=rng, points=points)
     results = []
     for index, (key, mu_expert) in enumerate(experts):
         mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
@@ -307,3 +354,22 @@ def match_strategies(
         results.append(StrategyResult(key, mu_expert, point, empirical_mu=empirical_mu,
                                       empirical_error=empirical_error, learner=chosen.name))
     return results
+
+
+def _match_soft(mdp: MDP, library: Library, experts: Sequence[Expert], *, rollouts: int, length: int,
+                rng: np.random.Generator, points: Sequence[HullPoint] | None) -> list[StrategyResult]:
+    """:func:`match_strategies` for MCE: eq. (2) over the soft policies (L2); an episode plays one of them."""
+    from irlx.learners.soft import sample_soft_mixture, soft_solutions
+
+    checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
+    results = soft_matches(library, checked, points)
+    if not rollouts:
+        return results
+    out = []
+    for result in results:
+        trajectories = sample_soft_mixture(mdp, soft_solutions(mdp, library, result.point), result.point.mixture,
+                                           rollouts, length, rng)
+        empirical_mu = empirical_feature_expectations(mdp, trajectories)
+        out.append(replace(result, empirical_mu=empirical_mu,
+                           empirical_error=float(np.linalg.norm(result.expert_mu - empirical_mu))))
+    return out

@@ -17,9 +17,9 @@ import numpy as np
 
 from irlx.api.demos import demos_source, load_demos
 from irlx.errors import IrlxError
-from irlx.hull import HullPoint
 from irlx.learners import DEFAULT_LEARNER
 from irlx.learners.lpal import stationary_policy
+from irlx.learners.soft import soft_solutions, soft_stationary_policy
 from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKey
 from irlx.limits import check_mu, check_seed
 from irlx.model import MDP
@@ -31,12 +31,14 @@ from irlx.transfer import (
     DEFAULT_EPSILON,
     DEFAULT_MAX_ITER,
     DEFAULT_TOL,
+    MCE,
     LearnOutcome,
     StrategyResult,
     learn_strategies,
     match_strategies,
     record_strategies,
     rematched,
+    soft_rematched,
 )
 
 
@@ -94,10 +96,12 @@ def learn(
     step: str = "segment",
     progress: Progress | None = None,
     learner: str = DEFAULT_LEARNER,
+    theta_cap: float | None = None,
 ) -> LearnOutcome:
     """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent).
 
     The model is held (a shared lock) for the whole run: nobody removes or replaces it under the learner.
+    ``learner="mce"`` stores soft policies (the library's soft kind); ``theta_cap`` is its cap on ``|theta_i|``.
     """
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
     check_seed(seed)
@@ -106,15 +110,18 @@ def learn(
         store.check_writable(store.library_path(mdp_name, library))  # refuse a read-only store before computing
         return _learn(store, mdp_name, mdp, experts, library=library, epsilon=epsilon, transfer=transfer,
                       max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress,
-                      learner=learner)
+                      learner=learner, theta_cap=theta_cap)
 
 
 def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, library: str, epsilon: float,
            transfer: bool, max_iter: int, tol: float, seed: int, relearn: bool, step: str,
-           progress: Progress | None, learner: str) -> LearnOutcome:
+           progress: Progress | None, learner: str, theta_cap: float | None) -> LearnOutcome:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     result = learn_strategies(mdp, experts, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
-                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner)
+                              tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner,
+                              theta_cap=theta_cap)
+    if learner == MCE:
+        return _merge_soft(store, mdp_name, mdp, library, snapshot, result, transfer=transfer)
     added = result.library.tail(len(snapshot))
     final, first, reports = snapshot, len(snapshot), list(result.strategies)
 
@@ -132,6 +139,27 @@ def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, libr
                    mdp_name=mdp_name)
 
 
+def _merge_soft(store: Store, mdp_name: str, mdp: MDP, library: str, snapshot: Library, result: LearnOutcome, *,
+                transfer: bool) -> LearnOutcome:
+    """MCE's stored fits merged into the library as it is now, under its lock; others' soft policies are kept.
+
+    Each strategy's answer is matched again over the merged soft policies (a baseline's stays its own).
+    """
+    before = {id(s) for s in snapshot.soft}
+    fitted = tuple(s for s in result.library.soft if id(s) not in before)
+    final, reports = snapshot, list(result.strategies)
+
+    def merge(current: Library) -> Library:
+        nonlocal reports
+        merged = current.with_soft(fitted)
+        reports = soft_rematched(result.strategies, merged, transfer=transfer)
+        return merged
+
+    if fitted:
+        final = store.update_library(mdp_name, mdp, library, merge)
+    return replace(result, library=final, strategies=reports, mdp_name=mdp_name)
+
+
 def match(
     store: Store,
     mdp_name: str,
@@ -146,12 +174,13 @@ def match(
 ) -> tuple[Library, list[StrategyResult]]:
     """Match each strategy from the stored library; with ``rollouts`` also execute the mixture.
 
-    The mixture is found in ``learner``'s norm (None: that of the learner that learned the strategy, else L2).
+    The mixture is found in ``learner``'s norm (None: that of the learner that learned the strategy, else L2);
+    with ``learner="mce"``, over the library's soft policies (L2), each episode playing one of them.
     """
     mdp = store.load_model(mdp_name)
     experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
     lib = store.load_library(mdp_name, library, mdp=mdp)
-    if not len(lib):
+    if not len(lib) and learner != MCE:
         raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
     results = match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed, learner=learner)
     if not rollouts or demos is None:
@@ -175,13 +204,20 @@ def match(
 MATCH_NOISE_DRAWS = 20
 
 
-def write_stationary_policies(path: str | Path, mdp: MDP, policies: np.ndarray,
-                              strategies: Sequence[tuple[str, HullPoint]]) -> Path:
-    """Each strategy's mixture over ``policies`` (the library's ``(T, N)``) as one stationary policy, in an ``.npz``.
+def write_stationary_policies(path: str | Path, mdp: MDP, library: Library,
+                              strategies: Sequence[StrategyResult]) -> Path:
+    """Each strategy's mixture as one stationary policy (occupancy averaging), in an ``.npz``.
 
-    One ``(N, M)`` array ``pi(a | s)`` per strategy, keyed by its name, written atomically at ``path``.
+    One ``(N, M)`` array ``pi(a | s)`` per strategy, keyed by its name, written atomically at
+    ``path``; a strategy matched by ``mce`` mixes the library's soft policies, the others its
+    deterministic ones.
     """
-    arrays = {name: stationary_policy(mdp, policies[point.policy_ids], point.mixture) for name, point in strategies}
+    arrays = {}
+    for r in strategies:
+        if r.learner == MCE:
+            arrays[r.key.name] = soft_stationary_policy(mdp, soft_solutions(mdp, library, r.point), r.point.mixture)
+        else:
+            arrays[r.key.name] = stationary_policy(mdp, library.policies[r.point.policy_ids], r.point.mixture)
 
     def save(tmp: Path) -> None:
         with open(tmp, "wb") as handle:

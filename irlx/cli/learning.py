@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -33,13 +32,9 @@ from irlx.cli.common import (
 )
 from irlx.errors import UsageError
 from irlx.learners.mce import THETA_CAP
-from irlx.learners.soft import learn_stored, match_soft
 from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES, StrategyKey
-from irlx.limits import check_seed
-from irlx.planning.soft import soft_solve
-from irlx.store import output_path, write_output
-from irlx.streams import EVALUATION, stream
-from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL
+from irlx.store import output_path
+from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL, LearnOutcome
 
 MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
 LEARNERS = "|".join((*LEARNER_NAMES, "mce"))
@@ -103,23 +98,19 @@ def learn(
     if no_transfer and (epsilon is not None or step != "segment"):  # the baseline has neither: refused, not ignored
         given = "--epsilon" if epsilon is not None else f"--step {step}"
         raise UsageError(f"{given} belongs to Algorithm 1's transfer; --no-transfer learns without it: give one")
-    if learner == "mce":
-        _learn_mce(mdp, demos, mu, epsilon=epsilon, no_transfer=no_transfer, library=library, max_iter=max_iter,
-                   tol=tol, step=step, relearn=relearn, theta_cap=theta_cap, mu_tol=mu_tol, store=store,
-                   as_json=as_json, wait=wait)
-        return
-    if theta_cap is not None:
-        raise UsageError(f"--theta-cap belongs to the mce learner; --learner {learner} has no theta")
-    if learner not in LEARNER_NAMES:
+    if learner not in (*LEARNER_NAMES, "mce"):
         raise UsageError(f"--learner must be one of {LEARNERS.replace('|', ', ')}, got {learner!r}")
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
         outcome = api.learn(open_store(store, wait, mu_tol), mdp, demos=demos, mus=mus, library=library,
                             epsilon=DEFAULT_EPSILON if epsilon is None else epsilon, transfer=not no_transfer,
                             max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress,
-                            learner=learner)
+                            learner=learner, theta_cap=theta_cap)
     if as_json:
         print_json(outcome.as_json())
+        return
+    if learner == "mce":
+        _print_mce(outcome, mdp, library)
         return
     uniform = [("uniform\nerror", NUMBER)] if learner == "mwal" else []  # Syed's output beside the re-match
     learned = table(("strategy", NAME), ("status", WORD), ("error", NUMBER), *uniform, ("iters", NUMBER),
@@ -138,63 +129,28 @@ def learn(
               f"({outcome.cpu_seconds:.2f} CPU s)")
 
 
-def _learn_mce(mdp: str, demos: str | None, mu: list[str] | None, *, epsilon: float | None, no_transfer: bool,
-               library: str, max_iter: int, tol: float, step: str, relearn: bool, theta_cap: float | None,
-               mu_tol: float | None, store: Path | None, as_json: bool, wait: float | None) -> None:
-    """Maximum causal entropy IRL per strategy (irlx.learners.soft), its soft policies stored as the soft kind."""
-    given = [option for option, used in (("--epsilon", epsilon is not None), ("--step", step != "segment"),
-                                          ("--relearn", relearn)) if used]
-    if given:
-        raise UsageError(f"{', '.join(given)}: not for --learner mce, which fits every strategy's theta each run "
-                         "(its transfer is the warm start from the nearest stored theta)")
-    mus = [vector(v, "--mu") for v in mu or []]
-    target = open_store(store, wait, mu_tol)
-    outcome = learn_stored(target, mdp, lambda model: api.strategies_from(target, mdp, model, demos=demos, mus=mus),
-                           library=library, transfer=not no_transfer, tol=tol,
-                           cap=THETA_CAP if theta_cap is None else theta_cap, max_iter=max_iter)
-    if as_json:
-        print_json(outcome.as_json())
-        return
-    learned = table(("strategy", NAME), ("status", WORD), ("error", NUMBER), ("iters", NUMBER), ("start", NAME),
-                    ("||theta||_1", NUMBER), ("H", NUMBER), ("H/||theta||_1", NUMBER),
+def _print_mce(outcome: LearnOutcome, mdp: str, library: str) -> None:
+    """``learn --learner mce``'s table: each strategy's answer (L2) and its fit, if one ran."""
+    learned = table(("strategy", NAME), ("status", WORD), ("error", NUMBER), ("stored", WORD), ("iters", NUMBER),
+                    ("start", NAME), ("||theta||_1", NUMBER), ("H", NUMBER), ("H/||theta||_1", NUMBER),
                     title=f"library {library} of {mdp}: {len(outcome.library.soft)} soft policies (mce, errors L2)")
+    capped = []
     for report in outcome.strategies:
-        s = report.strategy
-        learned.add_row(s.key.name, s.status, f"{s.error:.4g}", str(report.iterations), report.start,
-                        f"{s.inverse_temperature:.4g}", f"{s.entropy:.4g}", f"{s.slack:.3g}")
+        assert report.fit is not None and report.counters is not None
+        s = report.fit.strategy
+        fitted = ["-", "-", "-"] if s is None else [f"{s.inverse_temperature:.4g}", f"{s.entropy:.4g}",
+                                                    f"{s.slack:.3g}"]
+        learned.add_row(report.key.name, report.counters.status, f"{report.point.error:.4g}",
+                        "yes" if report.fit.stored else "no", str(report.fit.iterations), report.fit.start, *fitted)
+        capped += [report.key.name] if s is not None and s.status == "capped" else []
     out.print(learned)
-    capped = [r.strategy.key.name for r in outcome.strategies if r.strategy.status == "capped"]
     if capped:
-        say(f"irlx: {', '.join(capped)}: theta reached the cap {outcome.cap:g} on |theta_i|: no finite theta matches"
-            " this mu_E (a deterministic expert, or demonstrations too few or too short for their mu to be reached by"
-            " a soft policy); the fit stopped there, and theta/||theta||_1 is the direction it was heading")
-    out.print(f"fitted {len(outcome.strategies)} strategies in {outcome.cpu_seconds:.2f} CPU s")
-
-
-def _match_mce(opened: Any, mdp: str, demos: str | None, mus: list[list[float]], *, library: str, rollouts: int,
-               length: int, seed: int, stationary: Path | None, as_json: bool) -> None:
-    """Each strategy's stored soft policy (``learn --learner mce``): its exact and, with rollouts, empirical error."""
-    model = opened.load_model(mdp)
-    experts = api.strategies_from(opened, mdp, model, demos=demos, mus=mus)
-    matches = match_soft(model, opened.load_library(mdp, library, mdp=model), experts, rollouts=rollouts,
-                         length=length, rng=stream(check_seed(seed), EVALUATION))
-    if stationary is not None:  # a soft strategy is one stationary policy already
-        policies = {m.strategy.key.name: soft_solve(model, m.strategy.theta).policy for m in matches}
-        def save(tmp: Path) -> None:
-            with open(tmp, "wb") as handle:
-                np.savez(handle, allow_pickle=False, **policies)
-
-        write_output(stationary, save, suffixes=(".npz",), what="the stationary policies")
-    if as_json:
-        print_json({"mdp": mdp, "library": library, "learner": "mce", "strategies": [m.as_json() for m in matches]})
-        return
-    columns = [("strategy", NAME), ("status", WORD), ("||theta||_1", NUMBER), ("error", NUMBER)]
-    columns += [("empirical\nerror", NUMBER)] if rollouts else []
-    matched = table(*columns, title=f"library {library} of {mdp}: soft strategies (mce, errors L2)")
-    for m in matches:
-        cells = [m.strategy.key.name, m.strategy.status, f"{m.strategy.inverse_temperature:.4g}", f"{m.error:.4g}"]
-        matched.add_row(*cells, *([f"{m.empirical_error:.4g}"] if rollouts else []))
-    out.print(matched)
+        say(f"irlx: {', '.join(capped)}: theta reached the cap {outcome.theta_cap:g} on |theta_i|: no finite theta "
+            "matches this mu_E (a deterministic expert, or demonstrations too few or too short for their mu to be "
+            "reached by a soft policy); the fit stopped there, and theta/||theta||_1 is the direction it was heading")
+    stored = sum(r.fit is not None and r.fit.stored for r in outcome.strategies)
+    out.print(f"stored {stored} soft policies for {len(outcome.strategies)} strategies in "
+              f"{outcome.cpu_seconds:.2f} CPU s")
 
 
 def _norm_note(learner: str | None) -> str:
@@ -258,15 +214,10 @@ def match(
     if stationary is not None:
         output_path(stationary, (".npz",), "the stationary policies")  # refused before any work
     opened = open_store(store)
-    if learner == "mce":
-        _match_mce(opened, mdp, demos, mus, library=library, rollouts=rollouts, length=length, seed=seed,
-                   stationary=stationary, as_json=as_json)
-        return
     lib, results = api.match(opened, mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,
                              length=length, seed=seed, learner=learner)
     if stationary is not None:
-        api.write_stationary_policies(stationary, opened.load_model(mdp), lib.policies,
-                                  [(r.key.name, r.point) for r in results])
+        api.write_stationary_policies(stationary, opened.load_model(mdp), lib, results)
     if as_json:
         print_json({"mdp": mdp, "library": library, "strategies": [r.as_json() for r in results]})
         return
@@ -277,7 +228,8 @@ def match(
     if sampled:
         # the two-sided noise floor: the empirical error of a learner returning the expert's true mu
         columns += [("empirical\nerror", NUMBER), ("noise\nfloor", NUMBER)]
-    matched = table(*columns, title=f"library {library} of {mdp}: {len(lib)} policies")
+    size = f"{len(lib.soft)} soft policies" if learner == "mce" else f"{len(lib)} policies"
+    matched = table(*columns, title=f"library {library} of {mdp}: {size}")
     for r in results:
         cells = [r.key.name, *([r.learner] if mixed else []), ", ".join(map(str, r.point.policy_ids.tolist())),
                  fmt(r.point.mixture, 3), f"{r.point.error:.4g}"]

@@ -23,24 +23,18 @@ A deterministic expert has no finite ``theta``: the fit stops at the cap on ``|t
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from irlx.errors import ParameterError, UsageError
+from irlx.errors import ParameterError
 from irlx.hull import HullPoint, closest_point
 from irlx.learners.mce import THETA_CAP, fit, soft_epsilon_better_ruled_out
-from irlx.library import Expert, Library, SoftStrategy, StrategyKey, soft_as_record, soft_json
-from irlx.limits import check_rollouts
+from irlx.library import Expert, Library, SoftStrategy, StrategyKey, soft_json
 from irlx.model import MDP
-from irlx.planning.soft import soft_solve
+from irlx.planning.soft import SoftSolution, soft_solve
 from irlx.projection import StrategyCounters, normalise
-from irlx.sampling import empirical_feature_expectations, sample_stochastic
-
-if TYPE_CHECKING:
-    from irlx.store import Store
+from irlx.sampling import sample_stochastic
 
 #: The fit's tolerance on ``||mu_theta - mu_E||_inf`` (its gradient's sup norm).
 DEFAULT_SOFT_TOL = 1e-8
@@ -65,6 +59,17 @@ class SoftResult:
     iterations: int
     evaluations: int
     cpu_seconds: float
+
+    def fit_json(self) -> dict[str, object]:
+        """What ``learn --learner mce --json`` adds to a strategy: its fit (no fit: answered by the library)."""
+        doc: dict[str, object] = {"kind": "soft", "stored": self.stored, "start": self.start,
+                                  "iterations": self.iterations, "evaluations": self.evaluations}
+        s = self.strategy
+        if s is not None:
+            doc |= {"theta": s.theta.tolist(), "inverse_temperature": s.inverse_temperature, "entropy": s.entropy,
+                    "slack": s.slack if np.isfinite(s.slack) else None, "fit_mu": s.mu.tolist(),
+                    "fit_error": s.error, "fit_status": s.status}
+        return doc
 
     def as_json(self) -> dict[str, object]:
         fitted = soft_json(self.strategy) if self.strategy is not None else {
@@ -243,59 +248,42 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
                        epsilon=epsilon if tested else None)
 
 
-def learn_stored(store: Store, mdp_name: str, experts_of: Callable[[MDP], list[Expert]], *, library: str,
-                 transfer: bool, tol: float, cap: float, max_iter: int) -> SoftOutcome:
-    """:func:`learn_soft` into the stored library: fitted from a snapshot, recorded under the library's lock.
+def soft_solutions(mdp: MDP, library: Library, point: HullPoint) -> list[SoftSolution]:
+    """The soft policies of ``point``'s mixture (its ids index ``library.soft``), each solved from its ``theta``."""
+    return [soft_solve(mdp, library.soft[i].theta) for i in point.policy_ids]
 
-    The model is held (a shared lock) for the whole run; strategies others recorded meanwhile are kept.
+
+def sample_soft_mixture(mdp: MDP, solutions: list[SoftSolution], mixture: np.ndarray, n_episodes: int, length: int,
+                        rng: np.random.Generator) -> np.ndarray:
+    """Trajectories of a mixture of soft policies: each episode plays component ``i`` with probability ``lambda_i``.
+
+    As for a mixture of deterministic policies (section 1), so the episodes' expected
+    discounted feature sum is ``sum_i lambda_i mu_i``.
     """
-    store.library_path(mdp_name, library)  # refuse a bad library name before the long work
-    with store.using_model(mdp_name) as mdp:
-        experts = experts_of(mdp)
-        store.check_writable(store.library_path(mdp_name, library))
-        snapshot = store.load_or_empty_library(mdp_name, mdp, library)
-        outcome = learn_soft(mdp, experts, snapshot, transfer=transfer, tol=tol, cap=cap, max_iter=max_iter)
-        fitted = tuple(r.strategy for r in outcome.strategies if r.stored and r.strategy is not None)
-        final = store.update_library(mdp_name, mdp, library, lambda current: current.with_soft(fitted))
-    return replace(outcome, library=final, mdp_name=mdp_name)
-
-
-def soft_record(library: Library, expert: Expert) -> SoftStrategy | None:
-    """The soft strategy that learning ``expert`` would replace (the same key, else its relearning rule)."""
-    exact = [s for s in library.soft if s.key == expert.key]
-    return next(iter(exact), None) or next(
-        (s for s in library.soft if soft_as_record(s).is_relearned_by(*expert)), None)
-
-
-@dataclass(frozen=True, eq=False)
-class SoftMatch:
-    """A strategy's stored soft policy against its ``mu_E``: the exact error and, with rollouts, the empirical one."""
-
-    strategy: SoftStrategy
-    expert_mu: np.ndarray
-    error: float
-    empirical_error: float | None
-
-    def as_json(self) -> dict[str, object]:
-        return {**soft_json(self.strategy), "expert_mu": self.expert_mu.tolist(), "error": self.error,
-                "empirical_error": self.empirical_error}
-
-
-def match_soft(mdp: MDP, library: Library, experts: list[Expert], *, rollouts: int = 0, length: int = 50,
-               rng: np.random.Generator | None = None) -> list[SoftMatch]:
-    """Each expert's stored soft policy (``learn --learner mce``); an expert without one is refused in one line."""
-    check_rollouts(rollouts, length)
-    out = []
-    for expert in experts:
-        mu_expert = library.check_mu(expert.mu, f"expert mu of {expert.key.name!r}")
-        found = soft_record(library, Expert(expert.key, mu_expert))
-        if found is None:
-            raise UsageError(f"library {library.name!r} holds no soft strategy for {expert.key.label()!r}; "
-                             "learn it with `irlx learn --learner mce` first")
-        empirical = None
-        if rollouts:
-            assert rng is not None
-            trajectories = sample_stochastic(mdp, soft_solve(mdp, found.theta).policy, rollouts, length, rng)
-            empirical = float(np.linalg.norm(mu_expert - empirical_feature_expectations(mdp, trajectories)))
-        out.append(SoftMatch(found, mu_expert, float(np.linalg.norm(found.mu - mu_expert)), empirical))
+    weights = np.asarray(mixture, dtype=np.float64)
+    components = rng.choice(len(solutions), size=n_episodes, p=weights / weights.sum())
+    out = np.empty((n_episodes, length), dtype=np.int64)
+    for i, solution in enumerate(solutions):
+        rows = np.flatnonzero(components == i)
+        if len(rows):
+            out[rows] = sample_stochastic(mdp, solution.policy, len(rows), length, rng)
     return out
+
+
+def soft_stationary_policy(mdp: MDP, solutions: list[SoftSolution], mixture: np.ndarray) -> np.ndarray:
+    """One stationary policy with the mixture's occupancy: ``pi(a|s) ~ sum_i lambda_i d_i(s) pi_i(a|s)``.
+
+    The state-action occupancies ``x_i(s, a) = d_i(s) pi_i(a|s)`` each satisfy the linear flow
+    constraints ``sum_a x(s', a) = alpha(s') + gamma sum_{s,a} P(s'|s,a) x(s, a)``, so their
+    mixture ``x`` does too, and the policy ``x(s, a) / sum_a x(s, a)`` has the discounted
+    occupancy ``sum_i lambda_i d_i``: its ``mu`` is the mixture's (LPAL's occupancy averaging,
+    docs/algorithm.md section 9, with stochastic components). A state no component visits
+    gets the first component's row. The result is ``(N, M)``, each row a distribution.
+    """
+    mass = np.zeros((mdp.n_states, mdp.n_actions))
+    for solution, share in zip(solutions, np.asarray(mixture, dtype=np.float64), strict=True):
+        mass += (share * solution.occupancy)[:, None] * solution.policy
+    total = mass.sum(axis=1)
+    unvisited = total <= 0.0
+    mass[unvisited] = solutions[0].policy[unvisited]
+    return mass / mass.sum(axis=1, keepdims=True)
