@@ -17,7 +17,7 @@ import irlx
 from irlx import api
 from irlx.clustering import EMSettings
 from irlx.errors import ExistsError, IrlxError, ParameterError, UsageError
-from irlx.learners.soft import learn_soft, match_soft
+from irlx.learners.soft import learn_soft
 from irlx.library import Expert, Library
 from irlx.limits import check_count, check_seed
 from irlx.model import MDP
@@ -111,8 +111,12 @@ class Opened:
 PYTHON_CASES: list[tuple[str, Callable[[Opened], Any], str, str]] = [
     ("rollouts", lambda o: api.match(o.store, "g", demos="d", rollouts=-1), "rollouts",
      "rollouts must be >= 0 and length >= 1, got -1 and 50"),
-    ("soft-rollouts", lambda o: match_soft(o.mdp, o.library, o.experts, rollouts=-1), "rollouts",
+    ("soft-rollouts", lambda o: api.match(o.store, "g", demos="d", rollouts=-1, learner="mce"), "rollouts",
      "rollouts must be >= 0 and length >= 1"),
+    ("theta-cap", lambda o: api.learn(o.store, "g", demos="d", theta_cap=5.0), "theta_cap",
+     "theta_cap belongs to the mce learner; learner 'projection' has no theta"),
+    ("mce-relearn", lambda o: api.learn(o.store, "g", demos="d", learner="mce", relearn=True), "relearn",
+     "relearn: not for learner 'mce'"),
     ("length-limit", lambda o: api.match(o.store, "g", demos="d", rollouts=1, length=10**7), "length",
      "length 10000000 is past its limit of 1,000,000"),
     ("seed", lambda o: api.match(o.store, "g", demos="d", seed=-1), "seed",
@@ -196,6 +200,8 @@ def test_check_seed_and_check_count_name_the_parameter_they_are_given() -> None:
     (["learn", "g"], "give a demo set (name or .csv path) or at least one --mu"),
     (["learn", "g", "--mu", "0.5,0.5", "--learner", "mce", "--theta-cap", "-1"],
      "--theta-cap must be a positive number, got -1.0"),
+    (["learn", "g", "d", "--theta-cap", "5"], "--theta-cap belongs to the mce learner; --learner 'projection' has no"),
+    (["learn", "g", "d", "--learner", "mce", "--epsilon", "0"], "--epsilon must be positive and finite, got 0.0"),
     (["learn", "g", "d", "--mu-tol", "2"], "--mu-tol must be a relative error between 0 and 1, got 2.0"),
     (["learn", "g", "d", "--wait", "-1"], "--wait must be a number of seconds >= 0, got -1.0"),
     (["solve", "g", "--weights", "1,1", "--tol", "0"], "--tol must be positive, got 0.0"),

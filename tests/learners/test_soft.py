@@ -120,8 +120,10 @@ def test_learn_mce_through_the_cli_with_and_without_transfer(grid: Path) -> None
     assert [s["start"] for s in document["strategies"]] == ["zero", "zero"]
     assert all(s["status"] == "matched" and s["kind"] == "soft" for s in document["strategies"])
     warm = json.loads(runner.invoke(app, args).stdout)
-    assert [s["start"] for s in warm["strategies"]] == ["d/expert-0", "d/expert-1"]
-    assert all(s["iterations"] == 0 for s in warm["strategies"])  # each stored theta already matches
+    # each stored soft policy already matches its strategy: the library answers it, no fit, nothing stored
+    assert [(s["start"], s["stored"], s["evaluations"]) for s in warm["strategies"]] == [("library", False, 0)] * 2
+    for w, c in zip(warm["strategies"], document["strategies"], strict=True):  # the hull is no farther than its own
+        assert w["error"] <= c["error"] + 1e-12
     shown = json.loads(runner.invoke(app, ["library", "show", "g", "--json", "--store", str(grid)]).stdout)
     assert "soft strategies (mce)" in runner.invoke(app, ["library", "show", "g", "--store", str(grid)]).stdout
     assert len(shown["soft"]) == 2 and shown["policies"] == []
@@ -132,7 +134,7 @@ def test_learn_mce_through_the_cli_with_and_without_transfer(grid: Path) -> None
         assert 2.0 < s["inverse_temperature"] < 8.0
 
 
-@pytest.mark.parametrize("extra", [["--learner", "mce", "--epsilon", "0.2"], ["--learner", "mce", "--step", "hull"],
+@pytest.mark.parametrize("extra", [["--learner", "mce", "--relearn"], ["--learner", "mce", "--step", "hull"],
                                    ["--learner", "mce", "--theta-cap", "0"], ["--theta-cap", "5"],
                                    ["--learner", "maxent"]])
 def test_bad_mce_input_is_one_line_exit_2_and_changes_nothing(grid: Path, extra: list[str]) -> None:
@@ -164,9 +166,10 @@ def test_match_mce_reports_each_stored_soft_policy_and_writes_it_as_one_stationa
             P_pi = np.einsum("sa,ast->st", pi, dense)
             d = np.linalg.solve(np.eye(mdp.n_states) - mdp.gamma * P_pi.T, mdp.alpha)
             np.testing.assert_allclose(mdp.features.T @ d, r["mu"], atol=1e-9)
-    unknown = runner.invoke(app, ["match", "g", "--mu", "1,1,1,1,1", "--learner", "mce", "--store", str(grid)])
+    runner.invoke(app, ["learn", "g", "d", "--library", "hard", "--store", str(grid)])
+    unknown = runner.invoke(app, ["match", "g", "d", "--library", "hard", "--learner", "mce", "--store", str(grid)])
     assert unknown.exit_code == 2 and len(unknown.stderr.strip().splitlines()) == 1
-    assert "no soft strategy" in unknown.stderr
+    assert "no soft policy" in unknown.stderr
 
 
 def _soft_library(mdp, thetas: list[np.ndarray]) -> Library:
