@@ -48,8 +48,9 @@ $(PEERS_STAMP):
 bench-peers: $(STAMP) $(PEERS_STAMP)  ## MCE IRL against imitation's (own venv): cross-check, speed, 100 x 100; results/bench-peers.json
 	$(SINGLE_THREAD) nice $(BIN)/python -m bench.peers --peers-python $(PEERS)/bin/python --out results/bench-peers.json
 
-lint: $(STAMP)
+lint: $(STAMP)  ## ruff over the code, tests and bench; mypy over the package
 	$(BIN)/ruff check irlx tests bench
+	$(BIN)/mypy
 
 reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/, and README.md's result tables
 	$(BIN)/irlx experiment run experiments/gridworld.toml --jobs 2
