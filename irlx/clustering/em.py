@@ -374,6 +374,8 @@ def _without(per_cluster: np.ndarray, shares: np.ndarray, removed: int) -> tuple
 FIT_STEPS, POLISH_STEPS = 15, 200
 #: Library policies (best at their own weights) whose fits the final phase tries beside the kept one.
 POLISH_CANDIDATES = 3
+
+
 def _em(
     candidates: Candidates,
     sums: np.ndarray,

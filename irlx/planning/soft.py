@@ -22,6 +22,8 @@ from irlx.model import MDP
 
 #: Soft policy iteration stops when one soft backup changes no value by more than this (times 1 / (1 - gamma)).
 VALUE_TOL = 1e-12
+
+
 @dataclass(frozen=True, eq=False)
 class SoftSolution:
     """The soft-optimal policy of ``r = Phi theta`` and its exact evaluation.
