@@ -26,6 +26,7 @@ from irlx.demos import DemoSet
 from irlx.errors import DemoError, ExistsError, ParameterError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.model import MDP
+from irlx.planning import resolve_mu_tol
 from irlx.streams import EM, purpose_key
 
 if TYPE_CHECKING:
@@ -96,6 +97,7 @@ def cluster(
     settings: EMSettings | None = None,
     force: bool = False,
     progress: ClusterProgress | None = None,
+    mu_tol: float | None = None,
 ) -> ClusteredSet:
     """Cluster the trajectories of ``demos`` into ``strategies`` (a number, or ``"auto"``: by BIC) as set ``new``.
 
@@ -103,8 +105,10 @@ def cluster(
     merges; ``irlx learn MDP NEW`` then learns the clusters from them. EM draws from
     ``settings.seed`` (``EMSettings.drawing_from(SEED)``: ``--seed SEED``'s own ``em`` stream,
     :mod:`irlx.streams`, unrelated to ``demo generate``'s or ``learn``'s); by default seed 0's.
+    ``mu_tol`` is the relative error every solve certifies mu to (None: ``irlx.planning.MU_TOL``).
     """
     settings = EMSettings.drawing_from(0) if settings is None else settings
+    resolve_mu_tol(mu_tol)
     if strategies != "auto" and (isinstance(strategies, bool) or not isinstance(strategies, int | np.integer)):
         raise ParameterError("strategies", f"takes a whole number or 'auto', got {strategies!r}")
     if store.demos_path(new).exists() and not force:
@@ -121,22 +125,22 @@ def cluster(
             store.check_writable(path)  # refuse a read-only store before computing
         return _cluster(store, mdp_name, mdp, source, demos_source(store, demos), new, strategies=strategies,
                         max_strategies=max_strategies, library=library, force=force, settings=settings,
-                        progress=progress)
+                        progress=progress, mu_tol=mu_tol)
 
 
 def _cluster(store: Store, mdp_name: str, mdp: MDP, source: DemoSet, source_name: str, new: str, *,
              strategies: int | str, max_strategies: int, library: str, force: bool, settings: EMSettings,
-             progress: ClusterProgress | None) -> ClusteredSet:
+             progress: ClusterProgress | None, mu_tol: float | None) -> ClusteredSet:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     criterion = None
     began = time.perf_counter()
     if strategies == "auto":
         choice = choose_strategies(mdp, source.trajectories, snapshot, max_strategies=max_strategies,
-                                   settings=settings, source=new, progress=progress, mu_tol=store.mu_tol)
+                                   settings=settings, source=new, progress=progress, mu_tol=mu_tol)
         fit, criterion = choice.chosen, choice.criterion
     else:
         fit = cluster_demonstrations(mdp, source.trajectories, snapshot, strategies=int(strategies),
-                                     settings=settings, source=new, progress=progress, mu_tol=store.mu_tol)
+                                     settings=settings, source=new, progress=progress, mu_tol=mu_tol)
     fit = replace(fit, seconds=time.perf_counter() - began)  # EM's time in all: under auto, every K's fits
     added = fit.library.tail(len(snapshot))
     first = len(snapshot)

@@ -10,6 +10,7 @@ from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
 from irlx.errors import UsageError
 from irlx.limits import check_seed, require_samples
 from irlx.model import MDP
+from irlx.planning import resolve_mu_tol
 from irlx.store import Store, output_path, write_output
 
 
@@ -40,7 +41,7 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
                       length: int | None = None, hole_experts: bool = False, candidates: int | None = None,
                       seed: int = 0, force: bool = False, announce: Announce = quiet, min_sinks: float | None = None,
                       min_share: float | None = None, max_candidates: int | None = None,
-                      temperature: float | None = None) -> DemoSet:
+                      temperature: float | None = None, mu_tol: float | None = None) -> DemoSet:
     """Random experts' demonstrations (soft at ``temperature``; or mini-golf's hole experts) stored as ``name``.
 
     ``experts`` random experts (10), or with ``hole_experts`` one per hole of ``candidates`` (100) weights; ``length``
@@ -58,6 +59,7 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
                          " give {hole_experts=True} too", parameter=(*given, "hole_experts"))
     experts, candidates = (10 if experts is None else experts), (100 if candidates is None else candidates)
     check_seed(seed)
+    resolve_mu_tol(mu_tol)
     episodes = (candidates if hole_experts else experts) * demos
     require_samples(episodes, length or 125, 24.0, f"{episodes} demonstrations of {length or 125} steps")
     model = store.load_model(mdp_name)
@@ -77,12 +79,12 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
                 min_sinks=DEFAULT_MIN_SINKS if min_sinks is None else min_sinks,
                 min_share=DEFAULT_MIN_SHARE if min_share is None else min_share,
                 max_candidates=DEFAULT_MAX_CANDIDATES if max_candidates is None else max_candidates,
-                mu_tol=store.mu_tol)
+                mu_tol=mu_tol)
     else:
         length = 125 if length is None else length
         with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):
             demo_set = generate_demos(model, experts=experts, demos=demos, length=length, seed=seed,
-                                      temperature=temperature, mu_tol=store.mu_tol)
+                                      temperature=temperature, mu_tol=mu_tol)
     store.save_demos(name, demo_set, mdp_name=mdp_name, overwrite=force)
     return demo_set
 

@@ -24,6 +24,7 @@ from irlx.library import DEFAULT_LIBRARY, MU_SOURCE, Expert, Library, StrategyKe
 from irlx.limits import check_mu, check_seed
 from irlx.model import MDP
 from irlx.noise import bootstrap_sampler, noise_floor
+from irlx.planning import resolve_mu_tol
 from irlx.projection import Progress
 from irlx.store import Store, write_output
 from irlx.streams import NOISE_FLOOR, stream
@@ -97,29 +98,33 @@ def learn(
     progress: Progress | None = None,
     learner: str = DEFAULT_LEARNER,
     theta_cap: float | None = None,
+    mu_tol: float | None = None,
 ) -> LearnOutcome:
     """Learn the strategies of ``demos`` and ``mus`` into the stored library (created if absent).
 
     The model is held (a shared lock) for the whole run: nobody removes or replaces it under the learner.
     ``learner="mce"`` stores soft policies (the library's soft kind); ``theta_cap`` is its cap on ``|theta_i|``.
+    ``mu_tol`` is the relative error every solve certifies mu to (None: ``irlx.planning.MU_TOL``).
     """
     store.library_path(mdp_name, library)  # refuse a bad library name before the long work
     check_seed(seed)
+    resolve_mu_tol(mu_tol)
     with store.using_model(mdp_name) as mdp:
         experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
         store.check_writable(store.library_path(mdp_name, library))  # refuse a read-only store before computing
         return _learn(store, mdp_name, mdp, experts, library=library, epsilon=epsilon, transfer=transfer,
                       max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress,
-                      learner=learner, theta_cap=theta_cap)
+                      learner=learner, theta_cap=theta_cap, mu_tol=mu_tol)
 
 
 def _learn(store: Store, mdp_name: str, mdp: MDP, experts: list[Expert], *, library: str, epsilon: float,
            transfer: bool, max_iter: int, tol: float, seed: int, relearn: bool, step: str,
-           progress: Progress | None, learner: str, theta_cap: float | None) -> LearnOutcome:
+           progress: Progress | None, learner: str, theta_cap: float | None,
+           mu_tol: float | None) -> LearnOutcome:
     snapshot = store.load_or_empty_library(mdp_name, mdp, library)
     result = learn_strategies(mdp, experts, snapshot, epsilon=epsilon, transfer=transfer, max_iter=max_iter,
                               tol=tol, seed=seed, relearn=relearn, step=step, progress=progress, learner=learner,
-                              theta_cap=theta_cap, mu_tol=store.mu_tol)
+                              theta_cap=theta_cap, mu_tol=mu_tol)
     if learner == MCE:
         return _merge_soft(store, mdp_name, mdp, library, snapshot, result, transfer=transfer)
     added = result.library.tail(len(snapshot))

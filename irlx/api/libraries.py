@@ -14,20 +14,21 @@ from irlx.errors import NotFoundError, ParameterError, UsageError
 from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.limits import check_seed, require_memory
 from irlx.model import check_weights
-from irlx.planning import Solution, optimal_policy
+from irlx.planning import Solution, optimal_policy, resolve_mu_tol
 from irlx.sampling import sample_mixture
 from irlx.store import Store, output_path, read_policy_file, write_library_npz, write_policy_file
 from irlx.streams import RENDER, stream
 
 
 def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str | Path | None = None,
-          out: str | Path | None = None, tol: float = 1e-8) -> Solution:
+          out: str | Path | None = None, tol: float = 1e-8, mu_tol: float | None = None) -> Solution:
     """The optimal policy for ``R = Phi w``, warm-started from a saved policy; ``out`` saves the policy (.npy).
 
     The policy is solved for ``w / ||w||_1``, the same optimal policy, so that ``tol`` (and
     the solver's stopping rule) is relative to the reward's scale: ``--weights 1e-300,...``
     stops as quickly as ``--weights 1,...``; the value is scaled back.
     """
+    resolve_mu_tol(mu_tol)
     if out is not None:
         output_path(out, (".npy",), "the policy")
     model = store.load_model(mdp_name)
@@ -36,7 +37,7 @@ def solve(store: Store, mdp_name: str, weights: Sequence[float], *, start: str |
         raise ParameterError("tol", f"must be positive, got {tol}")
     w = check_weights(model, weights)
     scale = float(np.abs(w).sum())
-    solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol, mu_tol=store.mu_tol)
+    solution = optimal_policy(model, w / scale if scale > 0 else w, start=start_policy, tol=tol, mu_tol=mu_tol)
     if scale > 0:
         solution = replace(solution, value=float(w @ solution.mu))
     if out is not None:

@@ -131,9 +131,9 @@ def say(line: str) -> None:
     sys.stderr.flush()
 
 
-def open_store(store: Path | None, wait: float | None = None, mu_tol: float | None = None) -> Store:
-    """The store, telling stderr when a lock has been waited on for a second; its models' solves to ``mu_tol``."""
-    return Store.open(store, wait=wait, on_wait=lambda message: say(f"irlx: {message}"), mu_tol=mu_tol)
+def open_store(store: Path | None, wait: float | None = None) -> Store:
+    """The store, telling stderr when a lock has been waited on for a second."""
+    return Store.open(store, wait=wait, on_wait=lambda message: say(f"irlx: {message}"))
 
 
 def vector(text: str, what: str) -> list[float]:

@@ -75,7 +75,7 @@ def demo_generate(
     store: StoreOpt = None,
 ) -> None:
     """Random experts, each demonstrating trajectories from its optimal policy (or mini-golf's hole experts)."""
-    demo_set = api.generate_demo_set(open_store(store, mu_tol=mu_tol), mdp, name, experts=experts, demos=demos,
+    demo_set = api.generate_demo_set(open_store(store), mdp, name, mu_tol=mu_tol, experts=experts, demos=demos,
                                      length=length, hole_experts=hole_experts, candidates=candidates, seed=seed,
                                      force=force, announce=err.status, min_sinks=min_sinks, min_share=min_share,
                                      max_candidates=max_candidates, temperature=temperature)
@@ -169,7 +169,7 @@ def demo_cluster(
                                        epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
                                        transfer=not no_transfer)
     with _ClusterProgress(enabled=not as_json, max_iter=settings.max_iter, restarts=settings.restarts) as progress:
-        outcome = api.cluster(open_store(store, mu_tol=mu_tol), mdp, demos, new, strategies=wanted,
+        outcome = api.cluster(open_store(store), mdp, demos, new, mu_tol=mu_tol, strategies=wanted,
                               max_strategies=DEFAULT_MAX_STRATEGIES if max_strategies is None else max_strategies,
                               library=library, settings=settings, force=force, progress=progress)
     fitted, kept = api.fitted_strategies(outcome), outcome.clustering.n_strategies

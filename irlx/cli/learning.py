@@ -52,7 +52,7 @@ def solve(
     as_json: JsonOpt = False,
 ) -> None:
     """The optimal policy for one reward, with its exact value and feature expectation."""
-    solution = api.solve(open_store(store, mu_tol=mu_tol), mdp, vector(weights, "--weights"), start=start,
+    solution = api.solve(open_store(store), mdp, vector(weights, "--weights"), mu_tol=mu_tol, start=start,
                          out=out_file, tol=tol)
     if as_json:
         print_json({"policy": solution.policy.tolist(), "value": solution.value, "mu": solution.mu.tolist(),
@@ -102,7 +102,7 @@ def learn(
         raise UsageError(f"--learner must be one of {LEARNERS.replace('|', ', ')}, got {learner!r}")
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
-        outcome = api.learn(open_store(store, wait, mu_tol), mdp, demos=demos, mus=mus, library=library,
+        outcome = api.learn(open_store(store, wait), mdp, mu_tol=mu_tol, demos=demos, mus=mus, library=library,
                             epsilon=DEFAULT_EPSILON if epsilon is None else epsilon, transfer=not no_transfer,
                             max_iter=max_iter, tol=tol, seed=seed, relearn=relearn, step=step, progress=progress,
                             learner=learner, theta_cap=theta_cap)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from irlx.errors import SolverError
+from irlx.errors import ParameterError, SolverError
 from irlx.model import MDP
 from irlx.planning.cache import planning_cache
 from irlx.planning.factor import PolicyFactor
@@ -76,8 +76,12 @@ def use_krylov(mdp: MDP, on: bool) -> None:
 
 
 def resolve_mu_tol(mu_tol: float | None) -> float:
-    """``mu_tol`` if given (a caller's ``--mu-tol``), else ``MU_TOL``."""
-    return MU_TOL if mu_tol is None else mu_tol
+    """``mu_tol`` if given (a caller's ``--mu-tol``), else ``MU_TOL``; a tolerance outside (0, 1) is refused."""
+    if mu_tol is None:
+        return MU_TOL
+    if not (math.isfinite(mu_tol) and 0.0 < mu_tol < 1.0):
+        raise ParameterError("mu_tol", f"must be a relative error between 0 and 1, got {mu_tol}")
+    return mu_tol
 
 
 def mu_rounding_floor(mdp: MDP) -> float:

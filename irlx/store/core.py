@@ -11,7 +11,6 @@ Creating a name that exists fails atomically (a hard link, not a check then a re
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import re
 from collections.abc import Callable, Iterator
@@ -68,19 +67,16 @@ class Store:
     """A store folder. Methods raise :class:`NotFoundError` for unknown names.
 
     ``wait`` bounds how long an operation waits for another process's lock (None: as long
-    as it takes); ``on_wait`` is told, once, when a wait has lasted a second. ``mu_tol`` is
-    the caller's ``--mu-tol``, held for the API's solves, which pass it on as an argument
-    (None: ``irlx.planning.MU_TOL``); the store itself never sets a solver's tolerance.
+    as it takes); ``on_wait`` is told, once, when a wait has lasted a second.
     """
 
     root: Path
     wait: float | None = None
     on_wait: Callable[[str], None] | None = None
-    mu_tol: float | None = None
 
     @classmethod
     def open(cls, root: str | Path | None = None, *, wait: float | None = None,
-             on_wait: Callable[[str], None] | None = None, mu_tol: float | None = None) -> Store:
+             on_wait: Callable[[str], None] | None = None) -> Store:
         """``root``, else ``$IRLX_STORE``, else ``./store``; created on first write, not here."""
         chosen = root if root is not None else os.environ.get(STORE_ENV) or DEFAULT_STORE
         path = Path(chosen)
@@ -88,9 +84,7 @@ class Store:
             raise StorageError(f"{path}: a file where the store's folder belongs")  # as for its sub-folders
         if wait is not None and not wait >= 0:
             raise ParameterError("wait", f"must be a number of seconds >= 0, got {wait}")
-        if mu_tol is not None and not (math.isfinite(mu_tol) and 0.0 < mu_tol < 1.0):
-            raise ParameterError("mu_tol", f"must be a relative error between 0 and 1, got {mu_tol}")
-        return cls(path, wait, on_wait, mu_tol)
+        return cls(path, wait, on_wait)
 
     # ---- paths and locks ---------------------------------------------------------------
     def model_path(self, name: str) -> Path:

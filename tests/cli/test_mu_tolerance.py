@@ -95,9 +95,9 @@ def test_the_estimate_is_what_a_policy_meets_and_a_tolerance_is_an_argument(tmp_
         evaluate(mdp, policy)
     evaluation = evaluate(mdp, policy, mu_tol=1e-8)
     assert floor / 3 < evaluation.mu_bound <= 1e-8  # what the policy met is of the estimate's order
-    # nothing is left on the model, nor on one loaded by a store opened with a tolerance: a solve without one
-    # certifies to MU_TOL
-    store = Store.open(tmp_path, mu_tol=1e-8)
+    # nothing is left on the model, nor on one stored and loaded again: a solve without a tolerance certifies to
+    # MU_TOL
+    store = Store.open(tmp_path)
     store.save_model("g", mdp)
     for model in (mdp, store.load_model("g")):
         with pytest.raises(Exception, match="cannot be certified"):
