@@ -125,9 +125,9 @@ class ExperimentSettings:
             relevant.pop(key)
         relevant["demos"].pop("counts")
         if not hasattr(self.model, "seed"):
-            relevant["model_seeds"] = MODEL_SEEDS  # records of models seeded the earlier way are stale
+            relevant["model_seeds"] = MODEL_SEEDS  # records of models seeded another way are stale
         relevant["record_version"] = RECORD_VERSION
-        if relevant["experts"].get("temperature") == 0.0:  # deterministic experts, as before the key existed
+        if relevant["experts"].get("temperature") == 0.0:  # deterministic experts hash as a file without the key
             relevant["experts"].pop("temperature")
         carried = dict(self.files)
         relevant["inputs"] = {
@@ -389,7 +389,7 @@ class ClusteringSettings:
 
     def config(self) -> str:
         """What a record depends on, as JSON: every setting but the repetitions and the demonstration counts,
-        and the version of the random draws (records of other settings, or of earlier draws, are stale)."""
+        and the version of the random draws (records of other settings, or of other draws, are stale)."""
         relevant = dataclasses.asdict(self)
         for key in ("repetitions", "source", "demos"):
             relevant.pop(key)

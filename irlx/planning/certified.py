@@ -437,7 +437,7 @@ class PolicySystems:
                 break
             values = values + factor.solve(r, values=True)
         # an LU's values are as exact as this arithmetic allows even where the rounding allowance exceeds tol
-        # (gamma near 1); the optimality test has always worked to that rounding, so they are kept with their bound
+        # (gamma near 1); the optimality test works to that rounding, so they are kept with their bound
         return best[1], Certificate(best[0], "lu", spent, iterations)
 
     def _value_measure(self, r: np.ndarray) -> float:
