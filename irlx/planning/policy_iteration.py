@@ -185,8 +185,6 @@ class _Search:
         self.w = check_weights(mdp, w)
         if not tol > 0:
             raise ValueError(f"tol must be positive, got {tol}")
-        if not mu_tol > 0:
-            raise ValueError(f"mu_tol must be positive, got {mu_tol}")
         self.mdp, self.floor, self.mu_tol = mdp, floor, mu_tol
         if isinstance(start, Solution):
             start = start.evaluation()

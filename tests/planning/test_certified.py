@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from irlx.errors import SolverError
+from irlx.errors import ParameterError, SolverError
 from irlx.model import MDP
 from irlx.planning import certified, evaluate, optimal_policy, optimal_policy_above
 from irlx.planning.certified import PolicySystems, use_krylov
@@ -173,7 +173,7 @@ def test_a_broken_lu_is_refused_not_returned(monkeypatch: pytest.MonkeyPatch) ->
 
 
 def test_bad_mu_tolerance_is_refused(tiny_mdp: MDP) -> None:
-    with pytest.raises(ValueError, match="mu_tol"):
+    with pytest.raises(ParameterError, match=r"mu_tol must be a relative error between 0 and 1, got 0\.0"):
         optimal_policy(tiny_mdp, np.ones(tiny_mdp.n_features), mu_tol=0.0)
 
 
