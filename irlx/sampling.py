@@ -10,7 +10,7 @@ more uniform number per step. Randomness enters only through the ``rng`` argumen
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
@@ -92,6 +92,29 @@ def sample_stochastic(
         targets = before + u * (row_cum[hi - 1] - before)
         states = P.indices[np.clip(np.searchsorted(row_cum, targets, side="right"), lo, hi - 1)]
         out[:, t] = states
+    return out
+
+
+def sample_stochastic_mixture(
+    mdp: MDP,
+    policies: Sequence[np.ndarray] | np.ndarray,
+    weights: np.ndarray,
+    n_episodes: int,
+    length: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Trajectories of a mixture of stochastic ``(N, M)`` policies: one component drawn per episode.
+
+    As :func:`sample_mixture` for deterministic ones (section 1), so the episodes' expected
+    discounted feature sum is ``sum_i weights_i mu_i``. The components are drawn first, then
+    each drawn component's episodes in the order of the components.
+    """
+    weights = np.asarray(weights, dtype=np.float64)
+    components = rng.choice(len(policies), size=n_episodes, p=weights / weights.sum())
+    out = np.empty((n_episodes, length), dtype=np.int64)
+    for c in np.unique(components):
+        rows = components == c
+        out[rows] = sample_stochastic(mdp, policies[c], int(rows.sum()), length, rng)
     return out
 
 

@@ -28,7 +28,13 @@ from irlx.hull import closest_point
 from irlx.learners import DEFAULT_LEARNER
 from irlx.library import Expert, Library, StrategyKey
 from irlx.noise import mixture_sampler, sampling_noise
-from irlx.sampling import empirical_feature_expectations, sample_mixture, sample_stochastic, sample_trajectories
+from irlx.sampling import (
+    empirical_feature_expectations,
+    sample_mixture,
+    sample_stochastic,
+    sample_stochastic_mixture,
+    sample_trajectories,
+)
 from irlx.transfer import MCE, LearnOutcome, learn_strategies, match_strategies, soft_matches
 
 #: The source of an experiment's in-memory strategies (they come from no stored demo set).
@@ -106,7 +112,7 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
 
     def noise(index: int, mixture: np.ndarray, exact: np.ndarray) -> float | None:
         sampler = mixture_sampler(mdp, policies, mixture) if policies.ndim == 2 else (
-            lambda episodes, steps, rng: _sample_soft_mixture(mdp, policies, mixture, episodes, steps, rng))
+            lambda episodes, steps, rng: sample_stochastic_mixture(mdp, policies, mixture, episodes, steps, rng))
         return sampling_noise(mdp, sampler, exact, episodes=m, length=length,
                               draws=evaluation.noise_draws, rng=streams.stream(unit_root, streams.DEMO_NOISE, index))
 
@@ -146,18 +152,7 @@ def _sample_any_mixture(mdp: Any, policies: np.ndarray, mixture: np.ndarray, epi
     """Episodes of a mixture of deterministic ``(p, N)`` or soft ``(p, N, M)`` experts' policies."""
     if policies.ndim == 2:
         return sample_mixture(mdp, policies, mixture, episodes, length, rng)[0]
-    return _sample_soft_mixture(mdp, policies, mixture, episodes, length, rng)
-
-
-def _sample_soft_mixture(mdp: Any, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
-                         rng: np.random.Generator) -> np.ndarray:
-    """``(episodes, length)`` states of a mixture of soft policies ``(p, N, M)``: a component drawn per episode."""
-    components = rng.choice(len(policies), size=episodes, p=mixture / mixture.sum())
-    out = np.empty((episodes, length), dtype=np.int64)
-    for c in np.unique(components):
-        rows = components == c
-        out[rows] = sample_stochastic(mdp, policies[c], int(rows.sum()), length, rng)
-    return out
+    return sample_stochastic_mixture(mdp, policies, mixture, episodes, length, rng)
 
 
 def learn_setting(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, setting: str,

@@ -34,7 +34,7 @@ from irlx.library import Expert, Library, SoftStrategy, StrategyKey, soft_json
 from irlx.model import MDP
 from irlx.planning.soft import SoftSolution, soft_solve
 from irlx.projection import StrategyCounters, normalise
-from irlx.sampling import sample_stochastic
+from irlx.sampling import sample_stochastic_mixture
 
 #: The fit's tolerance on ``||mu_theta - mu_E||_inf`` (its gradient's sup norm).
 DEFAULT_SOFT_TOL = 1e-8
@@ -256,19 +256,8 @@ def soft_solutions(mdp: MDP, library: Library, point: HullPoint) -> list[SoftSol
 
 def sample_soft_mixture(mdp: MDP, solutions: list[SoftSolution], mixture: np.ndarray, n_episodes: int, length: int,
                         rng: np.random.Generator) -> np.ndarray:
-    """Trajectories of a mixture of soft policies: each episode plays component ``i`` with probability ``lambda_i``.
-
-    As for a mixture of deterministic policies (section 1), so the episodes' expected
-    discounted feature sum is ``sum_i lambda_i mu_i``.
-    """
-    weights = np.asarray(mixture, dtype=np.float64)
-    components = rng.choice(len(solutions), size=n_episodes, p=weights / weights.sum())
-    out = np.empty((n_episodes, length), dtype=np.int64)
-    for i, solution in enumerate(solutions):
-        rows = np.flatnonzero(components == i)
-        if len(rows):
-            out[rows] = sample_stochastic(mdp, solution.policy, len(rows), length, rng)
-    return out
+    """Trajectories of a mixture of soft policies: each episode plays component ``i`` with probability ``lambda_i``."""
+    return sample_stochastic_mixture(mdp, [s.policy for s in solutions], mixture, n_episodes, length, rng)
 
 
 def soft_stationary_policy(mdp: MDP, solutions: list[SoftSolution], mixture: np.ndarray) -> np.ndarray:
