@@ -35,7 +35,7 @@ from irlx.sampling import (
     sample_stochastic_mixture,
     sample_trajectories,
 )
-from irlx.transfer import MCE, LearnOutcome, learn_strategies, match_strategies, soft_matches
+from irlx.transfer import MCE, LearnOutcome, learn_strategies, match_strategies
 
 #: The source of an experiment's in-memory strategies (they come from no stored demo set).
 EXPERIMENT_SOURCE = "experiment"
@@ -202,15 +202,12 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
     # the baseline's error is over each strategy's own policies, as `irlx learn --no-transfer` reports it;
     # with transfer, over the whole library, as `irlx match` finds it (eq. 2)
     own = [r.point for r in result.strategies] if not transfer else None
-    # test mixtures matched in the learner's norm (the projection's L2 without learners)
-    if learner == MCE:  # over the stored soft policies, L2 (the file has no rollouts: settings refuse them)
-        train = soft_matches(library, [s.expert() for s in inputs.train], own)
-        test = soft_matches(library, [s.expert() for s in inputs.test]) if inputs.test else []
-    else:
-        train = match_strategies(mdp, library, [s.expert() for s in inputs.train], rollouts=rollouts, length=length,
-                                 seed=streams.root(unit_root, 0), points=own, learner=learner)
-        test = match_strategies(mdp, library, [s.expert() for s in inputs.test], rollouts=rollouts, length=length,
-                                seed=streams.root(unit_root, 1), learner=learner)
+    # test mixtures matched in the learner's norm (the projection's L2 without learners; MCE's over the stored
+    # soft policies, L2, where the file has no rollouts: settings refuse them)
+    train = match_strategies(mdp, library, [s.expert() for s in inputs.train], rollouts=rollouts, length=length,
+                             seed=streams.root(unit_root, 0), points=own, learner=learner)
+    test = match_strategies(mdp, library, [s.expert() for s in inputs.test], rollouts=rollouts, length=length,
+                            seed=streams.root(unit_root, 1), learner=learner)
     key = zlib.crc32(setting.encode())  # a setting's own streams, the same whatever else runs (and every learner)
 
     def noise(phase: int, index: int, point: Any) -> float | None:
