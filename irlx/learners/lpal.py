@@ -15,7 +15,7 @@ import numpy as np
 
 from irlx.hull import closest_point_sup
 from irlx.learners.protocol import Learner, Run, Settings
-from irlx.learners.working import WorkingLibrary, epsilon_better_policy
+from irlx.learners.working import WorkingLibrary
 from irlx.library import StrategyKey
 from irlx.model import MDP
 from irlx.planning import occupancy, optimal_policy
@@ -56,9 +56,8 @@ def column_generation(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_exper
             break
         counters.iterations += 1
         if transfer:
-            _, found = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
-                                             start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                             bounds=work.bounds, solver_tol=settings.solver_tol, mu_tol=settings.mu_tol)
+            _, found = work.epsilon_better(mdp, w_hat, epsilon=epsilon, counters=counters,
+                                           solver_tol=settings.solver_tol)
         else:
             found = optimal_policy(mdp, w_hat, tol=settings.solver_tol, mu_tol=settings.mu_tol)
             counters.solves += 1

@@ -18,7 +18,7 @@ import numpy as np
 
 from irlx.hull import HullPoint
 from irlx.learners.protocol import Learner, Run, Settings
-from irlx.learners.working import WorkingLibrary, epsilon_better_policy
+from irlx.learners.working import WorkingLibrary
 from irlx.library import StrategyKey
 from irlx.model import MDP
 from irlx.planning import optimal_policy
@@ -104,9 +104,8 @@ def _best_response(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: 
         w_hat = normalise(settings.rng.uniform(-1.0, 1.0, size=mdp.n_features))
         assert w_hat is not None
     elif transfer and len(work):
-        init, found = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
-                                            start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                            bounds=work.bounds, solver_tol=settings.solver_tol, mu_tol=settings.mu_tol)
+        init, found = work.epsilon_better(mdp, w_hat, epsilon=epsilon, counters=counters,
+                                          solver_tol=settings.solver_tol)
         if found is None:
             return init
         counters.policies_added += 1

@@ -6,7 +6,7 @@ import numpy as np
 
 from irlx.hull import closest_point
 from irlx.learners.protocol import Learner, Run, Settings
-from irlx.learners.working import WorkingLibrary, epsilon_better_policy
+from irlx.learners.working import WorkingLibrary
 from irlx.library import StrategyKey
 from irlx.model import MDP
 from irlx.projection import NewPolicy, StrategyCounters, learn_from_scratch, project, projection_loop, random_start
@@ -23,9 +23,7 @@ def with_transfer(mdp: MDP, work: WorkingLibrary, key: StrategyKey, mu_expert: n
         work.add(NewPolicy(solution.policy, w0, solution.mu, key, 0, epsilon), solution.evaluation())
 
     def transfer_step(w_hat: np.ndarray, iteration: int, mu_bar: np.ndarray) -> np.ndarray | None:
-        init, solution = epsilon_better_policy(mdp, work.mus(), work.weight_matrix(), w_hat, epsilon=epsilon,
-                                               start=lambda i: work.evaluation(mdp, i), counters=counters,
-                                               bounds=work.bounds, solver_tol=solver_tol, mu_tol=settings.mu_tol)
+        init, solution = work.epsilon_better(mdp, w_hat, epsilon=epsilon, counters=counters, solver_tol=solver_tol)
         mu_new = work.mu[init]
         if solution is not None:
             work.add(NewPolicy(solution.policy, w_hat, solution.mu, key, iteration, epsilon), solution.evaluation())

@@ -101,6 +101,14 @@ class WorkingLibrary:
             self.evaluations[index] = evaluate(mdp, self.policies[index], mu_tol=self.mu_tol)
         return self.evaluations[index]
 
+    def epsilon_better(self, mdp: MDP, w_hat: np.ndarray, *, epsilon: float, counters: StrategyCounters,
+                       solver_tol: float) -> tuple[int, Solution | None]:
+        """:func:`epsilon_better_policy` over this library: its ``mu`` and weights, its cached evaluations as
+        warm starts, the upper bounds this run's searches proved, and its tolerance."""
+        return epsilon_better_policy(mdp, self.mus(), self.weight_matrix(), w_hat, epsilon=epsilon,
+                                     start=lambda i: self.evaluation(mdp, i), counters=counters, bounds=self.bounds,
+                                     solver_tol=solver_tol, mu_tol=self.mu_tol)
+
     def result(self) -> Library:
         if not self.new:
             return self.base
