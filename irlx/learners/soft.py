@@ -30,7 +30,7 @@ import numpy as np
 from irlx.errors import ParameterError
 from irlx.hull import HullPoint, closest_point
 from irlx.learners.mce import THETA_CAP, fit, soft_epsilon_better_ruled_out
-from irlx.library import Expert, Library, SoftStrategy, StrategyKey, soft_json
+from irlx.library import Expert, Library, SoftStrategy, StrategyKey
 from irlx.model import MDP
 from irlx.planning.soft import SoftSolution, soft_solve
 from irlx.projection import StrategyCounters, normalise
@@ -71,33 +71,18 @@ class SoftResult:
                     "fit_error": s.error, "fit_status": s.status}
         return doc
 
-    def as_json(self) -> dict[str, object]:
-        fitted = soft_json(self.strategy) if self.strategy is not None else {
-            "name": self.key.name, "source": self.key.source, "qualified_name": self.key.qualified_name,
-            "learner": "mce", "kind": "soft", "status": self.counters.status}
-        return {**fitted, "stored": self.stored, "answer_error": self.point.error,
-                "answer_policy_ids": self.point.policy_ids.tolist(), "answer_lambda": self.point.mixture.tolist(),
-                "start": self.start, "iterations": self.iterations, "evaluations": self.evaluations,
-                "skipped_distance": self.counters.skipped_distance, "skipped_lp": self.counters.skipped_lp,
-                "discarded": self.counters.discarded, "cpu_seconds": self.cpu_seconds}
-
 
 @dataclass(frozen=True, eq=False)
 class SoftOutcome:
-    """What ``learn --learner mce`` did: the library after it and one result per strategy."""
+    """What :func:`learn_soft` did: the library after it and one result per strategy (``learn_strategies`` reports
+    them as a :class:`~irlx.transfer.LearnOutcome`)."""
 
     library: Library
     strategies: list[SoftResult]
     transfer: bool
     cap: float
     cpu_seconds: float
-    mdp_name: str | None = None
     epsilon: float | None = None
-
-    def as_json(self) -> dict[str, object]:
-        return {"mdp": self.mdp_name, "library": self.library.name, "learner": "mce", "transfer": self.transfer,
-                "epsilon": self.epsilon, "theta_cap": self.cap, "cpu_seconds": self.cpu_seconds,
-                "strategies": [s.as_json() for s in self.strategies]}
 
 
 def nearest_start(library: Library, mu_expert: np.ndarray) -> tuple[np.ndarray | None, str]:
