@@ -26,7 +26,7 @@ from irlx.model import MDP
 from irlx.noise import bootstrap_sampler, noise_floor
 from irlx.planning import resolve_mu_tol
 from irlx.projection import Progress
-from irlx.store import Store, write_output
+from irlx.store import Store, write_npz
 from irlx.streams import NOISE_FLOOR, stream
 from irlx.transfer import (
     DEFAULT_EPSILON,
@@ -223,9 +223,4 @@ def write_stationary_policies(path: str | Path, mdp: MDP, library: Library,
             arrays[r.key.name] = soft_stationary_policy(mdp, soft_solutions(mdp, library, r.point), r.point.mixture)
         else:
             arrays[r.key.name] = stationary_policy(mdp, library.policies[r.point.policy_ids], r.point.mixture)
-
-    def save(tmp: Path) -> None:
-        with open(tmp, "wb") as handle:
-            np.savez(handle, allow_pickle=False, **arrays)
-
-    return write_output(path, save, suffixes=(".npz",), what="the stationary policies")
+    return write_npz(path, arrays, what="the stationary policies")

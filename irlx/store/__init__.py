@@ -21,10 +21,11 @@ from irlx.store.imports import (
     read_policy_file,
     write_library_npz,
     write_model_npz,
+    write_npz,
     write_output,
     write_policy_file,
 )
 
 __all__ = ["DEFAULT_STORE", "FORMAT_VERSION", "NAME_RULE", "STORE_ENV", "Store", "check_name", "output_path",
-           "read_model_file", "read_policy_file", "write_library_npz", "write_model_npz", "write_output",
+           "read_model_file", "read_policy_file", "write_library_npz", "write_model_npz", "write_npz", "write_output",
            "write_policy_file"]

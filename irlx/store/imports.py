@@ -10,7 +10,7 @@ import math
 import os
 import stat
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -91,8 +91,9 @@ def write_output(path: str | Path, make: Callable[[Path], Any], *, suffixes: tup
 def write_model_npz(path: str | Path, mdp: MDP) -> Path:
     """The arrays :func:`read_model_file` reads, CSR parts of the stacked transitions (round-trips exactly)."""
     P = mdp.transitions
-    return _write_npz(path, P_data=P.data, P_indices=P.indices, P_indptr=P.indptr, P_shape=np.array(P.shape),
-                      phi=mdp.features, alpha=mdp.alpha, gamma=np.float64(mdp.gamma))
+    return write_npz(path, {"P_data": P.data, "P_indices": P.indices, "P_indptr": P.indptr,
+                            "P_shape": np.array(P.shape), "phi": mdp.features, "alpha": mdp.alpha,
+                            "gamma": np.float64(mdp.gamma)})
 
 
 def read_policy_file(path: str | Path, mdp: MDP) -> np.ndarray:
@@ -174,13 +175,14 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
 
 def write_library_npz(path: str | Path, library: Library) -> Path:
     """A library's policies ``(T, N)``, weights and mu ``(T, k)`` and values ``(T,)`` as an npz."""
-    return _write_npz(path, policies=library.policies, weights=library.weights, mu=library.mu,
-                      values=library.values)
+    return write_npz(path, {"policies": library.policies, "weights": library.weights, "mu": library.mu,
+                            "values": library.values})
 
 
-def _write_npz(path: str | Path, **arrays: npt.ArrayLike) -> Path:
-    target = output_path(path, (".npz",), "the export")
-    atomic_write_bytes(target, lambda handle: np.savez(handle, allow_pickle=False, **arrays), what="write the export")
+def write_npz(path: str | Path, arrays: Mapping[str, npt.ArrayLike], what: str = "the export") -> Path:
+    """Named arrays as an ``.npz`` written atomically, exactly at ``path`` (no object array: nothing is pickled)."""
+    target = output_path(path, (".npz",), what)
+    atomic_write_bytes(target, lambda handle: np.savez(handle, allow_pickle=False, **arrays), what=f"write {what}")
     return target
 
 
