@@ -182,14 +182,15 @@ def learn_strategies(
             raise UsageError(f"{', '.join('{' + g + '}' for g in given)}: not for {{learner}} 'mce', which fits "
                              "every strategy's theta each run (with transfer the library may answer it)",
                              parameter=(*given, "learner"))
-        return _learn_mce(mdp, experts, library, epsilon=epsilon, transfer=transfer, max_iter=max_iter, tol=tol,
-                          cap=theta_cap)
-    if theta_cap is not None:
+    elif theta_cap is not None:
         raise UsageError(f"{{theta_cap}} belongs to the mce learner; {{learner}} {learner!r} has no theta",
                          parameter=("theta_cap", "learner"))
-    chosen = learner_for(learner)
+    chosen = None if learner == MCE else learner_for(learner)
     if transfer and not 0 < epsilon < math.inf:  # an infinite epsilon would be recorded as no epsilon (null)
         raise ParameterError("epsilon", f"must be positive and finite, got {epsilon}")
+    if chosen is None:
+        return _learn_mce(mdp, experts, library, epsilon=epsilon, transfer=transfer, max_iter=max_iter, tol=tol,
+                          cap=theta_cap)
     if max_iter < 1:
         raise ParameterError("max_iter", f"must be at least 1, got {max_iter}")
     if step not in ("segment", "hull"):
@@ -238,8 +239,6 @@ def _learn_mce(mdp: MDP, experts: Sequence[Expert], library: Library, *, epsilon
     from irlx.learners.mce import THETA_CAP
     from irlx.learners.soft import learn_soft
 
-    if transfer and not 0 < epsilon < math.inf:
-        raise ParameterError("epsilon", f"must be positive and finite, got {epsilon}")
     cap = THETA_CAP if cap is None else cap
     began = time.perf_counter()
     outcome = learn_soft(mdp, list(experts), library, transfer=transfer, epsilon=epsilon if transfer else None,
