@@ -117,26 +117,14 @@ def check_random_experts(experts: GridExperts, where: str) -> None:
                          f" {experts.temperature:g}")
 
 
-class GridWorld:
-    name: ClassVar[str] = "gridworld"
-    model_settings: ClassVar[type] = GridModel
+class RandomExpertsEnvironment:
+    """What an environment of random experts (the grid world's ``[experts]``) and no goals shares: no input files,
+    the experts of :func:`random_experts`, no goal counts."""
+
     expert_settings: ClassVar[type] = GridExperts
 
-    def check(self, model: GridModel, experts: GridExperts, base_dir: Path, where: str) -> None:
-        if model.size < 1 or model.features < 1:
-            raise UsageError(f"{where}: model.size and model.features must be positive")
-        check_random_experts(experts, where)
-        if not 0.0 <= model.success <= 1.0 or not 0.0 < model.gamma < 1.0:
-            raise UsageError(f"{where}: model.success must lie in [0, 1] and model.gamma in (0, 1)")
-
-    def inputs(self, model: GridModel, base_dir: Path) -> list[Path]:
+    def inputs(self, model: Any, base_dir: Path) -> list[Path]:
         return []
-
-    def build(self, model: GridModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
-        from irlx.envs.gridworld import gridworld
-
-        return Built(gridworld(model.size, n_features=model.features, success=model.success, gamma=model.gamma,
-                               seed=model_seed))
 
     def experts(self, built: Built, experts: GridExperts, length: int,
                 rng: np.random.Generator) -> list[ExpertStrategy]:
@@ -145,6 +133,24 @@ class GridWorld:
     def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
                     rng: np.random.Generator) -> np.ndarray | None:
         return None
+
+
+class GridWorld(RandomExpertsEnvironment):
+    name: ClassVar[str] = "gridworld"
+    model_settings: ClassVar[type] = GridModel
+
+    def check(self, model: GridModel, experts: GridExperts, base_dir: Path, where: str) -> None:
+        if model.size < 1 or model.features < 1:
+            raise UsageError(f"{where}: model.size and model.features must be positive")
+        check_random_experts(experts, where)
+        if not 0.0 <= model.success <= 1.0 or not 0.0 < model.gamma < 1.0:
+            raise UsageError(f"{where}: model.success must lie in [0, 1] and model.gamma in (0, 1)")
+
+    def build(self, model: GridModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
+        from irlx.envs.gridworld import gridworld
+
+        return Built(gridworld(model.size, n_features=model.features, success=model.success, gamma=model.gamma,
+                               seed=model_seed))
 
 
 # ---- mini-golf (Sec. IV-B) -----------------------------------------------------------------
@@ -229,16 +235,15 @@ class GymModel:
     seed: int = 0  # the resets that estimate alpha for an env without initial_state_distrib (one model)
 
 
-class Gymnasium:
+class Gymnasium(RandomExpertsEnvironment):
     """Any Gymnasium env with toy-text dynamics (``unwrapped.P``), as ``irlx mdp create gymnasium`` builds it;
     random experts as the grid world's."""
 
     name: ClassVar[str] = "gymnasium"
     model_settings: ClassVar[type] = GymModel
-    expert_settings: ClassVar[type] = GridExperts
 
     def check(self, model: GymModel, experts: GridExperts, base_dir: Path, where: str) -> None:
-        from irlx.envs.from_gymnasium import parse_env_kwargs
+        from irlx.envs.from_gymnasium import make_env, parse_env_kwargs
         from irlx.errors import ModelError
 
         if not model.env:
@@ -246,30 +251,17 @@ class Gymnasium:
                              " 'FrozenLake8x8-v1'")
         if not 0.0 < model.gamma < 1.0:
             raise UsageError(f"{where}: model.gamma must lie in (0, 1), got {model.gamma}")
-        from irlx.envs.from_gymnasium import make_env
-
         try:
             make_env(model.env, parse_env_kwargs(model.env_kwargs)).close()
         except ModelError as exc:
             raise UsageError(f"{where}: model: {exc}") from None
         check_random_experts(experts, where)
 
-    def inputs(self, model: GymModel, base_dir: Path) -> list[Path]:
-        return []
-
     def build(self, model: GymModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
         from irlx.envs.from_gymnasium import gymnasium_model, parse_env_kwargs
 
         return Built(gymnasium_model(model.env, features=model.features, gamma=model.gamma,
                                      env_kwargs=parse_env_kwargs(model.env_kwargs), seed=model.seed))
-
-    def experts(self, built: Built, experts: GridExperts, length: int,
-                rng: np.random.Generator) -> list[ExpertStrategy]:
-        return random_experts(built.mdp, experts, rng)
-
-    def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
-                    rng: np.random.Generator) -> np.ndarray | None:
-        return None
 
 
 #: the environments an experiment file may name, by ``environment = "..."``
