@@ -34,10 +34,17 @@ from irlx.errors import UsageError
 from irlx.learners.mce import THETA_CAP
 from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES, StrategyKey
 from irlx.store import output_path
-from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL, LearnOutcome
+from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL, MCE, LearnOutcome
 
 MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
-LEARNERS = "|".join((*LEARNER_NAMES, "mce"))
+#: every learner --learner takes: those behind the learners' protocol, and MCE
+LEARNER_CHOICES = (*LEARNER_NAMES, MCE)
+LEARNERS = "|".join(LEARNER_CHOICES)
+
+
+def _check_learner(learner: str | None) -> None:
+    if learner is not None and learner not in LEARNER_CHOICES:
+        raise UsageError(f"--learner must be one of {', '.join(LEARNER_CHOICES)}, got {learner!r}")
 
 
 @handled
@@ -98,8 +105,7 @@ def learn(
     if no_transfer and (epsilon is not None or step != "segment"):  # the baseline has neither: refused, not ignored
         given = "--epsilon" if epsilon is not None else f"--step {step}"
         raise UsageError(f"{given} belongs to Algorithm 1's transfer; --no-transfer learns without it: give one")
-    if learner not in (*LEARNER_NAMES, "mce"):
-        raise UsageError(f"--learner must be one of {LEARNERS.replace('|', ', ')}, got {learner!r}")
+    _check_learner(learner)
     mus = [vector(v, "--mu") for v in mu or []]
     with _LearnProgress(enabled=not as_json, max_iter=max_iter) as progress:
         outcome = api.learn(open_store(store, wait), mdp, mu_tol=mu_tol, demos=demos, mus=mus, library=library,
@@ -109,7 +115,7 @@ def learn(
     if as_json:
         print_json(outcome.as_json())
         return
-    if learner == "mce":
+    if learner == MCE:
         _print_mce(outcome, mdp, library)
         return
     uniform = [("uniform\nerror", NUMBER)] if learner == "mwal" else []  # Syed's output beside the re-match
@@ -209,8 +215,7 @@ def match(
     (docs/experiments.md).
     """
     mus = [vector(v, "--mu") for v in mu or []]
-    if learner is not None and learner not in (*LEARNER_NAMES, "mce"):
-        raise UsageError(f"--learner must be one of {LEARNERS.replace('|', ', ')}, got {learner!r}")
+    _check_learner(learner)
     if stationary is not None:
         output_path(stationary, (".npz",), "the stationary policies")  # refused before any work
     opened = open_store(store)
@@ -228,7 +233,7 @@ def match(
     if sampled:
         # the two-sided noise floor: the empirical error of a learner returning the expert's true mu
         columns += [("empirical\nerror", NUMBER), ("noise\nfloor", NUMBER)]
-    size = f"{len(lib.soft)} soft policies" if learner == "mce" else f"{len(lib)} policies"
+    size = f"{len(lib.soft)} soft policies" if learner == MCE else f"{len(lib)} policies"
     matched = table(*columns, title=f"library {library} of {mdp}: {size}")
     for r in results:
         cells = [r.key.name, *([r.learner] if mixed else []), ", ".join(map(str, r.point.policy_ids.tolist())),
