@@ -43,8 +43,9 @@ def test_quick_bench_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 def test_peer_comparison_on_a_tiny_grid(tmp_path: Path) -> None:
     pytest.importorskip("mdptoolbox")
+    # the full-size clustering and learners parts assert nothing here: each has its own tiny-grid test
     result = main(["--size", "4", "--repeats", "1", "--peer-runs", "1", "--no-golf", "--no-learner", "--no-memory",
-                   "--out", str(tmp_path / "b.json")])
+                   "--no-clustering", "--no-learners", "--out", str(tmp_path / "b.json")])
     comparison = result["models"]["grid"]["peer"]["comparison"]
     assert abs(comparison["value_gap"]) <= 1e-6
     assert result["ratios"]["grid.peer_run"] is not None
@@ -80,3 +81,18 @@ def test_the_cli_path_at_scale_stores_and_solves_in_processes_of_its_own() -> No
     for stage in ("create", "solve"):
         assert row[stage]["cpu_seconds"] > 0 and row[stage]["peak_rss_mb"] > 0 and row[stage]["seconds"] > 0
     assert row["mu_bound"] <= 1e-10
+
+
+def test_the_learners_bench_on_a_tiny_grid() -> None:
+    from bench.learners import transfer_against_cold
+    from irlx.library import LEARNER_NAMES
+
+    figures = transfer_against_cold(size=6, strategies=3, repetitions=1)
+    rows, ratios = figures["rows"], figures["ratios"]
+    for learner in LEARNER_NAMES:
+        warm, cold = rows[f"{learner}-transfer"], rows[f"{learner}-cold"]
+        assert ratios[f"{learner}_solves"] == cold["solves"] / max(warm["solves"], 1)
+        assert ratios[f"{learner}_stored"] == cold["stored"] / max(warm["stored"], 1)
+    for learner in ("projection", "mwal"):  # their baselines store every policy they solve for
+        assert rows[f"{learner}-cold"]["stored"] == rows[f"{learner}-cold"]["solves"]
+
