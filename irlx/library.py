@@ -210,6 +210,19 @@ class Library:
         exact = [s for s in self.strategies if s.key == expert.key]
         return next(iter(exact), None) or next((s for s in self.strategies if s.is_relearned_by(*expert)), None)
 
+    def learned_soft(self, expert: Expert) -> SoftStrategy | None:
+        """The soft strategy that learning ``expert`` by MCE would replace (``learned``'s rule), if any."""
+        exact = [s for s in self.soft if s.key == expert.key]
+        return next(iter(exact), None) or next(
+            (s for s in self.soft if soft_as_record(s).is_relearned_by(*expert)), None)
+
+    def learner_of(self, expert: Expert) -> str | None:
+        """The learner that last learned ``expert`` into this library (``mce`` for a soft strategy), if any."""
+        hard, soft = self.learned(expert), self.learned_soft(expert)
+        if soft is not None and (hard is None or soft.learned_at >= hard.learned_at):
+            return "mce"
+        return hard.learner if hard is not None else None
+
     def with_policies(self, added: Library) -> Library:
         """This library followed by the policies of ``added`` (same model), ids renumbered after ours."""
         if added.fingerprint != self.fingerprint:

@@ -329,8 +329,8 @@ def match_strategies(
     points: Sequence[HullPoint] | None = None,
     learner: str | None = None,
 ) -> list[StrategyResult]:
-    """Eq. (2) for each strategy in ``learner``'s norm (None: the one that learned it); the empirical error is
-    ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
+    """Eq. (2) for each strategy in ``learner``'s norm (None: the one that learned it, over the soft policies
+    for MCE); the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
 
     ``points`` gives each strategy's mixture instead (the baseline's, over its own policies).
     The episodes come from ``seed``'s evaluation stream (:mod:`irlx.streams`), never a demonstration's.
@@ -343,6 +343,11 @@ def match_strategies(
     results = []
     for index, (key, mu_expert) in enumerate(experts):
         mu_expert = library.check_mu(mu_expert, f"expert mu of {key.name!r}")
+        if learner is None and library.learner_of(Expert(key, mu_expert)) == MCE:
+            # learned by MCE: matched over the soft policies, as `--learner mce` would
+            results += _match_soft(mdp, library, [Expert(key, mu_expert)], rollouts=rollouts, length=length, rng=rng,
+                                   points=None if points is None else [points[index]])
+            continue
         chosen = learner_for(learner, library, Expert(key, mu_expert))
         point = chosen.match(library.mu, mu_expert) if points is None else points[index]
         empirical_error = empirical_mu = None

@@ -180,13 +180,20 @@ def match(
     """Match each strategy from the stored library; with ``rollouts`` also execute the mixture.
 
     The mixture is found in ``learner``'s norm (None: that of the learner that learned the strategy, else L2);
-    with ``learner="mce"``, over the library's soft policies (L2), each episode playing one of them.
+    with ``learner="mce"`` (or None for a strategy MCE learned, or a library of soft policies alone), over
+    the library's soft policies (L2), each episode playing one of them.
     """
     mdp = store.load_model(mdp_name)
     experts = strategies_from(store, mdp_name, mdp, demos=demos, mus=mus)
     lib = store.load_library(mdp_name, library, mdp=mdp)
     if not len(lib) and learner != MCE:
-        raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
+        if not lib.soft:
+            raise IrlxError(f"library {library!r} of model {mdp_name!r} holds no policy yet; run `irlx learn` first")
+        if learner is not None:
+            raise IrlxError(f"library {library!r} of model {mdp_name!r} holds soft policies alone (learned by mce), "
+                            f"none for {learner}")
+        if learner is None:
+            learner = MCE  # soft policies alone: whoever learned a strategy, they are all there is to match over
     results = match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed, learner=learner)
     if not rollouts or demos is None:
         return lib, results

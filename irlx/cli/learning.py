@@ -233,7 +233,9 @@ def match(
     if sampled:
         # the two-sided noise floor: the empirical error of a learner returning the expert's true mu
         columns += [("empirical\nerror", NUMBER), ("noise\nfloor", NUMBER)]
-    size = f"{len(lib.soft)} soft policies" if learner == MCE else f"{len(lib)} policies"
+    soft = sum(r.learner == MCE for r in results)
+    size = (f"{len(lib.soft)} soft policies" if soft == len(results) else
+            f"{len(lib)} policies, {len(lib.soft)} soft" if soft else f"{len(lib)} policies")
     matched = table(*columns, title=f"library {library} of {mdp}: {size}")
     for r in results:
         cells = [r.key.name, *([r.learner] if mixed else []), ", ".join(map(str, r.point.policy_ids.tolist())),

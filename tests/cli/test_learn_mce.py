@@ -125,6 +125,26 @@ def test_learn_with_and_without_transfer_then_match_every_figure_recomputed_from
             assert row["noise_floor"] is not None
 
 
+def test_match_without_a_learner_takes_the_one_that_learned_each_strategy_soft_or_not(grid: Path) -> None:
+    """A strategy whose last learning stored an MCE fit is matched over the soft policies, as ``--learner mce``
+    would; the others by the learner that learned them; a library of soft policies alone for every strategy."""
+    run_json(grid, "learn", "g", "d", "--learner", "mce", "--library", "soft")
+    alone = run_json(grid, "match", "g", "d2", "--library", "soft")  # d2 never learned here: soft is all there is
+    assert alone == run_json(grid, "match", "g", "d2", "--library", "soft", "--learner", "mce")
+    assert {row["learner"] for row in alone["strategies"]} == {"mce"}
+
+    run_json(grid, "learn", "g", "d", "--learner", "lpal", "--library", "mixed")
+    run_json(grid, "learn", "g", "d2", "--learner", "mce", "--no-transfer", "--library", "mixed")  # every fit stored
+    for demos, learner in (("d", "lpal"), ("d2", "mce")):
+        by_default = run_json(grid, "match", "g", demos, "--library", "mixed")
+        assert by_default == run_json(grid, "match", "g", demos, "--library", "mixed", "--learner", learner)
+        assert {row["learner"] for row in by_default["strategies"]} == {learner}
+    # relearning d2 by the projection makes it the projection's again
+    run_json(grid, "learn", "g", "d2", "--library", "mixed", "--relearn")
+    assert {row["learner"] for row in run_json(grid, "match", "g", "d2", "--library", "mixed")["strategies"]} == {
+        "projection"}
+
+
 def test_a_mixture_of_two_soft_policies_matched_by_mu_is_one_stationary_policy_with_its_mu(grid: Path,
                                                                                          tmp_path: Path) -> None:
     """A ``--mu`` halfway between two stored soft policies: matched exactly by the mixture of both, and its
@@ -215,6 +235,7 @@ def test_a_learner_that_finishes_inside_another_keeps_its_soft_policies(grid: Pa
     ["demo", "generate", "g", "t", "--temperature", "0"],
     ["demo", "generate", "g", "t", "--temperature", "-0.5"],
     ["match", "g", "d", "--learner", "mce", "--library", "empty"],
+    ["match", "g", "d", "--learner", "lpal"],  # the default library holds soft policies alone
 ])
 def test_bad_input_is_one_line_exit_2_and_the_store_unchanged(grid: Path, args: list[str]) -> None:
     run_json(grid, "learn", "g", "d2", "--learner", "mce")
