@@ -19,6 +19,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from irlx.defaults import EPSILON as DEFAULT_EPSILON
+from irlx.defaults import MATCH_TOL as DEFAULT_TOL
+from irlx.defaults import MCE
+from irlx.defaults import PROJECTION_MAX_ITER as DEFAULT_MAX_ITER
 from irlx.errors import ParameterError, UsageError
 from irlx.hull import HullPoint, closest_point
 from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy, learner_for
@@ -35,13 +39,6 @@ if TYPE_CHECKING:
 __all__ = ["DEFAULT_EPSILON", "DEFAULT_MAX_ITER", "DEFAULT_TOL", "MCE", "LearnOutcome", "StrategyResult",
            "epsilon_better_policy", "learn_strategies", "match_strategies", "record_strategies", "rematched",
            "soft_matches", "soft_rematched"]
-
-DEFAULT_EPSILON = 0.1
-DEFAULT_MAX_ITER = 50
-DEFAULT_TOL = 1e-3
-#: Maximum causal entropy IRL: not behind the learners' protocol (its answers are soft policies, the library's
-#: soft kind), run by :func:`learn_strategies` through :mod:`irlx.learners.soft`.
-MCE = "mce"
 
 
 @dataclass(frozen=True, eq=False)

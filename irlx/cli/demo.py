@@ -8,7 +8,6 @@ from typing import Annotated, Any
 import typer
 
 from irlx import api
-from irlx.api import DEFAULT_CLUSTER_ITER, DEFAULT_CLUSTER_TOL
 from irlx.cli.common import (
     NAME,
     NUMBER,
@@ -30,12 +29,17 @@ from irlx.cli.common import (
     table,
 )
 from irlx.cli.learning import _LearnProgress
-from irlx.clustering import DEFAULT_MAX_STRATEGIES, DEFAULT_RESTARTS, EMSettings
-from irlx.envs.minigolf.experts import DEFAULT_MAX_CANDIDATES, DEFAULT_MIN_SHARE, DEFAULT_MIN_SINKS
+from irlx.defaults import EM_MAX_ITER as DEFAULT_CLUSTER_ITER
+from irlx.defaults import EM_MAX_STRATEGIES as DEFAULT_MAX_STRATEGIES
+from irlx.defaults import EM_RESTARTS as DEFAULT_RESTARTS
+from irlx.defaults import EM_TOL as DEFAULT_CLUSTER_TOL
+from irlx.defaults import EPSILON as DEFAULT_EPSILON
+from irlx.defaults import HOLE_MAX_CANDIDATES as DEFAULT_MAX_CANDIDATES
+from irlx.defaults import HOLE_MIN_SHARE as DEFAULT_MIN_SHARE
+from irlx.defaults import HOLE_MIN_SINKS as DEFAULT_MIN_SINKS
 from irlx.errors import UsageError
 from irlx.library import DEFAULT_LIBRARY
 from irlx.limits import check_seed
-from irlx.transfer import DEFAULT_EPSILON
 
 app = Typer(help="Generate, import and inspect demonstration sets.")
 
@@ -165,6 +169,8 @@ def demo_cluster(
     if isinstance(wanted, int) and max_strategies is not None:
         raise UsageError(f"--max-strategies bounds the K that --strategies auto tries; --strategies {wanted} "
                          "fixes K: give one")
+    from irlx.clustering import EMSettings
+
     settings = EMSettings.drawing_from(check_seed(seed), restarts=restarts, max_iter=max_iter, tol=tol,
                                        epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
                                        transfer=not no_transfer)

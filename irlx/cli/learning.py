@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -30,11 +30,16 @@ from irlx.cli.common import (
     table,
     vector,
 )
+from irlx.defaults import EPSILON as DEFAULT_EPSILON
+from irlx.defaults import MATCH_TOL as DEFAULT_TOL
+from irlx.defaults import MCE, THETA_CAP
+from irlx.defaults import PROJECTION_MAX_ITER as DEFAULT_MAX_ITER
 from irlx.errors import UsageError
-from irlx.learners.mce import THETA_CAP
-from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES, StrategyKey
-from irlx.store import output_path
-from irlx.transfer import DEFAULT_EPSILON, DEFAULT_MAX_ITER, DEFAULT_TOL, MCE, LearnOutcome
+from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES
+
+if TYPE_CHECKING:
+    from irlx.library import StrategyKey
+    from irlx.transfer import LearnOutcome
 
 MuOpt = Annotated[list[str] | None, typer.Option("--mu", help="An expert feature expectation (repeatable).")]
 #: every learner --learner takes: those behind the learners' protocol, and MCE
@@ -217,6 +222,8 @@ def match(
     mus = [vector(v, "--mu") for v in mu or []]
     _check_learner(learner)
     if stationary is not None:
+        from irlx.store import output_path
+
         output_path(stationary, (".npz",), "the stationary policies")  # refused before any work
     opened = open_store(store)
     lib, results = api.match(opened, mdp, demos=demos, mus=mus, library=library, rollouts=rollouts,

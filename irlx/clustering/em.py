@@ -41,6 +41,10 @@ from scipy.special import logsumexp
 from irlx.clustering.candidates import Candidates, add_counts
 from irlx.clustering.model import Clustering, ClusterModel, StrategyChoice
 from irlx.clustering.partitions import canonical_order, kmeans_starts, partition_key
+from irlx.defaults import EM_MAX_ITER as DEFAULT_MAX_ITER
+from irlx.defaults import EM_MAX_STRATEGIES as DEFAULT_MAX_STRATEGIES
+from irlx.defaults import EM_RESTARTS as DEFAULT_RESTARTS
+from irlx.defaults import EM_TOL as DEFAULT_TOL
 from irlx.errors import DemoError, IrlxError, ParameterError
 from irlx.library import Expert, Library, StrategyKey
 from irlx.model import MDP
@@ -48,12 +52,6 @@ from irlx.projection import normalise
 from irlx.sampling import episode_features
 from irlx.streams import EM, EM_MOVES, EM_RESTARTS, EM_STARTS, Seed, root, seed_sequence
 from irlx.transfer import DEFAULT_EPSILON, learn_strategies
-
-DEFAULT_RESTARTS = 4
-DEFAULT_MAX_ITER = 100
-#: EM stops when an iteration raises the log-likelihood by no more than this fraction of its magnitude.
-DEFAULT_TOL = 1e-4
-DEFAULT_MAX_STRATEGIES = 8
 
 #: ``progress(K, restart, iteration, log_likelihood)`` after each EM iteration; ``restart`` counts on
 #: from ``restarts`` for the split-and-merge moves that follow the restarts.

@@ -17,13 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from irlx.defaults import THETA_CAP
 from irlx.errors import UsageError
 from irlx.hull import epsilon_better_possible
 from irlx.model import MDP
 from irlx.planning.soft import SoftSolution, soft_solve
-
-#: The default cap on every ``|theta_i|``: the lowest temperature a fit may reach.
-THETA_CAP = 1e3
 
 
 def dual(mdp: MDP, theta: np.ndarray, mu_expert: np.ndarray, *,

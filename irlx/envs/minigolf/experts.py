@@ -18,6 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from irlx.defaults import HOLE_MAX_CANDIDATES as DEFAULT_MAX_CANDIDATES
+from irlx.defaults import HOLE_MIN_SHARE as DEFAULT_MIN_SHARE
+from irlx.defaults import HOLE_MIN_SINKS as DEFAULT_MIN_SINKS
 from irlx.demos import DemoSet
 from irlx.envs.minigolf.field import Field
 from irlx.envs.minigolf.model import field_of, hole_cells
@@ -75,15 +78,6 @@ def hole_success_counts(
     """Sinks per hole of a mixed policy (one policy drawn per episode) over ``episodes`` episodes (Fig. 5)."""
     trajectories, _ = sample_mixture(mdp, np.atleast_2d(policies), np.asarray(mixture), episodes, length, rng)
     return sink_counts(field, trajectories)
-
-
-#: The least a hole expert must do in its selection episodes (docs/algorithm.md): sink in its own
-#: hole at least this often per episode on average ...
-DEFAULT_MIN_SINKS = 1.0
-#: ... with at least this share of all its sinks in that hole ...
-DEFAULT_MIN_SHARE = 0.9
-#: ... found among at most this many random weights (the paper draws 100).
-DEFAULT_MAX_CANDIDATES = 1000
 
 
 def hole_experts(
