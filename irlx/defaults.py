@@ -7,6 +7,15 @@ experts (docs/cli.md, "Start-up"). The module that uses each value re-exports it
 name in brackets.
 """
 
+# ---- irlx.planning, irlx.library ---------------------------------------------------------------
+#: The relative error of mu every solve certifies unless asked otherwise: the value of
+#: ``irlx.planning.MU_TOL``, which tests/cli/test_startup.py holds equal to this one.
+MU_TOL = 1e-10
+#: The library a command reads and grows unless ``--library`` names another [``DEFAULT_LIBRARY``].
+LIBRARY = "default"
+#: The learners a strategy may be recorded as learned by (irlx.learners), the default first [``LEARNER_NAMES``].
+LEARNER_NAMES = ("projection", "mwal", "lpal")
+
 # ---- irlx.transfer ------------------------------------------------------------------------
 #: Algorithm 1 stores a policy only if it is epsilon-better [``DEFAULT_EPSILON``].
 EPSILON = 0.1

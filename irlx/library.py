@@ -13,12 +13,14 @@ from typing import NamedTuple
 
 import numpy as np
 
+from irlx import defaults
 from irlx.errors import AmbiguousNameError, FingerprintError, ModelError
 from irlx.model import MDP
 
-DEFAULT_LIBRARY = "default"
+DEFAULT_LIBRARY = defaults.LIBRARY
 #: The learners a strategy may be recorded as learned by (irlx.learners), the default first.
-LEARNER_NAMES = ("projection", "mwal", "lpal")
+LEARNER_NAMES = defaults.LEARNER_NAMES
+
 #: The source of a strategy given as ``--mu`` (not a valid demo set name, so never one).
 MU_SOURCE = "--mu"
 

@@ -17,9 +17,8 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, TypeVar, get_args, get_type_hints
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar, get_args, get_type_hints
 
-import numpy as np
 import typer
 from rich import box
 from rich.console import Console
@@ -29,9 +28,11 @@ from typer.core import TyperArgument, TyperCommand, TyperGroup
 from typer.models import OptionInfo
 
 from irlx import interrupts
+from irlx.defaults import MU_TOL
 from irlx.errors import IrlxError, UsageError
-from irlx.planning import MU_TOL
-from irlx.store import Store
+
+if TYPE_CHECKING:
+    from irlx.store import Store
 
 #: The status when the reader of stdout went away (``irlx library show g | head -1``): 128 + SIGPIPE, what a
 #: shell reports for a program that signal ends (docs/cli.md, "Exit statuses").
@@ -133,6 +134,8 @@ def say(line: str) -> None:
 
 def open_store(store: Path | None, wait: float | None = None) -> Store:
     """The store, telling stderr when a lock has been waited on for a second."""
+    from irlx.store import Store
+
     return Store.open(store, wait=wait, on_wait=lambda message: say(f"irlx: {message}"))
 
 
@@ -156,6 +159,8 @@ def print_json(document: Any) -> None:
 
 
 def _finite(value: Any) -> Any:
+    import numpy as np
+
     if isinstance(value, float | np.floating):
         return float(value) if math.isfinite(value) else None
     if isinstance(value, dict):
@@ -168,6 +173,8 @@ def _finite(value: Any) -> Any:
 
 
 def _json_default(value: Any) -> Any:
+    import numpy as np
+
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):
@@ -177,6 +184,8 @@ def _json_default(value: Any) -> Any:
 
 def fmt(vector: Any, digits: int = 4) -> str:
     """A vector in a table cell: ``[0.1, 0.25]``."""
+    import numpy as np
+
     return "[" + ", ".join(f"{x:.{digits}g}" for x in np.asarray(vector)) + "]"
 
 

@@ -37,9 +37,8 @@ from irlx.defaults import EPSILON as DEFAULT_EPSILON
 from irlx.defaults import HOLE_MAX_CANDIDATES as DEFAULT_MAX_CANDIDATES
 from irlx.defaults import HOLE_MIN_SHARE as DEFAULT_MIN_SHARE
 from irlx.defaults import HOLE_MIN_SINKS as DEFAULT_MIN_SINKS
+from irlx.defaults import LIBRARY as DEFAULT_LIBRARY
 from irlx.errors import UsageError
-from irlx.library import DEFAULT_LIBRARY
-from irlx.limits import check_seed
 
 app = Typer(help="Generate, import and inspect demonstration sets.")
 
@@ -170,6 +169,7 @@ def demo_cluster(
         raise UsageError(f"--max-strategies bounds the K that --strategies auto tries; --strategies {wanted} "
                          "fixes K: give one")
     from irlx.clustering import EMSettings
+    from irlx.limits import check_seed
 
     settings = EMSettings.drawing_from(check_seed(seed), restarts=restarts, max_iter=max_iter, tol=tol,
                                        epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,

@@ -31,11 +31,11 @@ from irlx.cli.common import (
     vector,
 )
 from irlx.defaults import EPSILON as DEFAULT_EPSILON
+from irlx.defaults import LEARNER_NAMES, MCE, THETA_CAP
+from irlx.defaults import LIBRARY as DEFAULT_LIBRARY
 from irlx.defaults import MATCH_TOL as DEFAULT_TOL
-from irlx.defaults import MCE, THETA_CAP
 from irlx.defaults import PROJECTION_MAX_ITER as DEFAULT_MAX_ITER
 from irlx.errors import UsageError
-from irlx.library import DEFAULT_LIBRARY, LEARNER_NAMES
 
 if TYPE_CHECKING:
     from irlx.library import StrategyKey

@@ -26,7 +26,7 @@ from irlx.cli.common import (
     print_rows,
     table,
 )
-from irlx.library import DEFAULT_LIBRARY
+from irlx.defaults import LIBRARY as DEFAULT_LIBRARY
 
 app = Typer(help="Inspect, export and remove policy libraries.")
 

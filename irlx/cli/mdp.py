@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -29,9 +29,10 @@ from irlx.cli.common import (
     say,
     table,
 )
-from irlx.model import MDP
-from irlx.planning import MU_TOL, mu_rounding_floor
-from irlx.planning.certified import looser_mu_tol
+from irlx.defaults import MU_TOL
+
+if TYPE_CHECKING:
+    from irlx.model import MDP
 
 app = Typer(help="Create, import, inspect and remove models.")
 create_app = Typer(help="Build a built-in environment into the store.")
@@ -44,6 +45,9 @@ GammaOpt = Annotated[float, typer.Option(help="Discount factor in (0, 1); near 1
 
 def _tolerance_notice(mdp: MDP) -> None:
     """Say on stderr when this gamma leaves double precision too little room to certify mu to the default."""
+    from irlx.planning import mu_rounding_floor
+    from irlx.planning.certified import looser_mu_tol
+
     floor = mu_rounding_floor(mdp)
     if not (math.isfinite(floor) and floor > 0.5 * MU_TOL):
         return

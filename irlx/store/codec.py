@@ -13,18 +13,20 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
 import scipy.sparse as sp
 
-from irlx.demos import DemoSet
 from irlx.errors import DemoError, ModelError, StoreError
 from irlx.library import LEARNER_NAMES, LearnedStrategy, Library, SoftStrategy, StrategyKey
 from irlx.limits import require_memory
 from irlx.model import MDP
 from irlx.store.files import FORMAT_VERSION, PLAIN_FORMAT
+
+if TYPE_CHECKING:  # demonstrations load the planner and the samplers: read_demos imports them
+    from irlx.demos import DemoSet
 
 #: ``encoding-type`` of each group irlx writes, and the ``encoding-version`` it reads.
 ENCODINGS = {
@@ -248,6 +250,8 @@ def write_demos(f: h5py.File, name: str, demos: DemoSet, mdp_name: str) -> None:
 
 
 def read_demos(r: Reader) -> tuple[DemoSet, str]:
+    from irlx.demos import DemoSet
+
     f = r.f
     trajectories = r.array(f, "trajectories", (None, None), "iu")
     labels = _strings(r.array(f, "labels", (None,), "O"))

@@ -16,9 +16,8 @@ import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from irlx.demos import DemoSet
 from irlx.errors import (
     ExistsError,
     FingerprintError,
@@ -32,6 +31,9 @@ from irlx.library import DEFAULT_LIBRARY, Library
 from irlx.model import MDP
 from irlx.store import codec
 from irlx.store.files import check_writable, locked, names_in, parse, read_file, unlink_lock, write_store_file
+
+if TYPE_CHECKING:  # demonstrations load the planner and the samplers: only what reads a demo set imports them
+    from irlx.demos import DemoSet
 
 STORE_ENV = "IRLX_STORE"
 DEFAULT_STORE = "store"
