@@ -21,6 +21,9 @@ import scipy.sparse as sp
 from irlx.errors import ModelError
 
 ROW_SUM_TOL = 1e-9
+#: Entries widened at a time where the fingerprint hashes 32-bit positions as the 64-bit ones it is defined
+#: over: a block, not a 64-bit copy of the whole array (648 MB for the 8.1e7 entries of a 10^6-state grid world).
+_FINGERPRINT_BLOCK = 1 << 20
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,8 +102,9 @@ class MDP:
         h = hashlib.sha256()
         P = self.transitions
         h.update(json.dumps([list(P.shape), list(self.features.shape)]).encode())
-        for array in (P.indptr.astype(np.int64, copy=False), P.indices.astype(np.int64, copy=False), P.data,
-                      self.features, self.alpha):
+        for array in (P.indptr, P.indices):
+            _hash_as(h, array, np.int64)
+        for array in (P.data, self.features, self.alpha):
             h.update(np.ascontiguousarray(array).data)  # its C-order bytes, as tobytes(), without a copy
         h.update(np.float64(self.gamma).tobytes())
         return h.hexdigest()[:16]
@@ -136,6 +140,18 @@ class MDP:
             "fingerprint": self.fingerprint,
             "params": self.params,
         }
+
+
+def _hash_as(h: Any, array: np.ndarray, dtype: type) -> None:
+    """Feed ``h`` the bytes of ``array.astype(dtype)`` (a 1-D array), widened a block at a time where they differ."""
+    if array.dtype == dtype:
+        h.update(np.ascontiguousarray(array).data)
+        return
+    block = np.empty(min(array.size, _FINGERPRINT_BLOCK), dtype=dtype)
+    for start in range(0, array.size, block.size):
+        part = array[start:start + block.size]
+        block[:part.size] = part
+        h.update(block[:part.size].data)
 
 
 def check_weights(mdp: MDP, w: Any, parameter: str = "weights") -> np.ndarray:

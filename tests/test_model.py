@@ -212,3 +212,26 @@ def test_every_use_of_a_weight_refuses_it_alike() -> None:
     assert np.all(np.isfinite(mdp.reward(accepted)))
     assert np.isfinite(value(accepted))
     assert np.all(np.isfinite(ModelEnv(mdp=mdp, weights=accepted).rewards))
+
+
+@pytest.mark.parametrize("block", [7, 1 << 20])
+def test_the_fingerprint_of_32_bit_positions_is_that_of_their_64_bit_values(block: int,
+                                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """A model read back with 32-bit positions (as the store writes them) keeps the fingerprint of its 64-bit build:
+    the SHA-256 of the shapes and of every array's bytes, positions as int64, widened a block at a time."""
+    import hashlib
+    import json
+
+    import irlx.model
+
+    monkeypatch.setattr(irlx.model, "_FINGERPRINT_BLOCK", block)
+    mdp = random_mdp(5, n_states=30, n_actions=3)
+    P = mdp.transitions
+    narrow = sp.csr_matrix((P.data, P.indices.astype(np.int32), P.indptr.astype(np.int32)), shape=P.shape)
+    assert narrow.indices.dtype == np.int32 and narrow.indptr.dtype == np.int32
+    read_back = MDP(narrow, mdp.features, mdp.alpha, mdp.gamma)
+    expected = hashlib.sha256(json.dumps([list(P.shape), list(mdp.features.shape)]).encode())
+    for part in (P.indptr.astype(np.int64).tobytes(), P.indices.astype(np.int64).tobytes(), P.data.tobytes(),
+                 mdp.features.tobytes(), mdp.alpha.tobytes(), np.float64(mdp.gamma).tobytes()):
+        expected.update(part)
+    assert read_back.fingerprint == mdp.fingerprint == expected.hexdigest()[:16]

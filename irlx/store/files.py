@@ -23,6 +23,7 @@ import errno
 import fcntl
 import hashlib
 import io
+import mmap
 import os
 import re
 import stat
@@ -190,18 +191,28 @@ def write_store_file(path: Path, write: Callable[[h5py.File], None], *, kind: st
     atomic_write(path, make, replace=replace, done=done)
 
 
-#: Bytes read at a time while the digest of a written file is computed.
-_DIGEST_BLOCK = 1 << 22
+#: Bytes of a written file mapped at a time while its digest is computed. The digest reads the file's pages
+#: where the kernel holds them: read() would first copy every byte (0.45 CPU s for the 1.05 GB of a 10^6-state
+#: grid world, a third of the digest's own cost; docs/planning.md); the window bounds what the mapping adds to
+#: the resident memory.
+_DIGEST_WINDOW = 1 << 26
 
 
 def _sealed_header(handle: Any, version: int) -> bytes:
     """irlx's user block of format ``version`` for the open file ``handle`` (HDF5 after it), its digest streamed."""
     claim = MAGIC + f"format {version}\n".encode()
     digest = hashlib.sha256(claim)
-    handle.seek(USER_BLOCK)
-    block = bytearray(_DIGEST_BLOCK)
-    while count := handle.readinto(block):
-        digest.update(memoryview(block)[:count])
+    size = os.fstat(handle.fileno()).st_size
+    try:
+        for start in range(0, size, _DIGEST_WINDOW):
+            with mmap.mmap(handle.fileno(), min(_DIGEST_WINDOW, size - start), offset=start,
+                           access=mmap.ACCESS_READ) as window, memoryview(window) as view:
+                digest.update(view[USER_BLOCK:] if start == 0 else view)
+    except OSError:  # a file system that cannot map files: the same bytes, read
+        digest = hashlib.sha256(claim)
+        handle.seek(USER_BLOCK)
+        while block := handle.read(_DIGEST_WINDOW):
+            digest.update(block)
     handle.seek(0)
     return (claim + f"sha256 {digest.hexdigest()}\n".encode()).ljust(USER_BLOCK, b"\0")
 

@@ -372,3 +372,25 @@ def test_a_file_written_in_place_carries_the_header_sealing_its_bytes_would_give
     assert seal(data) == data
     assert store.load_model("m").fingerprint == mdp.fingerprint
     assert not list(store.root.rglob("*.tmp"))
+
+
+@pytest.mark.parametrize("route", ["windows", "read"])
+def test_the_digest_of_a_written_file_covers_its_bytes_by_any_route(store: Store, route: str,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Mapped a window at a time (a page each here, the user block inside the first) or read where mapping fails."""
+    import mmap
+
+    import irlx.store.files as files
+
+    if route == "windows":
+        monkeypatch.setattr(files, "_DIGEST_WINDOW", mmap.ALLOCATIONGRANULARITY)
+    else:
+        def refuse(*args: object, **kwargs: object) -> None:
+            raise OSError(19, "No such device")
+
+        monkeypatch.setattr(files.mmap, "mmap", refuse)
+    mdp = random_mdp(4, n_states=60, n_actions=3)
+    data = store.save_model("m", mdp).read_bytes()
+    assert len(data) > 4 * mmap.ALLOCATIONGRANULARITY
+    assert files.seal(data) == data  # the header's digest: SHA-256 over the claim and every byte after the block
+    assert store.load_model("m").fingerprint == mdp.fingerprint
