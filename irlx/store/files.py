@@ -165,7 +165,8 @@ def write_store_file(path: Path, write: Callable[[h5py.File], None], *, kind: st
     """Write the HDF5 file into a temporary beside ``path``, seal it there, move it over (or beside) ``path``.
 
     The arrays go from memory into the file once: no image of the file is held in memory, and the
-    digest is streamed from the written body in blocks before the header goes into the user block.
+    digest is taken over the written body where the kernel holds it (mapped, a window at a time, not
+    copied out) before the header goes into the user block.
     The digest joins this user's trusted list as a file of ``kind``; ``done`` says what the store
     holds once it is in place (the line of an interrupt just after the write).
     """
