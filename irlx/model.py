@@ -103,7 +103,7 @@ class MDP:
         P = self.transitions
         h.update(json.dumps([list(P.shape), list(self.features.shape)]).encode())
         for array in (P.indptr, P.indices):
-            _hash_as(h, array, np.int64)
+            _hash_as_int64(h, array)
         for array in (P.data, self.features, self.alpha):
             h.update(np.ascontiguousarray(array).data)  # its C-order bytes, as tobytes(), without a copy
         h.update(np.float64(self.gamma).tobytes())
@@ -142,14 +142,14 @@ class MDP:
         }
 
 
-def _hash_as(h: Any, array: np.ndarray, dtype: type) -> None:
-    """Feed ``h`` the bytes of ``array.astype(dtype)`` (a 1-D array), widened a block at a time where they differ."""
-    if array.dtype == dtype:
+def _hash_as_int64(h: Any, array: np.ndarray) -> None:
+    """Feed ``h`` the bytes of ``array.astype(np.int64)`` (a 1-D array), widened a block at a time if narrower."""
+    if array.dtype == np.int64:
         h.update(np.ascontiguousarray(array).data)
         return
-    block = np.empty(min(array.size, _FINGERPRINT_BLOCK), dtype=dtype)
-    for start in range(0, array.size, block.size):
-        part = array[start:start + block.size]
+    block = np.empty(min(array.size, _FINGERPRINT_BLOCK), dtype=np.int64)
+    for start in range(0, array.size, _FINGERPRINT_BLOCK):
+        part = array[start:start + _FINGERPRINT_BLOCK]
         block[:part.size] = part
         h.update(block[:part.size].data)
 
