@@ -68,7 +68,7 @@ def csr_matvec_add(A: sp.csr_matrix | Rows, x: np.ndarray, out: np.ndarray) -> N
     out += A @ x
 
 
-def gather_rows(A: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix | Rows:
+def gather_rows(A: sp.csr_matrix | Rows, rows: np.ndarray) -> sp.csr_matrix | Rows:
     """``A[rows]``: as bare arrays through scipy's gather kernel when it works, else by public indexing.
 
     No matrix is made on the fast path: its constructor scans every index for its dtype choice,
@@ -87,7 +87,7 @@ def gather_rows(A: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix | Rows:
             return Rows(data=data, indices=indices, indptr=indptr, shape=(rows.shape[0], A.shape[1]))
         except Exception:
             pass
-    return A[rows]
+    return (A.tocsr() if isinstance(A, Rows) else A)[rows]
 
 
 #: How ``linprog`` checks a solution HiGHS calls optimal (its ``_check_result`` at the default ``tol = 1e-9``).

@@ -113,6 +113,42 @@ class BellmanOperator:
         """``sweeps`` applications of ``policy``'s own backup to ``values``."""
         return self.policy_backup(policy, reward, base).sweep(values, sweeps)
 
+    def pruned(self, base: np.ndarray, kept: np.ndarray, previous: PrunedBackup | None = None) -> PrunedBackup:
+        """The full backup over the stacked rows where ``kept`` (a boolean mask over them) holds, the others ``-inf``.
+
+        Only for the plain form. ``previous`` is an earlier pruning whose rows hold this one's: its rows
+        are gathered again, fewer each time. Each row's entries keep their order, so its ``Q`` is the
+        full backup's bit for bit.
+        """
+        if previous is None:
+            assert self.matrix is not None
+            rows = np.flatnonzero(kept)
+            return PrunedBackup(rows=rows, matrix=gather_rows(self.matrix, rows), base=base[rows])
+        local = np.flatnonzero(kept[previous.rows])
+        return PrunedBackup(rows=previous.rows[local], matrix=gather_rows(previous.matrix, local),
+                            base=previous.base[local])
+
+
+@dataclass(frozen=True, eq=False)
+class PrunedBackup:
+    """A full backup restricted to the stacked rows ``rows``: their ``Q = base + matrix V``, ``-inf`` elsewhere.
+
+    The rows left out are actions proved suboptimal for the search's reward (docs/planning.md,
+    "Action elimination"), so the max over actions and every greedy choice are unchanged.
+    """
+
+    rows: np.ndarray
+    matrix: sp.csr_matrix | Rows
+    base: np.ndarray
+
+    def backup(self, values: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``Q`` into ``out`` (every stacked row)."""
+        out.fill(-np.inf)
+        q = self.base.copy()
+        csr_matvec_add(self.matrix, values, q)
+        out[self.rows] = q
+        return out
+
 
 @dataclass(frozen=True, eq=False)
 class PolicyBackup:

@@ -20,7 +20,7 @@ from irlx.model import MDP, check_weights
 from irlx.planning.cache import planning_cache
 from irlx.planning.certified import Certificate, PolicySystems, resolve_mu_tol, sweeps_first
 from irlx.planning.evaluation import Evaluation, certified_mu, state_mu_of
-from irlx.planning.operator import bellman_operator
+from irlx.planning.operator import PrunedBackup, bellman_operator
 
 #: Evaluation sweeps between two policy improvements (docs/planning.md, "Sweeps").
 EVALUATION_SWEEPS = 12
@@ -44,6 +44,12 @@ VALUE_TOL = 1e-2
 FAR_START = 0.15
 #: About this many states, evenly spaced, estimate that fraction: the probe costs about this over N of a backup.
 PROBE_STATES = 256
+#: An action is eliminated only when proved suboptimal by this many tie widths beyond the bounds' own width, so
+#: that no eliminated action could have been chosen, not even as a tie (docs/planning.md, "Action elimination").
+PRUNE_MARGIN = 4.0
+#: The full backups are restricted anew once the test would keep at most this fraction of the rows still active
+#: (a restriction gathers the rows it keeps, which costs about what a backup over them does).
+PRUNE_KEEP = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,6 +223,11 @@ class _Search:
         self.polishing = False  # True once the search has switched to exact policy-iteration steps
         self.states = np.arange(mdp.n_states)
         self.q_buffer = np.empty_like(self.base)
+        #: the full backups over the actions not yet proved suboptimal (the plain operator only), once any are
+        self.pruned: PrunedBackup | None = None
+        self.prunable = self.op.matrix is not None and mdp.n_actions > 1
+        value_scale = self.noise / NOISE_TOL
+        self.prune_margin = PRUNE_MARGIN * max(self.noise, TIE_TOL * max(1.0, value_scale))
 
     def run(self, max_iterations: int) -> Solution | None:
         """Improve until optimal (a :class:`Solution`) or, under a floor, certified below it (None)."""
@@ -230,9 +241,11 @@ class _Search:
                     return self.solution()
                 policy = self.exact.policy.copy()
                 policy[improvable] = greedy(q[:, improvable], best[improvable], self.noise)
-            residual = float(np.max(np.abs(best - self.values)))
+            change = best - self.values
+            residual = float(np.max(np.abs(change)))
             if self.below_floor(best, residual):
                 return None
+            self.eliminate(q, best, change)
             if policy is None:
                 # a plain argmax while sweeping: an action merely tied within the noise width could lower
                 # values by that width and break the monotone rise, stalling the residual above the tolerance
@@ -244,11 +257,38 @@ class _Search:
         raise SolverError(f"optimal_policy did not converge in {max_iterations} improvements")
 
     def full_backup(self) -> tuple[np.ndarray, np.ndarray]:
-        """``Q`` over every action, ``(M, N)``, and its max over actions."""
-        q = self.op.backup(self.base, self.values, out=self.q_buffer, reward=self.reward)
+        """``Q`` over every action, ``(M, N)``, and its max over actions (``-inf`` for the eliminated ones)."""
+        if self.pruned is None:
+            q = self.op.backup(self.base, self.values, out=self.q_buffer, reward=self.reward)
+        else:
+            q = self.pruned.backup(self.values, out=self.q_buffer)
         q = q.reshape(self.mdp.n_actions, self.mdp.n_states)
         self.iterations += 1
         return q, q.max(axis=0)
+
+    def eliminate(self, q: np.ndarray, best: np.ndarray, change: np.ndarray) -> None:
+        """MacQueen's test: leave out of later backups every action that the backup ``best = T V`` proves suboptimal.
+
+        With ``c+ = max(T V - V, 0)`` and ``c- = max(V - T V, 0)`` over the states, ``V* <= V + c+ / (1 - gamma)``
+        and ``V* >= T V - gamma c- / (1 - gamma)`` (``T`` is monotone with row sums at most ``gamma``), so
+        ``Q*(s, a) <= Q(s, a) + gamma c+ / (1 - gamma)``: an action whose ``Q`` lies more than
+        ``gamma (c+ + c-) / (1 - gamma)``, plus a margin of a few tie widths, below ``best`` is worse than
+        ``V*(s)`` by that margin, optimal for no state value the search can meet at its end (docs/planning.md,
+        "Action elimination"). The optimal actions are all kept, so ``V*`` stays the fixed point of the
+        restricted backup and the floor's bounds hold for it.
+        """
+        if not self.prunable:
+            return
+        width = self.lookahead * (max(float(change.max()), 0.0) + max(-float(change.min()), 0.0)) + self.prune_margin
+        probe = self.states[:: max(1, self.mdp.n_states // PROBE_STATES)]  # the test on a few states first
+        sample = q[:, probe]
+        if np.count_nonzero(sample >= best[probe] - width) > PRUNE_KEEP * np.count_nonzero(sample > -np.inf):
+            return
+        kept = (q >= (best - width)[None, :]).ravel()
+        active = q.size if self.pruned is None else self.pruned.rows.shape[0]
+        if np.count_nonzero(kept) > PRUNE_KEEP * active:
+            return
+        self.pruned = self.op.pruned(self.base, kept, self.pruned)
 
     def improvable(self, q: np.ndarray, best: np.ndarray) -> np.ndarray:
         """Policy iteration's test on an exact value: the states whose action gains beyond the noise width.
