@@ -50,6 +50,8 @@ PRUNE_MARGIN = 4.0
 #: The full backups are restricted anew once the test would keep at most this fraction of the rows still active
 #: (a restriction gathers the rows it keeps, which costs about what a backup over them does).
 PRUNE_KEEP = 0.25
+#: After a test that kept too many, the next waits until the bounds' width is at most this fraction of its width.
+PRUNE_RETRY = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -227,6 +229,7 @@ class _Search:
         self.pruned: PrunedBackup | None = None
         self.prunable = self.op.matrix is not None and mdp.n_actions > 1
         value_scale = self.noise / NOISE_TOL
+        self.failed_width = np.inf  # the width of the last test that kept too many actions to restrict
         self.prune_margin = PRUNE_MARGIN * max(self.noise, TIE_TOL * max(1.0, value_scale))
 
     def run(self, max_iterations: int) -> Solution | None:
@@ -280,13 +283,17 @@ class _Search:
         if not self.prunable:
             return
         width = self.lookahead * (max(float(change.max()), 0.0) + max(-float(change.min()), 0.0)) + self.prune_margin
-        probe = self.states[:: max(1, self.mdp.n_states // PROBE_STATES)]  # the test on a few states first
-        sample = q[:, probe]
-        if np.count_nonzero(sample >= best[probe] - width) > PRUNE_KEEP * np.count_nonzero(sample > -np.inf):
+        if width > PRUNE_RETRY * self.failed_width:
+            return  # a test at about this width kept too many actions: wait until the bounds have closed more
+        stride = max(1, self.mdp.n_states // PROBE_STATES)  # the test on a few states first
+        sample = q[:, ::stride]
+        if np.count_nonzero(sample >= best[::stride] - width) > PRUNE_KEEP * np.count_nonzero(sample > -np.inf):
+            self.failed_width = width
             return
         kept = (q >= (best - width)[None, :]).ravel()
         active = q.size if self.pruned is None else self.pruned.rows.shape[0]
         if np.count_nonzero(kept) > PRUNE_KEEP * active:
+            self.failed_width = width
             return
         self.pruned = self.op.pruned(self.base, kept, self.pruned)
 
