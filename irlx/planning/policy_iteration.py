@@ -280,8 +280,8 @@ class _Search:
         "Action elimination"). The optimal actions are all kept, so ``V*`` stays the fixed point of the
         restricted backup and the floor's bounds hold for it.
         """
-        if not self.prunable:
-            return
+        if not self.prunable or (self.floor is not None and self.mdp.alpha @ best < self.floor):
+            return  # undecided under a floor: a discard comes within a few backups, too soon for a restriction to pay
         width = self.lookahead * (max(float(change.max()), 0.0) + max(-float(change.min()), 0.0)) + self.prune_margin
         if width > PRUNE_RETRY * self.failed_width:
             return  # a test at about this width kept too many actions: wait until the bounds have closed more
