@@ -63,14 +63,18 @@ class Environment(Protocol):
     def inputs(self, model: Any, base_dir: Path) -> list[Path]:
         """Files a record depends on beyond the settings (hashed into ``config_hash``)."""
 
-    def build(self, model: Any, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
+    def build(self, model: Any, base_dir: Path, model_seed: int, read: Callable[[Path], str],
+              cache: Path | None = None) -> Built:
         """The model of one repetition (``model_seed``: the experiment's seed plus the repetition).
 
-        ``read(path)`` gives an input file's text (a worker may have only the copy the settings carry).
+        ``read(path)`` gives an input file's text (a worker may have only the copy the settings carry);
+        ``cache`` is a folder of :mod:`irlx.envs.cache` entries an adapter may keep a costly model in.
         """
 
-    def experts(self, built: Built, experts: Any, length: int, rng: np.random.Generator) -> list[ExpertStrategy]:
-        """The expert strategies of a repetition, every draw from ``rng`` (the experts' stream)."""
+    def experts(self, built: Built, experts: Any, length: int, rng: np.random.Generator,
+                cache: Path | None = None) -> list[ExpertStrategy]:
+        """The expert strategies of a repetition, every draw from ``rng`` (the experts' stream; ``cache`` as in
+        ``build``)."""
 
     def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
                     rng: np.random.Generator) -> np.ndarray | None:
@@ -126,8 +130,8 @@ class RandomExpertsEnvironment:
     def inputs(self, model: Any, base_dir: Path) -> list[Path]:
         return []
 
-    def experts(self, built: Built, experts: GridExperts, length: int,
-                rng: np.random.Generator) -> list[ExpertStrategy]:
+    def experts(self, built: Built, experts: GridExperts, length: int, rng: np.random.Generator,
+                cache: Path | None = None) -> list[ExpertStrategy]:
         return random_experts(built.mdp, experts, rng)
 
     def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
@@ -146,7 +150,8 @@ class GridWorld(RandomExpertsEnvironment):
         if not 0.0 <= model.success <= 1.0 or not 0.0 < model.gamma < 1.0:
             raise UsageError(f"{where}: model.success must lie in [0, 1] and model.gamma in (0, 1)")
 
-    def build(self, model: GridModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
+    def build(self, model: GridModel, base_dir: Path, model_seed: int, read: Callable[[Path], str],
+              cache: Path | None = None) -> Built:
         from irlx.envs.gridworld import gridworld
 
         return Built(gridworld(model.size, n_features=model.features, success=model.success, gamma=model.gamma,
@@ -194,8 +199,10 @@ class MiniGolf:
     def inputs(self, model: GolfModel, base_dir: Path) -> list[Path]:
         return [base_dir / model.field]
 
-    def build(self, model: GolfModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
-        from irlx.envs.minigolf import build_minigolf, parse_field
+    def build(self, model: GolfModel, base_dir: Path, model_seed: int, read: Callable[[Path], str],
+              cache: Path | None = None) -> Built:
+        from irlx.envs.minigolf import parse_field
+        from irlx.envs.minigolf.cached import cached_minigolf
 
         path = base_dir / model.field
         text = read(path)
@@ -203,19 +210,19 @@ class MiniGolf:
         if key not in _GOLF_MODELS:  # every repetition plays the same model: simulate its shots once a process
             field = parse_field(text, source=path.name)  # as load_field names it
             _GOLF_MODELS.clear()
-            _GOLF_MODELS[key] = (build_minigolf(field, gamma=model.gamma, seed=model.seed), field)
+            _GOLF_MODELS[key] = (cached_minigolf(field, gamma=model.gamma, seed=model.seed, cache=cache), field)
         mdp, field = _GOLF_MODELS[key]
         # a copy shares the frozen arrays but not the planning cache: each unit solves as on a fresh build
         return Built(copy.copy(mdp), field)
 
-    def experts(self, built: Built, experts: GolfExperts, length: int,
-                rng: np.random.Generator) -> list[ExpertStrategy]:
-        from irlx.envs.minigolf.experts import hole_experts
+    def experts(self, built: Built, experts: GolfExperts, length: int, rng: np.random.Generator,
+                cache: Path | None = None) -> list[ExpertStrategy]:
+        from irlx.envs.minigolf.cached import cached_hole_experts
 
-        found = hole_experts(built.mdp, built.context, candidates=experts.candidates,
-                             episodes=experts.selection_episodes, length=length, rng=rng,
-                             min_sinks=experts.min_sinks, min_share=experts.min_share,
-                             max_candidates=experts.max_candidates)
+        found = cached_hole_experts(built.mdp, built.context, candidates=experts.candidates,
+                                    episodes=experts.selection_episodes, length=length, rng=rng,
+                                    min_sinks=experts.min_sinks, min_share=experts.min_share,
+                                    max_candidates=experts.max_candidates, cache=cache)
         return [ExpertStrategy(f"hole-{e.hole + 1}", e.policy, e.mu, e.weight) for e in found]
 
     def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,
@@ -257,7 +264,8 @@ class Gymnasium(RandomExpertsEnvironment):
             raise UsageError(f"{where}: model: {exc}") from None
         check_random_experts(experts, where)
 
-    def build(self, model: GymModel, base_dir: Path, model_seed: int, read: Callable[[Path], str]) -> Built:
+    def build(self, model: GymModel, base_dir: Path, model_seed: int, read: Callable[[Path], str],
+              cache: Path | None = None) -> Built:
         from irlx.envs.from_gymnasium import gymnasium_model, parse_env_kwargs
 
         return Built(gymnasium_model(model.env, features=model.features, gamma=model.gamma,

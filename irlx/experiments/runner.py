@@ -16,13 +16,15 @@ import json
 import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from irlx import interrupts
+from irlx.envs.cache import FOLDER as CACHE_FOLDER
 from irlx.experiments.clustering import run_unit as run_clustering_unit
 from irlx.experiments.records import Executor, Unit, read_records, results_dir, rewrite, todo
-from irlx.experiments.settings import ClusteringSettings, Experiment
+from irlx.experiments.settings import ClusteringSettings, Experiment, ExperimentSettings
 from irlx.experiments.unit import run_unit as run_paper_unit
 from irlx.store.files import check_writable, make_folder
 
@@ -62,7 +64,11 @@ def run_experiment(
     # records of this preset made under other settings are stale: a rerun replaces them
     kept = [r for r in records if r.get("preset") != settings.preset
             or (not force and r.get("config_hash") == current)]
-    work = [(settings, unit) for unit in todo(settings, kept, force=force)]
+    # the costly inputs (a mini-golf model, its hole experts) kept under the results root for every process
+    # and experiment that needs them again (irlx.envs.cache); records do not depend on it
+    cached = replace(settings, cache=str(Path(root).resolve() / CACHE_FOLDER)) \
+        if isinstance(settings, ExperimentSettings) and not settings.cache else settings
+    work = [(cached, unit) for unit in todo(settings, kept, force=force)]
     with _executor(work, jobs=jobs, scheduler=scheduler, executor=executor) as (run, units):
         # only now, with a scheduler that answered, is anything written
         make_folder(out_dir)

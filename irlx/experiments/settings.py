@@ -85,6 +85,8 @@ class ExperimentSettings:
     files: tuple[tuple[str, str], ...] = ()
     #: the file's ``learners`` list; empty when it has none: the projection alone, its records without a learner
     learners: tuple[str, ...] = ()
+    #: the folder of the costly inputs kept between processes (:mod:`irlx.envs.cache`); "": none. Set by the runner
+    cache: str = ""
 
     def runs(self) -> tuple[str, ...]:
         """The runs of a unit: each setting, or with ``learners`` each ``LEARNER:SETTING`` (see :func:`split_run`)."""
@@ -111,8 +113,9 @@ class ExperimentSettings:
             raise IrlxError(f"{path}: cannot read an input file of {self.source}: {exc}") from None
 
     def portable(self) -> ExperimentSettings:
-        """These settings with every input file read in, for a worker that has none of them."""
-        return dataclasses.replace(self, files=tuple((str(p), self.input_text(p)) for p in self.inputs()))
+        """These settings with every input file read in, for a worker that has none of them (nor this machine's
+        cache folder)."""
+        return dataclasses.replace(self, files=tuple((str(p), self.input_text(p)) for p in self.inputs()), cache="")
 
     def config_hash(self) -> str:
         """A hash of what a run's record depends on: every setting but the lists of runs, and the input files.
@@ -121,7 +124,7 @@ class ExperimentSettings:
         made valid; changing anything else (a seed, a size, max_iter, the field) makes them stale.
         """
         relevant = dataclasses.asdict(self)
-        for key in ("settings", "repetitions", "source", "base_dir", "files", "learners"):
+        for key in ("settings", "repetitions", "source", "base_dir", "files", "learners", "cache"):
             relevant.pop(key)
         relevant["demos"].pop("counts")
         if not hasattr(self.model, "seed"):

@@ -100,9 +100,11 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     env, demos, evaluation = settings.env, settings.demos, settings.evaluation
     repetition_root = streams.root(settings.seed, unit.repetition)
     unit_root = streams.root(settings.seed, unit.repetition, unit.demos)
-    built = env.build(settings.model, Path(settings.base_dir), model_seed(settings, unit), settings.input_text)
+    cache = Path(settings.cache) if settings.cache else None
+    built = env.build(settings.model, Path(settings.base_dir), model_seed(settings, unit), settings.input_text, cache)
     mdp = built.mdp
-    experts = env.experts(built, settings.experts, demos.length, streams.stream(repetition_root, streams.EXPERTS))
+    experts = env.experts(built, settings.experts, demos.length, streams.stream(repetition_root, streams.EXPERTS),
+                          cache)
     policies = np.array([e.policy for e in experts])
     mus = np.array([e.mu for e in experts])
     n, m, length = len(experts), unit.demos, demos.length
