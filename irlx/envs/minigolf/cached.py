@@ -29,7 +29,8 @@ EXPERTS_KIND = "minigolf-experts"
 
 def cached_minigolf(field: Field, *, gamma: float, seed: int, cache: Path | None) -> MDP:
     """``build_minigolf(field, gamma=gamma, seed=seed)``, read from ``cache`` when an entry irlx wrote holds it."""
-    key = entries.entry_key(MODEL_KIND, {"field": field.text, "source": field.source, "gamma": gamma, "seed": seed})
+    # a Field holds tuples and numbers alone: its repr is all of it, exactly (every float round-trips)
+    key = entries.entry_key(MODEL_KIND, {"field": repr(field), "gamma": gamma, "seed": seed})
     arrays = entries.load(cache, MODEL_KIND, key)
     if arrays is not None:
         mdp = _model_of(arrays)
@@ -65,7 +66,7 @@ def cached_hole_experts(mdp: MDP, field: Field, *, rng: np.random.Generator, cac
     the state selection left the generator in, which a read restores.
     """
     start = rng.bit_generator.state
-    key = entries.entry_key(EXPERTS_KIND, {"model": mdp.fingerprint, "field": field.text, "settings": settings,
+    key = entries.entry_key(EXPERTS_KIND, {"model": mdp.fingerprint, "field": repr(field), "settings": settings,
                                                    "rng": start})
     arrays = entries.load(cache, EXPERTS_KIND, key)
     if arrays is not None:
