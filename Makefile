@@ -11,7 +11,7 @@ PEERS := .venv-peers
 PEERS_STAMP := $(PEERS)/.installed
 SINGLE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: test test-all stress bench bench-scale bench-peers lint reproduce clean
+.PHONY: test test-all stress bench bench-scale bench-peers lint reproduce reproduce-lane-a reproduce-lane-b clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -52,13 +52,19 @@ lint: $(STAMP)  ## ruff over the code, tests and bench; mypy over the package
 	$(BIN)/ruff check irlx tests bench
 	$(BIN)/mypy
 
-reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 into results/, and README.md's result tables
-	$(BIN)/irlx experiment run experiments/gridworld.toml --jobs 2
-	$(BIN)/irlx experiment run experiments/minigolf.toml --jobs 2
-	$(BIN)/irlx experiment run experiments/surface.toml
-	$(BIN)/irlx experiment run experiments/clustering.toml
-	$(BIN)/irlx experiment run experiments/learners.toml --jobs 2
+# make reproduce runs the experiment files in two lanes at once, each file's units in two processes: a file's
+# last units leave a core idle (5 repetitions on 2 processes) that the other lane's fill. minigolf.toml runs
+# before learners-minigolf.toml, which reads its model and hole experts from results/.cache (irlx.envs.cache).
+REPRODUCE_A := gridworld learners learners-frozenlake surface
+REPRODUCE_B := minigolf learners-minigolf clustering
+
+reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 and the learners' tables into results/, and README.md's result tables
+	$(MAKE) --no-print-directory -j2 reproduce-lane-a reproduce-lane-b
 	$(BIN)/irlx report all results --readme README.md
+
+reproduce-lane-a reproduce-lane-b: $(STAMP)
+	set -e; for name in $(if $(filter %-a,$@),$(REPRODUCE_A),$(REPRODUCE_B)); do \
+		$(BIN)/irlx experiment run experiments/$$name.toml --jobs 2; done
 
 clean:
 	rm -rf $(VENV) $(PEERS) .pytest_cache .ruff_cache
