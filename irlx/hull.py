@@ -143,12 +143,7 @@ def _polish(mus: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndar
     tol = 1e-12 * max(1.0, float(np.abs(mus).max()) + float(np.abs(target).max())) ** 2
     for _ in range(2 * mus.shape[0]):
         points = mus[support]
-        size = support.size
-        kkt = np.zeros((size + 1, size + 1))
-        kkt[:size, :size] = 2.0 * points @ points.T
-        kkt[:size, size] = kkt[size, :size] = 1.0
-        rhs = np.concatenate([2.0 * points @ target, [1.0]])
-        refined = np.linalg.lstsq(kkt, rhs, rcond=None)[0][:size]
+        refined = _support_solve(points, target)
         if not np.all(np.isfinite(refined)):
             break
         if refined.min() < 0.0:
@@ -165,6 +160,37 @@ def _polish(mus: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndar
             return polished
         support = np.append(support, worst)
     return weights
+
+
+def _support_solve(points: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The weights of the minimum-norm solution of the support's KKT system, as ``np.linalg.lstsq`` gives it.
+
+    The system is ``K x = b`` with ``K = [[2 S S^T, 1], [1^T, 0]]`` (``S`` the support's points) and
+    ``b = [2 S mu_E, 1]``. A support of more points than ``k + 1`` makes ``K`` singular, of rank at most
+    ``k + 2``: ``K = U C U^T`` with ``U = [[S, 1, 0], [0, 0, 1]]`` and ``C = [[2 I, 0, 0], [0, 0, 1], [0, 1, 0]]``.
+    With ``U = Q R`` (orthonormal ``Q``), ``K = Q (R C R^T) Q^T`` has the singular values of the small
+    ``R C R^T``, and ``K^+ b = Q (R C R^T)^+ Q^T b``: the same minimum-norm answer, cut at lstsq's own
+    relative threshold, from ``O(T k^2)`` work instead of an SVD of the ``(T + 1)``-square ``K`` (a test
+    mixture matched over a 250-policy library spent most of its time there).
+    """
+    size, k = points.shape
+    rhs = np.concatenate([2.0 * points @ target, [1.0]])
+    if size + 1 <= k + 2:
+        kkt = np.zeros((size + 1, size + 1))
+        kkt[:size, :size] = 2.0 * points @ points.T
+        kkt[:size, size] = kkt[size, :size] = 1.0
+        return np.linalg.lstsq(kkt, rhs, rcond=None)[0][:size]
+    factor = np.zeros((size + 1, k + 2))
+    factor[:size, :k] = points
+    factor[:size, k] = 1.0
+    factor[size, k + 1] = 1.0
+    middle = np.zeros((k + 2, k + 2))
+    middle[:k, :k] = 2.0 * np.eye(k)
+    middle[k, k + 1] = middle[k + 1, k] = 1.0
+    q, r = np.linalg.qr(factor)
+    small = r @ middle @ r.T
+    reduced = np.linalg.lstsq(small, q.T @ rhs, rcond=np.finfo(np.float64).eps * (size + 1))[0]
+    return (q @ reduced)[:size]
 
 
 def epsilon_better_possible(

@@ -178,3 +178,25 @@ def test_closest_point_moves_with_its_points(scale: float) -> None:
         np.testing.assert_allclose(large.mu, small.mu * scale + shift, rtol=0, atol=1e-6 * scale)
         assert large.error == pytest.approx(small.error * scale, abs=1e-6 * scale)
         np.testing.assert_allclose(large.mu, nnls_closest(mus, target) * scale + shift, rtol=0, atol=1e-5 * scale)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_support_solve_is_lstsqs_minimum_norm_answer(seed: int) -> None:
+    """The factored KKT solve of the polish equals numpy's lstsq on the full system, also where it is singular:
+    more points than features, duplicated points, a feature repeated (the factor itself rank-deficient)."""
+    from irlx.hull import _support_solve
+
+    rng = np.random.default_rng(seed)
+    for size, k in ((3, 5), (6, 5), (40, 4), (250, 13)):
+        points = rng.normal(size=(size, k))
+        if seed % 2:
+            points[size // 2:] = points[:size - size // 2]
+        if seed % 3 == 0:
+            points[:, -1] = points[:, 0]
+        target = rng.normal(size=k)
+        kkt = np.zeros((size + 1, size + 1))
+        kkt[:size, :size] = 2.0 * points @ points.T
+        kkt[:size, size] = kkt[size, :size] = 1.0
+        expected = np.linalg.lstsq(kkt, np.concatenate([2.0 * points @ target, [1.0]]), rcond=None)[0][:size]
+        scale = max(1.0, float(np.abs(expected).max()))
+        np.testing.assert_allclose(_support_solve(points, target), expected, rtol=0, atol=1e-11 * scale)
