@@ -55,6 +55,8 @@ lint: $(STAMP)  ## ruff over the code, tests and bench; mypy over the package
 # make reproduce runs the experiment files in two lanes at once, each file's units in two processes: a file's
 # last units leave a core idle (5 repetitions on 2 processes) that the other lane's fill. minigolf.toml runs
 # before learners-minigolf.toml, which reads its model and hole experts from results/.cache (irlx.envs.cache).
+# One BLAS thread a process: the processes fill the cores, and BLAS threads waiting for a core spin (a 251-square
+# lstsq measured at 464 ms of CPU with the default threads under load, 6 ms with one).
 REPRODUCE_A := gridworld learners learners-frozenlake surface
 REPRODUCE_B := minigolf learners-minigolf clustering
 
@@ -64,7 +66,7 @@ reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 and the learners'
 
 reproduce-lane-a reproduce-lane-b: $(STAMP)
 	set -e; for name in $(if $(filter %-a,$@),$(REPRODUCE_A),$(REPRODUCE_B)); do \
-		$(BIN)/irlx experiment run experiments/$$name.toml --jobs 2; done
+		$(SINGLE_THREAD) $(BIN)/irlx experiment run experiments/$$name.toml --jobs 2; done
 
 clean:
 	rm -rf $(VENV) $(PEERS) .pytest_cache .ruff_cache
