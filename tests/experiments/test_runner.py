@@ -80,9 +80,12 @@ def test_units_cover_every_repetition_and_demo_count() -> None:
 
 
 # ---- end to end ---------------------------------------------------------------------------------
-def test_the_runner_writes_only_records(fast_results: Path) -> None:
+def test_the_runner_writes_only_records_and_the_inputs_cache(fast_results: Path) -> None:
     made = {p.relative_to(fast_results).as_posix() for p in fast_results.rglob("*") if p.is_file()}
-    assert made == {f"results/{e}/runs.jsonl" for e in ("minigolf", "gridworld", "surface")}
+    cached = {m for m in made if m.startswith("results/.cache/")}
+    assert made - cached == {f"results/{e}/runs.jsonl" for e in ("minigolf", "gridworld", "surface")}
+    # the mini-golf model and each of the 2 repetitions' hole experts (irlx.envs.cache); the grid worlds' are cheap
+    assert sorted(Path(m).name.split("-")[1] for m in cached) == ["experts", "experts", "model"]
 
 
 @pytest.mark.parametrize("experiment", ["minigolf", "gridworld", "surface"])
