@@ -57,8 +57,8 @@ lint: $(STAMP)  ## ruff over the code, tests and bench; mypy over the package
 # before learners-minigolf.toml, which reads its model and hole experts from results/.cache (irlx.envs.cache).
 # One BLAS thread a process: the processes fill the cores, and BLAS threads waiting for a core spin (a 251-square
 # lstsq measured at 464 ms of CPU with the default threads under load, 6 ms with one).
-REPRODUCE_A := gridworld learners learners-frozenlake surface
-REPRODUCE_B := minigolf learners-minigolf clustering
+REPRODUCE_A := gridworld learners surface
+REPRODUCE_B := minigolf learners-minigolf clustering learners-frozenlake
 
 reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 and the learners' tables into results/, and README.md's result tables
 	$(MAKE) --no-print-directory -j2 reproduce-lane-a reproduce-lane-b
