@@ -40,7 +40,7 @@ def cached_minigolf(field: Field, *, gamma: float, seed: int, cache: Path | None
     P = mdp.transitions
     entries.save(cache, MODEL_KIND, key, {
         "indptr": P.indptr, "indices": P.indices, "data": P.data, "features": mdp.features, "alpha": mdp.alpha,
-        "gamma": np.float64(mdp.gamma), "params": np.array(json.dumps(mdp.params)),
+        "gamma": np.array(mdp.gamma, dtype=np.float64), "params": np.array(json.dumps(mdp.params)),
         "fingerprint": np.array(mdp.fingerprint)})
     return mdp
 
