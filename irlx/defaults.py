@@ -8,8 +8,7 @@ name in brackets.
 """
 
 # ---- irlx.planning, irlx.library ---------------------------------------------------------------
-#: The relative error of mu every solve certifies unless asked otherwise: the value of
-#: ``irlx.planning.MU_TOL``, which tests/cli/test_startup.py holds equal to this one.
+#: The relative error of mu every solve certifies unless asked otherwise (``irlx.planning.MU_TOL``).
 MU_TOL = 1e-10
 #: The library a command reads and grows unless ``--library`` names another [``DEFAULT_LIBRARY``].
 LIBRARY = "default"

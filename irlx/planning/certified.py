@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from irlx.defaults import MU_TOL  # the requested bound on mu's relative error, ||mu - mu*||_1 / ||mu||_1
 from irlx.errors import ParameterError, SolverError
 from irlx.model import MDP
 from irlx.planning.cache import planning_cache
@@ -38,8 +39,6 @@ from irlx.planning.krylov import ScaledSystem, bicgstab
 from irlx.planning.operator import bellman_operator
 from irlx.scipy_private import csr_matvec_add
 
-#: Requested bound on mu's relative error, ``||mu - mu*||_1 / ||mu||_1``, unless a caller asks otherwise.
-MU_TOL = 1e-10
 #: Sweeps without the residual halving after which the sweeps count as stalled and the LU takes over.
 STALL_SWEEPS = 60
 #: Models with at most this many states evaluate by LU first: below it a tuned LU costs about as much as the

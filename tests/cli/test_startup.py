@@ -92,7 +92,7 @@ def test_learning_loads_the_learners(store: Path, tmp_path: Path) -> None:
 def test_the_defaults_the_cli_shows_are_the_modules_own() -> None:
     from irlx import defaults, planning
 
-    assert defaults.MU_TOL == planning.MU_TOL
+    assert defaults.MU_TOL == planning.MU_TOL == 1e-10  # docs/cli.md's documented default
 
 
 def test_the_api_resolves_every_name_on_first_use() -> None:
