@@ -5,7 +5,8 @@ soft Bellman equation ``V(s) = log sum_a exp(r(s) + gamma sum_s' P(s' | s, a) V(
 one solution, and the soft policy ``pi(a | s) = exp(Q(s, a) - V(s))`` maximises
 ``theta^T mu_pi + H_pi`` over all stationary policies, ``H_pi`` the discounted causal
 entropy. :func:`soft_solve` finds it by soft policy iteration on the sparse model (each
-evaluation one sparse LU, whose occupancy is certified by its residual).
+evaluation one sparse LU, or BiCGSTAB where the soft policy's matrix is too dense for one,
+its occupancy certified by its residual either way).
 """
 
 from __future__ import annotations
@@ -22,6 +23,15 @@ from irlx.model import MDP
 
 #: Soft policy iteration stops when one soft backup changes no value by more than this (times 1 / (1 - gamma)).
 VALUE_TOL = 1e-12
+#: A soft policy's system with more entries per state than this is solved by BiCGSTAB from the last iterate:
+#: every action's successors are in its rows, and a sparse LU fills in (mini-golf: 805k entries, 16.2 M in
+#: the LU's factors, 10.1 s to factor against 0.05 s for BiCGSTAB to a residual of 2e-13).
+KRYLOV_ROW_ENTRIES = 40
+#: The occupancy's certified relative error ``||alpha - (I - gamma P_pi)^T d||_1`` BiCGSTAB must reach (an LU's
+#: is about 1e-15); short of it, after ``KRYLOV_RESTARTS`` restarts from its own answer, the LU decides.
+KRYLOV_OCCUPANCY_TOL = 1e-12
+KRYLOV_RESTARTS = 3
+KRYLOV_ITERATIONS = 1000
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,8 +85,11 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None, 
     Each iteration takes the soft-greedy policy of the current values and evaluates it
     exactly, ``(I - gamma P_pi) V = r + h_pi`` with ``h_pi(s) = -sum_a pi log pi``, by one
     sparse LU; the same LU gives the occupancy (transposed solve), certified by its residual:
-    ``||d - d*||_1 <= ||alpha - (I - gamma P_pi)^T d||_1 / (1 - gamma)``. ``start`` is a
-    guess of the values (a nearby ``theta``'s).
+    ``||d - d*||_1 <= ||alpha - (I - gamma P_pi)^T d||_1 / (1 - gamma)``. Where the soft
+    policy's matrix holds more than ``KRYLOV_ROW_ENTRIES`` entries a state (every action's
+    successors, as on mini-golf), both systems are solved by BiCGSTAB instead, the values from
+    the last iterate's, each to its residual's bound. ``start`` is a guess of the values (a
+    nearby ``theta``'s).
     """
     theta = np.asarray(theta, dtype=np.float64)
     if theta.shape != (mdp.n_features,) or not np.all(np.isfinite(theta)):
@@ -94,16 +107,43 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None, 
         with np.errstate(divide="ignore", invalid="ignore"):
             entropy_rate = -np.where(policy > 0.0, policy * np.log(policy), 0.0).sum(axis=1)
         system = (identity - mdp.gamma * _soft_policy_matrix(mdp, policy)).tocsc()
-        lu = spla.splu(system)
-        evaluated = lu.solve(reward + entropy_rate)
+        krylov = system.nnz > KRYLOV_ROW_ENTRIES * mdp.n_states
+        lu = None if krylov else spla.splu(system)
+        # values to a tenth of the stopping test's width: ||V - V*||_inf <= ||r||_inf / (1 - gamma)
+        evaluated = _solve(system, reward + entropy_rate, values, lu, trans=False, norm=np.inf,
+                           tol=0.1 * goal * (1.0 - mdp.gamma))
         change = float(np.abs(evaluated - values).max())
         values = evaluated
         if change <= goal:
             break
         if iterations >= max_iterations:
             raise SolverError(f"soft policy iteration did not converge in {max_iterations} iterations")
-    occupancy = lu.solve(mdp.alpha, trans="T")
+    occupancy = _solve(system.T, mdp.alpha, None, lu, trans=True, norm=1, tol=KRYLOV_OCCUPANCY_TOL)
     residual = float(np.abs(mdp.alpha - system.T @ occupancy).sum())
     return SoftSolution(theta=theta, values=values, policy=policy, occupancy=occupancy,
                         mu=mdp.features.T @ occupancy, entropy=float(occupancy @ entropy_rate),
                         mu_bound=residual, iterations=iterations)
+
+
+def _solve(matrix: sp.spmatrix, b: np.ndarray, guess: np.ndarray | None, lu: spla.SuperLU | None, *,
+           trans: bool, norm: float, tol: float) -> np.ndarray:
+    """``matrix x = b``, ``matrix`` the system or (``trans``) its transpose: by ``lu``, the system's, when given;
+    else by BiCGSTAB from ``guess``, restarted from its answer until ``||b - matrix x||_norm`` is within ``tol``
+    (or within what rounding leaves of it), and by a sparse LU if it never gets there: a slower answer, never
+    an uncertified one."""
+    if lu is not None:
+        return lu.solve(b, trans="T") if trans else lu.solve(b)
+    x = b.copy() if guess is None else guess.copy()
+    # BiCGSTAB stops on the 2-norm: ||r||_inf <= ||r||_2, ||r||_1 <= sqrt(N) ||r||_2
+    atol = 0.1 * tol / (np.sqrt(b.size) if norm == 1 else 1.0)
+    for _ in range(KRYLOV_RESTARTS):
+        x, _ = spla.bicgstab(matrix, b, x0=x, rtol=0.0, atol=atol, maxiter=KRYLOV_ITERATIONS)
+        if not np.all(np.isfinite(x)):
+            break
+        # each entry of b - A x sums a row's products: rounding leaves about eps (|b| + 2 |x|) of it
+        floor = 8.0 * np.finfo(np.float64).eps * (float(np.linalg.norm(b, ord=norm)) +
+                                                   2.0 * float(np.linalg.norm(x, ord=norm)))
+        if float(np.linalg.norm(b - matrix @ x, ord=norm)) <= max(tol, floor):
+            return x
+    factor = spla.splu(sp.csc_matrix(matrix.T) if trans else sp.csc_matrix(matrix))
+    return factor.solve(b, trans="T") if trans else factor.solve(b)
