@@ -8,8 +8,9 @@ one model fingerprint. The store persists it; the learners return new libraries.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -54,6 +55,25 @@ class Expert(NamedTuple):
     mu: np.ndarray
 
 
+#: a library's record of a learned strategy: a hard one (eq. 2's mixture) or a soft one (MCE's fit)
+_Record = TypeVar("_Record", "LearnedStrategy", "SoftStrategy")
+
+
+def _relearns(recorded: StrategyKey, recorded_mu: np.ndarray, key: StrategyKey, expert_mu: np.ndarray) -> bool:
+    """The one rule of which record learning ``(key, expert_mu)`` replaces (``LearnedStrategy.is_relearned_by``)."""
+    if key.name != recorded.name:
+        return False
+    if key.source is not None and recorded.source is not None:
+        return key.source == recorded.source
+    return key.source == recorded.source or np.array_equal(expert_mu, recorded_mu)
+
+
+def _replaced(records: Sequence[_Record], expert: Expert) -> _Record | None:
+    """The record of ``records`` that learning ``expert`` replaces: the one of its key, else one it relearns."""
+    exact = next((r for r in records if r.key == expert.key), None)
+    return exact if exact is not None else next((r for r in records if r.is_relearned_by(*expert)), None)
+
+
 @dataclass(frozen=True, eq=False)
 class LearnedStrategy:
     """A strategy as its library records it: eq. (2)'s mixture over the library and its exact error."""
@@ -74,11 +94,7 @@ class LearnedStrategy:
         Where either side has no source (an older file, or a caller that gave none), the
         expert ``mu`` must be bit-identical too, so another expert's record is never replaced.
         """
-        if key.name != self.key.name:
-            return False
-        if key.source is not None and self.key.source is not None:
-            return key.source == self.key.source
-        return key.source == self.key.source or np.array_equal(expert_mu, self.expert_mu)
+        return _relearns(self.key, self.expert_mu, key, expert_mu)
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,6 +115,10 @@ class SoftStrategy:
     error: float
     status: str
     learned_at: float
+
+    def is_relearned_by(self, key: StrategyKey, expert_mu: np.ndarray) -> bool:
+        """Whether learning ``(key, expert_mu)`` by MCE replaces this entry (``LearnedStrategy``'s rule)."""
+        return _relearns(self.key, self.expert_mu, key, expert_mu)
 
     @property
     def inverse_temperature(self) -> float:
@@ -209,14 +229,11 @@ class Library:
 
     def learned(self, expert: Expert) -> LearnedStrategy | None:
         """The record that learning ``expert`` would replace (same key; see ``is_relearned_by``), if any."""
-        exact = [s for s in self.strategies if s.key == expert.key]
-        return next(iter(exact), None) or next((s for s in self.strategies if s.is_relearned_by(*expert)), None)
+        return _replaced(self.strategies, expert)
 
     def learned_soft(self, expert: Expert) -> SoftStrategy | None:
         """The soft strategy that learning ``expert`` by MCE would replace (``learned``'s rule), if any."""
-        exact = [s for s in self.soft if s.key == expert.key]
-        return next(iter(exact), None) or next(
-            (s for s in self.soft if soft_as_record(s).is_relearned_by(*expert)), None)
+        return _replaced(self.soft, expert)
 
     def learner_of(self, expert: Expert) -> str | None:
         """The learner that last learned ``expert`` into this library (``mce`` for a soft strategy), if any."""
@@ -260,7 +277,7 @@ class Library:
         """Record soft strategies; one learned again (``LearnedStrategy.is_relearned_by``'s rule) replaces its entry."""
         recorded = list(self.soft)
         for new in learned:
-            recorded = [s for s in recorded if not soft_as_record(s).is_relearned_by(new.key, new.expert_mu)] + [new]
+            recorded = [s for s in recorded if not s.is_relearned_by(new.key, new.expert_mu)] + [new]
         return replace(self, soft=tuple(recorded))
 
     def tail(self, start: int) -> Library:
@@ -308,12 +325,6 @@ class Library:
     def value_surface(self, w: np.ndarray) -> np.ndarray:
         """``max_i w^T mu_i`` for each row of ``w`` (the paper's Fig. 2 value surface)."""
         return (np.atleast_2d(w) @ self.mu.T).max(axis=1)
-
-
-def soft_as_record(soft: SoftStrategy) -> LearnedStrategy:
-    """A soft strategy as a record without policies, for the rule of which record a relearning replaces."""
-    return LearnedStrategy(soft.key, soft.expert_mu, np.zeros(0, np.int64), np.zeros(0), soft.error, float("nan"),
-                           soft.learned_at, "mce")
 
 
 def soft_json(s: SoftStrategy) -> dict[str, object]:
