@@ -36,16 +36,6 @@ EPISODES, SHOTS = 100, 50
 
 
 @pytest.fixture(scope="module")
-def field(paper_field: Field) -> Field:
-    return paper_field
-
-
-@pytest.fixture(scope="module")
-def mdp(paper_golf: MDP) -> MDP:
-    return paper_golf
-
-
-@pytest.fixture(scope="module")
 def experts(mdp: MDP, field: Field) -> list[HoleExpert]:
     return hole_experts(mdp, field, candidates=100, episodes=20, length=SHOTS, rng=np.random.default_rng(2013))
 

@@ -29,16 +29,6 @@ from irlx.model import MDP
 from tests.conftest import PAPER_FIELD
 
 
-@pytest.fixture(scope="module")
-def field(paper_field: Field) -> Field:
-    return paper_field
-
-
-@pytest.fixture(scope="module")
-def mdp(paper_golf: MDP) -> MDP:
-    return paper_golf
-
-
 def _noise_free(field: Field) -> Field:
     physics = dataclasses.replace(field.physics, speed_noise=0.0, direction_noise_deg=0.0, noise_samples=1)
     return dataclasses.replace(field, physics=physics)
