@@ -327,7 +327,8 @@ def match_strategies(
     learner: str | None = None,
 ) -> list[StrategyResult]:
     """Eq. (2) for each strategy in ``learner``'s norm (None: the one that learned it, over the soft policies
-    for MCE); the empirical error is ``||mu_E - mu_hat_A||`` over ``rollouts`` episodes.
+    for MCE or where the library holds soft policies alone); the empirical error is ``||mu_E - mu_hat_A||``
+    over ``rollouts`` episodes.
 
     ``points`` gives each strategy's mixture instead (the baseline's, over its own policies).
     The episodes come from ``seed``'s evaluation stream (:mod:`irlx.streams`), never a demonstration's.
@@ -335,6 +336,8 @@ def match_strategies(
     library.check_model(mdp)
     check_rollouts(rollouts, length)
     rng = stream(check_seed(seed), EVALUATION)
+    if learner is None and not len(library) and library.soft:
+        learner = MCE  # soft policies alone: whoever learned a strategy, they are all there is to match over
     if learner == MCE:
         return _match_soft(mdp, library, experts, rollouts=rollouts, length=length, rng=rng, points=points)
     results = []

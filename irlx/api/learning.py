@@ -192,8 +192,6 @@ def match(
         if learner is not None:
             raise IrlxError(f"library {library!r} of model {mdp_name!r} holds soft policies alone (learned by mce), "
                             f"none for {learner}")
-        if learner is None:
-            learner = MCE  # soft policies alone: whoever learned a strategy, they are all there is to match over
     results = match_strategies(mdp, lib, experts, rollouts=rollouts, length=length, seed=seed, learner=learner)
     if not rollouts or demos is None:
         return lib, results
