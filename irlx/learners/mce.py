@@ -25,13 +25,21 @@ from irlx.planning.soft import SoftSolution, soft_solve
 
 
 def dual(mdp: MDP, theta: np.ndarray, mu_expert: np.ndarray, *,
-         start: np.ndarray | None = None) -> tuple[float, np.ndarray, SoftSolution]:
+         start: SoftSolution | None = None) -> tuple[float, np.ndarray, SoftSolution]:
     """The convex dual ``alpha^T V_theta - theta^T mu_E``, its gradient ``mu_theta - mu_E``, and the solution.
 
-    ``start`` guesses the soft values (a nearby ``theta``'s): fewer soft policy iterations, the same answer.
+    ``start`` is a nearby ``theta``'s solution: its values and occupancy are the solve's guesses (fewer
+    iterations, the same answer).
     """
-    solution = soft_solve(mdp, theta, start=start)
+    solution = _solve_near(mdp, theta, start)
     return solution.value - float(theta @ mu_expert), solution.mu - mu_expert, solution
+
+
+def _solve_near(mdp: MDP, theta: np.ndarray, near: SoftSolution | None) -> SoftSolution:
+    """``soft_solve`` from a nearby ``theta``'s solution's values and occupancy (from nothing without one)."""
+    if near is None:
+        return soft_solve(mdp, theta)
+    return soft_solve(mdp, theta, start=near.values, start_occupancy=near.occupancy)
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,7 +80,7 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
         nonlocal evaluations
         evaluations += 1
         value, gradient, solution = dual(mdp, np.array(theta, dtype=np.float64), mu_expert,
-                                         start=last[0].values if last else None)
+                                         start=last[0] if last else None)
         last[:] = [solution]
         return value, gradient
 
@@ -83,7 +91,7 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
         solution = last[0]
     else:
         evaluations += 1
-        solution = soft_solve(mdp, theta, start=last[0].values if last else None)
+        solution = _solve_near(mdp, theta, last[0] if last else None)
     error = float(np.linalg.norm(solution.mu - mu_expert))
     if float(np.abs(solution.mu - mu_expert).max()) <= tol:
         status = "matched"

@@ -20,6 +20,7 @@ from scipy.special import logsumexp
 
 from irlx.errors import SolverError, UsageError
 from irlx.model import MDP
+from irlx.planning.cache import planning_cache
 
 #: Soft policy iteration stops when one soft backup changes no value by more than this (times 1 / (1 - gamma)).
 VALUE_TOL = 1e-12
@@ -27,6 +28,10 @@ VALUE_TOL = 1e-12
 #: every action's successors are in its rows, and a sparse LU fills in (mini-golf: 805k entries, 16.2 M in
 #: the LU's factors, 10.1 s to factor against 0.05 s for BiCGSTAB to a residual of 2e-13).
 KRYLOV_ROW_ENTRIES = 40
+#: On BiCGSTAB's route each soft policy iteration's evaluation is solved to this share of the soft Bellman
+#: residual of the values it starts from (an inexact Newton step: the iterate is that far from the answer
+#: anyway), and never looser than the stopping test asks of the last one.
+KRYLOV_FORCING = 1e-3
 #: The occupancy's certified relative error ``||alpha - (I - gamma P_pi)^T d||_1`` BiCGSTAB must reach (an LU's
 #: is about 1e-15); short of it, after ``KRYLOV_RESTARTS`` restarts from its own answer, the LU decides.
 KRYLOV_OCCUPANCY_TOL = 1e-12
@@ -78,7 +83,8 @@ def _backup(mdp: MDP, reward: np.ndarray, values: np.ndarray) -> tuple[np.ndarra
     return q, logsumexp(q, axis=0)
 
 
-def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None, tol: float = VALUE_TOL,
+def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None,
+               start_occupancy: np.ndarray | None = None, tol: float = VALUE_TOL,
                max_iterations: int = 200) -> SoftSolution:
     """The soft-optimal policy of ``r = Phi theta`` by soft policy iteration, its occupancy certified.
 
@@ -86,10 +92,12 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None, 
     exactly, ``(I - gamma P_pi) V = r + h_pi`` with ``h_pi(s) = -sum_a pi log pi``, by one
     sparse LU; the same LU gives the occupancy (transposed solve), certified by its residual:
     ``||d - d*||_1 <= ||alpha - (I - gamma P_pi)^T d||_1 / (1 - gamma)``. Where the soft
-    policy's matrix holds more than ``KRYLOV_ROW_ENTRIES`` entries a state (every action's
-    successors, as on mini-golf), both systems are solved by BiCGSTAB instead, the values from
-    the last iterate's, each to its residual's bound. ``start`` is a guess of the values (a
-    nearby ``theta``'s).
+    policy's matrix would hold more than ``KRYLOV_ROW_ENTRIES`` entries a state (every action's
+    successors, as on mini-golf), both systems are solved by BiCGSTAB instead, on the stacked
+    model itself (``P_pi`` is never formed), the values from the last iterate's, each
+    iteration's to ``KRYLOV_FORCING`` of its start's residual and the last to the stopping
+    test's width, the occupancy to its bound. ``start`` is a guess of the values (a nearby
+    ``theta``'s), ``start_occupancy`` one of the occupancy: fewer iterations, the same answer.
     """
     theta = np.asarray(theta, dtype=np.float64)
     if theta.shape != (mdp.n_features,) or not np.all(np.isfinite(theta)):
@@ -97,6 +105,8 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None, 
     reward = mdp.features @ theta
     values = np.zeros(mdp.n_states) if start is None else np.asarray(start, dtype=np.float64)
     goal = tol * max(1.0, float(np.abs(reward).max())) / (1.0 - mdp.gamma)
+    tight = 0.1 * goal * (1.0 - mdp.gamma)  # values to a tenth of the stopping test's width
+    krylov = _pattern_entries(mdp) > KRYLOV_ROW_ENTRIES * mdp.n_states
     identity = sp.identity(mdp.n_states, format="csc")
     iterations = 0
     while True:
@@ -106,27 +116,78 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None, 
         policy /= policy.sum(axis=1, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
             entropy_rate = -np.where(policy > 0.0, policy * np.log(policy), 0.0).sum(axis=1)
-        system = (identity - mdp.gamma * _soft_policy_matrix(mdp, policy)).tocsc()
-        krylov = system.nnz > KRYLOV_ROW_ENTRIES * mdp.n_states
-        lu = None if krylov else spla.splu(system)
-        # values to a tenth of the stopping test's width: ||V - V*||_inf <= ||r||_inf / (1 - gamma)
-        evaluated = _solve(system, reward + entropy_rate, values, lu, trans=False, norm=np.inf,
-                           tol=0.1 * goal * (1.0 - mdp.gamma))
+        if krylov:
+            system: sp.spmatrix | _SoftSystem = _SoftSystem(mdp, policy)
+            lu = None
+            # ||V - V*||_inf <= ||T V - V||_inf / (1 - gamma): no need to solve far below that
+            forced = max(tight, KRYLOV_FORCING * float(np.abs(backed - values).max()))
+        else:
+            system = (identity - mdp.gamma * _soft_policy_matrix(mdp, policy)).tocsc()
+            lu = spla.splu(system)
+            forced = tight
+        evaluated = _solve(system, reward + entropy_rate, values, lu, trans=False, norm=np.inf, tol=forced)
         change = float(np.abs(evaluated - values).max())
         values = evaluated
-        if change <= goal:
+        if change <= goal and forced <= tight:
             break
         if iterations >= max_iterations:
             raise SolverError(f"soft policy iteration did not converge in {max_iterations} iterations")
-    occupancy = _solve(system.T, mdp.alpha, None, lu, trans=True, norm=1, tol=KRYLOV_OCCUPANCY_TOL)
-    residual = float(np.abs(mdp.alpha - system.T @ occupancy).sum())
+    transposed = system.T
+    occupancy = _solve(transposed, mdp.alpha, start_occupancy, lu, trans=True, norm=1, tol=KRYLOV_OCCUPANCY_TOL)
+    residual = float(np.abs(mdp.alpha - transposed @ occupancy).sum())
     return SoftSolution(theta=theta, values=values, policy=policy, occupancy=occupancy,
                         mu=mdp.features.T @ occupancy, entropy=float(occupancy @ entropy_rate),
                         mu_bound=residual, iterations=iterations)
 
 
-def _solve(matrix: sp.spmatrix, b: np.ndarray, guess: np.ndarray | None, lu: spla.SuperLU | None, *,
-           trans: bool, norm: float, tol: float) -> np.ndarray:
+def _pattern_entries(mdp: MDP) -> int:
+    """Entries of a soft policy's ``P_pi`` where every action has weight: the union of the actions' patterns."""
+    def build() -> int:
+        n = mdp.n_states
+        stack = sp.hstack([sp.identity(n, format="csr")] * mdp.n_actions, format="csr")
+        union = stack @ sp.csr_matrix((np.ones(mdp.transitions.nnz), mdp.transitions.indices,
+                                       mdp.transitions.indptr), shape=mdp.transitions.shape)
+        return int(union.nnz)
+
+    return planning_cache(mdp).get("soft_pattern_entries", build)
+
+
+class _SoftSystem(spla.LinearOperator):
+    """``I - gamma P_pi`` of a soft policy on the stacked model, never formed: ``P_pi v`` is the policy's
+    weighting of ``P v``, ``P_pi^T d`` is ``P^T`` of ``d`` spread over the actions by the policy.
+
+    ``.T`` is the transposed system; ``matrix()`` forms the sparse matrix (an LU's fallback).
+    """
+
+    def __init__(self, mdp: MDP, policy: np.ndarray, transposed: bool = False) -> None:
+        super().__init__(np.float64, (mdp.n_states, mdp.n_states))
+        self.mdp, self.policy, self.transposed = mdp, policy, transposed
+        self.weights = np.ascontiguousarray(policy.T)  # (M, N): row a of P's stack scaled by pi(a | .)
+
+    def _matvec(self, x: np.ndarray) -> np.ndarray:
+        mdp, x = self.mdp, np.ravel(x)
+        if self.transposed:
+            spread = (self.weights * x[None, :]).reshape(-1)
+            return x - mdp.gamma * (_stacked_transpose(mdp) @ spread)
+        return x - mdp.gamma * np.einsum("as,as->s", self.weights,
+                                         (mdp.transitions @ x).reshape(mdp.n_actions, mdp.n_states))
+
+    def _transpose(self) -> _SoftSystem:
+        return _SoftSystem(self.mdp, self.policy, not self.transposed)
+
+    def matrix(self) -> sp.csc_matrix:
+        system = sp.identity(self.mdp.n_states, format="csc") - self.mdp.gamma * _soft_policy_matrix(
+            self.mdp, self.policy)
+        return sp.csc_matrix(system.T if self.transposed else system)
+
+
+def _stacked_transpose(mdp: MDP) -> sp.csr_matrix:
+    """``P^T`` as CSR (N x M N), made once a model: ``P^T y`` by rows, not by scattering ``P``'s columns."""
+    return planning_cache(mdp).get("stacked_transpose", lambda: sp.csr_matrix(mdp.transitions.T))
+
+
+def _solve(matrix: sp.spmatrix | _SoftSystem, b: np.ndarray, guess: np.ndarray | None, lu: spla.SuperLU | None,
+           *, trans: bool, norm: float, tol: float) -> np.ndarray:
     """``matrix x = b``, ``matrix`` the system or (``trans``) its transpose: by ``lu``, the system's, when given;
     else by BiCGSTAB from ``guess``, restarted from its answer until ``||b - matrix x||_norm`` is within ``tol``
     (or within what rounding leaves of it), and by a sparse LU if it never gets there: a slower answer, never
@@ -145,5 +206,5 @@ def _solve(matrix: sp.spmatrix, b: np.ndarray, guess: np.ndarray | None, lu: spl
                                                    2.0 * float(np.linalg.norm(x, ord=norm)))
         if float(np.linalg.norm(b - matrix @ x, ord=norm)) <= max(tol, floor):
             return x
-    factor = spla.splu(sp.csc_matrix(matrix.T) if trans else sp.csc_matrix(matrix))
-    return factor.solve(b, trans="T") if trans else factor.solve(b)
+    explicit = matrix.matrix() if isinstance(matrix, _SoftSystem) else sp.csc_matrix(matrix)
+    return spla.splu(explicit).solve(b)

@@ -63,3 +63,36 @@ def test_a_krylov_solve_that_never_reaches_its_bound_falls_back_to_the_lu(monkey
     _, occupancy = dense_check(mdp, rough.policy, theta)
     np.testing.assert_allclose(rough.occupancy, occupancy, atol=1e-12 / (1.0 - mdp.gamma))
     assert rough.mu_bound <= 1e-13
+
+
+def test_the_unformed_soft_system_applies_the_formed_matrix_and_its_transpose() -> None:
+    mdp = dense_mdp(5, 0.95)
+    rng = np.random.default_rng(6)
+    pi = rng.random((mdp.n_states, mdp.n_actions)) ** 3  # uneven, some rows nearly deterministic
+    pi /= pi.sum(axis=1, keepdims=True)
+    formed = np.eye(mdp.n_states) - mdp.gamma * np.einsum("sa,ast->st", pi, dense_transitions(mdp))
+    system = soft._SoftSystem(mdp, pi)
+    x = rng.normal(size=mdp.n_states)
+    np.testing.assert_allclose(system @ x, formed @ x, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(system.T @ x, formed.T @ x, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(system.matrix().toarray(), formed, atol=1e-15)
+    np.testing.assert_allclose(system.T.matrix().toarray(), formed.T, atol=1e-15)
+
+
+@pytest.mark.parametrize("gamma", [0.9, 0.99])
+def test_guesses_change_the_work_and_not_the_certified_answer(gamma: float) -> None:
+    """A nearby theta's values and occupancy as guesses (MCE's line search), or wild ones: the same policy and
+    mu within the certificate, each iteration's loose solve notwithstanding."""
+    mdp = dense_mdp(7, gamma)
+    theta = np.random.default_rng(8).uniform(-1, 1, mdp.n_features) * 20.0
+    cold = soft_solve(mdp, theta)
+    near = soft_solve(mdp, theta * 1.05)
+    rng = np.random.default_rng(9)
+    for values, occupancy in ((near.values, near.occupancy), (rng.normal(size=mdp.n_states) * 100.0,
+                                                              rng.random(mdp.n_states))):
+        warm = soft_solve(mdp, theta, start=values, start_occupancy=occupancy)
+        _, occupancy_exact = dense_check(mdp, warm.policy, theta)
+        np.testing.assert_allclose(warm.policy, cold.policy, atol=1e-10)
+        np.testing.assert_allclose(warm.mu, cold.mu, rtol=1e-10)
+        assert warm.mu_bound <= soft.KRYLOV_OCCUPANCY_TOL
+        assert np.abs(warm.occupancy - occupancy_exact).sum() * (1.0 - gamma) <= warm.mu_bound + 1e-14
