@@ -64,7 +64,7 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
         cap: float = THETA_CAP, max_iterations: int = 500) -> MceFit:
     """Maximum causal entropy IRL for one expert: ``theta`` whose soft policy matches ``mu_E``.
 
-    ``start`` is the first ``theta`` (the transfer's nearest stored one; None: 0, the
+    ``start`` is the first ``theta`` (the transfer's best stored one; None: 0, the
     uniform policy). The dual's gradient is the feature error, so L-BFGS-B stops when its
     sup norm is within ``tol`` (or the cap binds).
     """

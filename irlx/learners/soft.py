@@ -7,8 +7,8 @@ discounted causal entropy, the fit's status), never as deterministic policies: a
 holding one is written in format 3, which an irlx reading only format 2 refuses.
 
 Without transfer the dual is fitted from ``theta = 0`` (the uniform policy) and every fit is
-stored. With transfer the fit starts from the ``theta`` of the stored soft strategy whose
-``mu`` is nearest ``mu_E`` (L2); a library without soft strategies starts it from 0. Given an
+stored. With transfer the fit starts from 0 or a stored soft strategy's ``theta``, whichever has
+the lowest dual (:func:`best_start`, free from what the library holds). Given an
 ``epsilon``, the transfer also runs the paper's tests in their soft forms, as the hard learners
 do (:func:`library_answer`): at ``w_hat = (mu_E - p) / ||mu_E - p||_1``, ``p`` the closest point
 of the stored soft policies' hull, the soft distance and LP tests may prove that no policy is
@@ -85,13 +85,31 @@ class SoftOutcome:
     epsilon: float | None = None
 
 
-def nearest_start(library: Library, mu_expert: np.ndarray) -> tuple[np.ndarray | None, str]:
-    """The transfer's first ``theta``: the stored soft strategy's whose ``mu`` is nearest ``mu_E``, else None (0)."""
-    if not library.soft:
+def start_duals(mdp: MDP, library: Library, mu_expert: np.ndarray) -> np.ndarray:
+    """The dual ``alpha^T V_theta - theta^T mu_E`` at ``theta = 0`` and at each stored soft strategy's ``theta``.
+
+    Both are free: at 0 every soft value is ``log(M) / (1 - gamma)`` (the rows of ``P`` sum to 1), and
+    ``alpha^T V_theta = theta^T mu_theta + H_theta`` for a stored soft policy, whose ``mu`` and ``H``
+    the library holds. Entry 0 is the zero start's, entry ``i + 1`` ``library.soft[i]``'s.
+    """
+    zero = np.log(mdp.n_actions) / (1.0 - mdp.gamma)
+    return np.array([zero] + [float(s.theta @ (s.mu - mu_expert)) + s.entropy for s in library.soft])
+
+
+def best_start(mdp: MDP, library: Library, mu_expert: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """The transfer's first ``theta``: of 0 and the stored soft strategies' ``theta``, the one of the lowest dual.
+
+    The fit minimises the dual, so the lowest start is the one nearest the answer in the fit's own
+    measure; a stored ``theta`` for another strategy, however near its ``mu``, may start far above
+    0 when it is large (a capped fit's: mini-golf). Ties go to 0, then to the first stored.
+    Returns ``(theta, its strategy's label)``, or ``(None, "zero")`` for 0.
+    """
+    duals = start_duals(mdp, library, mu_expert)
+    best = int(np.argmin(duals))
+    if best == 0:
         return None, "zero"
-    distances = [float(np.linalg.norm(s.mu - mu_expert)) for s in library.soft]
-    nearest = library.soft[int(np.argmin(distances))]
-    return nearest.theta.copy(), nearest.key.label()
+    chosen = library.soft[best - 1]
+    return chosen.theta.copy(), chosen.key.label()
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,7 +166,7 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
     """Fit each expert in turn; each stored fit is recorded in the returned library (its soft kind).
 
     Without transfer every strategy is fitted from 0 and stored, its answer its own soft
-    policy. With transfer each fit starts from the nearest stored ``theta``; with an
+    policy. With transfer each fit starts from :func:`best_start`'s ``theta``; with an
     ``epsilon`` too, the soft tests of :func:`library_answer` decide whether to fit and
     whether to store (the module's docstring), and a strategy's answer is the mixture of the
     stored soft policies closest to ``mu_E`` (eq. 2, L2), its own fit included when stored.
@@ -193,7 +211,7 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
                                 [library.soft[i] for i in answer.point.policy_ids], counters, "library", 0, 0,
                                 time.process_time() - cpu))
                 continue
-        start, origin = nearest_start(library, mu_expert) if transfer else (None, "zero")
+        start, origin = best_start(mdp, library, mu_expert) if transfer else (None, "zero")
         fitted = fit(mdp, mu_expert, start=start, tol=tol, cap=cap, max_iterations=max_iter)
         counters.solves += fitted.evaluations
         counters.certified(fitted.solution.mu_bound)

@@ -16,8 +16,9 @@ import irlx.store.files as files_module
 from irlx.cli import app
 from irlx.errors import StoreError
 from irlx.hull import closest_point
+from irlx.learners.mce import dual as mce_dual
 from irlx.learners.mce import fit
-from irlx.learners.soft import learn_soft
+from irlx.learners.soft import best_start, learn_soft, start_duals
 from irlx.library import Expert, Library, SoftStrategy, StrategyKey
 from irlx.planning.soft import soft_solve
 from irlx.store import Store
@@ -62,6 +63,44 @@ def test_with_transfer_a_strategy_starts_from_the_nearest_stored_theta() -> None
     # learned again: the stored theta matches, one evaluation, and the record is replaced, not added
     again = learn_soft(mdp, experts[:1], warm.library, transfer=True)
     assert again.strategies[0].evaluations == 1 and len(again.library.soft) == 3
+
+
+def test_the_start_duals_are_the_duals_a_dense_soft_solve_gives() -> None:
+    """The free duals of the transfer's starts against a dense soft value iteration of each theta."""
+    mdp = random_mdp(6, n_states=6, n_actions=3, n_features=3, gamma=0.85)
+    thetas = [np.array([1.0, -0.5, 0.2]), np.array([-20.0, 15.0, 3.0])]
+    library = learn_soft(mdp, [_expert(f"s{i}", dense_soft(mdp, t)[2]) for i, t in enumerate(thetas)],
+                         Library.empty("lib", mdp), transfer=False).library
+    mu_expert = dense_soft(mdp, np.array([0.3, 0.3, -2.0]))[2]
+    expected = []
+    for theta in [np.zeros(3)] + [s.theta for s in library.soft]:
+        values = dense_soft(mdp, theta)[0]
+        expected.append(float(mdp.alpha @ values) - float(theta @ mu_expert))
+    np.testing.assert_allclose(start_duals(mdp, library, mu_expert), expected, rtol=1e-9, atol=1e-9)
+
+
+def test_the_transfer_starts_from_the_lowest_dual_which_is_zero_past_a_large_theta_near_in_mu() -> None:
+    """A capped fit stored (a large theta) whose mu is the nearest: its dual at another strategy is far above 0's,
+    so that strategy's fit starts from 0; a strategy near a moderate stored theta starts from it."""
+    mdp = random_mdp(4, n_states=4, n_actions=3, n_features=3, gamma=0.9)
+    mus = all_mus(mdp)
+    hard = mus[np.argmax(mus @ np.array([0.5, -0.3, 0.2]))]
+    moderate = np.array([0.5, 0.8, -0.4])
+    library = learn_soft(mdp, [_expert("hard", hard), _expert("soft", soft_solve(mdp, moderate).mu)],
+                         Library.empty("lib", mdp), transfer=False, cap=20.0).library
+    assert library.soft[0].status == "capped"
+    uniform = soft_solve(mdp, np.zeros(3)).mu
+    near_hard = 0.7 * hard + 0.3 * uniform  # nearer the capped fit's mu than the other's, yet 0 starts lower
+    assert np.linalg.norm(near_hard - library.soft[0].mu) < np.linalg.norm(near_hard - library.soft[1].mu)
+    cases = ((near_hard, "zero"), (0.9 * hard + 0.1 * uniform, "demo/hard"),
+             (soft_solve(mdp, moderate * 1.05).mu, "demo/soft"))
+    for mu_expert, label in cases:
+        duals = [mce_dual(mdp, t, mu_expert)[0] for t in [np.zeros(3)] + [s.theta for s in library.soft]]
+        theta, origin = best_start(mdp, library, mu_expert)
+        assert origin == label and (theta is None) == (label == "zero")
+        assert ["zero", "demo/hard", "demo/soft"][int(np.argmin(duals))] == label  # brute force: the lowest of three
+    outcome = learn_soft(mdp, [_expert("next", near_hard)], library, transfer=True)
+    assert outcome.strategies[0].start == "zero"
 
 
 def test_a_deterministic_experts_fit_stops_at_the_cap_pointing_at_a_weight_that_makes_it_optimal() -> None:
@@ -263,4 +302,6 @@ def test_learn_strategies_runs_mce_with_the_soft_tests_and_without_transfer() ->
                             max_iter=200)
     mix = warm.strategies[3]
     assert mix.counters.solves == 0 and mix.counters.policies_added == 0 and len(warm.library.soft) == 3
-    assert mix.point.error <= 1e-6 and sorted(mix.point.policy_ids.tolist()) == [0, 1]
+    assert mix.point.error <= 1e-6
+    weight = dict(zip(mix.point.policy_ids.tolist(), mix.point.mixture.tolist(), strict=True))
+    assert weight.get(0, 0.0) == pytest.approx(0.5, abs=1e-5) and weight.get(1, 0.0) == pytest.approx(0.5, abs=1e-5)
