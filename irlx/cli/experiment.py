@@ -57,9 +57,17 @@ def report(
     results: Annotated[Path, typer.Argument(help="Results folder holding <experiment>/runs.jsonl.")],
     out_dir: Annotated[Path | None, typer.Option("--out", help="Where to write (default: RESULTS).")] = None,
     readme: Annotated[Path | None, typer.Option(help="Then fill this file's <!-- irlx report: NAME --> ... "
-                                                     "<!-- /irlx report --> blocks with the reports NAME.md.",
+                                                     "<!-- /irlx report --> blocks with the reports NAME.md (a "
+                                                     "block whose report is not rendered keeps its text).",
                                                 show_default=False)] = None,
 ) -> None:
     """Render tables and figures from logged records alone, never recomputing."""
     for path in api.report(which, results, out_dir, readme):
         out.print(f"wrote {path}")
+    if readme is not None:
+        from irlx.experiments.report import unfilled_blocks
+
+        kept = unfilled_blocks(readme, out_dir or results)
+        if kept:
+            err.print(f"{readme}: kept the text of {', '.join(kept)} as it was: no {kept[0]}.md under"
+                      f" {out_dir or results} (run and render its experiment to refresh it)", soft_wrap=True)

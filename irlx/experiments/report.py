@@ -478,23 +478,35 @@ def readme_blocks(readme: Path) -> list[str]:
     return names
 
 
+def unfilled_blocks(readme: Path, out_dir: Path) -> list[str]:
+    """The blocks of ``readme`` with no ``out_dir/NAME.md``: :func:`update_readme` keeps their text as it was."""
+    return [n for n in readme_blocks(readme) if not (out_dir / f"{n}.md").is_file()]
+
+
 def update_readme(readme: Path, out_dir: Path) -> Path:
     """Replace the body of every ``<!-- irlx report: NAME -->`` ... ``<!-- /irlx report -->`` block of
     ``readme`` with ``out_dir/NAME.md``; the text outside the blocks is kept byte for byte.
 
-    A block naming a report that was not rendered is refused, naming it, and the file is left as it was;
-    the new text replaces the old in one rename.
+    A block whose report was not rendered keeps its text when it has some (a table an earlier
+    render wrote, such as that of an experiment ``make reproduce`` does not run:
+    :func:`unfilled_blocks` names them); an empty one (a new block, or a misspelt name) is refused,
+    naming it, as is a README none of whose blocks has its report. The file is then left as it
+    was; else the new text replaces the old in one rename.
     """
     names = readme_blocks(readme)
-    missing = [n for n in names if not (out_dir / f"{n}.md").is_file()]
-    if missing:
-        raise NotFoundError(f"{readme}: the block {missing[0]!r} names no report under {out_dir} (no {missing[0]}.md;"
-                            " were its records rendered?)")
     text = readme.read_text(encoding="utf-8")
+    bodies = {m["name"]: m["body"] for m in BLOCK.finditer(text)}
+    missing = unfilled_blocks(readme, out_dir)
+    refused = [n for n in missing if not bodies[n].strip()] or (missing if len(missing) == len(names) else [])
+    if refused:
+        raise NotFoundError(f"{readme}: the block {refused[0]!r} names no report under {out_dir} (no {refused[0]}.md;"
+                            " were its records rendered?)")
 
     where = Path(os.path.relpath(out_dir.resolve(), readme.resolve().parent)).as_posix()
 
     def fill(match: re.Match[str]) -> str:
+        if match["name"] in missing:
+            return match[0]
         body = (out_dir / f"{match['name']}.md").read_text(encoding="utf-8").strip()
         # a report's links (its figures) are relative to the report's folder; the README's to its own
         body = LINK.sub(lambda link: f"{link['text']}({where}/{link['target']})", body)

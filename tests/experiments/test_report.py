@@ -345,6 +345,29 @@ def test_a_readme_block_without_its_report_exits_2_and_changes_nothing(bare: Pat
     assert [p.name for p in tmp_path.iterdir() if p.suffix == ".tmp"] == []
 
 
+def test_a_readme_block_with_text_and_no_report_is_kept_byte_for_byte_and_named(bare: Path, tmp_path: Path) -> None:
+    """The table of an experiment this render has no records of (one make reproduce does not run) stays as it was."""
+    readme = tmp_path / "README.md"
+    kept = "<!-- irlx report: learners-elsewhere -->\nan earlier run's table\n<!-- /irlx report -->\n"
+    readme.write_text(README + kept)
+    result = CliRunner().invoke(app, ["report", "all", str(bare / "results"), "--out", str(tmp_path / "out"),
+                                      "--readme", str(readme)])
+    assert result.exit_code == 0, (result.output, result.exception)
+    text = readme.read_text()
+    assert text.endswith(kept) and "stale table" not in text
+    report = (tmp_path / "out" / "table1.md").read_text().strip()
+    assert f"<!-- irlx report: table1 -->\n\n{report}\n\n<!-- /irlx report -->" in text
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "kept the text of learners-elsewhere" in lines[0], result.stderr
+    # no block of the README has its report: refused, the file unchanged
+    lone = tmp_path / "LONE.md"
+    lone.write_text(kept)
+    result = CliRunner().invoke(app, ["report", "all", str(bare / "results"), "--out", str(tmp_path / "out"),
+                                      "--readme", str(lone)])
+    assert result.exit_code == 2 and "'learners-elsewhere' names no report" in result.stderr
+    assert lone.read_text() == kept
+
+
 def test_a_reports_figure_links_are_made_relative_to_the_readme(tmp_path: Path) -> None:
     from irlx.experiments.report import update_readme
 
