@@ -82,9 +82,21 @@ def rows(records: list[dict[str, Any]]) -> tuple[int, list[dict[str, Any]], list
         for setting in settings:
             group = by_setting[setting]
             table.append({"learner": learner, "setting": setting, "runs": len(group), "demos": demos,
-                          **{key: _stats([r.get(key) for r in group]) for _, key, _ in COLUMNS}})
+                          **{key: _stats([r.get(key) for r in group]) for _, key, _ in COLUMNS},
+                          "statuses": _statuses(group)})
         compared += [{"learner": learner, **row} for row in paired.comparisons(own, settings, METRICS)]
     return demos, table, compared
+
+
+def _statuses(group: list[dict[str, Any]]) -> dict[str, int] | None:
+    """How the training strategies' learning ended, counted over the records (None: records without statuses)."""
+    found = [row.get("status") for r in group for row in r["train"]]
+    if not any(found):
+        return None
+    counts: dict[str, int] = defaultdict(int)
+    for status in found:
+        counts[str(status)] += 1
+    return dict(sorted(counts.items()))
 
 
 def _pm(stat: tuple[float, float] | None, digits: int) -> str:
@@ -104,6 +116,14 @@ def markdown(experiment: str, demos: int, table: list[dict[str, Any]], compared:
     for row in table:
         lines.append(f"| {row['learner']} | {row['setting']} | "
                      + " | ".join(_pm(row[key], digits) for _, key, digits in columns) + " |")
+    if any(row["statuses"] for row in table):
+        lines += ["", f"Learning statuses ({experiment}): how each training strategy's learning ended, counted"
+                  " over strategies and repetitions (docs/experiments.md, \"Learners\").", "",
+                  "| learner | setting | statuses |", "|---|---|---|"]
+        for row in table:
+            counts = row["statuses"] or {}
+            lines.append(f"| {row['learner']} | {row['setting']} | "
+                         + ", ".join(f"{status} {count}" for status, count in counts.items()) + " |")
     lines += ["", f"Paired differences ({experiment}): each setting minus the same learner's no transfer (or its"
               " same-size baseline), per repetition; mean, sample std and 95% Student t interval.", "",
               "| learner | setting | metric | against | n | setting | baseline | difference | 95% interval |",

@@ -247,8 +247,9 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
         "skipped_distance": sum(c.skipped_distance for c in counters),
         "skipped_lp": sum(c.skipped_lp for c in counters),
         "discarded": sum(c.discarded for c in counters),
-        "train": [_match_record(m, s, noise(0, i, m.point))
-                  for i, (m, s) in enumerate(zip(train, inputs.train, strict=True))],
+        # each training strategy's match, and how its learning ended (matched, max_iter, capped, ruled-out, ...)
+        "train": [_match_record(m, s, noise(0, i, m.point)) | {"status": _status(r)}
+                  for i, (m, s, r) in enumerate(zip(train, inputs.train, result.strategies, strict=True))],
         "test": [_match_record(m, s, noise(1, i, m.point)) | {"lambda_expert": s.mixture.tolist()}
                  for i, (m, s) in enumerate(zip(test, inputs.test, strict=True))],
         "strategies": [s.name for s in inputs.train],
@@ -267,6 +268,11 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
         else:
             record["library"] = {"weights": library.weights.tolist(), "mu": library.mu.tolist()}
     return record
+
+
+def _status(report: Any) -> str | None:
+    """How a strategy's learning ended (its counters' status), None for a strategy learned without counters."""
+    return None if report.counters is None else str(report.counters.status)
 
 
 def _learner_record(learner: str, inputs: UnitInputs, train: list[Any]) -> dict[str, Any]:

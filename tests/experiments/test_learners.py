@@ -141,6 +141,22 @@ def test_the_paired_intervals_are_against_the_learners_own_no_transfer(learner_r
             assert [row["low"], row["high"]] == pytest.approx([interval.low, interval.high], rel=1e-9, abs=1e-12)
 
 
+def test_the_statuses_are_counted_from_the_records(learner_run: Path) -> None:
+    """Each row's statuses: how every training strategy of its records ended, counted; the markdown prints them."""
+    report = json.loads((learner_run / "out" / "learners.json").read_text())
+    text = (learner_run / "out" / "learners.md").read_text()
+    got = records(learner_run)
+    for row in report["rows"]:
+        ended = [t["status"] for r in got if r["learner"] == row["learner"] and r["setting"] == row["setting"]
+                 for t in r["train"]]
+        assert all(isinstance(status, str) for status in ended) and sum(row["statuses"].values()) == len(ended)
+        assert row["statuses"] == {status: ended.count(status) for status in set(ended)}
+        assert (f"| {row['learner']} | {row['setting']} | "
+                + ", ".join(f"{s} {c}" for s, c in sorted(row["statuses"].items())) + " |") in text
+    assert any(status in ("matched", "capped", "stopped") for r in got if r["learner"] == "mce"
+               for status in (t["status"] for t in r["train"]))
+
+
 def test_the_markdown_names_every_learner_and_setting(learner_run: Path) -> None:
     text = (learner_run / "out" / "learners.md").read_text()
     for learner in ALL:
