@@ -23,7 +23,7 @@ from irlx.experiments import load_experiment, read_records
 from irlx.model import MDP
 from tests.helpers_experiments import EXPERIMENTS, REPO_ROOT, irlx, run_fast
 
-LEARNER_FILES = ("learners-minigolf", "learners-frozenlake")
+LEARNER_FILES = ("learners-minigolf", "learners-frozenlake", "learners-minigolf-mce")
 
 
 def lanes() -> list[list[str]]:
@@ -32,20 +32,31 @@ def lanes() -> list[list[str]]:
     return [found.split() for found in re.findall(r"^REPRODUCE_[AB] := (.*)$", text, re.M)]
 
 
-def test_make_reproduce_runs_every_experiment_file_minigolf_before_its_learners() -> None:
+def extra() -> list[str]:
+    """The experiment files ``make reproduce-minigolf-mce`` runs, outside ``make reproduce`` for their cost."""
+    text = (REPO_ROOT / "Makefile").read_text(encoding="utf-8")
+    (found,) = re.findall(r"^REPRODUCE_EXTRA := (.*)$", text, re.M)
+    return found.split()
+
+
+def test_make_reproduce_or_its_extra_target_runs_every_experiment_file_minigolf_before_its_learners() -> None:
     found = lanes()
     assert len(found) == 2
     names = [name for lane in found for name in lane]
-    assert sorted(names) == sorted(p.stem for p in EXPERIMENTS.glob("*.toml"))
+    assert not set(names) & set(extra())
+    assert sorted(names + extra()) == sorted(p.stem for p in EXPERIMENTS.glob("*.toml"))
     (golf,) = [lane for lane in found if "minigolf" in lane]
     assert golf.index("minigolf") < golf.index("learners-minigolf")  # its experts come from the cache minigolf left
+    text = (REPO_ROOT / "Makefile").read_text(encoding="utf-8")
+    target = re.search(r"^reproduce-minigolf-mce:.*\n((?:\t.*\n)+)", text, re.M)
+    assert target is not None and "$(REPRODUCE_EXTRA)" in target[1] and "--readme README.md" in target[1]
 
 
-def test_the_minigolf_files_select_the_same_experts() -> None:
-    """learners-minigolf.toml reads minigolf.toml's hole experts: the same seed, field, length and [experts]."""
+@pytest.mark.parametrize("name", ["learners-minigolf", "learners-minigolf-mce"])
+def test_the_minigolf_files_select_the_same_experts(name: str) -> None:
+    """The learners' mini-golf files read minigolf.toml's hole experts: the same seed, field, length and [experts]."""
     for fast in (False, True):
-        paper, learners = (load_experiment(EXPERIMENTS / f"{name}.toml", fast=fast)
-                           for name in ("minigolf", "learners-minigolf"))
+        paper, learners = (load_experiment(EXPERIMENTS / f"{n}.toml", fast=fast) for n in ("minigolf", name))
         assert (paper.seed, paper.model, paper.experts, paper.demos.length) == \
             (learners.seed, learners.model, learners.experts, learners.demos.length)
 
