@@ -60,7 +60,7 @@ lint: $(STAMP)  ## ruff over the code, tests and bench; mypy over the package
 # lstsq measured at 464 ms of CPU with the default threads under load, 6 ms with one).
 REPRODUCE_A := gridworld learners surface
 REPRODUCE_B := minigolf learners-minigolf clustering learners-frozenlake
-# Outside make reproduce for their cost: MCE on mini-golf (some 13 CPU minutes, docs/experiments.md, "Learners").
+# Outside make reproduce for their cost: MCE on mini-golf (some 26 CPU minutes, docs/experiments.md, "Learners").
 # Each reads minigolf.toml's model and hole experts from results/.cache when make reproduce has left them there.
 REPRODUCE_EXTRA := learners-minigolf-mce
 
@@ -68,7 +68,7 @@ reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 and the learners'
 	$(MAKE) --no-print-directory -j2 reproduce-lane-a reproduce-lane-b
 	$(BIN)/irlx report all results --readme README.md
 
-reproduce-minigolf-mce: $(STAMP)  ## MCE on mini-golf with and without transfer (not in reproduce: some 7 min on 2 cores), and its README table
+reproduce-minigolf-mce: $(STAMP)  ## MCE on mini-golf with and without transfer (not in reproduce: some 15 min on 2 cores), and its README table
 	set -e; for name in $(REPRODUCE_EXTRA); do \
 		$(SINGLE_THREAD) $(BIN)/irlx experiment run experiments/$$name.toml --jobs 2; done
 	$(BIN)/irlx report all results --readme README.md
