@@ -99,7 +99,8 @@ def test_demo_generate_temperature_through_the_cli(grid: Path) -> None:
     assert demo_set.params["temperature"] == 0.25
 
 
-@pytest.mark.parametrize(("value", "extra"), [("0", []), ("-1", []), ("nan", []), ("1", ["--hole-experts"])])
+@pytest.mark.parametrize(("value", "extra"), [("0", []), ("-1", []), ("nan", []), ("0", ["--hole-experts"]),
+                                               ("inf", ["--hole-experts"])])
 def test_a_bad_temperature_is_one_line_exit_2_and_writes_nothing(grid: Path, value: str, extra: list[str]) -> None:
     before = {p: p.read_bytes() for p in grid.rglob("*") if p.is_file()}
     result = runner.invoke(app, ["demo", "generate", "g", "soft", "--temperature", value, *extra, "--store", str(grid)])

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
 from irlx.api.models import Announce, quiet
 from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
-from irlx.errors import UsageError
+from irlx.errors import ParameterError, UsageError
 from irlx.limits import check_seed, require_samples
 from irlx.model import MDP
 from irlx.planning import resolve_mu_tol
@@ -42,7 +43,7 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
                       seed: int = 0, force: bool = False, announce: Announce = quiet, min_sinks: float | None = None,
                       min_share: float | None = None, max_candidates: int | None = None,
                       temperature: float | None = None, mu_tol: float | None = None) -> DemoSet:
-    """Random experts' demonstrations (soft at ``temperature``; or mini-golf's hole experts) stored as ``name``.
+    """Random experts' demonstrations, or mini-golf's hole experts', stored as ``name``; soft at ``temperature``.
 
     ``experts`` random experts (10), or with ``hole_experts`` one per hole of ``candidates`` (100) weights; ``length``
     125 steps (50 with ``hole_experts``), as in the paper; ``min_sinks``, ``min_share``, ``max_candidates``: the hole
@@ -51,9 +52,11 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
     hole_only = {"candidates": candidates, "min_sinks": min_sinks, "min_share": min_share,
                  "max_candidates": max_candidates}
     given = [option for option, value in hole_only.items() if value is not None]
-    if hole_experts and (experts is not None or temperature is not None):
-        raise UsageError("{experts} and {temperature} shape random experts; {hole_experts=True}, one per hole: give"
-                         " one", parameter=("experts", "temperature", "hole_experts"))
+    if hole_experts and experts is not None:
+        raise UsageError("{experts} counts random experts; {hole_experts=True} makes one per hole: give one",
+                         parameter=("experts", "hole_experts"))
+    if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
+        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
     if not hole_experts and given:
         raise UsageError(", ".join("{" + option + "}" for option in given) + ": only for mini-golf's hole experts;"
                          " give {hole_experts=True} too", parameter=(*given, "hole_experts"))
@@ -79,7 +82,7 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
                 min_sinks=DEFAULT_MIN_SINKS if min_sinks is None else min_sinks,
                 min_share=DEFAULT_MIN_SHARE if min_share is None else min_share,
                 max_candidates=DEFAULT_MAX_CANDIDATES if max_candidates is None else max_candidates,
-                mu_tol=mu_tol)
+                mu_tol=mu_tol, temperature=temperature)
     else:
         length = 125 if length is None else length
         with announce(f"solving {experts} experts and sampling {experts * demos} trajectories"):

@@ -71,7 +71,8 @@ def demo_generate(
              f" [{DEFAULT_MAX_CANDIDATES}].", show_default=False)] = None,
     seed: Annotated[int, typer.Option(help="Seed of the weights and the sampling.")] = 0,
     temperature: Annotated[float | None, typer.Option(
-        help="Soft experts: each samples the maximum causal entropy policy of its unit-L1 weight / T.",
+        help="Soft experts: each samples the maximum causal entropy policy of its unit-L1 weight / T (random "
+             "experts, or with --hole-experts each hole's).",
         show_default=False)] = None,
     force: ForceOpt = False,
     mu_tol: MuTolOpt = None,

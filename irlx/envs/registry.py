@@ -174,6 +174,7 @@ class GolfExperts:
     min_sinks: float = DEFAULT_MIN_SINKS  # sinks in its hole per selection episode
     min_share: float = DEFAULT_MIN_SHARE  # share of all its sinks in its hole
     max_candidates: int = DEFAULT_MAX_CANDIDATES  # candidates drawn at most before the run is refused
+    temperature: float = 0.0  # 0: the chosen policies; T > 0: each soft-optimal for its weight / ||w||_1 / T
 
 
 class MiniGolf:
@@ -190,6 +191,9 @@ class MiniGolf:
         if not experts.min_sinks >= 0:
             raise UsageError(f"{where}: experts.min_sinks (sinks per selection episode) must be non-negative, got"
                              f" {experts.min_sinks:g}")
+        if not experts.temperature >= 0:
+            raise UsageError(f"{where}: experts.temperature must be >= 0 (0: deterministic experts), got"
+                             f" {experts.temperature:g}")
         if not 0 <= experts.min_share <= 1:
             raise UsageError(f"{where}: experts.min_share (share of an expert's sinks in its hole) must be in [0, 1],"
                              f" got {experts.min_share:g}")
@@ -223,6 +227,10 @@ class MiniGolf:
                                     episodes=experts.selection_episodes, length=length, rng=rng,
                                     min_sinks=experts.min_sinks, min_share=experts.min_share,
                                     max_candidates=experts.max_candidates, cache=cache)
+        if experts.temperature > 0:  # the same choice, each expert soft (after the cache: its draws are the choice's)
+            from irlx.envs.minigolf.experts import soft_hole_experts
+
+            found = soft_hole_experts(built.mdp, built.context, found, experts.temperature)
         return [ExpertStrategy(f"hole-{e.hole + 1}", e.policy, e.mu, e.weight) for e in found]
 
     def goal_counts(self, built: Built, policies: np.ndarray, mixture: np.ndarray, episodes: int, length: int,

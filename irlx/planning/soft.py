@@ -140,6 +140,28 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None,
                         mu_bound=residual, iterations=iterations)
 
 
+def stochastic_occupancy(mdp: MDP, policy: np.ndarray) -> tuple[np.ndarray, float]:
+    """The discounted occupancy ``d = (I - gamma P_pi^T)^{-1} alpha`` of a stochastic ``(N, M)`` policy, certified.
+
+    Returns ``(d, bound)``, ``bound = ||alpha - (I - gamma P_pi)^T d||_1``, the relative L1 error's
+    bound, by one sparse LU of ``P_pi``, or by BiCGSTAB on the stacked model where ``P_pi`` is as
+    dense as :func:`soft_solve` finds it. ``mu = Phi^T d``.
+    """
+    policy = np.asarray(policy, dtype=np.float64)
+    if policy.shape != (mdp.n_states, mdp.n_actions) or not np.all(np.isfinite(policy)) or policy.min() < 0 or \
+            not np.allclose(policy.sum(axis=1), 1.0, rtol=0.0, atol=1e-9):
+        raise UsageError(f"a stochastic policy is {mdp.n_states} x {mdp.n_actions} rows of probabilities,"
+                         f" got shape {policy.shape}")
+    if _pattern_entries(mdp) > KRYLOV_ROW_ENTRIES * mdp.n_states:
+        transposed: sp.spmatrix | _SoftSystem = _SoftSystem(mdp, policy).T
+        occupancy = _solve(transposed, mdp.alpha, None, None, trans=True, norm=1, tol=KRYLOV_OCCUPANCY_TOL)
+    else:
+        system = (sp.identity(mdp.n_states, format="csc") - mdp.gamma * _soft_policy_matrix(mdp, policy)).tocsc()
+        transposed = system.T
+        occupancy = spla.splu(system).solve(mdp.alpha, trans="T")
+    return occupancy, float(np.abs(mdp.alpha - transposed @ occupancy).sum())
+
+
 def _pattern_entries(mdp: MDP) -> int:
     """Entries of a soft policy's ``P_pi`` where every action has weight: the union of the actions' patterns."""
     def build() -> int:

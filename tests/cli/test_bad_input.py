@@ -282,7 +282,7 @@ CASES = [
     Case("candidates-without-hole-experts", _args("demo", "generate", "m", "new", "--candidates", "5",
                                                   "--max-candidates", "5"), ("--candidates, --max-candidates",)),
     Case("experts-with-hole-experts", _args("demo", "generate", "m", "new", "--hole-experts", "--experts", "3"),
-         ("--experts and --temperature shape random experts",)),
+         ("--experts counts random experts", "--hole-experts makes one per hole")),
     # solve --start: a policy of this model, checked before it indexes anything
     Case("start-too-short", _start(np.zeros(2, dtype=np.int64)), ("start.npy", "must have 5 entries")),
     Case("start-action-too-large", _start(np.full(5, 7)), ("start.npy", "actions must lie in [0, 3)")),

@@ -9,6 +9,10 @@ A field with ``[experts] sunk_ball = "absorbing"`` has its experts plan in
 :func:`absorbing_model`, where a sunk ball stays in its hole; they play, their demonstrations
 are drawn and their ``mu`` is computed in the field's model, where it returns to the tee
 (docs/algorithm.md, "The hole features").
+
+:func:`soft_hole_experts` makes the chosen experts soft (``demo generate --hole-experts
+--temperature T``, an experiment's ``[experts] temperature``): each the soft-optimal policy of
+its weight over ``T``, planned where the expert planned.
 """
 
 from __future__ import annotations
@@ -24,16 +28,26 @@ from irlx.defaults import HOLE_MIN_SINKS as DEFAULT_MIN_SINKS
 from irlx.demos import DemoSet
 from irlx.envs.minigolf.field import Field
 from irlx.envs.minigolf.model import field_of, hole_cells
-from irlx.errors import IrlxError
+from irlx.errors import IrlxError, ParameterError
 from irlx.model import MDP
 from irlx.planning import evaluate, optimal_policy
-from irlx.sampling import sample_each, sample_mixture, sample_trajectories
+from irlx.sampling import (
+    sample_each,
+    sample_mixture,
+    sample_stochastic,
+    sample_stochastic_mixture,
+    sample_trajectories,
+)
 from irlx.streams import DEMOS, EXPERTS, stream
 
 
 @dataclass(frozen=True, eq=False)
 class HoleExpert:
-    """The policy chosen for one hole, with the weight it is optimal for and its record."""
+    """The policy chosen for one hole, with the weight it is optimal for and its record.
+
+    ``policy`` is ``(N,)`` actions, or for a soft expert (:func:`soft_hole_experts`) ``(N, M)``
+    probabilities; ``counts`` are the selection's, of the deterministic policy chosen.
+    """
 
     hole: int
     policy: np.ndarray
@@ -75,7 +89,13 @@ def hole_success_counts(
     length: int,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """Sinks per hole of a mixed policy (one policy drawn per episode) over ``episodes`` episodes (Fig. 5)."""
+    """Sinks per hole of a mixed policy (one policy drawn per episode) over ``episodes`` episodes (Fig. 5).
+
+    ``policies`` are deterministic, ``(p, N)``, or soft experts', ``(p, N, M)``.
+    """
+    if np.ndim(policies) == 3:
+        trajectories = sample_stochastic_mixture(mdp, policies, np.asarray(mixture), episodes, length, rng)
+        return sink_counts(field, trajectories)
     trajectories, _ = sample_mixture(mdp, np.atleast_2d(policies), np.asarray(mixture), episodes, length, rng)
     return sink_counts(field, trajectories)
 
@@ -169,6 +189,29 @@ def hole_experts(
     return experts
 
 
+def soft_hole_experts(mdp: MDP, field: Field, experts: list[HoleExpert], temperature: float) -> list[HoleExpert]:
+    """The hole experts made soft: each the soft-optimal policy of ``theta = (w / ||w||_1) / temperature``.
+
+    It is planned where the deterministic expert planned (:func:`absorbing_model` on a
+    ``sunk_ball = "absorbing"`` field), and its ``mu`` (by one certified solve of its occupancy)
+    and ``value`` are its own in ``mdp``, the model its demonstrations are drawn in. The choice
+    of experts is the deterministic one's, and so are the ``counts`` kept. A soft expert is what
+    maximum causal entropy IRL assumes; it sinks less (docs/experiments.md, "Learners").
+    """
+    from irlx.planning.soft import soft_solve, stochastic_occupancy
+
+    if not (np.isfinite(temperature) and temperature > 0):
+        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
+    planner = absorbing_model(mdp, field) if field.sunk_ball == "absorbing" else mdp
+    soft = []
+    for expert in experts:
+        solution = soft_solve(planner, expert.weight / np.abs(expert.weight).sum() / temperature)
+        mu = solution.mu if planner is mdp else mdp.features.T @ stochastic_occupancy(mdp, solution.policy)[0]
+        soft.append(HoleExpert(expert.hole, solution.policy, expert.weight, mu, float(expert.weight @ mu),
+                               expert.counts))
+    return soft
+
+
 def _best_share(share: np.ndarray, rate: np.ndarray) -> float:
     """The own-hole share of the candidate sinking most often in a hole."""
     return float(share[int(np.argmax(rate))])
@@ -207,17 +250,24 @@ def generate_hole_demos(
     min_share: float = DEFAULT_MIN_SHARE,
     max_candidates: int = DEFAULT_MAX_CANDIDATES,
     mu_tol: float | None = None,
+    temperature: float | None = None,
 ) -> DemoSet:
     """A demo set of the hole experts: ``demos`` episodes of ``length`` shots per hole (labels ``hole-1``...).
 
-    ``min_sinks``, ``min_share`` and ``max_candidates`` are :func:`hole_experts`' minimum.
+    ``min_sinks``, ``min_share`` and ``max_candidates`` are :func:`hole_experts`' minimum; with
+    ``temperature`` the chosen experts demonstrate soft (:func:`soft_hole_experts`).
     """
+    if temperature is not None and not (np.isfinite(temperature) and temperature > 0):
+        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
     field = field_of(mdp)
     experts = hole_experts(mdp, field, candidates=candidates, episodes=selection_episodes, length=length,
                            rng=stream(seed, EXPERTS), min_sinks=min_sinks, min_share=min_share,
                            max_candidates=max_candidates, mu_tol=mu_tol)
+    if temperature is not None:
+        experts = soft_hole_experts(mdp, field, experts, temperature)
+    sample = sample_trajectories if temperature is None else sample_stochastic
     # each hole's demonstrations from its own stream, none from the experts' (docs/experiments.md)
-    trajectories = [sample_trajectories(mdp, e.policy, demos, length, stream(seed, DEMOS, e.hole)) for e in experts]
+    trajectories = [sample(mdp, e.policy, demos, length, stream(seed, DEMOS, e.hole)) for e in experts]
     return DemoSet(
         trajectories=np.concatenate(trajectories),
         strategy=np.repeat(np.arange(len(experts)), demos),
@@ -227,5 +277,6 @@ def generate_hole_demos(
         params={"source": "hole-experts", "candidates": candidates, "demos": demos, "length": length,
                 "selection_episodes": selection_episodes, "seed": seed, "min_sinks": min_sinks,
                 "min_share": min_share, "max_candidates": max_candidates,
-                "selection_counts": [e.counts.tolist() for e in experts]},
+                "selection_counts": [e.counts.tolist() for e in experts]}
+        | ({} if temperature is None else {"temperature": temperature}),
     )
