@@ -187,7 +187,7 @@ def learn_strategies(
         raise ParameterError("epsilon", f"must be positive and finite, got {epsilon}")
     if chosen is None:
         return _learn_mce(mdp, experts, library, epsilon=epsilon, transfer=transfer, max_iter=max_iter, tol=tol,
-                          cap=theta_cap)
+                          cap=theta_cap, progress=progress)
     if max_iter < 1:
         raise ParameterError("max_iter", f"must be at least 1, got {max_iter}")
     if step not in ("segment", "hull"):
@@ -226,7 +226,7 @@ def learn_strategies(
 
 
 def _learn_mce(mdp: MDP, experts: Sequence[Expert], library: Library, *, epsilon: float, transfer: bool,
-               max_iter: int, tol: float, cap: float | None) -> LearnOutcome:
+               max_iter: int, tol: float, cap: float | None, progress: Progress | None = None) -> LearnOutcome:
     """Maximum causal entropy IRL behind :func:`learn_strategies` (:func:`irlx.learners.soft.learn_soft`).
 
     With transfer, the warm start and the soft epsilon-better tests at ``epsilon``; without, a
@@ -239,7 +239,7 @@ def _learn_mce(mdp: MDP, experts: Sequence[Expert], library: Library, *, epsilon
     cap = THETA_CAP if cap is None else cap
     began = time.perf_counter()
     outcome = learn_soft(mdp, list(experts), library, transfer=transfer, epsilon=epsilon if transfer else None,
-                         tol=tol if tol > 0 else DEFAULT_TOL, cap=cap, max_iter=max_iter)
+                         tol=tol if tol > 0 else DEFAULT_TOL, cap=cap, max_iter=max_iter, progress=progress)
     reports = []
     for result in outcome.strategies:
         result.counters.seconds = result.cpu_seconds

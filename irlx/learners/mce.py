@@ -12,6 +12,7 @@ has no finite ``theta``, and the cap is the lowest temperature irlx allows (stat
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,12 +62,14 @@ class MceFit:
 
 
 def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol: float = 1e-8,
-        cap: float = THETA_CAP, max_iterations: int = 500) -> MceFit:
+        cap: float = THETA_CAP, max_iterations: int = 500,
+        on_iteration: Callable[[int, float], None] | None = None) -> MceFit:
     """Maximum causal entropy IRL for one expert: ``theta`` whose soft policy matches ``mu_E``.
 
     ``start`` is the first ``theta`` (the transfer's best stored one; None: 0, the
     uniform policy). The dual's gradient is the feature error, so L-BFGS-B stops when its
-    sup norm is within ``tol`` (or the cap binds).
+    sup norm is within ``tol`` (or the cap binds). ``on_iteration(i, error)`` hears of each
+    L-BFGS-B iteration ``i`` (from 1) and the L2 feature error of its latest evaluation.
     """
     mu_expert = np.asarray(mu_expert, dtype=np.float64)
     if not cap > 0:
@@ -84,7 +87,16 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
         last[:] = [solution]
         return value, gradient
 
+    iterations = 0
+
+    def report(_: np.ndarray) -> None:
+        nonlocal iterations
+        iterations += 1
+        if on_iteration is not None and last:
+            on_iteration(iterations, float(np.linalg.norm(last[0].mu - mu_expert)))
+
     result = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=[(-cap, cap)] * k,
+                      callback=report if on_iteration is not None else None,
                       options={"gtol": tol, "ftol": 0.0, "maxiter": max_iterations, "maxcor": 20})
     theta = np.asarray(result.x, dtype=np.float64)
     if last and np.array_equal(last[0].theta, theta):

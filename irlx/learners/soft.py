@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
@@ -33,7 +34,7 @@ from irlx.learners.mce import THETA_CAP, fit, soft_epsilon_better_ruled_out
 from irlx.library import Expert, Library, SoftStrategy, StrategyKey
 from irlx.model import MDP
 from irlx.planning.soft import SoftSolution, soft_solve
-from irlx.projection import StrategyCounters, normalise
+from irlx.projection import Progress, StrategyCounters, normalise
 from irlx.sampling import sample_stochastic_mixture
 
 #: The fit's tolerance on ``||mu_theta - mu_E||_inf`` (its gradient's sup norm).
@@ -162,7 +163,7 @@ def library_answer(mdp: MDP, library: Library, mu_expert: np.ndarray, *, epsilon
 
 def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: bool = True,
                epsilon: float | None = None, tol: float = DEFAULT_SOFT_TOL, cap: float = THETA_CAP,
-               max_iter: int = 500) -> SoftOutcome:
+               max_iter: int = 500, progress: Progress | None = None) -> SoftOutcome:
     """Fit each expert in turn; each stored fit is recorded in the returned library (its soft kind).
 
     Without transfer every strategy is fitted from 0 and stored, its answer its own soft
@@ -170,6 +171,7 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
     ``epsilon`` too, the soft tests of :func:`library_answer` decide whether to fit and
     whether to store (the module's docstring), and a strategy's answer is the mixture of the
     stored soft policies closest to ``mu_E`` (eq. 2, L2), its own fit included when stored.
+    ``progress(key, iteration, error)`` hears of each fit's L-BFGS-B iterations.
     """
     library.check_model(mdp)
     if not (tol > 0 and np.isfinite(tol)):
@@ -212,7 +214,8 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
                                 time.process_time() - cpu))
                 continue
         start, origin = best_start(mdp, library, mu_expert) if transfer else (None, "zero")
-        fitted = fit(mdp, mu_expert, start=start, tol=tol, cap=cap, max_iterations=max_iter)
+        fitted = fit(mdp, mu_expert, start=start, tol=tol, cap=cap, max_iterations=max_iter,
+                     on_iteration=None if progress is None else partial(progress, key))
         counters.solves += fitted.evaluations
         counters.certified(fitted.solution.mu_bound)
         counters.status = fitted.status

@@ -103,6 +103,28 @@ def test_the_transfer_starts_from_the_lowest_dual_which_is_zero_past_a_large_the
     assert outcome.strategies[0].start == "zero"
 
 
+def test_progress_hears_each_fits_iterations_and_the_answers_are_unchanged() -> None:
+    """learn_strategies(learner='mce', progress=...) (irlx learn's bar): iterations 1..n of each fit, n its count,
+    each error the L2 feature error of a soft solve of the iterate; the same fits as without a listener."""
+    from irlx.transfer import learn_strategies
+
+    mdp = random_mdp(8, n_states=6, n_actions=3, n_features=3, gamma=0.85)
+    experts = [_expert(f"e{i}", soft_solve(mdp, theta).mu)
+               for i, theta in enumerate((np.array([1.0, -2.0, 0.5]), np.array([-1.5, 0.5, 2.0])))]
+    heard: dict[str, list[tuple[int, float]]] = {}
+    listened = learn_strategies(mdp, experts, Library.empty("lib", mdp), transfer=False, learner="mce", tol=1e-8,
+                                max_iter=200, progress=lambda key, i, error: heard.setdefault(key.name, []).append(
+                                    (i, error)))
+    quiet = learn_strategies(mdp, experts, Library.empty("lib", mdp), transfer=False, learner="mce", tol=1e-8,
+                             max_iter=200)
+    for loud, plain in zip(listened.strategies, quiet.strategies, strict=True):
+        calls = heard[loud.key.name]
+        assert [i for i, _ in calls] == list(range(1, loud.fit.iterations + 1))
+        assert calls[-1][1] == pytest.approx(loud.fit.strategy.error, rel=1e-6, abs=1e-12)
+        assert all(np.isfinite(error) and error >= 0 for _, error in calls)
+        np.testing.assert_array_equal(loud.fit.strategy.theta, plain.fit.strategy.theta)
+
+
 def test_a_deterministic_experts_fit_stops_at_the_cap_pointing_at_a_weight_that_makes_it_optimal() -> None:
     mdp = random_mdp(4, n_states=4, n_actions=3, n_features=3, gamma=0.9)
     mus = all_mus(mdp)
