@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -104,6 +105,12 @@ class DemoSet:
         return {label: empirical_feature_expectations(mdp, self.strategy_trajectories(label)) for label in self.labels}
 
 
+def check_temperature(temperature: float | None) -> None:
+    """A soft experts' temperature: a positive number, or None (deterministic experts)."""
+    if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
+        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
+
+
 def generate_demos(
     mdp: MDP,
     *,
@@ -127,8 +134,7 @@ def generate_demos(
     """
     if experts < 1 or demos < 1 or length < 1:
         raise DemoError(f"need at least one expert, demo and step, got {experts}, {demos}, {length}")
-    if temperature is not None and not (np.isfinite(temperature) and temperature > 0):
-        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
+    check_temperature(temperature)
     weights = random_expert_weights(mdp, experts, stream(seed, EXPERTS))
     streams = [stream(seed, DEMOS, j) for j in range(experts)]
     trajectories = []

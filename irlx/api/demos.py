@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 from irlx.api.models import Announce, quiet
-from irlx.demos import DemoSet, format_demo_csv, generate_demos, read_demo_csv
-from irlx.errors import ParameterError, UsageError
+from irlx.demos import DemoSet, check_temperature, format_demo_csv, generate_demos, read_demo_csv
+from irlx.errors import UsageError
 from irlx.limits import check_seed, require_samples
 from irlx.model import MDP
 from irlx.planning import resolve_mu_tol
@@ -55,8 +54,7 @@ def generate_demo_set(store: Store, mdp_name: str, name: str, *, experts: int | 
     if hole_experts and experts is not None:
         raise UsageError("{experts} counts random experts; {hole_experts=True} makes one per hole: give one",
                          parameter=("experts", "hole_experts"))
-    if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
-        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
+    check_temperature(temperature)
     if not hole_experts and given:
         raise UsageError(", ".join("{" + option + "}" for option in given) + ": only for mini-golf's hole experts;"
                          " give {hole_experts=True} too", parameter=(*given, "hole_experts"))

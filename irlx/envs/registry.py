@@ -18,7 +18,12 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from irlx.demos import random_expert_weights
-from irlx.envs.minigolf.experts import DEFAULT_MAX_CANDIDATES, DEFAULT_MIN_SHARE, DEFAULT_MIN_SINKS
+from irlx.envs.minigolf.experts import (
+    DEFAULT_MAX_CANDIDATES,
+    DEFAULT_MIN_SHARE,
+    DEFAULT_MIN_SINKS,
+    soft_hole_experts,
+)
 from irlx.errors import UsageError
 from irlx.model import MDP
 from irlx.planning import optimal_policy
@@ -116,9 +121,13 @@ def random_experts(mdp: MDP, experts: GridExperts, rng: np.random.Generator) -> 
 def check_random_experts(experts: GridExperts, where: str) -> None:
     if experts.count < 1:
         raise UsageError(f"{where}: experts.count must be positive")
-    if not experts.temperature >= 0:
-        raise UsageError(f"{where}: experts.temperature must be >= 0 (0: deterministic experts), got"
-                         f" {experts.temperature:g}")
+    check_experts_temperature(experts.temperature, where)
+
+
+def check_experts_temperature(temperature: float, where: str) -> None:
+    """An ``[experts] temperature``: 0 (deterministic experts) or a positive number."""
+    if not temperature >= 0:
+        raise UsageError(f"{where}: experts.temperature must be >= 0 (0: deterministic experts), got {temperature:g}")
 
 
 class RandomExpertsEnvironment:
@@ -191,9 +200,7 @@ class MiniGolf:
         if not experts.min_sinks >= 0:
             raise UsageError(f"{where}: experts.min_sinks (sinks per selection episode) must be non-negative, got"
                              f" {experts.min_sinks:g}")
-        if not experts.temperature >= 0:
-            raise UsageError(f"{where}: experts.temperature must be >= 0 (0: deterministic experts), got"
-                             f" {experts.temperature:g}")
+        check_experts_temperature(experts.temperature, where)
         if not 0 <= experts.min_share <= 1:
             raise UsageError(f"{where}: experts.min_share (share of an expert's sinks in its hole) must be in [0, 1],"
                              f" got {experts.min_share:g}")
@@ -228,8 +235,6 @@ class MiniGolf:
                                     min_sinks=experts.min_sinks, min_share=experts.min_share,
                                     max_candidates=experts.max_candidates, cache=cache)
         if experts.temperature > 0:  # the same choice, each expert soft (after the cache: its draws are the choice's)
-            from irlx.envs.minigolf.experts import soft_hole_experts
-
             found = soft_hole_experts(built.mdp, built.context, found, experts.temperature)
         return [ExpertStrategy(f"hole-{e.hole + 1}", e.policy, e.mu, e.weight) for e in found]
 

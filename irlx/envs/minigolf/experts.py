@@ -25,12 +25,13 @@ import scipy.sparse as sp
 from irlx.defaults import HOLE_MAX_CANDIDATES as DEFAULT_MAX_CANDIDATES
 from irlx.defaults import HOLE_MIN_SHARE as DEFAULT_MIN_SHARE
 from irlx.defaults import HOLE_MIN_SINKS as DEFAULT_MIN_SINKS
-from irlx.demos import DemoSet
+from irlx.demos import DemoSet, check_temperature
 from irlx.envs.minigolf.field import Field
 from irlx.envs.minigolf.model import field_of, hole_cells
-from irlx.errors import IrlxError, ParameterError
+from irlx.errors import IrlxError
 from irlx.model import MDP
 from irlx.planning import evaluate, optimal_policy
+from irlx.planning.soft import soft_solve, stochastic_occupancy
 from irlx.sampling import (
     sample_each,
     sample_mixture,
@@ -95,8 +96,8 @@ def hole_success_counts(
     """
     if np.ndim(policies) == 3:
         trajectories = sample_stochastic_mixture(mdp, policies, np.asarray(mixture), episodes, length, rng)
-        return sink_counts(field, trajectories)
-    trajectories, _ = sample_mixture(mdp, np.atleast_2d(policies), np.asarray(mixture), episodes, length, rng)
+    else:
+        trajectories, _ = sample_mixture(mdp, np.atleast_2d(policies), np.asarray(mixture), episodes, length, rng)
     return sink_counts(field, trajectories)
 
 
@@ -198,10 +199,7 @@ def soft_hole_experts(mdp: MDP, field: Field, experts: list[HoleExpert], tempera
     of experts is the deterministic one's, and so are the ``counts`` kept. A soft expert is what
     maximum causal entropy IRL assumes; it sinks less (docs/experiments.md, "Learners").
     """
-    from irlx.planning.soft import soft_solve, stochastic_occupancy
-
-    if not (np.isfinite(temperature) and temperature > 0):
-        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
+    check_temperature(temperature)
     planner = absorbing_model(mdp, field) if field.sunk_ball == "absorbing" else mdp
     soft = []
     for expert in experts:
@@ -257,8 +255,7 @@ def generate_hole_demos(
     ``min_sinks``, ``min_share`` and ``max_candidates`` are :func:`hole_experts`' minimum; with
     ``temperature`` the chosen experts demonstrate soft (:func:`soft_hole_experts`).
     """
-    if temperature is not None and not (np.isfinite(temperature) and temperature > 0):
-        raise ParameterError("temperature", f"must be a positive number, got {temperature}")
+    check_temperature(temperature)
     field = field_of(mdp)
     experts = hole_experts(mdp, field, candidates=candidates, episodes=selection_episodes, length=length,
                            rng=stream(seed, EXPERTS), min_sinks=min_sinks, min_share=min_share,
