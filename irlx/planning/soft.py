@@ -106,8 +106,7 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None,
     values = np.zeros(mdp.n_states) if start is None else np.asarray(start, dtype=np.float64)
     goal = tol * max(1.0, float(np.abs(reward).max())) / (1.0 - mdp.gamma)
     tight = 0.1 * goal * (1.0 - mdp.gamma)  # values to a tenth of the stopping test's width
-    krylov = _pattern_entries(mdp) > KRYLOV_ROW_ENTRIES * mdp.n_states
-    identity = sp.identity(mdp.n_states, format="csc")
+    krylov = _uses_krylov(mdp)
     iterations = 0
     while True:
         iterations += 1
@@ -116,15 +115,9 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None,
         policy /= policy.sum(axis=1, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
             entropy_rate = -np.where(policy > 0.0, policy * np.log(policy), 0.0).sum(axis=1)
-        if krylov:
-            system: sp.spmatrix | _SoftSystem = _SoftSystem(mdp, policy)
-            lu = None
-            # ||V - V*||_inf <= ||T V - V||_inf / (1 - gamma): no need to solve far below that
-            forced = max(tight, KRYLOV_FORCING * float(np.abs(backed - values).max()))
-        else:
-            system = (identity - mdp.gamma * _soft_policy_matrix(mdp, policy)).tocsc()
-            lu = spla.splu(system)
-            forced = tight
+        system, lu = _system(mdp, policy, krylov)
+        # ||V - V*||_inf <= ||T V - V||_inf / (1 - gamma): BiCGSTAB need not solve far below that (an LU is exact)
+        forced = max(tight, KRYLOV_FORCING * float(np.abs(backed - values).max())) if krylov else tight
         evaluated = _solve(system, reward + entropy_rate, values, lu, trans=False, norm=np.inf, tol=forced)
         change = float(np.abs(evaluated - values).max())
         values = evaluated
@@ -132,9 +125,7 @@ def soft_solve(mdp: MDP, theta: np.ndarray, *, start: np.ndarray | None = None,
             break
         if iterations >= max_iterations:
             raise SolverError(f"soft policy iteration did not converge in {max_iterations} iterations")
-    transposed = system.T
-    occupancy = _solve(transposed, mdp.alpha, start_occupancy, lu, trans=True, norm=1, tol=KRYLOV_OCCUPANCY_TOL)
-    residual = float(np.abs(mdp.alpha - transposed @ occupancy).sum())
+    occupancy, residual = _occupancy(mdp, system, lu, start_occupancy)
     return SoftSolution(theta=theta, values=values, policy=policy, occupancy=occupancy,
                         mu=mdp.features.T @ occupancy, entropy=float(occupancy @ entropy_rate),
                         mu_bound=residual, iterations=iterations)
@@ -152,13 +143,33 @@ def stochastic_occupancy(mdp: MDP, policy: np.ndarray) -> tuple[np.ndarray, floa
             not np.allclose(policy.sum(axis=1), 1.0, rtol=0.0, atol=1e-9):
         raise UsageError(f"a stochastic policy is {mdp.n_states} x {mdp.n_actions} rows of probabilities,"
                          f" got shape {policy.shape}")
-    if _pattern_entries(mdp) > KRYLOV_ROW_ENTRIES * mdp.n_states:
-        transposed: sp.spmatrix | _SoftSystem = _SoftSystem(mdp, policy).T
-        occupancy = _solve(transposed, mdp.alpha, None, None, trans=True, norm=1, tol=KRYLOV_OCCUPANCY_TOL)
-    else:
-        system = (sp.identity(mdp.n_states, format="csc") - mdp.gamma * _soft_policy_matrix(mdp, policy)).tocsc()
-        transposed = system.T
-        occupancy = spla.splu(system).solve(mdp.alpha, trans="T")
+    system, lu = _system(mdp, policy, _uses_krylov(mdp))
+    return _occupancy(mdp, system, lu, None)
+
+
+def _uses_krylov(mdp: MDP) -> bool:
+    """Whether a soft policy's systems go to BiCGSTAB: ``P_pi`` would hold more than ``KRYLOV_ROW_ENTRIES`` a state."""
+    return _pattern_entries(mdp) > KRYLOV_ROW_ENTRIES * mdp.n_states
+
+
+def _system(mdp: MDP, policy: np.ndarray, krylov: bool) -> tuple[sp.spmatrix | _SoftSystem, spla.SuperLU | None]:
+    """``I - gamma P_pi``: unformed on BiCGSTAB's route, else formed with its LU."""
+    if krylov:
+        return _SoftSystem(mdp, policy), None
+    system = _formed_system(mdp, policy)
+    return system, spla.splu(system)
+
+
+def _formed_system(mdp: MDP, policy: np.ndarray) -> sp.csc_matrix:
+    return (sp.identity(mdp.n_states, format="csc") - mdp.gamma * _soft_policy_matrix(mdp, policy)).tocsc()
+
+
+def _occupancy(mdp: MDP, system: sp.spmatrix | _SoftSystem, lu: spla.SuperLU | None,
+               guess: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """The occupancy by ``system``'s transposed solve (its LU's, or BiCGSTAB from ``guess``) and its certificate,
+    ``||alpha - (I - gamma P_pi)^T d||_1``."""
+    transposed = system.T
+    occupancy = _solve(transposed, mdp.alpha, guess, lu, trans=True, norm=1, tol=KRYLOV_OCCUPANCY_TOL)
     return occupancy, float(np.abs(mdp.alpha - transposed @ occupancy).sum())
 
 
@@ -198,9 +209,8 @@ class _SoftSystem(spla.LinearOperator):
         return _SoftSystem(self.mdp, self.policy, not self.transposed)
 
     def matrix(self) -> sp.csc_matrix:
-        system = sp.identity(self.mdp.n_states, format="csc") - self.mdp.gamma * _soft_policy_matrix(
-            self.mdp, self.policy)
-        return sp.csc_matrix(system.T if self.transposed else system)
+        system = _formed_system(self.mdp, self.policy)
+        return sp.csc_matrix(system.T) if self.transposed else system
 
 
 def _stacked_transpose(mdp: MDP) -> sp.csr_matrix:
