@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -91,12 +91,7 @@ def rows(records: list[dict[str, Any]]) -> tuple[int, list[dict[str, Any]], list
 def _statuses(group: list[dict[str, Any]]) -> dict[str, int] | None:
     """How the training strategies' learning ended, counted over the records (None: records without statuses)."""
     found = [row.get("status") for r in group for row in r["train"]]
-    if not any(found):
-        return None
-    counts: dict[str, int] = defaultdict(int)
-    for status in found:
-        counts[str(status)] += 1
-    return dict(sorted(counts.items()))
+    return dict(sorted(Counter(map(str, found)).items())) if any(found) else None
 
 
 def _pm(stat: tuple[float, float] | None, digits: int) -> str:

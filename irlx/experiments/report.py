@@ -480,7 +480,11 @@ def readme_blocks(readme: Path) -> list[str]:
 
 def unfilled_blocks(readme: Path, out_dir: Path) -> list[str]:
     """The blocks of ``readme`` with no ``out_dir/NAME.md``: :func:`update_readme` keeps their text as it was."""
-    return [n for n in readme_blocks(readme) if not (out_dir / f"{n}.md").is_file()]
+    return _unrendered(readme_blocks(readme), out_dir)
+
+
+def _unrendered(names: list[str], out_dir: Path) -> list[str]:
+    return [n for n in names if not (out_dir / f"{n}.md").is_file()]
 
 
 def update_readme(readme: Path, out_dir: Path) -> Path:
@@ -496,7 +500,7 @@ def update_readme(readme: Path, out_dir: Path) -> Path:
     names = readme_blocks(readme)
     text = readme.read_text(encoding="utf-8")
     bodies = {m["name"]: m["body"] for m in BLOCK.finditer(text)}
-    missing = unfilled_blocks(readme, out_dir)
+    missing = _unrendered(names, out_dir)
     refused = [n for n in missing if not bodies[n].strip()] or (missing if len(missing) == len(names) else [])
     if refused:
         raise NotFoundError(f"{readme}: the block {refused[0]!r} names no report under {out_dir} (no {refused[0]}.md;"

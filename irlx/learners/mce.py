@@ -89,11 +89,11 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
 
     iterations = 0
 
-    def report(_: np.ndarray) -> None:
+    def report(_: np.ndarray) -> None:  # given to L-BFGS-B only with an on_iteration, after an evaluation
         nonlocal iterations
         iterations += 1
-        if on_iteration is not None and last:
-            on_iteration(iterations, float(np.linalg.norm(last[0].mu - mu_expert)))
+        assert on_iteration is not None
+        on_iteration(iterations, float(np.linalg.norm(last[0].mu - mu_expert)))
 
     result = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=[(-cap, cap)] * k,
                       callback=report if on_iteration is not None else None,
