@@ -1,6 +1,6 @@
 """The mini-golf hole experts (Sec. IV-B) and the per-hole success counts of Fig. 5.
 
-The paper's field model is built once for the module and the experts chosen once, at a
+The paper's field model is built once and the experts chosen once (the folder's conftest), at a
 modest cost (100 candidates played for 20 episodes each). Sink counts are checked against
 an independent count: hole cells found from the cell centres, visits counted by hand on
 trajectories sampled per component with ``sample_trajectories``.
@@ -33,11 +33,6 @@ from irlx.planning import feature_expectations
 from irlx.sampling import sample_mixture, sample_trajectories
 
 EPISODES, SHOTS = 100, 50
-
-
-@pytest.fixture(scope="module")
-def experts(mdp: MDP, field: Field) -> list[HoleExpert]:
-    return hole_experts(mdp, field, candidates=100, episodes=20, length=SHOTS, rng=np.random.default_rng(2013))
 
 
 def hole_states(field: Field) -> np.ndarray:

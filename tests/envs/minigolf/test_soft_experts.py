@@ -18,7 +18,6 @@ from irlx.envs.minigolf.experts import (
     HoleExpert,
     absorbing_model,
     generate_hole_demos,
-    hole_experts,
     soft_hole_experts,
 )
 from irlx.envs.registry import Built, GolfExperts, MiniGolf
@@ -30,13 +29,9 @@ SHOTS, TEMPERATURE = 50, 0.05
 
 
 @pytest.fixture(scope="module")
-def chosen(mdp: MDP, field: Field) -> list[HoleExpert]:
-    return hole_experts(mdp, field, candidates=100, episodes=20, length=SHOTS, rng=np.random.default_rng(2013))
-
-
-@pytest.fixture(scope="module")
-def soft(mdp: MDP, field: Field, chosen: list[HoleExpert]) -> list[HoleExpert]:
-    return soft_hole_experts(mdp, field, chosen, TEMPERATURE)
+def soft(mdp: MDP, field: Field, experts: list[HoleExpert]) -> list[HoleExpert]:
+    """The folder's hole experts (100 candidates, 20 episodes of 50 shots, seed 2013), made soft."""
+    return soft_hole_experts(mdp, field, experts, TEMPERATURE)
 
 
 def test_each_is_soft_optimal_for_its_weight_over_t_where_a_sunk_ball_stays(soft: list[HoleExpert], mdp: MDP,
@@ -60,14 +55,14 @@ def test_each_is_soft_optimal_for_its_weight_over_t_where_a_sunk_ball_stays(soft
 
 
 def test_each_keeps_the_choice_and_its_mu_is_the_mean_of_its_demonstrations(soft: list[HoleExpert],
-                                                                            chosen: list[HoleExpert],
+                                                                            experts: list[HoleExpert],
                                                                             mdp: MDP) -> None:
     """The same holes, weights and selection counts; mu and value its own in the field's model (with resets)."""
     rng = np.random.default_rng(12)
     episodes = 400
     discount = mdp.gamma ** np.arange(SHOTS)
     tail = mdp.gamma**SHOTS / (1 - mdp.gamma)  # what 50 shots leave out of the discounted sum, at most
-    for expert, hard in zip(soft, chosen, strict=True):
+    for expert, hard in zip(soft, experts, strict=True):
         assert expert.hole == hard.hole
         np.testing.assert_array_equal(expert.weight, hard.weight)
         np.testing.assert_array_equal(expert.counts, hard.counts)
@@ -92,7 +87,7 @@ def test_a_soft_demo_set_has_the_deterministic_ones_experts_and_says_its_tempera
 
 def test_an_experiments_soft_hole_experts_are_soft_hole_experts_of_its_choice(soft: list[HoleExpert], mdp: MDP,
                                                                               field: Field) -> None:
-    """[experts] temperature: the choice the same settings and stream make (the ``chosen`` fixture's), made soft."""
+    """[experts] temperature: the choice the same settings and stream make (the ``experts`` fixture's), made soft."""
     settings = GolfExperts(candidates=100, selection_episodes=20, temperature=TEMPERATURE)
     got = MiniGolf().experts(Built(mdp, field), settings, SHOTS, np.random.default_rng(2013))
     assert [e.name for e in got] == [f"hole-{e.hole + 1}" for e in soft]
