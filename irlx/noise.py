@@ -27,17 +27,21 @@ Sampler = Callable[[int, int, np.random.Generator], np.ndarray]
 
 
 def sampling_noise(mdp: MDP, sample: Sampler, mu: np.ndarray, *, episodes: int, length: int, draws: int,
-                   rng: np.random.Generator) -> float | None:
+                   rng: np.random.Generator,
+                   estimate: Callable[[np.ndarray], np.ndarray] | None = None) -> float | None:
     """Mean ``||mean of episodes sampled - mu||`` over ``draws`` independent sets (None for no draws or episodes).
 
     ``mu`` is the strategy's exact (infinite-horizon) feature expectation, so the figure
-    includes the truncation of ``length``-step episodes. All ``draws * episodes`` episodes
-    are sampled in one batch and grouped.
+    includes the truncation of ``length``-step episodes. ``estimate`` maps each set's mean
+    to what a learner takes from it (MCE's target: :func:`irlx.learners.mce.target`), whose
+    noise is then the figure. All ``draws * episodes`` episodes are sampled in one batch and grouped.
     """
     if draws < 1 or episodes < 1:
         return None
     features = episode_features(mdp, sample(draws * episodes, length, rng))
     means = features.reshape(draws, episodes, -1).mean(axis=1)
+    if estimate is not None:
+        means = np.array([estimate(m) for m in means])
     return float(np.linalg.norm(means - np.asarray(mu, dtype=np.float64), axis=1).mean())
 
 

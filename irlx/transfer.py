@@ -249,22 +249,26 @@ def _learn_mce(mdp: MDP, experts: Sequence[Expert], library: Library, *, epsilon
                         outcome.cpu_seconds, learner=MCE, theta_cap=cap)
 
 
-def soft_matches(library: Library, experts: Sequence[Expert],
+def soft_matches(mdp: MDP, library: Library, experts: Sequence[Expert],
                  points: Sequence[HullPoint] | None = None) -> list[StrategyResult]:
     """Eq. (2) over the library's soft policies (L2) for each strategy, or the ``points`` given (MCE's own answers).
 
     A mixture of soft policies picks one per episode, as a mixture of deterministic ones
-    does (section 1), so its exact ``mu`` is the mixture of theirs.
+    does (section 1), so its exact ``mu`` is the mixture of theirs. Each is matched to MCE's
+    target for its ``mu_E`` (:func:`irlx.learners.mce.target`: ``mu_E`` at the model's mass).
     """
+    from irlx.learners.mce import target
+
     mus = np.array([s.mu for s in library.soft]).reshape(-1, library.n_features)
     if not len(mus):
         raise UsageError(f"library {library.name!r} holds no soft policy to match over; "
                          "learn with `irlx learn --learner mce` first")
-    return [StrategyResult(key, mu, closest_point(mus, mu) if points is None else points[i], learner=MCE)
+    return [StrategyResult(key, mu, closest_point(mus, target(mdp, mu)) if points is None else points[i], learner=MCE)
             for i, (key, mu) in enumerate(experts)]
 
 
-def soft_rematched(results: Sequence[StrategyResult], merged: Library, *, transfer: bool) -> list[StrategyResult]:
+def soft_rematched(mdp: MDP, results: Sequence[StrategyResult], merged: Library, *,
+                   transfer: bool) -> list[StrategyResult]:
     """MCE's ``results`` over ``merged``: the run's soft policies merged into the library as stored now.
 
     A baseline's answer stays its own soft policy (renumbered); every other strategy is
@@ -277,7 +281,7 @@ def soft_rematched(results: Sequence[StrategyResult], merged: Library, *, transf
         if not transfer and own is not None and id(own) in index:
             point = HullPoint(np.array([index[id(own)]]), np.ones(1), own.mu.copy(), own.error)
         else:
-            point = soft_matches(merged, [Expert(report.key, report.expert_mu)])[0].point
+            point = soft_matches(mdp, merged, [Expert(report.key, report.expert_mu)])[0].point
         out.append(replace(report, point=point))
     return out
 
@@ -367,7 +371,7 @@ def _match_soft(mdp: MDP, library: Library, experts: Sequence[Expert], *, rollou
     from irlx.learners.soft import sample_soft_mixture, soft_solutions
 
     checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
-    results = soft_matches(library, checked, points)
+    results = soft_matches(mdp, library, checked, points)
     if not rollouts:
         return results
     out = []

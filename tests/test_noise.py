@@ -126,3 +126,22 @@ def test_sampling_noise_of_one_policy_is_its_truncation() -> None:
     assert got == pytest.approx(GAMMA ** 12 / (1 - GAMMA), rel=1e-9)
     assert sampling_noise(mdp, mixture_sampler(mdp, np.array([0, 0, 0]), np.ones(1)), mu, episodes=7, length=12,
                           draws=0, rng=np.random.default_rng(0)) is None
+
+
+def test_the_noise_of_mces_target_of_one_policy_is_its_rescaled_truncation() -> None:
+    """The fork's feature rows sum to 1, so MCE's target rescales an L-step episode's features by 1 / (1 - gamma^L):
+    its noise is the distance of that rescaled sum to the exact mu, in closed form."""
+    from functools import partial
+
+    from irlx.learners.mce import target
+    from irlx.noise import mixture_sampler, sampling_noise
+
+    mdp, length = fork(), 12
+    _, _, mu = enumerated_noise(1.0, 1, length)
+    phi = np.array([[0.5, 0.5], [1.0, 0.0]])
+    episode = phi[0] + sum(GAMMA ** t for t in range(1, length)) * phi[1]
+    expected = float(np.linalg.norm(mu - episode / (1.0 - GAMMA ** length)))
+    got = sampling_noise(mdp, mixture_sampler(mdp, np.array([0, 0, 0]), np.ones(1)), mu, episodes=7, length=length,
+                         draws=3, rng=np.random.default_rng(0), estimate=partial(target, mdp))
+    assert got == pytest.approx(expected, rel=1e-9)
+    assert expected < GAMMA ** length / (1 - GAMMA)  # less than the raw truncation's noise: the mass is restored

@@ -157,7 +157,7 @@ def _merge_soft(store: Store, mdp_name: str, mdp: MDP, library: str, snapshot: L
     def merge(current: Library) -> Library:
         nonlocal reports
         merged = current.with_soft(fitted)
-        reports = soft_rematched(result.strategies, merged, transfer=transfer)
+        reports = soft_rematched(mdp, result.strategies, merged, transfer=transfer)
         return merged
 
     if fitted:

@@ -146,6 +146,7 @@ def _print_mce(outcome: LearnOutcome, mdp: str, library: str) -> None:
                     ("start", NAME), ("||theta||_1", NUMBER), ("H", NUMBER), ("H/||theta||_1", NUMBER),
                     title=f"library {library} of {mdp}: {len(outcome.library.soft)} soft policies (mce, errors L2)")
     capped = []
+    scales: dict[float, list[str]] = {}
     for report in outcome.strategies:
         assert report.fit is not None and report.counters is not None
         s = report.fit.strategy
@@ -154,7 +155,13 @@ def _print_mce(outcome: LearnOutcome, mdp: str, library: str) -> None:
         learned.add_row(report.key.name, report.counters.status, f"{report.point.error:.4g}",
                         "yes" if report.fit.stored else "no", str(report.fit.iterations), report.fit.start, *fitted)
         capped += [report.key.name] if s is not None and s.status == "capped" else []
+        scales.setdefault(report.fit.target_scale, []).append(report.key.name)
     out.print(learned)
+    for scale, names in scales.items():
+        if scale != 1.0:
+            say(f"irlx: {', '.join(names)}: mu_E rescaled by {scale:.6g} to the discounted mass 1/(1-gamma) every "
+                "policy has (the features span a constant and the demonstrations, of finite length, have less); "
+                "MCE matches that (docs/algorithm.md, section 9)")
     if capped:
         say(f"irlx: {', '.join(capped)}: theta reached the cap {outcome.theta_cap:g} on |theta_i|: no finite theta "
             "matches this mu_E (a deterministic expert, or demonstrations too few or too short for their mu to be "

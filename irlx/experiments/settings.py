@@ -34,8 +34,9 @@ HULL_PREFIX = "hull:"
 MODEL_SEEDS = 2
 #: What a record holds and how the learners compute its figures; part of every paper-kind config hash, so
 #: records made under another version are stale and rerun. 4: the Lemma 1 searches' upper bounds are kept
-#: across a run's weights (docs/algorithm.md), which changes the solves a transfer setting counts.
-RECORD_VERSION = 4
+#: across a run's weights (docs/algorithm.md), which changes the solves a transfer setting counts. 5: MCE
+#: matches ``mu_E`` at the model's discounted mass (:func:`irlx.learners.mce.target`), its noise that target's.
+RECORD_VERSION = 5
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ import shlex
 import time
 import zlib
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ from irlx.experiments.records import Unit, run_id
 from irlx.experiments.settings import NO_TRANSFER, RECORD_VERSION, ExperimentSettings, parse_setting, split_run
 from irlx.hull import closest_point
 from irlx.learners import DEFAULT_LEARNER
+from irlx.learners.mce import target as mce_target
 from irlx.library import Expert, Library, StrategyKey
 from irlx.noise import mixture_sampler, sampling_noise
 from irlx.sampling import (
@@ -53,6 +55,12 @@ class Strategy:
     demo_noise: float | None  # E||mu_hat_E - mu_E|| at m demonstrations (irlx.noise.sampling_noise)
     held_out: np.ndarray | None = None  # a test mixture's second (m, L) set, which no match sees
     held_out_mu: np.ndarray | None = None
+    # E||target(mu_hat_E) - mu_E||, the noise of what MCE matches (irlx.learners.mce.target), in a file with mce
+    target_noise: float | None = None
+
+    def noise_for(self, learner: str | None) -> float | None:
+        """The demo noise of what ``learner`` is fitted to: MCE's target's, else ``mu_hat_E``'s."""
+        return self.target_noise if learner == MCE else self.demo_noise
 
     def expert(self) -> Expert:
         """The strategy as the learner and the matcher take it: its key and its demonstrated mu."""
@@ -112,11 +120,15 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     def seeds(purpose: str, count: int) -> list[np.random.SeedSequence]:
         return [streams.seed_sequence(unit_root, purpose, i) for i in range(count)]
 
-    def noise(index: int, mixture: np.ndarray, exact: np.ndarray) -> float | None:
+    def noise(index: int, mixture: np.ndarray, exact: np.ndarray, estimate: Any = None) -> float | None:
         sampler = mixture_sampler(mdp, policies, mixture) if policies.ndim == 2 else (
             lambda episodes, steps, rng: sample_stochastic_mixture(mdp, policies, mixture, episodes, steps, rng))
-        return sampling_noise(mdp, sampler, exact, episodes=m, length=length,
-                              draws=evaluation.noise_draws, rng=streams.stream(unit_root, streams.DEMO_NOISE, index))
+        # MCE's target's noise from the same draws as mu_hat_E's (the same stream): the two nulls are paired
+        return sampling_noise(mdp, sampler, exact, episodes=m, length=length, draws=evaluation.noise_draws,
+                              rng=streams.stream(unit_root, streams.DEMO_NOISE, index), estimate=estimate)
+
+    def target_noise(index: int, mixture: np.ndarray, exact: np.ndarray) -> float | None:
+        return noise(index, mixture, exact, partial(mce_target, mdp)) if MCE in settings.learners else None
 
     demo_seeds = seeds(streams.DEMOS, n)
     train = []
@@ -125,7 +137,8 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
         trajectories = sample_one(mdp, policies[j], m, length, streams.generator(demo_seeds[j]))
         mixture = np.eye(n)[j]
         train.append(Strategy(expert.name, mixture, mixture @ mus, trajectories,
-                              empirical_feature_expectations(mdp, trajectories), noise(j, mixture, mixture @ mus)))
+                              empirical_feature_expectations(mdp, trajectories), noise(j, mixture, mixture @ mus),
+                              target_noise=target_noise(j, mixture, mixture @ mus)))
     count = evaluation.test_mixtures
     weight_seeds, test_seeds, held_seeds = (seeds(p, count) for p in
                                             (streams.TEST_MIXTURES, streams.TEST_DEMOS, streams.HELD_OUT))
@@ -136,7 +149,8 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
         held = _sample_any_mixture(mdp, policies, mixture, m, length, streams.generator(held_seeds[i]))
         test.append(Strategy(f"mixture-{i}", mixture, mixture @ mus, trajectories,
                              empirical_feature_expectations(mdp, trajectories), noise(n + i, mixture, mixture @ mus),
-                             held, empirical_feature_expectations(mdp, held)))
+                             held, empirical_feature_expectations(mdp, held),
+                             target_noise=target_noise(n + i, mixture, mixture @ mus)))
     provenance = {
         "model_seed": mdp.params.get("seed"),
         "model": {"fingerprint": mdp.fingerprint, "command": model_command(settings, mdp.params.get("seed"))},
@@ -248,9 +262,9 @@ def _record(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, run: s
         "skipped_lp": sum(c.skipped_lp for c in counters),
         "discarded": sum(c.discarded for c in counters),
         # each training strategy's match, and how its learning ended (matched, max_iter, capped, ruled-out, ...)
-        "train": [_match_record(m, s, noise(0, i, m.point)) | {"status": _status(r)}
+        "train": [_match_record(m, s, noise(0, i, m.point), learner, mdp) | {"status": _status(r)}
                   for i, (m, s, r) in enumerate(zip(train, inputs.train, result.strategies, strict=True))],
-        "test": [_match_record(m, s, noise(1, i, m.point)) | {"lambda_expert": s.mixture.tolist()}
+        "test": [_match_record(m, s, noise(1, i, m.point), learner, mdp) | {"lambda_expert": s.mixture.tolist()}
                  for i, (m, s) in enumerate(zip(test, inputs.test, strict=True))],
         "strategies": [s.name for s in inputs.train],
         "same_size": _same_size(inputs, stored_mus(library, learner), pooled, unit_root, learner) if transfer else None,
@@ -290,7 +304,14 @@ def _learner_record(learner: str, inputs: UnitInputs, train: list[Any]) -> dict[
     return {"learner": learner, "regret": rows, "train_regret": float(np.mean([r["regret"] for r in rows]))}
 
 
-def _match_record(match: Any, strategy: Strategy, rollout_noise: float | None) -> dict[str, Any]:
+def seen_mu(mdp: Any, learner: str | None, mu: np.ndarray) -> np.ndarray:
+    """What ``learner`` is fitted to for demonstrations of mean ``mu``: MCE's target (``mu`` at the model's mass),
+    else ``mu``. Held-out errors compare the same estimate of a second demonstration set."""
+    return mce_target(mdp, mu) if learner == MCE else mu
+
+
+def _match_record(match: Any, strategy: Strategy, rollout_noise: float | None,
+                  learner: str | None, mdp: Any) -> dict[str, Any]:
     """Errors of one matched strategy, each beside its own reference (docs/experiments.md).
 
     ``error_exact`` is ``||mu_E - mu_A||``, both sides exact (the expert's true policy or
@@ -300,12 +321,13 @@ def _match_record(match: Any, strategy: Strategy, rollout_noise: float | None) -
     ``||mu_hat_E - mu_hat_A||`` over ``R`` rollouts, beside ``rollout_noise``
     ``E||mu_hat_A - mu_A||``, what those rollouts add. A test mixture's ``error_held_out``
     is ``||mu_hat_E' - mu_A||`` against its second demonstration set, which the match never
-    saw (its reference is the same ``demo_noise``).
+    saw (its reference is the same ``demo_noise``). For MCE, ``mu_hat_E`` is its target
+    (:func:`seen_mu`) in each figure, and ``demo_noise`` that target's noise.
     """
     out = {
         "name": match.key.name,
         "error_exact": float(np.linalg.norm(match.point.mu - strategy.exact_mu)),
-        "demo_noise": strategy.demo_noise,
+        "demo_noise": strategy.noise_for(learner),
         "error_fit": match.point.error,
         "error_empirical": match.empirical_error,
         "rollout_noise": rollout_noise,
@@ -313,7 +335,7 @@ def _match_record(match: Any, strategy: Strategy, rollout_noise: float | None) -
         "lambda": match.point.mixture.tolist(),
     }
     if strategy.held_out_mu is not None:
-        out["error_held_out"] = float(np.linalg.norm(match.point.mu - strategy.held_out_mu))
+        out["error_held_out"] = float(np.linalg.norm(match.point.mu - seen_mu(mdp, learner, strategy.held_out_mu)))
     return out
 
 
@@ -339,12 +361,13 @@ def _same_size(inputs: UnitInputs, mus: np.ndarray, pooled: Library | None,
     ids = np.sort(streams.stream(unit_root, streams.SAME_SIZE, size).choice(len(pooled_mus), size=size,
                                                                              replace=False))
     rows = []
+    mdp = inputs.built.mdp
     for strategy in inputs.test:
-        point = closest_point(pooled_mus[ids], strategy.empirical_mu)
+        point = closest_point(pooled_mus[ids], seen_mu(mdp, learner, strategy.empirical_mu))
         assert strategy.held_out_mu is not None
         rows.append({"name": strategy.name, "error_exact": float(np.linalg.norm(point.mu - strategy.exact_mu)),
                      "error_fit": point.error,
-                     "error_held_out": float(np.linalg.norm(point.mu - strategy.held_out_mu)),
+                     "error_held_out": float(np.linalg.norm(point.mu - seen_mu(mdp, learner, strategy.held_out_mu))),
                      "policy_ids": ids[point.policy_ids].tolist(), "lambda": point.mixture.tolist()})
     return {"size": size, "of": len(pooled_mus), "policy_ids": ids.tolist(), "test": rows}
 

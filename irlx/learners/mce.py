@@ -8,6 +8,13 @@ entropy; :func:`irlx.planning.soft.soft_solve` finds it. :func:`fit`
 minimises the convex dual ``alpha^T V_theta - theta^T mu_E``, whose gradient is
 ``mu_theta - mu_E``, with scipy's L-BFGS-B, each ``|theta_i|`` capped: a deterministic expert
 has no finite ``theta``, and the cap is the lowest temperature irlx allows (status ``capped``).
+
+Where the features span a constant reward (``Phi c = 1``: one-hot features, or features summing
+to a constant, as mini-golf's), every policy's ``mu`` has ``c^T mu = 1 / (1 - gamma)``, while
+demonstrations of ``L`` steps give ``c^T mu_E = (1 - gamma^L) / (1 - gamma)``: the dual then
+falls without end along ``c``, a direction that changes no policy. :func:`target` rescales such
+an ``mu_E`` to the mass every policy has, and :func:`fit` matches that (docs/algorithm.md,
+section 9, "The demonstrations' missing mass").
 """
 
 from __future__ import annotations
@@ -22,7 +29,58 @@ from irlx.defaults import THETA_CAP
 from irlx.errors import UsageError
 from irlx.hull import epsilon_better_possible
 from irlx.model import MDP
+from irlx.planning.cache import planning_cache
 from irlx.planning.soft import SoftSolution, soft_solve
+
+#: The features span a constant reward when the least-squares ``c`` of ``Phi c = 1`` leaves no residual
+#: above this (a sum of features that is exactly constant leaves rounding, about 1e-15).
+CONSTANT_TOL = 1e-9
+
+
+def constant_weight(mdp: MDP) -> np.ndarray | None:
+    """``c`` with ``Phi c = 1``, a weight whose reward is the constant 1; None where the features span no constant.
+
+    The rows of ``P`` and ``alpha`` sum to 1, so every policy's occupancy has mass ``1 / (1 - gamma)`` and
+    ``c^T mu_pi = 1 / (1 - gamma)`` for every policy. Made once a model (a least-squares solve of ``Phi``).
+    """
+    def build() -> np.ndarray | None:
+        features = mdp.features
+        weight = np.linalg.lstsq(features, np.ones(mdp.n_states), rcond=None)[0]
+        if float(np.abs(features @ weight - 1.0).max()) > CONSTANT_TOL:
+            return None
+        return weight
+
+    return planning_cache(mdp).get("constant_weight", build)
+
+
+def target_scale(mdp: MDP, mu_expert: np.ndarray) -> float:
+    """By how much :func:`target` rescales ``mu_E``: ``1 / ((1 - gamma) c^T mu_E)``, or exactly 1 where it does not.
+
+    ``mu_E`` is left as it is (1) where the features span no constant, where its mass is already the
+    model's (to 1e-12) or where it has none to rescale.
+    """
+    weight = constant_weight(mdp)
+    if weight is None:
+        return 1.0
+    mass, full = float(weight @ np.asarray(mu_expert, dtype=np.float64)), 1.0 / (1.0 - mdp.gamma)
+    if not (mass > 0.0 and np.isfinite(mass)) or abs(mass - full) <= 1e-12 * full:
+        return 1.0
+    return full / mass
+
+
+def target(mdp: MDP, mu_expert: np.ndarray) -> np.ndarray:
+    """The ``mu`` MCE matches for ``mu_E``: ``mu_E`` rescaled to the discounted mass every policy has.
+
+    Where the features span a constant (:func:`constant_weight`), ``c^T mu_E`` is the mass of the
+    demonstrations' discounted weights, ``(1 - gamma^L) / (1 - gamma)`` for episodes of ``L`` steps,
+    and every policy has ``1 / (1 - gamma)``: matching ``mu_E`` itself would drive ``theta`` along
+    ``-c`` without end (the dual falls by ``1 / (1 - gamma) - c^T mu_E`` per unit), a direction that
+    changes no policy. Rescaled by :func:`target_scale`, the unseen tail of each episode counts as
+    its seen part's average.
+    """
+    mu_expert = np.asarray(mu_expert, dtype=np.float64)
+    scale = target_scale(mdp, mu_expert)
+    return mu_expert if scale == 1.0 else mu_expert * scale
 
 
 def dual(mdp: MDP, theta: np.ndarray, mu_expert: np.ndarray, *,
@@ -45,7 +103,9 @@ def _solve_near(mdp: MDP, theta: np.ndarray, near: SoftSolution | None) -> SoftS
 
 @dataclass(frozen=True, eq=False)
 class MceFit:
-    """A fitted ``theta``: its soft solution, ``||mu_theta - mu_E||_2``, the dual, the optimiser's counts.
+    """A fitted ``theta``: its soft solution, ``||mu_theta - mu_E'||_2``, the dual, the optimiser's counts.
+
+    ``target`` is ``mu_E'``, the ``mu`` matched: :func:`target` of the expert's ``mu_E``.
 
     ``status``: ``matched`` (error within tol), ``capped`` (some ``|theta_i|`` at the cap: the
     expert is (nearly) deterministic; ``theta / ||theta||_1`` still points the right way), or
@@ -59,6 +119,7 @@ class MceFit:
     iterations: int
     evaluations: int
     status: str
+    target: np.ndarray
 
 
 def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol: float = 1e-8,
@@ -67,11 +128,12 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
     """Maximum causal entropy IRL for one expert: ``theta`` whose soft policy matches ``mu_E``.
 
     ``start`` is the first ``theta`` (the transfer's best stored one; None: 0, the
-    uniform policy). The dual's gradient is the feature error, so L-BFGS-B stops when its
-    sup norm is within ``tol`` (or the cap binds). ``on_iteration(i, error)`` hears of each
-    L-BFGS-B iteration ``i`` (from 1) and the L2 feature error of its latest evaluation.
+    uniform policy). The fit matches :func:`target` of ``mu_E`` (``mu_E`` at the model's mass);
+    the dual's gradient is the feature error, so L-BFGS-B stops when its sup norm is within
+    ``tol`` (or the cap binds). ``on_iteration(i, error)`` hears of each L-BFGS-B iteration
+    ``i`` (from 1) and the L2 feature error of its latest evaluation.
     """
-    mu_expert = np.asarray(mu_expert, dtype=np.float64)
+    mu_expert = target(mdp, mu_expert)
     if not cap > 0:
         raise UsageError(f"the theta cap must be positive, got {cap}")
     k = mdp.n_features
@@ -112,7 +174,7 @@ def fit(mdp: MDP, mu_expert: np.ndarray, *, start: np.ndarray | None = None, tol
     else:
         status = "stopped"
     return MceFit(theta, solution, error, solution.value - float(theta @ mu_expert), int(result.nit), evaluations,
-                  status)
+                  status, mu_expert)
 
 
 def soft_slack(theta: np.ndarray, entropy: float) -> float:

@@ -16,6 +16,8 @@ epsilon-better than the library's best (then no fit: the strategy's answer is th
 mixture), and a fitted policy is stored only if it is epsilon-better there (Lemma 1's rule).
 A fit matches ``mu_E`` within ``tol`` (sup norm), so when ``mu_E`` itself leads the best stored
 policy at ``w_hat`` by less than ``epsilon - tol`` the fit would be dropped: it is not run.
+Every ``mu_E`` here is MCE's target for it (:func:`irlx.learners.mce.target`: the expert's ``mu``
+rescaled to the discounted mass every policy has, where the features span a constant).
 A deterministic expert has no finite ``theta``: the fit stops at the cap on ``|theta_i|``
 (status ``capped``), whose direction ``theta / ||theta||_1`` still makes the expert optimal.
 """
@@ -30,7 +32,7 @@ import numpy as np
 
 from irlx.errors import ParameterError
 from irlx.hull import HullPoint, closest_point
-from irlx.learners.mce import THETA_CAP, fit, soft_epsilon_better_ruled_out
+from irlx.learners.mce import THETA_CAP, fit, soft_epsilon_better_ruled_out, target, target_scale
 from irlx.library import Expert, Library, SoftStrategy, StrategyKey
 from irlx.model import MDP
 from irlx.planning.soft import SoftSolution, soft_solve
@@ -60,11 +62,13 @@ class SoftResult:
     iterations: int
     evaluations: int
     cpu_seconds: float
+    target_scale: float = 1.0  # mu_E' / mu_E (irlx.learners.mce.target): 1 where mu_E has the model's mass
 
     def fit_json(self) -> dict[str, object]:
         """What ``learn --learner mce --json`` adds to a strategy: its fit (no fit: answered by the library)."""
         doc: dict[str, object] = {"kind": "soft", "stored": self.stored, "start": self.start,
-                                  "iterations": self.iterations, "evaluations": self.evaluations}
+                                  "iterations": self.iterations, "evaluations": self.evaluations,
+                                  "target_scale": self.target_scale}
         s = self.strategy
         if s is not None:
             doc |= {"theta": s.theta.tolist(), "inverse_temperature": s.inverse_temperature, "entropy": s.entropy,
@@ -191,7 +195,8 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
     for key, mu_expert in checked:
         cpu = time.process_time()
         counters = StrategyCounters(iterations=1)
-        answer = library_answer(mdp, library, mu_expert, epsilon=epsilon, tol=tol) if (
+        goal = target(mdp, mu_expert)  # what the fit matches: mu_E at the model's mass
+        answer = library_answer(mdp, library, goal, epsilon=epsilon, tol=tol) if (
             tested and epsilon is not None and library.soft) else None
         if answer is not None and (answer.w_hat is None or answer.ruled_out is not None):
             counters.status = "matched" if answer.w_hat is None else "ruled-out"
@@ -203,7 +208,7 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
             continue
         if answer is not None:
             assert answer.w_hat is not None and epsilon is not None
-            lead = float(answer.w_hat @ (mu_expert - soft_arrays(library)[0][answer.init]))
+            lead = float(answer.w_hat @ (goal - soft_arrays(library)[0][answer.init]))
             if lead + tol < epsilon:
                 # a fit that matches mu_E within tol (sup) leads pi_init by at most lead + tol at the unit-L1
                 # w_hat: below epsilon, so Lemma 1's rule would drop it; the fit is not run
@@ -213,8 +218,8 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
                                 [library.soft[i] for i in answer.point.policy_ids], counters, "library", 0, 0,
                                 time.process_time() - cpu))
                 continue
-        start, origin = best_start(mdp, library, mu_expert) if transfer else (None, "zero")
-        fitted = fit(mdp, mu_expert, start=start, tol=tol, cap=cap, max_iterations=max_iter,
+        start, origin = best_start(mdp, library, goal) if transfer else (None, "zero")
+        fitted = fit(mdp, goal, start=start, tol=tol, cap=cap, max_iterations=max_iter,
                      on_iteration=None if progress is None else partial(progress, key))
         counters.solves += fitted.evaluations
         counters.certified(fitted.solution.mu_bound)
@@ -235,7 +240,7 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
             counters.discarded += 1
             counters.status = "discarded"
         if tested:
-            point = closest_point(soft_arrays(library)[0], mu_expert)
+            point = closest_point(soft_arrays(library)[0], goal)
         else:  # its own soft policy
             point = HullPoint(np.array([index]), np.ones(1), entry.mu.copy(), entry.error)
         results.append((Expert(key, mu_expert), entry, keep, point, [library.soft[i] for i in point.policy_ids],
@@ -247,10 +252,10 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
         if all(id(m) in final for m in members):
             point = replace(point, policy_ids=np.array([final[id(m)] for m in members], dtype=np.int64))
         else:
-            point = closest_point(soft_arrays(library)[0], expert.mu)
+            point = closest_point(soft_arrays(library)[0], target(mdp, expert.mu))
         counters.cpu_seconds = seconds
         strategies.append(SoftResult(expert.key, expert.mu, entry, stored, point, counters, origin, iterations,
-                                     evaluations, seconds))
+                                     evaluations, seconds, target_scale(mdp, expert.mu)))
     return SoftOutcome(library, strategies, transfer, cap, time.process_time() - began,
                        epsilon=epsilon if tested else None)
 
