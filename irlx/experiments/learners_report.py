@@ -98,12 +98,16 @@ def _pm(stat: tuple[float, float] | None, digits: int) -> str:
     return "-" if stat is None else f"{stat[0]:.{digits}f} ± {stat[1]:.{digits}f}"
 
 
-def markdown(experiment: str, demos: int, table: list[dict[str, Any]], compared: list[dict[str, Any]]) -> str:
+def markdown(experiment: str, demos: int, table: list[dict[str, Any]], compared: list[dict[str, Any]],
+             hashes: tuple[str, ...] = ()) -> str:
+    """The report; ``hashes`` are the records' config hashes, named in its last line (what a README block
+    kept from an earlier run is checked against: tests/experiments/test_readme_blocks.py)."""
     runs = max((row["runs"] for row in table), default=0)
     columns = [c for c in COLUMNS if any(row[c[1]] is not None for row in table)]
     lines = [f"Learners ({experiment}, {runs} repetitions at {demos} demonstrations, mean ± sample std (ddof 1)"
              " over repetitions). Errors are exact, ||mu_E - mu_A||, each beside its null `demo noise`"
-             " E||mu_hat_E - mu_E||; `held-out` is against demonstrations no match saw, `same-size baseline`"
+             " E||mu_hat_E - mu_E|| (MCE's: of its target, mu_hat_E at the model's discounted mass);"
+             " `held-out` is against demonstrations no match saw, `same-size baseline`"
              " the match over a random subset of the learner's own no-transfer library of the same size;"
              " `regret` is w_E^T (mu_E - mu_A) under each expert's true weight, averaged over the experts.", "",
              "| learner | setting | " + " | ".join(c for c, _, _ in columns) + " |",
@@ -130,6 +134,9 @@ def markdown(experiment: str, demos: int, table: list[dict[str, Any]], compared:
         lines.append(f"| {row['learner']} | {row['setting']} | {row['label']} | {row['against']} | {row['n']} |"
                      f" {row['setting_mean']:.{digits}f} | {row['baseline_mean']:.{digits}f} |"
                      f" {row['mean']:+.{digits}f} | {interval} |")
+    if hashes:
+        lines += ["", f"Records of {experiment} at config hash " + ", ".join(f"`{h}`" for h in hashes)
+                  + " (its settings, input files and record version)."]
     return "\n".join(lines) + "\n"
 
 
@@ -140,5 +147,6 @@ def _report(records: list[dict[str, Any]], out_dir: Path) -> list[Path]:
     path = out_dir / f"{stem(experiment)}.md"
     path.with_suffix(".json").write_text(json.dumps({"experiment": experiment, "demos": demos, "rows": table,
                                                      "comparisons": compared}, indent=2) + "\n")
-    path.write_text(markdown(experiment, demos, table, compared))
+    hashes = tuple(sorted({str(r["config_hash"]) for r in records if r.get("config_hash")}))
+    path.write_text(markdown(experiment, demos, table, compared, hashes))
     return [path]

@@ -246,3 +246,30 @@ def test_bad_input_is_one_line_exit_2_and_the_store_unchanged(grid: Path, args: 
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith("irlx: error: ")
     assert {p: p.read_bytes() for p in grid.rglob("*") if p.is_file()} == before
+
+
+def test_learn_mce_rescales_demonstrations_of_one_hot_features_to_the_models_mass_and_says_so(tmp_path: Path) -> None:
+    """One-hot features span the constant reward, and every episode of a model whose holes and goal absorb
+    runs its whole length: the demonstrations' discounted mass is (1 - gamma^L) / (1 - gamma), so MCE's target is
+    mu_E times 1 / (1 - gamma^L), said on stderr and in the JSON (the fits themselves are capped: cells no
+    demonstration visited have mu_E 0, which no soft policy reaches)."""
+    store, gamma, length = tmp_path / "store", 0.9, 40
+    for args in (["mdp", "create", "gymnasium", "lake", "--env", "FrozenLake-v1", "--features", "onehot",
+                  "--gamma", str(gamma)],
+                 ["demo", "generate", "lake", "d", "--experts", "2", "--demos", "400", "--length", str(length),
+                  "--temperature", "0.5", "--seed", "3"]):
+        result = runner.invoke(app, [*args, "--store", str(store)])
+        assert result.exit_code == 0, result.output
+    options = ("--learner", "mce", "--no-transfer", "--max-iter", "5")
+    result = runner.invoke(app, ["learn", "lake", "d", *options, "--store", str(store)])
+    assert result.exit_code == 0, result.output
+    assert f"rescaled by {1.0 / (1.0 - gamma ** length):.6g}" in result.stderr
+    doc = run_json(store, "learn", "lake", "d", *options)
+    mus = expert_mus(store, "d")
+    for strategy in doc["strategies"]:
+        scale = 1.0 / (1.0 - gamma ** length)
+        assert strategy["target_scale"] == pytest.approx(scale, rel=1e-12)
+        assert sum(mus[strategy["name"]]) * scale == pytest.approx(1.0 / (1.0 - gamma), rel=1e-12)
+        # the fit's error is against the rescaled target, not mu_E as given
+        error = np.linalg.norm(np.array(strategy["fit_mu"]) - scale * mus[strategy["name"]])
+        assert strategy["fit_error"] == pytest.approx(error, rel=1e-9)

@@ -111,3 +111,23 @@ def test_report_all_fills_each_learner_files_readme_block(learner_files_run: Pat
     real = (REPO_ROOT / "README.md").read_text(encoding="utf-8")
     for name in LEARNER_FILES:
         assert f"<!-- irlx report: {name} -->" in real
+
+
+def test_every_learners_block_of_the_readme_was_made_under_its_experiment_files_current_config() -> None:
+    """A README block is as fresh as the run that rendered it, and ``make reproduce`` keeps the blocks of the
+    files it does not run (``REPRODUCE_EXTRA``): each learners block names its records' config hash (settings,
+    input files, record version), which must be its experiment file's full preset's hash now."""
+    text = (REPO_ROOT / "README.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"<!-- irlx report: (\S+) -->\n(.*?)<!-- /irlx report -->", text, re.S)
+    hashes = {s.name: s.config_hash() for s in map(load_experiment, EXPERIMENTS.glob("*.toml"))
+              if getattr(s, "learners", ())}
+    seen = {}
+    for name, body in blocks:
+        title = re.match(r"\s*Learners \(([^,]+),", body)
+        if title is None:
+            continue
+        experiment = title[1]
+        seen[experiment] = re.findall(rf"Records of {re.escape(experiment)} at config hash `([0-9a-f]+)`", body)
+        assert seen[experiment] == [hashes[experiment]], \
+            f"README block {name!r} is stale: rerun its experiment and `irlx report all results --readme README.md`"
+    assert set(seen) == set(hashes)  # every learners file has its block
