@@ -11,8 +11,7 @@ PEERS := .venv-peers
 PEERS_STAMP := $(PEERS)/.installed
 SINGLE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: test test-all stress bench bench-scale bench-peers lint reproduce reproduce-lane-a reproduce-lane-b \
-	reproduce-minigolf-mce clean
+.PHONY: test test-all stress bench bench-scale bench-peers lint reproduce reproduce-lane-a reproduce-lane-b clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -55,22 +54,15 @@ lint: $(STAMP)  ## ruff over the code, tests and bench; mypy over the package
 
 # make reproduce runs the experiment files in two lanes at once, each file's units in two processes: a file's
 # last units leave a core idle (5 repetitions on 2 processes) that the other lane's fill. minigolf.toml runs
-# before learners-minigolf.toml, which reads its model and hole experts from results/.cache (irlx.envs.cache).
+# before the mini-golf learners files, which read its model and hole experts from results/.cache
+# (irlx.envs.cache). The lanes hold about the same CPU time (docs/experiments.md, "Reproducing").
 # One BLAS thread a process: the processes fill the cores, and BLAS threads waiting for a core spin (a 251-square
 # lstsq measured at 464 ms of CPU with the default threads under load, 6 ms with one).
-REPRODUCE_A := gridworld learners surface
-REPRODUCE_B := minigolf learners-minigolf clustering learners-frozenlake
-# Outside make reproduce for their cost: MCE on mini-golf (some 26 CPU minutes, docs/experiments.md, "Learners").
-# Each reads minigolf.toml's model and hole experts from results/.cache when make reproduce has left them there.
-REPRODUCE_EXTRA := learners-minigolf-mce
+REPRODUCE_A := gridworld learners surface clustering learners-frozenlake
+REPRODUCE_B := minigolf learners-minigolf learners-minigolf-mce
 
 reproduce: $(STAMP)  ## the paper's Table I, Fig. 3 and Fig. 5 and the learners' tables into results/, and README.md's result tables
 	$(MAKE) --no-print-directory -j2 reproduce-lane-a reproduce-lane-b
-	$(BIN)/irlx report all results --readme README.md
-
-reproduce-minigolf-mce: $(STAMP)  ## MCE on mini-golf with and without transfer (not in reproduce: some 15 min on 2 cores), and its README table
-	set -e; for name in $(REPRODUCE_EXTRA); do \
-		$(SINGLE_THREAD) $(BIN)/irlx experiment run experiments/$$name.toml --jobs 2; done
 	$(BIN)/irlx report all results --readme README.md
 
 reproduce-lane-a reproduce-lane-b: $(STAMP)

@@ -34,7 +34,7 @@ from irlx.sampling import empirical_feature_expectations, sample_mixture
 from irlx.streams import EVALUATION, LEARNER, Seed, stream
 
 if TYPE_CHECKING:
-    from irlx.learners.soft import SoftResult
+    from irlx.learners.soft import FitMemo, SoftResult
 
 __all__ = ["DEFAULT_EPSILON", "DEFAULT_MAX_ITER", "DEFAULT_TOL", "MCE", "LearnOutcome", "StrategyResult",
            "epsilon_better_policy", "learn_strategies", "match_strategies", "record_strategies", "rematched",
@@ -155,6 +155,7 @@ def learn_strategies(
     learner: str = DEFAULT_LEARNER,
     mu_tol: float | None = None,
     theta_cap: float | None = None,
+    fit_memo: FitMemo | None = None,
 ) -> LearnOutcome:
     """Learn each expert ``(key, mu_E)`` in turn into ``library`` (Algorithm 1, or the baseline).
 
@@ -170,7 +171,8 @@ def learn_strategies(
     choices (the first weight, the baseline's ``pi_0``) come from ``seed``'s learner stream
     (:mod:`irlx.streams`), never from the streams that drew the demonstrations. ``theta_cap`` is
     MCE's cap on every ``|theta_i|`` (None: :data:`irlx.learners.mce.THETA_CAP`); MCE fits every
-    strategy each run (with transfer, the library may answer it), so it takes no ``relearn``.
+    strategy each run (with transfer, the library may answer it), so it takes no ``relearn``;
+    ``fit_memo`` lends it fits already made with the same inputs (:class:`irlx.learners.soft.FitMemo`).
     """
     library.check_model(mdp)
     if learner == MCE:
@@ -187,7 +189,7 @@ def learn_strategies(
         raise ParameterError("epsilon", f"must be positive and finite, got {epsilon}")
     if chosen is None:
         return _learn_mce(mdp, experts, library, epsilon=epsilon, transfer=transfer, max_iter=max_iter, tol=tol,
-                          cap=theta_cap, progress=progress)
+                          cap=theta_cap, progress=progress, memo=fit_memo)
     if max_iter < 1:
         raise ParameterError("max_iter", f"must be at least 1, got {max_iter}")
     if step not in ("segment", "hull"):
@@ -226,7 +228,8 @@ def learn_strategies(
 
 
 def _learn_mce(mdp: MDP, experts: Sequence[Expert], library: Library, *, epsilon: float, transfer: bool,
-               max_iter: int, tol: float, cap: float | None, progress: Progress | None = None) -> LearnOutcome:
+               max_iter: int, tol: float, cap: float | None, progress: Progress | None = None,
+               memo: FitMemo | None = None) -> LearnOutcome:
     """Maximum causal entropy IRL behind :func:`learn_strategies` (:func:`irlx.learners.soft.learn_soft`).
 
     With transfer, the warm start and the soft epsilon-better tests at ``epsilon``; without, a
@@ -239,7 +242,8 @@ def _learn_mce(mdp: MDP, experts: Sequence[Expert], library: Library, *, epsilon
     cap = THETA_CAP if cap is None else cap
     began = time.perf_counter()
     outcome = learn_soft(mdp, list(experts), library, transfer=transfer, epsilon=epsilon if transfer else None,
-                         tol=tol if tol > 0 else DEFAULT_TOL, cap=cap, max_iter=max_iter, progress=progress)
+                         tol=tol if tol > 0 else DEFAULT_TOL, cap=cap, max_iter=max_iter, progress=progress,
+                         memo=memo)
     reports = []
     for result in outcome.strategies:
         result.counters.seconds = result.cpu_seconds

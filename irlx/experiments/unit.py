@@ -28,6 +28,7 @@ from irlx.experiments.settings import NO_TRANSFER, RECORD_VERSION, ExperimentSet
 from irlx.hull import closest_point
 from irlx.learners import DEFAULT_LEARNER
 from irlx.learners.mce import target as mce_target
+from irlx.learners.soft import FitMemo
 from irlx.library import Expert, Library, StrategyKey
 from irlx.noise import mixture_sampler, sampling_noise
 from irlx.sampling import (
@@ -172,15 +173,16 @@ def _sample_any_mixture(mdp: Any, policies: np.ndarray, mixture: np.ndarray, epi
 
 
 def learn_setting(settings: ExperimentSettings, unit: Unit, inputs: UnitInputs, setting: str,
-                  learner: str = DEFAULT_LEARNER) -> LearnOutcome:
+                  learner: str = DEFAULT_LEARNER, fit_memo: FitMemo | None = None) -> LearnOutcome:
     """One setting learned by ``learner`` from an empty library over the unit's training strategies (the learner's
-    stream: the same for every learner)."""
+    stream: the same for every learner). ``fit_memo``: MCE's fits already made in the unit (:class:`FitMemo`)."""
     transfer, epsilon, step = parse_setting(setting)
     learning = settings.learning
     return learn_strategies(
         inputs.built.mdp, [s.expert() for s in inputs.train], Library.empty("experiment", inputs.built.mdp),
         epsilon=epsilon if transfer else 1.0, transfer=transfer, max_iter=learning.max_iter, tol=learning.tol,
         seed=streams.root(settings.seed, unit.repetition, unit.demos), step=step, learner=learner,
+        fit_memo=fit_memo if learner == MCE else None,
     )
 
 
@@ -192,18 +194,19 @@ def run_unit(settings: ExperimentSettings, unit: Unit) -> list[dict[str, Any]]:
     """
     inputs = unit_inputs(settings, unit)
     records, pooled = {}, {}
+    memo = FitMemo()  # MCE's transfer runs repeat the baseline's fits that start from 0: each is made once
     # each learner's baseline first: its other settings use its library
     order = sorted(unit.settings, key=lambda run: (split_run(run)[1] != NO_TRANSFER, unit.settings.index(run)))
     for run in order:
         learner, setting = split_run(run)
         chosen = learner or DEFAULT_LEARNER
         began = time.perf_counter()
-        result = learn_setting(settings, unit, inputs, setting, chosen)
+        result = learn_setting(settings, unit, inputs, setting, chosen, memo)
         wall = time.perf_counter() - began
         if setting == NO_TRANSFER:
             pooled[chosen] = result.library
         elif chosen not in pooled and inputs.test:
-            pooled[chosen] = learn_setting(settings, unit, inputs, NO_TRANSFER, chosen).library
+            pooled[chosen] = learn_setting(settings, unit, inputs, NO_TRANSFER, chosen, memo).library
         records[run] = _record(settings, unit, inputs, run, result, wall, pooled.get(chosen))
     return [records[run] for run in unit.settings]
 

@@ -24,15 +24,16 @@ A deterministic expert has no finite ``theta``: the fit stops at the cap on ``|t
 
 from __future__ import annotations
 
+import hashlib
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 
 import numpy as np
 
 from irlx.errors import ParameterError
 from irlx.hull import HullPoint, closest_point
-from irlx.learners.mce import THETA_CAP, fit, soft_epsilon_better_ruled_out, target, target_scale
+from irlx.learners.mce import THETA_CAP, MceFit, fit, soft_epsilon_better_ruled_out, target, target_scale
 from irlx.library import Expert, Library, SoftStrategy, StrategyKey
 from irlx.model import MDP
 from irlx.planning.soft import SoftSolution, soft_solve
@@ -88,6 +89,27 @@ class SoftOutcome:
     cap: float
     cpu_seconds: float
     epsilon: float | None = None
+
+
+@dataclass(eq=False)
+class FitMemo:
+    """Fits already made, by everything a fit depends on: runs that fit the same target from the same start share one.
+
+    An experiment's unit learns each setting from an empty library, so its transfer runs' fits that start
+    from 0 (the start of the lowest dual) repeat its baseline's exactly. A hit returns the fit and the CPU
+    seconds it took when made, which the run counts as its own: its record is the one it would be without
+    the memo. Kept for one unit; a fit with a listener (``progress``) is never memoised.
+    """
+
+    entries: dict[bytes, tuple[MceFit, float]] = field(default_factory=dict)
+
+    @staticmethod
+    def key(mdp: MDP, goal: np.ndarray, start: np.ndarray | None, tol: float, cap: float, max_iter: int) -> bytes:
+        digest = hashlib.sha256(mdp.fingerprint.encode())
+        for part in (goal, np.array([]) if start is None else start, np.array([tol, cap, max_iter], dtype=float)):
+            digest.update(np.ascontiguousarray(part, dtype=np.float64).tobytes() + b"|")
+        digest.update(b"zero" if start is None else b"theta")
+        return digest.digest()
 
 
 def start_duals(mdp: MDP, library: Library, mu_expert: np.ndarray) -> np.ndarray:
@@ -167,7 +189,7 @@ def library_answer(mdp: MDP, library: Library, mu_expert: np.ndarray, *, epsilon
 
 def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: bool = True,
                epsilon: float | None = None, tol: float = DEFAULT_SOFT_TOL, cap: float = THETA_CAP,
-               max_iter: int = 500, progress: Progress | None = None) -> SoftOutcome:
+               max_iter: int = 500, progress: Progress | None = None, memo: FitMemo | None = None) -> SoftOutcome:
     """Fit each expert in turn; each stored fit is recorded in the returned library (its soft kind).
 
     Without transfer every strategy is fitted from 0 and stored, its answer its own soft
@@ -175,7 +197,8 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
     ``epsilon`` too, the soft tests of :func:`library_answer` decide whether to fit and
     whether to store (the module's docstring), and a strategy's answer is the mixture of the
     stored soft policies closest to ``mu_E`` (eq. 2, L2), its own fit included when stored.
-    ``progress(key, iteration, error)`` hears of each fit's L-BFGS-B iterations.
+    ``progress(key, iteration, error)`` hears of each fit's L-BFGS-B iterations. ``memo`` lends
+    fits already made with the same inputs (:class:`FitMemo`), their CPU counted as this run's.
     """
     library.check_model(mdp)
     if not (tol > 0 and np.isfinite(tol)):
@@ -189,6 +212,7 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
     tested = transfer and epsilon is not None
     checked = [Expert(key, library.check_mu(mu, f"expert mu of {key.name!r}")) for key, mu in experts]
     began = time.process_time()
+    lent = 0.0  # the CPU seconds of fits the memo lent, counted as this run's
     results: list[tuple[Expert, SoftStrategy | None, bool, HullPoint, list[SoftStrategy], StrategyCounters, str,
                         int, int, float]] = []
     entry: SoftStrategy | None  # a strategy's fit; None where the library answered it
@@ -219,8 +243,17 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
                                 time.process_time() - cpu))
                 continue
         start, origin = best_start(mdp, library, goal) if transfer else (None, "zero")
-        fitted = fit(mdp, goal, start=start, tol=tol, cap=cap, max_iterations=max_iter,
-                     on_iteration=None if progress is None else partial(progress, key))
+        memo_key = None if memo is None or progress is not None else FitMemo.key(mdp, goal, start, tol, cap, max_iter)
+        if memo is not None and memo_key in memo.entries:
+            fitted, cost = memo.entries[memo_key]
+            lent += cost
+            cpu -= cost  # this strategy's seconds include the lent fit's
+        else:
+            fit_began = time.process_time()
+            fitted = fit(mdp, goal, start=start, tol=tol, cap=cap, max_iterations=max_iter,
+                         on_iteration=None if progress is None else partial(progress, key))
+            if memo is not None and memo_key is not None:
+                memo.entries[memo_key] = (fitted, time.process_time() - fit_began)
         counters.solves += fitted.evaluations
         counters.certified(fitted.solution.mu_bound)
         counters.status = fitted.status
@@ -256,7 +289,7 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
         counters.cpu_seconds = seconds
         strategies.append(SoftResult(expert.key, expert.mu, entry, stored, point, counters, origin, iterations,
                                      evaluations, seconds, target_scale(mdp, expert.mu)))
-    return SoftOutcome(library, strategies, transfer, cap, time.process_time() - began,
+    return SoftOutcome(library, strategies, transfer, cap, time.process_time() - began + lent,
                        epsilon=epsilon if tested else None)
 
 

@@ -32,24 +32,14 @@ def lanes() -> list[list[str]]:
     return [found.split() for found in re.findall(r"^REPRODUCE_[AB] := (.*)$", text, re.M)]
 
 
-def extra() -> list[str]:
-    """The experiment files ``make reproduce-minigolf-mce`` runs, outside ``make reproduce`` for their cost."""
-    text = (REPO_ROOT / "Makefile").read_text(encoding="utf-8")
-    (found,) = re.findall(r"^REPRODUCE_EXTRA := (.*)$", text, re.M)
-    return found.split()
-
-
-def test_make_reproduce_or_its_extra_target_runs_every_experiment_file_minigolf_before_its_learners() -> None:
+def test_make_reproduce_runs_every_experiment_file_minigolf_before_its_learners() -> None:
     found = lanes()
     assert len(found) == 2
     names = [name for lane in found for name in lane]
-    assert not set(names) & set(extra())
-    assert sorted(names + extra()) == sorted(p.stem for p in EXPERIMENTS.glob("*.toml"))
+    assert sorted(names) == sorted(p.stem for p in EXPERIMENTS.glob("*.toml"))
     (golf,) = [lane for lane in found if "minigolf" in lane]
-    assert golf.index("minigolf") < golf.index("learners-minigolf")  # its experts come from the cache minigolf left
-    text = (REPO_ROOT / "Makefile").read_text(encoding="utf-8")
-    target = re.search(r"^reproduce-minigolf-mce:.*\n((?:\t.*\n)+)", text, re.M)
-    assert target is not None and "$(REPRODUCE_EXTRA)" in target[1] and "--readme README.md" in target[1]
+    # their experts come from the cache minigolf left
+    assert golf.index("minigolf") < golf.index("learners-minigolf") < golf.index("learners-minigolf-mce")
 
 
 @pytest.mark.parametrize("name", ["learners-minigolf", "learners-minigolf-mce"])
@@ -114,9 +104,9 @@ def test_report_all_fills_each_learner_files_readme_block(learner_files_run: Pat
 
 
 def test_every_learners_block_of_the_readme_was_made_under_its_experiment_files_current_config() -> None:
-    """A README block is as fresh as the run that rendered it, and ``make reproduce`` keeps the blocks of the
-    files it does not run (``REPRODUCE_EXTRA``): each learners block names its records' config hash (settings,
-    input files, record version), which must be its experiment file's full preset's hash now."""
+    """A README block is as fresh as the run that rendered it (``report --readme`` keeps a block whose report
+    it did not render): each learners block names its records' config hash (settings, input files, record
+    version), which must be its experiment file's full preset's hash now."""
     text = (REPO_ROOT / "README.md").read_text(encoding="utf-8")
     blocks = re.findall(r"<!-- irlx report: (\S+) -->\n(.*?)<!-- /irlx report -->", text, re.S)
     hashes = {s.name: s.config_hash() for s in map(load_experiment, EXPERIMENTS.glob("*.toml"))
