@@ -35,17 +35,28 @@ from irlx.planning.soft import SoftSolution, soft_solve
 #: The features span a constant reward when the least-squares ``c`` of ``Phi c = 1`` leaves no residual
 #: above this (a sum of features that is exactly constant leaves rounding, about 1e-15).
 CONSTANT_TOL = 1e-9
+#: Above this many features only a constant row sum is looked for: the least-squares solve costs ``N k^2``
+#: (4536 x 13 on mini-golf: under a millisecond; one-hot features of 10^4 states: minutes).
+CONSTANT_SOLVE_FEATURES = 512
 
 
 def constant_weight(mdp: MDP) -> np.ndarray | None:
     """``c`` with ``Phi c = 1``, a weight whose reward is the constant 1; None where the features span no constant.
 
     The rows of ``P`` and ``alpha`` sum to 1, so every policy's occupancy has mass ``1 / (1 - gamma)`` and
-    ``c^T mu_pi = 1 / (1 - gamma)`` for every policy. Made once a model (a least-squares solve of ``Phi``).
+    ``c^T mu_pi = 1 / (1 - gamma)`` for every policy. Rows of one sum ``s`` (one-hot features) give
+    ``c = 1 / s``; else, up to ``CONSTANT_SOLVE_FEATURES`` features, the least-squares solution of
+    ``Phi c = 1``. Made once a model.
     """
     def build() -> np.ndarray | None:
         features = mdp.features
-        weight = np.linalg.lstsq(features, np.ones(mdp.n_states), rcond=None)[0]
+        sums = features.sum(axis=1)
+        if abs(float(sums[0])) > 0.0 and float(np.abs(sums - sums[0]).max()) <= CONSTANT_TOL * abs(float(sums[0])):
+            weight = np.full(mdp.n_features, 1.0 / float(sums[0]))
+        elif mdp.n_features <= CONSTANT_SOLVE_FEATURES:
+            weight = np.linalg.lstsq(features, np.ones(mdp.n_states), rcond=None)[0]
+        else:
+            return None
         if float(np.abs(features @ weight - 1.0).max()) > CONSTANT_TOL:
             return None
         return weight

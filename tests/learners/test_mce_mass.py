@@ -111,3 +111,16 @@ def test_learn_soft_matches_full_length_demonstrations_at_the_closed_form_scale(
     assert result.target_scale == pytest.approx(1.0 / (1.0 - gamma ** length), rel=1e-12)
     assert np.array_equal(result.expert_mu, mu_hat)  # the expert's own mu is kept as given
     assert result.point.error <= 1e-8 * np.sqrt(mdp.n_features)
+
+
+def test_many_one_hot_features_are_found_by_their_row_sums_without_a_least_squares_solve() -> None:
+    import irlx.learners.mce as mce
+
+    n = mce.CONSTANT_SOLVE_FEATURES + 88
+    rng = np.random.default_rng(0)
+    P = rng.dirichlet(np.ones(n) * 0.05, size=(2, n))
+    halves = np.hstack([np.eye(n), np.eye(n)]) * 0.5  # rows sum to 1 over twice as many features: c = 1
+    onehot = MDP.from_arrays(P, halves, np.full(n, 1.0 / n), 0.9)
+    np.testing.assert_array_equal(constant_weight(onehot), np.ones(2 * n))
+    spread = MDP.from_arrays(P, np.hstack([np.eye(n)[:, :-1], 1.0 - np.eye(n)[:, :1]]), np.full(n, 1.0 / n), 0.9)
+    assert constant_weight(spread) is None  # too many features for the solve, and rows of unequal sums
