@@ -25,7 +25,9 @@ A deterministic expert has no finite ``theta``: the fit stops at the cap on ``|t
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from functools import partial
 
@@ -293,9 +295,36 @@ def learn_soft(mdp: MDP, experts: list[Expert], library: Library, *, transfer: b
                        epsilon=epsilon if tested else None)
 
 
+#: Soft solutions :func:`soft_solutions` keeps, the latest first: the strategies ``match`` plays mix the same few
+#: stored soft policies, and ``--stationary`` needs them again (a mini-golf solution holds about 1 MB).
+SOLUTIONS_KEPT = 16
+_SOLUTIONS: OrderedDict[tuple[str, bytes], SoftSolution] = OrderedDict()
+_SOLUTIONS_LOCK = threading.Lock()
+
+
 def soft_solutions(mdp: MDP, library: Library, point: HullPoint) -> list[SoftSolution]:
-    """The soft policies of ``point``'s mixture (its ids index ``library.soft``), each solved from its ``theta``."""
-    return [soft_solve(mdp, library.soft[i].theta) for i in point.policy_ids]
+    """The soft policies of ``point``'s mixture (its ids index ``library.soft``), each solved from its ``theta``.
+
+    A ``theta`` solved before on a model of the same fingerprint (one of the ``SOLUTIONS_KEPT`` latest, in
+    this process) is not solved again: the solution is a function of the model and ``theta`` alone.
+    """
+    out = []
+    for i in point.policy_ids:
+        theta = np.ascontiguousarray(library.soft[i].theta, dtype=np.float64)
+        key = (mdp.fingerprint, theta.tobytes())
+        with _SOLUTIONS_LOCK:
+            solution = _SOLUTIONS.get(key)
+            if solution is not None:
+                _SOLUTIONS.move_to_end(key, last=False)
+        if solution is None:
+            solution = soft_solve(mdp, theta)
+            with _SOLUTIONS_LOCK:
+                _SOLUTIONS[key] = solution
+                _SOLUTIONS.move_to_end(key, last=False)
+                while len(_SOLUTIONS) > SOLUTIONS_KEPT:
+                    _SOLUTIONS.popitem(last=True)
+        out.append(solution)
+    return out
 
 
 def sample_soft_mixture(mdp: MDP, solutions: list[SoftSolution], mixture: np.ndarray, n_episodes: int, length: int,

@@ -273,3 +273,31 @@ def test_learn_mce_rescales_demonstrations_of_one_hot_features_to_the_models_mas
         # the fit's error is against the rescaled target, not mu_E as given
         error = np.linalg.norm(np.array(strategy["fit_mu"]) - scale * mus[strategy["name"]])
         assert strategy["fit_error"] == pytest.approx(error, rel=1e-9)
+
+
+def test_match_with_rollouts_and_stationary_solves_each_stored_theta_once(grid: Path, tmp_path: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """The strategies played mix the same stored soft policies, and --stationary needs them again: each theta is
+    solved once a model, and the policies written are those of fresh solves."""
+    run_json(grid, "learn", "g", "d", "--learner", "mce", "--library", "one", "--epsilon", "0.5")
+    solved: list[bytes] = []
+    original = soft_module.soft_solve
+    soft_module._SOLUTIONS.clear()  # what other tests of this process solved on the same model
+
+    def counting(mdp, theta, **options):
+        solved.append(np.asarray(theta).tobytes())
+        return original(mdp, theta, **options)
+
+    monkeypatch.setattr(soft_module, "soft_solve", counting)
+    target = tmp_path / "pi.npz"
+    matched = run_json(grid, "match", "g", "d2", "--learner", "mce", "--library", "one", "--rollouts", "50",
+                       "--stationary", str(target))
+    used = {i for row in matched["strategies"] for i in row["policy_ids"]}
+    assert len(solved) == len(set(solved)) == len(used) and len(matched["strategies"]) > len(used)
+    store = Store(grid)
+    mdp, library = store.load_model("g"), store.load_library("g", "one")
+    with np.load(target) as policies:
+        for row in matched["strategies"]:
+            fresh = [original(mdp, library.soft[i].theta) for i in row["policy_ids"]]
+            np.testing.assert_array_equal(policies[row["name"]],
+                                          soft_stationary_policy(mdp, fresh, np.array(row["lambda"])))
