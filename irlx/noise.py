@@ -15,7 +15,7 @@ of a learner that returns the expert's *true* ``mu`` (not one fitted to the demo
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -36,13 +36,22 @@ def sampling_noise(mdp: MDP, sample: Sampler, mu: np.ndarray, *, episodes: int, 
     to what a learner takes from it (MCE's target: :func:`irlx.learners.mce.target`), whose
     noise is then the figure. All ``draws * episodes`` episodes are sampled in one batch and grouped.
     """
+    return sampling_noises(mdp, sample, mu, episodes=episodes, length=length, draws=draws, rng=rng,
+                           estimates=(estimate,))[0]
+
+
+def sampling_noises(mdp: MDP, sample: Sampler, mu: np.ndarray, *, episodes: int, length: int, draws: int,
+                    rng: np.random.Generator,
+                    estimates: Sequence[Callable[[np.ndarray], np.ndarray] | None]) -> list[float | None]:
+    """:func:`sampling_noise` of each of ``estimates`` (None: the mean itself), all from one batch of episodes:
+    the nulls of learners fitted to different estimates of the same demonstrations, paired."""
     if draws < 1 or episodes < 1:
-        return None
+        return [None] * len(estimates)
     features = episode_features(mdp, sample(draws * episodes, length, rng))
     means = features.reshape(draws, episodes, -1).mean(axis=1)
-    if estimate is not None:
-        means = np.array([estimate(m) for m in means])
-    return float(np.linalg.norm(means - np.asarray(mu, dtype=np.float64), axis=1).mean())
+    exact = np.asarray(mu, dtype=np.float64)
+    return [float(np.linalg.norm((means if estimate is None else np.array([estimate(m) for m in means])) - exact,
+                                 axis=1).mean()) for estimate in estimates]
 
 
 def noise_floor(mdp: MDP, sample: Sampler, *, demos: int, demo_length: int, rollouts: int, rollout_length: int,

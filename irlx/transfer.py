@@ -26,6 +26,7 @@ from irlx.defaults import PROJECTION_MAX_ITER as DEFAULT_MAX_ITER
 from irlx.errors import ParameterError, UsageError
 from irlx.hull import HullPoint, closest_point
 from irlx.learners import DEFAULT_LEARNER, Settings, WorkingLibrary, epsilon_better_policy, learner_for
+from irlx.learners.mce import target
 from irlx.library import Expert, LearnedStrategy, Library, StrategyKey
 from irlx.limits import check_rollouts, check_seed
 from irlx.model import MDP
@@ -261,8 +262,6 @@ def soft_matches(mdp: MDP, library: Library, experts: Sequence[Expert],
     does (section 1), so its exact ``mu`` is the mixture of theirs. Each is matched to MCE's
     target for its ``mu_E`` (:func:`irlx.learners.mce.target`: ``mu_E`` at the model's mass).
     """
-    from irlx.learners.mce import target
-
     mus = np.array([s.mu for s in library.soft]).reshape(-1, library.n_features)
     if not len(mus):
         raise UsageError(f"library {library.name!r} holds no soft policy to match over; "

@@ -101,7 +101,7 @@ def _pm(stat: tuple[float, float] | None, digits: int) -> str:
 def markdown(experiment: str, demos: int, table: list[dict[str, Any]], compared: list[dict[str, Any]],
              hashes: tuple[str, ...] = ()) -> str:
     """The report; ``hashes`` are the records' config hashes, named in its last line (what a README block
-    kept from an earlier run is checked against: tests/experiments/test_readme_blocks.py)."""
+    kept from an earlier run is checked against: tests/experiments/test_reproduce.py)."""
     runs = max((row["runs"] for row in table), default=0)
     columns = [c for c in COLUMNS if any(row[c[1]] is not None for row in table)]
     lines = [f"Learners ({experiment}, {runs} repetitions at {demos} demonstrations, mean ± sample std (ddof 1)"

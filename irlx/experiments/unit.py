@@ -30,7 +30,7 @@ from irlx.learners import DEFAULT_LEARNER
 from irlx.learners.mce import target as mce_target
 from irlx.learners.soft import FitMemo
 from irlx.library import Expert, Library, StrategyKey
-from irlx.noise import mixture_sampler, sampling_noise
+from irlx.noise import mixture_sampler, sampling_noise, sampling_noises
 from irlx.sampling import (
     empirical_feature_expectations,
     sample_mixture,
@@ -121,15 +121,16 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
     def seeds(purpose: str, count: int) -> list[np.random.SeedSequence]:
         return [streams.seed_sequence(unit_root, purpose, i) for i in range(count)]
 
-    def noise(index: int, mixture: np.ndarray, exact: np.ndarray, estimate: Any = None) -> float | None:
+    # in a file with mce, also the noise of MCE's target, from the same draws as mu_hat_E's: the two nulls paired
+    estimates = (None, partial(mce_target, mdp)) if MCE in settings.learners else (None,)
+
+    def noise(index: int, mixture: np.ndarray, exact: np.ndarray) -> tuple[float | None, float | None]:
+        """A strategy's ``demo_noise`` and ``target_noise`` (None without mce)."""
         sampler = mixture_sampler(mdp, policies, mixture) if policies.ndim == 2 else (
             lambda episodes, steps, rng: sample_stochastic_mixture(mdp, policies, mixture, episodes, steps, rng))
-        # MCE's target's noise from the same draws as mu_hat_E's (the same stream): the two nulls are paired
-        return sampling_noise(mdp, sampler, exact, episodes=m, length=length, draws=evaluation.noise_draws,
-                              rng=streams.stream(unit_root, streams.DEMO_NOISE, index), estimate=estimate)
-
-    def target_noise(index: int, mixture: np.ndarray, exact: np.ndarray) -> float | None:
-        return noise(index, mixture, exact, partial(mce_target, mdp)) if MCE in settings.learners else None
+        found = sampling_noises(mdp, sampler, exact, episodes=m, length=length, draws=evaluation.noise_draws,
+                                rng=streams.stream(unit_root, streams.DEMO_NOISE, index), estimates=estimates)
+        return found[0], found[1] if len(found) > 1 else None
 
     demo_seeds = seeds(streams.DEMOS, n)
     train = []
@@ -137,9 +138,10 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
         sample_one = sample_trajectories if policies.ndim == 2 else sample_stochastic
         trajectories = sample_one(mdp, policies[j], m, length, streams.generator(demo_seeds[j]))
         mixture = np.eye(n)[j]
+        demo_noise, target_noise = noise(j, mixture, mixture @ mus)
         train.append(Strategy(expert.name, mixture, mixture @ mus, trajectories,
-                              empirical_feature_expectations(mdp, trajectories), noise(j, mixture, mixture @ mus),
-                              target_noise=target_noise(j, mixture, mixture @ mus)))
+                              empirical_feature_expectations(mdp, trajectories), demo_noise,
+                              target_noise=target_noise))
     count = evaluation.test_mixtures
     weight_seeds, test_seeds, held_seeds = (seeds(p, count) for p in
                                             (streams.TEST_MIXTURES, streams.TEST_DEMOS, streams.HELD_OUT))
@@ -148,10 +150,10 @@ def unit_inputs(settings: ExperimentSettings, unit: Unit) -> UnitInputs:
         mixture = streams.generator(weight_seeds[i]).dirichlet(np.ones(n))
         trajectories = _sample_any_mixture(mdp, policies, mixture, m, length, streams.generator(test_seeds[i]))
         held = _sample_any_mixture(mdp, policies, mixture, m, length, streams.generator(held_seeds[i]))
+        demo_noise, target_noise = noise(n + i, mixture, mixture @ mus)
         test.append(Strategy(f"mixture-{i}", mixture, mixture @ mus, trajectories,
-                             empirical_feature_expectations(mdp, trajectories), noise(n + i, mixture, mixture @ mus),
-                             held, empirical_feature_expectations(mdp, held),
-                             target_noise=target_noise(n + i, mixture, mixture @ mus)))
+                             empirical_feature_expectations(mdp, trajectories), demo_noise,
+                             held, empirical_feature_expectations(mdp, held), target_noise=target_noise))
     provenance = {
         "model_seed": mdp.params.get("seed"),
         "model": {"fingerprint": mdp.fingerprint, "command": model_command(settings, mdp.params.get("seed"))},

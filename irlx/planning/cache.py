@@ -27,7 +27,8 @@ class PlanningCache:
     Entries (by name): ``operator`` (:class:`~irlx.planning.operator.BellmanOperator`),
     ``fill_order`` (an order or None), ``ordered_systems`` (the ordered rows of ``I - gamma P``),
     ``row_cumsum`` (the sampler's running sum of the transition data), ``soft_pattern_entries`` and
-    ``stacked_transpose`` (the soft planner's: :mod:`~irlx.planning.soft`); and the settings of its solves,
+    ``stacked_transpose`` (the soft planner's: :mod:`~irlx.planning.soft`), ``constant_weight`` (MCE's target:
+    :func:`irlx.learners.mce.constant_weight`); and the settings of its solves,
     ``krylov`` (whether BiCGSTAB may be tried; :func:`~irlx.planning.certified.use_krylov`). The cache never holds
     the model, so it does not keep it alive.
     """
